@@ -1,0 +1,237 @@
+"""Immutable parameter pytrees: Vehicle, Damper, PassiveSuspension, HISuspension and Setup.
+
+Every float is a JAX scalar leaf, so ``jax.grad`` reaches it; names, model kind and damper law
+are static fields. All values are SI (m, kg, s, N, rad). Derived quantities are properties,
+so they stay differentiable functions of the leaves.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+Scalar = Float[Array, ""]
+DamperLaw = Literal["smooth", "exact", "linear"]
+
+
+class LapSimParams(eqx.Module):
+    """Point-mass lap-simulation inputs that the paper does not give (FS-typical values).
+
+    Attributes:
+        mu: peak tyre friction coefficient at the nominal load.
+        load_sensitivity: fractional drop of mu per unit of relative load increase
+            (``mu = mu0 * (1 - load_sensitivity * (Fz/Fz0 - 1))``); 0 disables it.
+        power: engine power at the wheels, W.
+        drag_coefficient: drag coefficient referred to the frontal area ``A_f``.
+        rolling_resistance: rolling-resistance coefficient.
+        driven_share: share of the tyre load on the driven (rear) axle, for the traction
+            limit when accelerating.
+    """
+
+    mu: Scalar
+    load_sensitivity: Scalar
+    power: Scalar
+    drag_coefficient: Scalar
+    rolling_resistance: Scalar
+    driven_share: Scalar
+
+
+class Vehicle(eqx.Module):
+    """Mass, geometry, tyre and aero data of the car (paper Table A1).
+
+    Distances ``a1``/``a2`` run from the front/rear axle to the sprung-mass CG, ``b1``/``b2``
+    are the front/rear half tracks. ``dz_roll``/``dz_pitch`` are the distances from the sprung
+    CG down to the roll and pitch axes (Eq. 1). Tyre rates are per wheel.
+    """
+
+    m: Scalar  # sprung mass
+    m_f: Scalar  # unsprung mass per front wheel
+    m_r: Scalar  # unsprung mass per rear wheel
+    I_xx: Scalar  # sprung roll inertia about its CG
+    I_yy: Scalar  # sprung pitch inertia about its CG
+    a1: Scalar
+    a2: Scalar
+    b1: Scalar
+    b2: Scalar
+    h_cg: Scalar  # whole-car CG height
+    h_smcg: Scalar  # sprung-mass CG height
+    dz_roll: Scalar
+    dz_pitch: Scalar
+    h_rc_f: Scalar  # front roll-centre height
+    h_rc_r: Scalar
+    h_nsm_f: Scalar  # front unsprung CG height
+    h_nsm_r: Scalar
+    k_tf: Scalar
+    k_tr: Scalar
+    c_tf: Scalar
+    c_tr: Scalar
+    rho: Scalar  # air density
+    A_f: Scalar  # frontal area
+    C_L: Scalar  # downforce coefficient
+    aero_front_share: Scalar  # share of downforce on the front axle
+    lapsim: LapSimParams
+    name: str = eqx.field(static=True, default="vehicle")
+
+    @property
+    def wheelbase(self) -> Scalar:
+        return self.a1 + self.a2
+
+    @property
+    def I_r(self) -> Scalar:
+        """Roll inertia about the roll axis, ``Ixx + m dz_roll^2`` (Eq. 1, Huygens–Steiner)."""
+        return self.I_xx + self.m * self.dz_roll**2
+
+    @property
+    def I_p(self) -> Scalar:
+        """Pitch inertia about the pitch axis, ``Iyy + m dz_pitch^2`` (Eq. 1)."""
+        return self.I_yy + self.m * self.dz_pitch**2
+
+    @property
+    def unsprung_mass(self) -> Scalar:
+        return 2.0 * (self.m_f + self.m_r)
+
+    @property
+    def total_mass(self) -> Scalar:
+        return self.m + self.unsprung_mass
+
+    @property
+    def sprung_front_share(self) -> Scalar:
+        """WD_SM / 100: the sprung weight on the front axle, ``a2 / (a1 + a2)``."""
+        return self.a2 / (self.a1 + self.a2)
+
+    @property
+    def h_pc(self) -> Scalar:
+        """Pitch-centre height ``h_smcg - dz_pitch`` (SPEC §4)."""
+        return self.h_smcg - self.dz_pitch
+
+    @property
+    def h_nsm_t(self) -> Scalar:
+        """Height of the whole unsprung mass CG (mass-weighted)."""
+        return (self.m_f * self.h_nsm_f + self.m_r * self.h_nsm_r) / (self.m_f + self.m_r)
+
+    def corner_masses(self) -> Float[Array, "4"]:
+        """Unsprung mass per wheel, in the order FL, FR, RL, RR."""
+        return jnp.stack([self.m_f, self.m_f, self.m_r, self.m_r])
+
+    def tyre_rates(self) -> Float[Array, "4"]:
+        return jnp.stack([self.k_tf, self.k_tf, self.k_tr, self.k_tr])
+
+    def tyre_damping(self) -> Float[Array, "4"]:
+        return jnp.stack([self.c_tf, self.c_tf, self.c_tr, self.c_tr])
+
+
+class Damper(eqx.Module):
+    """One damper of Eq. (29), acting on its own piston (stroke) velocity.
+
+    Attributes:
+        rate: ``C_D``, the symmetric (geometric-mean) low-speed rate at the piston, N s/m. The
+            compression rate is ``C_D (1 - e_D)`` and the rebound rate ``C_D / (1 - e_D)``.
+        asymmetry: ``e_D``; ``rebound/compression = 1 / (1 - e_D)^2``.
+        knee: knee velocity ``l`` at the piston, m/s.
+        progressivity: ``λ`` (0 Coulomb, 1 viscous, 2 quadratic).
+        high_speed_ratio: ``r``, low-speed over high-speed damping.
+        smoothing: width ``ε`` of the smooth form, m/s.
+        law: ``"smooth"`` (C-infinity, default), ``"exact"`` (piecewise Eq. 29) or
+            ``"linear"`` (``F = C_D v`` exactly).
+    """
+
+    rate: Scalar
+    asymmetry: Scalar
+    knee: Scalar
+    progressivity: Scalar
+    high_speed_ratio: Scalar
+    smoothing: Scalar
+    law: DamperLaw = eqx.field(static=True, default="smooth")
+
+
+class PassiveSuspension(eqx.Module):
+    """Conventional suspension: corner springs and dampers plus front and rear ARBs.
+
+    ``k_f``/``k_r`` are wheel rates; ``arb_f``/``arb_r`` are roll stiffnesses at the wheels
+    (N m/rad). The dampers act on the piston, whose stroke is wheel travel over the motion
+    ratio, so a damper's wheel-level rate is ``rate / MR^2``.
+    """
+
+    k_f: Scalar
+    k_r: Scalar
+    arb_f: Scalar
+    arb_r: Scalar
+    mr_f: Scalar
+    mr_r: Scalar
+    damper_f: Damper
+    damper_r: Damper
+
+    @property
+    def c_f(self) -> Scalar:
+        """Front damping at the wheel (linear regime), N s/m."""
+        return self.damper_f.rate / self.mr_f**2
+
+    @property
+    def c_r(self) -> Scalar:
+        return self.damper_r.rate / self.mr_r**2
+
+
+class HISuspension(eqx.Module):
+    """Smith–Walker modal hydraulic suspension: bounce, pitch, roll and warp units.
+
+    Unit order everywhere: bounce (1), pitch (2), roll (3), warp (4). Stiffnesses and dampers
+    act on the unit's own displacement ``u = T^{-1} (d / MR)``.
+
+    Attributes:
+        k_b, k_p, k_r, k_w: unit stiffnesses, N/m.
+        damper_b, damper_p, damper_r, damper_w: unit dampers.
+        area_ratios: ``|T[i, j]|``, the area of unit j's chamber in wheel i's circuit over the
+            wheel-cylinder area; shape (4, 4), rows FL FR RL RR.
+        mr_f, mr_r: wheel travel per cylinder travel.
+    """
+
+    k_b: Scalar
+    k_p: Scalar
+    k_r: Scalar
+    k_w: Scalar
+    damper_b: Damper
+    damper_p: Damper
+    damper_r: Damper
+    damper_w: Damper
+    area_ratios: Float[Array, "4 4"]
+    mr_f: Scalar
+    mr_r: Scalar
+
+    def unit_stiffness(self) -> Float[Array, "4"]:
+        return jnp.stack([self.k_b, self.k_p, self.k_r, self.k_w])
+
+    def unit_dampers(self) -> tuple[Damper, Damper, Damper, Damper]:
+        return (self.damper_b, self.damper_p, self.damper_r, self.damper_w)
+
+
+Suspension = PassiveSuspension | HISuspension
+
+
+class Setup(eqx.Module):
+    """A complete car: the vehicle and one suspension. The top-level parameter pytree.
+
+    Example:
+        >>> import hics_jax
+        >>> setup = hics_jax.load_setup("bs19-his")
+        >>> setup.model, float(setup.suspension.k_b)
+        ('his', 324000.0)
+    """
+
+    vehicle: Vehicle
+    suspension: PassiveSuspension | HISuspension
+    name: str = eqx.field(static=True, default="setup")
+
+    @property
+    def model(self) -> Literal["passive", "his"]:
+        return "his" if isinstance(self.suspension, HISuspension) else "passive"
+
+    def astype(self, dtype) -> Setup:
+        """The same setup with every float leaf cast to ``dtype`` (e.g. ``jnp.float32``)."""
+        import jax
+
+        return jax.tree_util.tree_map(
+            lambda x: jnp.asarray(x, dtype) if eqx.is_inexact_array(x) else x, self
+        )

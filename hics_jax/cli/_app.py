@@ -1,0 +1,90 @@
+"""``hics`` entry point: argument parsing, dispatch, JSON output and exit codes.
+
+Exit status (SPEC §9): 0 success, 2 bad input (one line naming the key or option), 1 internal
+error. ``--json`` prints exactly one JSON object on stdout; progress and messages go to
+stderr. Set ``HICS_DEBUG=1`` to see tracebacks of internal errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from .._errors import InputError
+
+# Each sub-command module exposes NAME, HELP, add_arguments(parser) and run(args) -> dict,
+# plus optionally render(payload) -> str for the human-readable form.
+_COMMAND_MODULES = ("_modes", "_road", "_lap")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2 (argparse would print usage first)
+        raise InputError(f"{self.prog}: {message}")
+
+
+def _finite(obj: Any) -> Any:
+    """JSON has no NaN: emit null so that other tools can parse the output."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite(v) for v in obj]
+    return obj
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
+    import importlib
+
+    parser = _Parser(prog="hics", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    handlers: dict[str, Any] = {}
+    for modname in _COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(f".{modname}", __package__)
+        except ModuleNotFoundError:
+            continue
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
+        mod.add_arguments(p)
+        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+        handlers[mod.NAME] = mod
+    return parser, handlers
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        parser, handlers = build_parser()
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return 2
+        mod = handlers[args.command]
+        payload = mod.run(args)
+        if args.json:
+            sys.stdout.write(json.dumps(_finite(payload), allow_nan=False) + "\n")
+        else:
+            render = getattr(mod, "render", None)
+            sys.stdout.write((render(payload) if render else json.dumps(payload, indent=2)) + "\n")
+        return 0
+    except InputError as err:
+        sys.stderr.write(f"hics: error: {err}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("hics: interrupted\n")
+        return 130
+    except Exception as err:  # internal error: one line unless debugging
+        if os.environ.get("HICS_DEBUG"):
+            raise
+        msg = " ".join(f"{type(err).__name__}: {err}".split())
+        sys.stderr.write(f"hics: internal error: {msg} (set HICS_DEBUG=1 for a traceback)\n")
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""``hics modes SETUP``: natural frequencies, damped frequencies and damping ratios."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "modes"
+HELP = "modal analysis of a setup's linearised model (dampers at their low-speed rates)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("setup", metavar="SETUP", help="built-in name (bs19-passive, ...) or TOML path")
+
+
+def run(args: argparse.Namespace) -> dict:
+    from .. import load_setup
+    from ..models import modes
+
+    setup = load_setup(args.setup)
+    return {
+        "setup": setup.name,
+        "model": setup.model,
+        "modes": [m.as_json() for m in modes(setup)],
+    }
+
+
+def render(payload: dict) -> str:
+    lines = [
+        f"{payload['setup']} ({payload['model']}): 7 modes of the linearised model",
+        f"{'mode':<20}{'f_n [Hz]':>10}{'f_d [Hz]':>10}{'zeta':>9}",
+    ]
+    for m in payload["modes"]:
+        lines.append(
+            f"{m['label']:<20}{m['frequency_hz']:>10.3f}{m['damped_frequency_hz']:>10.3f}"
+            f"{m['damping_ratio']:>9.3f}"
+        )
+    return "\n".join(lines)
