@@ -242,7 +242,8 @@ def vehicle_from_dict(raw: dict[str, Any], where: str) -> Vehicle:
     allowed = {"name", "description", "lapsim", *VEHICLE_SCHEMA}
     unknown = sorted(set(raw) - allowed)
     if unknown:
-        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (allowed: {', '.join(sorted(allowed))})")
+        allowed_s = ", ".join(sorted(allowed))
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (allowed: {allowed_s})")
     vals: dict[str, float] = {}
     for table, schema in VEHICLE_SCHEMA.items():
         if table not in raw:

@@ -150,7 +150,9 @@ def modes(setup_or_model: Setup | CarModel) -> list[Mode]:
         idx = list(range(len(real_idx)))
         for perm in permutations(idx):
             # perm[2k], perm[2k+1] go to free[k]
-            sc = sum(scores[perm[2 * kk], kk] + scores[perm[2 * kk + 1], kk] for kk in range(len(free)))
+            sc = sum(
+                scores[perm[2 * kk], kk] + scores[perm[2 * kk + 1], kk] for kk in range(len(free))
+            )
             if sc > best_cost:
                 best_cost, best_perm = sc, perm
             if len(idx) > 8:  # keep it cheap for pathological setups

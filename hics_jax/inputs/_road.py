@@ -1,0 +1,313 @@
+"""ISO 8608 random road profiles (Agostinacchio and Ciampa, Eq. 32) and their interpolant.
+
+The profile of one wheel track is the band-limited random-phase sum
+
+    h(s) = Σ_i sqrt(Δn) 2^k 10^-3 (n0 / n_i) cos(2π n_i s + φ_i),   n_i = i Δn,  Δn = 1/L,
+
+with ``n0 = 0.1`` cycles/m and ``φ_i ~ U[0, 2π)``. A component of amplitude ``A_i`` carries the
+variance ``A_i² / 2``, which a one-sided PSD spreads over ``Δn``, so Eq. 32 is the road whose
+one-sided displacement PSD is ``Gd(n) = A_i² / (2 Δn) = 2^(2k-1) 10^-6 (n0/n)²`` m³: the
+upper bound of the ISO class (amplitude ``sqrt(2 Gd(n_i) Δn)``). The sum is evaluated exactly
+on a uniform grid with one inverse real FFT, together with its exact derivative, and a cubic
+Hermite interpolant on that grid evaluates height and slope anywhere (C1, pure ``jnp``).
+
+Every seed is a pure function of ``(master_seed, seed_index)``: the phases come from
+``fold_in(key(master_seed), seed_index)``, so a seed is bitwise the same alone or in a batch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, ArrayLike, Float, Int
+
+from .._errors import InputError
+
+N0 = 0.1  # reference spatial frequency of ISO 8608, cycles/m
+ISO_BAND = (0.011, 2.83)  # cycles/m: the band ISO 8608 classifies roads over
+ISO_CLASSES = "ABCDEFGH"
+Level = Literal["upper", "geometric_mean"]
+
+
+def iso_class_k(iso_class: str) -> int:
+    """The exponent ``k`` of Eq. 32 for an ISO class: A → 3, B → 4, …, G → 9, H → 10.
+
+    The paper (after Agostinacchio and Ciampa) says k runs "from 3 to 9" for A–H, but that is
+    seven values for eight classes. ``k = 3 … 9`` puts the class upper bounds of A … G exactly
+    on ISO 8608's table; H, which ISO leaves open above, continues the doubling (``k = 10``),
+    which puts its geometric mean on ISO's 262144e-6 m³.
+
+    Example:
+        >>> iso_class_k("A"), iso_class_k("C"), iso_class_k("H")
+        (3, 5, 10)
+    """
+    c = str(iso_class).strip().upper()
+    if len(c) != 1 or c not in ISO_CLASSES:
+        raise InputError(f"iso_class: expected one of A-H, got {iso_class!r}")
+    return 3 + ISO_CLASSES.index(c)
+
+
+def iso_level(iso_class: str, level: Level = "upper") -> float:
+    """``Gd(n0)`` of an ISO 8608 class in m³ (one-sided displacement PSD at ``n0 = 0.1``).
+
+    ISO 8608 Table 1 gives, in 10⁻⁶ m³, the class limits 32, 128, 512, 2048, 8192, 32768,
+    131072 (A/B, B/C, …) and geometric means 16, 64, 256, … 262144 for A … H. Eq. 32 puts
+    ``Gd(n0) = 2^(2k-1) 10^-6``, the class upper bound; the geometric mean is half of it.
+
+    Example:
+        >>> iso_level("A"), iso_level("A", "geometric_mean"), iso_level("C") / iso_level("A")
+        (3.2e-05, 1.6e-05, 16.0)
+    """
+    k = iso_class_k(iso_class)
+    upper = 2.0 ** (2 * k - 1) * 1e-6
+    if level == "upper":
+        return upper
+    if level == "geometric_mean":
+        return upper / 2.0
+    raise InputError(f"level: expected 'upper' or 'geometric_mean', got {level!r}")
+
+
+def iso_psd(n: ArrayLike, iso_class: str = "A", level: Level = "upper") -> np.ndarray:
+    """The ISO 8608 target PSD ``Gd(n) = Gd(n0) (n/n0)^-2`` in m³ (waviness w = 2)."""
+    n = np.asarray(n, dtype=float)
+    return iso_level(iso_class, level) * (n / N0) ** -2
+
+
+def iso_rms(iso_class: str = "A", band: tuple[float, float] = ISO_BAND, level: Level = "upper"):
+    """Closed-form RMS height of the band: ``sqrt(∫ Gd dn) = sqrt(Gd(n0) n0² (1/n_lo - 1/n_hi))``.
+
+    Example:
+        >>> round(iso_rms("A") * 1e3, 3)  # mm
+        5.383
+    """
+    lo, hi = band
+    return math.sqrt(iso_level(iso_class, level) * N0**2 * (1.0 / lo - 1.0 / hi))
+
+
+def isotropic_coherence(n: ArrayLike, track_width: float) -> np.ndarray:
+    """Coherence ``γ(n)`` between parallel tracks of an isotropic ``n^-2`` surface.
+
+    For a homogeneous isotropic surface whose track PSD is ``c n^-2`` the 2-D spectrum is
+    ``(c/2) |κ|^-3``; integrating it across the track with the phase ``exp(2πi m B)`` gives the
+    cross-spectrum ``c n^-2 x K1(x)``, ``x = 2π n B``, so ``γ(n) = x K1(x)`` (real, 1 at n → 0,
+    0.74 at 0.1 cycles/m for B = 1.1 m). ``K1`` is computed from ``K1(x) = ∫_0^∞ exp(-x cosh t) cosh t dt``.
+
+    Example:
+        >>> g = isotropic_coherence([1e-4, 0.1, 1.0], track_width=1.1)
+        >>> [round(float(x), 3) for x in g]
+        [1.0, 0.739, 0.003]
+    """
+    n = np.atleast_1d(np.asarray(n, dtype=float))
+    x = 2.0 * math.pi * n * float(track_width)
+    out = np.ones_like(x)
+    pos = x > 0
+    xp = x[pos]
+    # The integrand falls below e^-60 once x cosh t > 60; map t to [0, t_max(x)].
+    t_max = np.arccosh(np.maximum(60.0 / xp, 1.0)) + 1.0
+    u = np.linspace(0.0, 1.0, 401)
+    res = np.empty_like(xp)
+    for a in range(0, xp.size, 2048):  # chunks keep the (n, 401) temporaries small
+        xs, tm = xp[a : a + 2048, None], t_max[a : a + 2048, None]
+        t = u[None, :] * tm
+        f = np.exp(-xs * np.cosh(t)) * np.cosh(t)
+        res[a : a + 2048] = xs[:, 0] * np.trapezoid(f, t, axis=1)
+    out[pos] = res
+    return out
+
+
+class Road(eqx.Module):
+    """A two-track road profile on a uniform, periodic grid: left and right wheel tracks.
+
+    Attributes:
+        heights: road height ``y`` (up positive), m; row 0 is the left track, row 1 the right.
+            Node ``j`` sits at ``s = s0 + j dx``.
+        slopes: the exact derivative ``dy/ds`` at the nodes (from the same FFT).
+        dx: grid spacing, m (static).
+        s0: distance of node 0, m (static).
+
+    The profile repeats with period ``n_points * dx`` (it is a finite Fourier series), so it
+    can be evaluated at any ``s``; choose the length so that a run never wraps. Only the two
+    arrays are leaves, so a ``jax.vmap`` over seeds gives ``heights`` of shape ``(B, 2, N)``.
+    """
+
+    heights: Float[Array, "2 N"]
+    slopes: Float[Array, "2 N"]
+    dx: float = eqx.field(static=True)
+    s0: float = eqx.field(static=True, default=0.0)
+
+    @property
+    def n_points(self) -> int:
+        return self.heights.shape[-1]
+
+    @property
+    def length(self) -> float:
+        """Period of the profile, ``n_points * dx``, m."""
+        return self.n_points * self.dx
+
+    @property
+    def s(self) -> np.ndarray:
+        """Distances of the grid nodes, m."""
+        return self.s0 + self.dx * np.arange(self.n_points)
+
+
+def _validate(length: float, dx: float, band: tuple[float, float]) -> tuple[int, float, float]:
+    try:
+        lo, hi = (float(b) for b in band)
+    except (TypeError, ValueError):
+        raise InputError(f"band: expected two frequencies (lo, hi) in cycles/m, got {band!r}")
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise InputError(f"band: need 0 < lo < hi (cycles/m), got {band!r}")
+    if not (math.isfinite(float(dx)) and dx > 0):
+        raise InputError(f"dx: must be > 0 m, got {dx!r}")
+    if not dx < 0.5 / hi:
+        raise InputError(
+            f"dx: {dx} m cannot carry the band's top {hi} cycles/m (need dx < {0.5 / hi:.4g} m)"
+        )
+    if not (math.isfinite(float(length)) and length > 0):
+        raise InputError(f"length: must be > 0 m, got {length!r}")
+    n_points = max(math.ceil(float(length) / float(dx) - 1e-9), 2)
+    dn = 1.0 / (n_points * float(dx))
+    if math.floor(hi / dn + 1e-9) < math.ceil(lo / dn - 1e-9):
+        raise InputError(
+            f"length: {length} m is too short to hold any frequency of the band {lo}-{hi} "
+            f"cycles/m (Δn = 1/L = {dn:.4g})"
+        )
+    return n_points, lo, hi
+
+
+def road_spectrum(
+    iso_class: str, length: float, dx: float, band=ISO_BAND, level: Level = "upper"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frequencies ``n_i = i Δn`` (i = 0 … N/2) and Eq. 32 amplitudes (zero outside the band).
+
+    ``N = ceil(length / dx)``; the road's period, hence ``1/Δn``, is ``N dx`` (the length
+    rounded up to whole grid steps). Amplitudes are ``sqrt(2 Gd(n_i) Δn)`` in m, which is
+    exactly Eq. 32's ``sqrt(Δn) 2^k 10^-3 n0/n_i`` for the upper level.
+
+    Example:
+        >>> n, a = road_spectrum("A", length=100.0, dx=0.05)
+        >>> n.shape, float(n[1]), bool(a[1] == 0.0), round(float(a[2] / a[4]), 12)
+        ((1001,), 0.01, True, 2.0)
+    """
+    n_points, lo, hi = _validate(length, dx, band)
+    dn = 1.0 / (n_points * dx)
+    n = dn * np.arange(n_points // 2 + 1)
+    idx = np.arange(n.size)
+    # Bins by index, so that a band edge that is a multiple of Δn is kept despite rounding.
+    inband = (idx >= math.ceil(lo / dn - 1e-9)) & (idx <= math.floor(hi / dn + 1e-9))
+    inband &= (idx > 0) & (2 * idx < n_points)  # never the mean or the Nyquist bin
+    amp = np.zeros_like(n)
+    amp[inband] = np.sqrt(2.0 * iso_psd(n[inband], iso_class, level) * dn)
+    return n, amp
+
+
+def iso8608_road(
+    seed_index: int | Int[ArrayLike, ""],
+    *,
+    length: float,
+    iso_class: str = "A",
+    dx: float = 0.05,
+    master_seed: int | Int[ArrayLike, ""] = 0,
+    band: tuple[float, float] = ISO_BAND,
+    level: Level = "upper",
+    track_width: float | None = None,
+    s0: float = 0.0,
+    dtype=None,
+) -> Road:
+    """Generate one seed of an ISO 8608 two-track road (Eq. 32) on a uniform grid.
+
+    Pure and jittable in ``seed_index`` and ``master_seed`` (all other arguments are static),
+    so ``jax.vmap(lambda i: iso8608_road(i, length=L))(indices)`` builds a batch of roads.
+
+    Args:
+        seed_index: which seed; with ``master_seed`` it fully determines the phases.
+        length: the road length ``L``, m, rounded up to whole steps of ``dx`` (``Δn = 1/L``).
+            Make it the distance travelled plus the wheelbase plus a margin.
+        iso_class: ``"A"`` … ``"H"``.
+        dx: grid step, m; must be below ``1 / (2 band[1])``. At 0.05 m the interpolant's
+            error at 2.83 cycles/m is 0.16% of the amplitude in height, 0.56% in slope.
+        master_seed: the study's master seed.
+        band: ``(lo, hi)`` in cycles/m; components ``n_i`` outside it are left out.
+        level: ``"upper"`` (Eq. 32: the class upper bound) or ``"geometric_mean"`` (half).
+        track_width: None for independent left and right tracks (the paper). A width ``B`` in
+            m makes them coherent with the isotropic model ``γ(n) = x K1(x)``, ``x = 2π n B``:
+            right = ``γ`` left + ``sqrt(1 - γ²)`` independent, per frequency.
+        s0: distance of the first node, m.
+        dtype: float dtype of the result; the default float (float64 under x64).
+
+    Returns:
+        A :class:`Road` with ``heights`` and ``slopes`` of shape ``(2, N)``.
+
+    Example:
+        >>> road = iso8608_road(0, length=200.0)
+        >>> road.heights.shape, road.dx
+        ((2, 4000), 0.05)
+        >>> bool(jnp.all(iso8608_road(0, length=200.0).heights == road.heights))
+        True
+    """
+    n, amp = road_spectrum(iso_class, length, dx, band, level)
+    n_points = max(math.ceil(float(length) / float(dx) - 1e-9), 2)
+    dtype = jax.dtypes.canonicalize_dtype(jnp.float64 if dtype is None else dtype)
+    key = jax.random.fold_in(jax.random.key(master_seed), seed_index)
+    # One phase per FFT bin and track, drawn whatever the band: the stream does not depend
+    # on which bins are used, so narrowing the band keeps the other components' phases.
+    phi = jax.random.uniform(key, (2, n.size), dtype=dtype, maxval=2.0 * math.pi)
+    re, im = jnp.cos(phi), jnp.sin(phi)  # unit phasors e^{iφ}, kept real (strict dtypes)
+    if track_width is not None:
+        if not (math.isfinite(float(track_width)) and track_width >= 0):
+            raise InputError(f"track_width: must be >= 0 m, got {track_width!r}")
+        gamma = jnp.asarray(isotropic_coherence(n, track_width), dtype)
+        other = jnp.sqrt(1.0 - gamma**2)
+        re = jnp.stack([re[0], gamma * re[0] + other * re[1]])
+        im = jnp.stack([im[0], gamma * im[0] + other * im[1]])
+    # irfft(X)[j] = Σ_k a_k cos(2π k j/N + φ_k) when X_k = (N/2) a_k e^{iφ_k}; the slope is
+    # the same sum differentiated term by term, i.e. X_k times i 2π n_k.
+    scale = jnp.asarray(0.5 * n_points * amp, dtype)[None, :]
+    omega = jnp.asarray(2.0 * math.pi * n, dtype)[None, :]
+    coeff = jax.lax.complex(scale * re, scale * im)
+    dcoeff = jax.lax.complex(-omega * scale * im, omega * scale * re)
+    heights = jnp.fft.irfft(coeff, n=n_points, axis=-1)
+    slopes = jnp.fft.irfft(dcoeff, n=n_points, axis=-1)
+    return Road(heights=heights, slopes=slopes, dx=float(dx), s0=float(s0))
+
+
+def road_eval(road: Road, s: Float[ArrayLike, ""]) -> tuple[Float[Array, "2"], Float[Array, "2"]]:
+    """Height and slope ``dy/ds`` of both tracks at distance ``s`` (cubic Hermite, C1).
+
+    The cell is found by direct indexing, ``floor((s - s0) / dx)``, wrapped on the road's
+    period, and the cubic matches the height and the exact slope at both nodes; the returned
+    slope is the derivative of that same cubic, so it is continuous and consistent with the
+    height (``d/dt y = v · slope``). Pure ``jnp`` with static shapes: use it inside a diffrax
+    vector field, under ``jit``, ``vmap`` and ``grad`` (with respect to ``s``).
+
+    Example:
+        >>> road = iso8608_road(3, length=50.0)
+        >>> h, dh = road_eval(road, jnp.asarray(road.dx * 7))
+        >>> bool(jnp.allclose(h, road.heights[:, 7])), bool(jnp.allclose(dh, road.slopes[:, 7]))
+        (True, True)
+    """
+    s = jnp.asarray(s, road.heights.dtype)
+    u = (s - road.s0) / road.dx
+    cell = jnp.floor(u)
+    tau = u - cell  # in [0, 1)
+    i0 = jnp.mod(cell.astype(jnp.int32), road.n_points)
+    i1 = jnp.mod(i0 + 1, road.n_points)
+    h0, h1 = road.heights[:, i0], road.heights[:, i1]
+    m0, m1 = road.slopes[:, i0] * road.dx, road.slopes[:, i1] * road.dx  # per unit tau
+    t2 = tau * tau
+    t3 = t2 * tau
+    height = (
+        (2.0 * t3 - 3.0 * t2 + 1.0) * h0
+        + (t3 - 2.0 * t2 + tau) * m0
+        + (3.0 * t2 - 2.0 * t3) * h1
+        + (t3 - t2) * m1
+    )
+    dheight = (6.0 * t2 - 6.0 * tau) * (h0 - h1) + (3.0 * t2 - 4.0 * tau + 1.0) * m0 + (
+        3.0 * t2 - 2.0 * tau
+    ) * m1
+    return height, dheight / road.dx

@@ -1,0 +1,34 @@
+"""Small shared builders for tests (kept out of conftest so tests can import them)."""
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from hics_jax import Setup
+
+
+def with_damper_law(setup: Setup, law: str, rate_scale: float = 1.0) -> Setup:
+    """The setup with every damper switched to ``law`` and its rate scaled."""
+    s = setup.suspension
+    names = ["damper_f", "damper_r"] if setup.model == "passive" else [
+        "damper_b", "damper_p", "damper_r", "damper_w"
+    ]
+    for n in names:
+        d = getattr(s, n)
+        d = eqx.tree_at(lambda x: x.rate, d, d.rate * rate_scale)
+        d = type(d)(
+            rate=d.rate, asymmetry=d.asymmetry, knee=d.knee, progressivity=d.progressivity,
+            high_speed_ratio=d.high_speed_ratio, smoothing=d.smoothing, law=law,
+        )
+        s = eqx.tree_at(lambda x, n=n: getattr(x, n), s, d)
+    return eqx.tree_at(lambda x: x.suspension, setup, s)
+
+
+def undamped(setup: Setup) -> Setup:
+    return with_damper_law(setup, "linear", 0.0)
+
+
+def replace(obj, **kw):
+    """``eqx.tree_at`` over several named scalar fields."""
+    for k, v in kw.items():
+        obj = eqx.tree_at(lambda x, k=k: getattr(x, k), obj, jnp.asarray(v, jnp.float64))
+    return obj
