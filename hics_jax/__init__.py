@@ -17,6 +17,8 @@ from ._config import (  # noqa: E402
     setup_from_dict,
 )
 from ._errors import ConfigError, InputError  # noqa: E402
+from .engine import Results, RoadSpec, SolverConfig, simulate  # noqa: E402
+from .inputs._scenario import ConstantSpeed, Lap  # noqa: E402
 from ._setup import (  # noqa: E402
     Damper,
     HISuspension,
@@ -31,16 +33,22 @@ __version__ = "0.1.0"
 __all__ = [
     "BUILTIN_SETUPS",
     "ConfigError",
+    "ConstantSpeed",
     "Damper",
     "HISuspension",
     "InputError",
+    "Lap",
     "LapSimParams",
     "PassiveSuspension",
+    "Results",
+    "RoadSpec",
     "Setup",
+    "SolverConfig",
     "Vehicle",
     "damping_from_ratio",
     "load_setup",
     "load_vehicle",
     "models",
     "setup_from_dict",
+    "simulate",
 ]

@@ -1,0 +1,29 @@
+"""The batched engine: diffrax solves over road seeds, online metrics, results, spectra."""
+
+from ._metrics import METRICS, OUTPUTS, finalize, outputs
+from ._results import Results, summarize
+from ._simulate import (
+    STATUS_NONFINITE,
+    STATUS_OK,
+    STATUS_SOLVER_FAILED,
+    RoadSpec,
+    prepare,
+    simulate,
+)
+from ._solver import SolverConfig
+
+__all__ = [
+    "METRICS",
+    "OUTPUTS",
+    "STATUS_NONFINITE",
+    "STATUS_OK",
+    "STATUS_SOLVER_FAILED",
+    "Results",
+    "RoadSpec",
+    "SolverConfig",
+    "finalize",
+    "outputs",
+    "prepare",
+    "simulate",
+    "summarize",
+]

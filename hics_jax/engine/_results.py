@@ -1,0 +1,141 @@
+"""Results of a Monte Carlo run: per-seed metrics, status, aggregates, dataset and files."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._errors import InputError
+
+
+def _t_quantile_975(dof: int) -> float:
+    """Two-sided 95% Student-t quantile (normal beyond 200 degrees of freedom)."""
+    table = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
+             9: 2.262, 10: 2.228, 12: 2.179, 15: 2.131, 19: 2.093, 20: 2.086, 25: 2.060,
+             30: 2.042, 40: 2.021, 60: 2.000, 100: 1.984, 200: 1.972}
+    if dof >= 200:
+        return 1.96
+    keys = sorted(table)
+    for lo, hi in zip(keys, keys[1:], strict=False):
+        if lo <= dof <= hi:  # interpolate in 1/dof, which is close to linear
+            w = (1 / dof - 1 / hi) / (1 / lo - 1 / hi)
+            return w * table[lo] + (1 - w) * table[hi]
+    return table[1]
+
+
+def summarize(values: np.ndarray) -> dict[str, Any]:
+    """Mean, sample std and 95% CI of the mean (Student t) of one metric over seeds."""
+    v = np.asarray(values, float)
+    n = v.size
+    if n == 0:
+        return {"mean": math.nan, "std": math.nan, "ci95": [math.nan, math.nan], "n": 0}
+    mean = float(v.mean())
+    std = float(v.std(ddof=1)) if n > 1 else 0.0
+    half = _t_quantile_975(n - 1) * std / math.sqrt(n) if n > 1 else math.nan
+    return {"mean": mean, "std": std, "ci95": [mean - half, mean + half], "n": n}
+
+
+@dataclass
+class Results:
+    """Per-seed metrics of one setup on one scenario.
+
+    Attributes:
+        metrics: name → array of shape ``(n_seeds,)`` (SPEC §7 names, SI units).
+        status: per-seed code: 0 ok, 1 solver failed (step budget or step size), 2
+            non-finite metrics. Failed seeds are left out of :meth:`aggregate`.
+        seeds: the seed indices; ``master_seed`` the study's master seed.
+        histories: optional ``(n_seeds, n_save, 19)`` outputs then road heights.
+    """
+
+    setup_name: str
+    model: str
+    scenario: dict
+    seeds: np.ndarray
+    master_seed: int
+    metrics: dict[str, Any]
+    status: Any
+    num_steps: Any = None
+    histories: Any = None
+    history_times: Any = None
+    dtype: str = "float64"
+    solver: str = "tsit5"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> np.ndarray:
+        return np.asarray(self.status) == 0
+
+    @property
+    def n_failed(self) -> int:
+        return int((~self.ok).sum())
+
+    def per_seed(self) -> dict[str, list]:
+        """Per-seed values; failed seeds are ``None`` (never a bare NaN)."""
+        ok = self.ok
+        return {k: [float(x) if o else None for x, o in zip(np.asarray(v), ok, strict=True)]
+                for k, v in self.metrics.items()}
+
+    def aggregate(self) -> dict[str, dict]:
+        """``{name: {"mean", "std", "ci95": [lo, hi], "n"}}`` over the successful seeds."""
+        ok = self.ok
+        return {k: summarize(np.asarray(v)[ok]) for k, v in self.metrics.items()}
+
+    def to_dataset(self):
+        """An ``xarray.Dataset`` with dim ``seed``, one variable per metric, plus ``status``."""
+        import xarray as xr
+
+        from ._metrics import UNITS
+
+        data = {}
+        for k, v in self.metrics.items():
+            base = k.rsplit("_", 1)[0]
+            data[k] = ("seed", np.asarray(v, float), {"units": UNITS.get(base, "")})
+        data["status"] = ("seed", np.asarray(self.status, np.int32),
+                          {"meaning": "0 ok, 1 solver failed, 2 non-finite"})
+        if self.num_steps is not None:
+            data["num_steps"] = ("seed", np.asarray(self.num_steps, np.int64))
+        attrs = {
+            "setup": self.setup_name,
+            "model": self.model,
+            "scenario": json.dumps(self.scenario),
+            "master_seed": self.master_seed,
+            "dtype": self.dtype,
+            "solver": self.solver,
+        }
+        return xr.Dataset(data, coords={"seed": np.asarray(self.seeds, np.int64)}, attrs=attrs)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the dataset as netCDF (``.nc``, via h5netcdf) and return the path."""
+        path = Path(path)
+        if path.suffix != ".nc":
+            raise InputError(f"results path: expected a .nc file, got {path.name!r}")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".nc.tmp")
+        self.to_dataset().to_netcdf(tmp, engine="h5netcdf")
+        tmp.replace(path)  # atomic: a reader never sees half a file
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Results:
+        import xarray as xr
+
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            ds = ds.load()
+        names = [k for k in ds.data_vars if k not in ("status", "num_steps")]
+        return cls(
+            setup_name=ds.attrs["setup"],
+            model=ds.attrs["model"],
+            scenario=json.loads(ds.attrs["scenario"]),
+            seeds=ds["seed"].values,
+            master_seed=int(ds.attrs["master_seed"]),
+            metrics={k: ds[k].values for k in names},
+            status=ds["status"].values,
+            num_steps=ds["num_steps"].values if "num_steps" in ds else None,
+            dtype=ds.attrs.get("dtype", "float64"),
+            solver=ds.attrs.get("solver", ""),
+        )

@@ -1,0 +1,367 @@
+"""The engine: diffrax solves of either model, vmapped over road seeds, chunked and sharded.
+
+``simulate(setup, scenario, seeds)`` is the one entry point. Per seed it builds the ISO 8608
+road from ``(master_seed, seed_index)``, starts from static equilibrium under the loads and
+the road at ``t = 0``, integrates the 14 states plus the metric integrals, and returns the
+metrics and the solver status. Everything is pure, so ``jax.grad`` of a scalar of the
+metrics with respect to the setup works.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from functools import lru_cache
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Int
+
+from .._errors import InputError
+from .._setup import Setup
+from ..inputs import iso8608_road, road_eval
+from ..inputs._road import ISO_BAND
+from ..inputs._scenario import ConstantSpeed, Lap, Manoeuvre, manoeuvre_eval
+from ..models import acceleration, build_model, generalized_loads, static_equilibrium
+from ._metrics import OUTPUTS, finalize, outputs
+from ._results import Results
+from ._solver import SolverConfig
+
+STATUS_OK = 0
+STATUS_SOLVER_FAILED = 1
+STATUS_NONFINITE = 2
+
+
+@dataclass(frozen=True)
+class RoadSpec:
+    """The random road every seed draws from.
+
+    Attributes:
+        iso_class: ISO 8608 class ``"A"`` … ``"H"`` (the paper: A).
+        level: ``"upper"`` (Eq. 32) or ``"geometric_mean"`` of the class.
+        band: spatial-frequency band, cycles/m.
+        dx: road grid step, m.
+        track_width: None for independent tracks (the paper), or a width for coherent ones.
+        margin: road length beyond distance + wheelbase, m.
+    """
+
+    iso_class: str = "A"
+    level: str = "upper"
+    band: tuple[float, float] = ISO_BAND
+    dx: float = 0.05
+    track_width: float | None = None
+    margin: float = 10.0
+
+
+@dataclass(frozen=True)
+class _Static:
+    road: RoadSpec
+    solver: SolverConfig
+    road_length: float
+    duration: float
+    wheelbase_hint: float
+    n_save: int = 0
+    extras: tuple = field(default=())
+
+
+def _excitation(vehicle, man: Manoeuvre, road, t):
+    s, v, a_long, a_lat = manoeuvre_eval(man, t)
+    # Rear wheels at s, front wheels one wheelbase ahead (SPEC §3): the rear sees the same
+    # road wheelbase/v later, and the right delay in a lap with varying v.
+    hf, sf = road_eval(road, s + vehicle.wheelbase)
+    hr, sr = road_eval(road, s)
+    y = jnp.concatenate([hf, hr])
+    y_rate = v * jnp.concatenate([sf, sr])
+    return y, y_rate, generalized_loads(vehicle, v, a_lat, a_long)
+
+
+def _vector_field(t, state, args):
+    model, vehicle, man, road, ref = args
+    x, _ = state
+    q, qd = x[:7], x[7:]
+    y, y_rate, loads = _excitation(vehicle, man, road, t)
+    qdd = acceleration(model, q, qd, y, y_rate, loads)
+    dev = outputs(model, q, qd, y, y_rate) - ref
+    return jnp.concatenate([qd, qdd]), jnp.stack([dev, dev * dev])
+
+
+def _make_road(seed_index, master_seed, st: _Static, dtype):
+    return iso8608_road(
+        seed_index,
+        length=st.road_length,
+        iso_class=st.road.iso_class,
+        dx=st.road.dx,
+        master_seed=master_seed,
+        band=st.road.band,
+        level=st.road.level,
+        track_width=st.road.track_width,
+        dtype=dtype,
+    )
+
+
+def _initial(model, vehicle, man, road):
+    """Static equilibrium under the t = 0 loads on the t = 0 road, at rest; and o_ref."""
+    dtype = man.v.dtype
+    y0, y0_rate, loads0 = _excitation(vehicle, man, road, jnp.zeros((), dtype))
+    q0 = static_equilibrium(model, y0, loads0)
+    qd0 = jnp.zeros(7, dtype)
+    return jnp.concatenate([q0, qd0]), outputs(model, q0, qd0, y0, y0_rate)
+
+
+def _record(t, x, model, vehicle, man, road):
+    y, y_rate, _ = _excitation(vehicle, man, road, t)
+    return jnp.concatenate([outputs(model, x[:7], x[7:], y, y_rate), y])
+
+
+def _finish(acc, ref, st: _Static, solved):
+    metrics = finalize(acc, ref, st.duration)
+    vals = jnp.stack([metrics[k] for k in sorted(metrics)])
+    finite = jnp.all(jnp.isfinite(vals))
+    status = jnp.where(
+        solved, jnp.where(finite, STATUS_OK, STATUS_NONFINITE), STATUS_SOLVER_FAILED
+    )
+    return metrics, status.astype(jnp.int32)
+
+
+def _solve(term, y0, args, st: _Static, record=None):
+    cfg = st.solver
+    dtype = y0[0].dtype
+    subs = [diffrax.SubSaveAt(t1=True)]
+    if st.n_save:
+        ts = jnp.linspace(0.0, st.duration, st.n_save, dtype=dtype)
+        subs.append(diffrax.SubSaveAt(ts=ts, fn=record))
+    return diffrax.diffeqsolve(
+        term,
+        cfg.solver(),
+        t0=0.0,
+        t1=st.duration,
+        dt0=cfg.dt,
+        y0=y0,
+        args=args,
+        saveat=diffrax.SaveAt(subs=subs),
+        stepsize_controller=cfg.controller(),
+        max_steps=cfg.max_steps(st.duration),
+        throw=False,
+    )
+
+
+def _solve_one(setup: Setup, man: Manoeuvre, seed_index, master_seed, st: _Static):
+    """Adaptive methods: one solve per seed, so each seed has its own step sizes."""
+    road = _make_road(seed_index, master_seed, st, man.v.dtype)
+    model = build_model(setup)
+    x0, ref = _initial(model, setup.vehicle, man, road)
+    state0 = (x0, jnp.zeros((2, len(OUTPUTS)), x0.dtype))
+    args = (model, setup.vehicle, man, road, ref)
+
+    def record(t, state, args):
+        model, vehicle, man, road, _ = args
+        return _record(t, state[0], model, vehicle, man, road)
+
+    sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, record)
+    metrics, status = _finish(sol.ys[0][1][-1], ref, st, sol.result == diffrax.RESULTS.successful)
+    hist = sol.ys[1] if st.n_save else None
+    return metrics, status, sol.stats["num_steps"], hist
+
+
+def _solve_fixed_batch(setup: Setup, man: Manoeuvre, seed_idx, master_seed, st: _Static):
+    """Fixed-step methods: one solve whose state holds the whole batch.
+
+    With a fixed step nothing couples the seeds (there is no error norm), so each seed's
+    numbers are those of a solve on its own, and the loop overhead is paid once per batch.
+    """
+    dtype = man.v.dtype
+    roads = jax.vmap(lambda i: _make_road(i, master_seed, st, dtype))(seed_idx)
+    model = build_model(setup)
+    vehicle = setup.vehicle
+    x0, ref = jax.vmap(lambda road: _initial(model, vehicle, man, road))(roads)
+    state0 = (x0, jnp.zeros((x0.shape[0], 2, len(OUTPUTS)), dtype))
+
+    def one(t, x, a, road, r):
+        return _vector_field(t, (x, a), (model, vehicle, man, road, r))
+
+    def field(t, state, args):
+        roads, ref = args
+        return jax.vmap(one, in_axes=(None, 0, 0, 0, 0))(t, state[0], state[1], roads, ref)
+
+    def record(t, state, args):
+        return jax.vmap(lambda x, road: _record(t, x, model, vehicle, man, road))(
+            state[0], args[0]
+        )
+
+    sol = _solve(diffrax.ODETerm(field), state0, (roads, ref), st, record)
+    solved = jnp.broadcast_to(sol.result == diffrax.RESULTS.successful, seed_idx.shape)
+    metrics, status = jax.vmap(lambda a, r, ok: _finish(a, r, st, ok))(
+        sol.ys[0][1][-1], ref, solved
+    )
+    steps = jnp.broadcast_to(sol.stats["num_steps"], seed_idx.shape)
+    hist = jnp.swapaxes(sol.ys[1], 0, 1) if st.n_save else None
+    return metrics, status, steps, hist
+
+
+def _batched(setup, man, seed_idx, master_seed, st: _Static):
+    if st.solver.adaptive:
+        return jax.vmap(lambda i: _solve_one(setup, man, i, master_seed, st))(seed_idx)
+    return _solve_fixed_batch(setup, man, seed_idx, master_seed, st)
+
+
+@lru_cache(maxsize=32)
+def _compiled(st: _Static, n_devices: int):
+    """One jitted chunk function per static configuration (shared across calls and tests)."""
+    if n_devices <= 1:
+        return eqx.filter_jit(lambda setup, man, idx, ms: _batched(setup, man, idx, ms, st))
+    from jax.sharding import Mesh, PartitionSpec
+
+    mesh = Mesh(np.asarray(jax.local_devices()[:n_devices]), ("seeds",))
+    rep, shard = PartitionSpec(), PartitionSpec("seeds")
+
+    def per_device(setup, man, idx, ms):
+        return _batched(setup, man, idx, ms, st)
+
+    # Each device runs its own while-loop over its seeds: no per-step synchronisation.
+    fn = jax.shard_map(
+        per_device, mesh=mesh, in_specs=(rep, rep, shard, rep), out_specs=shard,
+        check_vma=False,
+    )
+    return eqx.filter_jit(fn)
+
+
+def _seed_array(seeds) -> np.ndarray:
+    if isinstance(seeds, bool):
+        raise InputError(f"seeds: expected a count or an array of indices, got {seeds!r}")
+    if isinstance(seeds, int | np.integer):
+        if seeds < 1:
+            raise InputError(f"seeds: must be >= 1, got {seeds}")
+        return np.arange(int(seeds), dtype=np.int64)
+    arr = np.asarray(seeds)
+    if arr.ndim != 1 or arr.size == 0 or not np.issubdtype(arr.dtype, np.integer):
+        raise InputError("seeds: expected a count or a 1-D array of integer seed indices")
+    if np.any(arr < 0):
+        raise InputError("seeds: seed indices must be >= 0")
+    return arr.astype(np.int64)
+
+
+def prepare(setup: Setup, scenario, dtype=None) -> tuple[Setup, Manoeuvre]:
+    """Cast the setup and build the scenario's manoeuvre table in the run's dtype."""
+    dtype = jnp.float64 if dtype is None else jnp.dtype(dtype)
+    setup = setup.astype(dtype)
+    if not isinstance(scenario, ConstantSpeed | Lap):
+        raise InputError(f"scenario: expected ConstantSpeed or Lap, got {type(scenario).__name__}")
+    return setup, scenario.manoeuvre(setup.vehicle).astype(dtype)
+
+
+def simulate(
+    setup: Setup,
+    scenario: ConstantSpeed | Lap | None = None,
+    seeds: int | Int[Array, " S"] | np.ndarray = 20,
+    *,
+    master_seed: int = 0,
+    road: RoadSpec | None = None,
+    solver: SolverConfig | None = None,
+    chunk_size: int = 256,
+    dtype=None,
+    n_save: int = 0,
+    devices: int | None = None,
+    progress: bool | None = None,
+) -> Results:
+    """Monte Carlo over road seeds: one diffrax solve per seed, vmapped and chunked.
+
+    Args:
+        setup: the car (from :func:`hics_jax.load_setup`).
+        scenario: :class:`ConstantSpeed` (default, 25 m/s for 24 s) or :class:`Lap`.
+        seeds: a count N (indices 0 … N-1) or an array of seed indices.
+        master_seed: the study's master seed; ``(master_seed, seed_index)`` fixes a road.
+        road: the road spec (ISO class A by default).
+        solver: the integration method and tolerances (see docs/solver.md).
+        chunk_size: seeds per compiled batch; bounds memory. Per-seed results do not depend
+            on it.
+        dtype: ``jnp.float64`` (default) or ``jnp.float32``.
+        n_save: if > 0, also return each seed's outputs and road heights at ``n_save``
+            uniform times (for plots); otherwise no time history is kept.
+        devices: how many local devices to shard seeds over (default: all).
+        progress: show a tqdm bar on stderr (default: when there are more than 3 chunks).
+
+    Returns:
+        :class:`Results` with ``.metrics[name]`` of shape ``(n_seeds,)`` and ``.status``.
+
+    Example:
+        >>> import hics_jax
+        >>> res = hics_jax.simulate(hics_jax.load_setup("bs19-passive"),
+        ...                         hics_jax.ConstantSpeed(duration=1.0), seeds=2)
+        >>> res.metrics["bounce_rms"].shape, bool(res.ok.all())
+        ((2,), True)
+    """
+    scenario = ConstantSpeed() if scenario is None else scenario
+    road = RoadSpec() if road is None else road
+    solver = SolverConfig() if solver is None else solver
+    idx = _seed_array(seeds)
+    if not (isinstance(chunk_size, int) and chunk_size >= 1):
+        raise InputError(f"chunk_size: must be a positive integer, got {chunk_size!r}")
+    setup_c, man = prepare(setup, scenario, dtype)
+    n_dev = len(jax.local_devices()) if devices is None else int(devices)
+    n_dev = max(1, min(n_dev, len(jax.local_devices())))
+    wheelbase = float(jax.device_get(setup_c.vehicle.wheelbase)) if not isinstance(
+        setup_c.vehicle.wheelbase, jax.core.Tracer) else 3.0
+    st = _Static(
+        road=road,
+        solver=solver,
+        road_length=float(man.distance) + wheelbase + road.margin,
+        duration=float(man.duration),
+        wheelbase_hint=wheelbase,
+        n_save=int(n_save),
+    )
+    fn = _compiled(st, n_dev)
+    chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
+    n_chunks = math.ceil(len(idx) / chunk)
+    show = n_chunks > 3 if progress is None else progress
+    bar = None
+    if show:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(idx), unit="seed", desc=f"{setup.name} {scenario.name}", leave=False)
+    parts = []
+    ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
+    for c in range(n_chunks):
+        part = idx[c * chunk : (c + 1) * chunk]
+        pad = chunk - len(part)
+        # Pad the last chunk with repeats of its first seed so the compiled shape is reused.
+        padded = np.concatenate([part, np.full(pad, part[0])]) if pad else part
+        out = fn(setup_c, man, jnp.asarray(padded), ms)
+        if pad:
+            out = jax.tree_util.tree_map(lambda a, n=len(part): a[:n], out)
+        parts.append(out)
+        if bar is not None:
+            bar.update(len(part))
+    if bar is not None:
+        bar.close()
+    metrics = {k: jnp.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
+    status = jnp.concatenate([p[1] for p in parts])
+    n_steps = jnp.concatenate([p[2] for p in parts])
+    hist = jnp.concatenate([p[3] for p in parts]) if n_save else None
+    res = Results(
+        setup_name=setup.name,
+        model=setup.model,
+        scenario=scenario.describe(),
+        seeds=idx,
+        master_seed=int(master_seed),
+        metrics=metrics,
+        status=status,
+        num_steps=n_steps,
+        histories=hist,
+        history_times=np.linspace(0.0, st.duration, n_save) if n_save else None,
+        dtype=str(jnp.dtype(man.v.dtype)),
+        solver=solver.method,
+    )
+    if not isinstance(status, jax.core.Tracer):
+        n_bad = int(np.sum(np.asarray(status) != STATUS_OK))
+        if n_bad:
+            warnings.warn(
+                f"{setup.name}: {n_bad} of {len(idx)} seeds failed (solver status flagged); "
+                "they are left out of the aggregates",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+    return res
+
