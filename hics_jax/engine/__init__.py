@@ -11,6 +11,7 @@ from ._simulate import (
     simulate,
 )
 from ._solver import SolverConfig
+from ._spectral import spectral_prediction
 
 __all__ = [
     "METRICS",
@@ -25,5 +26,6 @@ __all__ = [
     "outputs",
     "prepare",
     "simulate",
+    "spectral_prediction",
     "summarize",
 ]
