@@ -24,9 +24,10 @@ from .._errors import InputError
 from .._setup import Setup
 from ..inputs import iso8608_road, road_eval
 from ..inputs._road import ISO_BAND
-from ..inputs._scenario import ConstantSpeed, Lap, Manoeuvre, manoeuvre_eval
+from ..inputs import LapTrace, trace_eval
+from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
-from ._metrics import OUTPUTS, finalize, outputs
+from ._metrics import METRICS, OUTPUTS, finalize, outputs
 from ._results import Results
 from ._solver import SolverConfig
 
@@ -67,8 +68,8 @@ class _Static:
     extras: tuple = field(default=())
 
 
-def _excitation(vehicle, man: Manoeuvre, road, t):
-    s, v, a_long, a_lat = manoeuvre_eval(man, t)
+def _excitation(vehicle, man: LapTrace, road, t):
+    s, v, a_long, a_lat = trace_eval(man, t)
     # Rear wheels at s, front wheels one wheelbase ahead (SPEC §3): the rear sees the same
     # road wheelbase/v later, and the right delay in a lap with varying v.
     hf, sf = road_eval(road, s + vehicle.wheelbase)
@@ -136,9 +137,9 @@ def _solve(term, y0, args, st: _Static, record=None):
     return diffrax.diffeqsolve(
         term,
         cfg.solver(),
-        t0=0.0,
-        t1=st.duration,
-        dt0=cfg.dt,
+        t0=jnp.zeros((), dtype),
+        t1=jnp.asarray(st.duration, dtype),
+        dt0=jnp.asarray(cfg.dt, dtype),
         y0=y0,
         args=args,
         saveat=diffrax.SaveAt(subs=subs),
@@ -148,7 +149,7 @@ def _solve(term, y0, args, st: _Static, record=None):
     )
 
 
-def _solve_one(setup: Setup, man: Manoeuvre, seed_index, master_seed, st: _Static):
+def _solve_one(setup: Setup, man: LapTrace, seed_index, master_seed, st: _Static):
     """Adaptive methods: one solve per seed, so each seed has its own step sizes."""
     road = _make_road(seed_index, master_seed, st, man.v.dtype)
     model = build_model(setup)
@@ -166,7 +167,7 @@ def _solve_one(setup: Setup, man: Manoeuvre, seed_index, master_seed, st: _Stati
     return metrics, status, sol.stats["num_steps"], hist
 
 
-def _solve_fixed_batch(setup: Setup, man: Manoeuvre, seed_idx, master_seed, st: _Static):
+def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: _Static):
     """Fixed-step methods: one solve whose state holds the whole batch.
 
     With a fixed step nothing couples the seeds (there is no error norm), so each seed's
@@ -243,13 +244,13 @@ def _seed_array(seeds) -> np.ndarray:
     return arr.astype(np.int64)
 
 
-def prepare(setup: Setup, scenario, dtype=None) -> tuple[Setup, Manoeuvre]:
+def prepare(setup: Setup, scenario, dtype=None) -> tuple[Setup, LapTrace]:
     """Cast the setup and build the scenario's manoeuvre table in the run's dtype."""
     dtype = jnp.float64 if dtype is None else jnp.dtype(dtype)
     setup = setup.astype(dtype)
     if not isinstance(scenario, ConstantSpeed | Lap):
         raise InputError(f"scenario: expected ConstantSpeed or Lap, got {type(scenario).__name__}")
-    return setup, scenario.manoeuvre(setup.vehicle).astype(dtype)
+    return setup, trace_astype(scenario.trace(setup.vehicle), dtype)
 
 
 def simulate(
@@ -308,7 +309,7 @@ def simulate(
         road=road,
         solver=solver,
         road_length=float(man.distance) + wheelbase + road.margin,
-        duration=float(man.duration),
+        duration=float(man.lap_time),
         wheelbase_hint=wheelbase,
         n_save=int(n_save),
     )
@@ -336,7 +337,7 @@ def simulate(
             bar.update(len(part))
     if bar is not None:
         bar.close()
-    metrics = {k: jnp.concatenate([p[0][k] for p in parts]) for k in parts[0][0]}
+    metrics = {k: jnp.concatenate([p[0][k] for p in parts]) for k in METRICS}
     status = jnp.concatenate([p[1] for p in parts])
     n_steps = jnp.concatenate([p[2] for p in parts])
     hist = jnp.concatenate([p[3] for p in parts]) if n_save else None

@@ -1,0 +1,91 @@
+"""Options shared by the sub-commands that run the engine."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from .._errors import InputError
+
+
+def positive_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
+        if not (math.isfinite(x) and x > 0):
+            raise argparse.ArgumentTypeError(f"{name}: must be a finite number > 0, got {text!r}")
+        return x
+
+    return parse
+
+
+def positive_int(name: str, minimum: int = 1):
+    def parse(text: str) -> int:
+        try:
+            x = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected an integer, got {text!r}") from None
+        if x < minimum:
+            raise argparse.ArgumentTypeError(f"{name}: must be >= {minimum}, got {x}")
+        return x
+
+    return parse
+
+
+def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
+    if scenario:
+        p.add_argument("--scenario", choices=("constant", "lap"), default="constant")
+        p.add_argument("--track", default="fs-paper", help="lap: fs-paper, a TOML track or a CSV")
+        p.add_argument("--speed", type=positive_float("--speed"), default=25.0, help="m/s")
+        p.add_argument("--duration", type=positive_float("--duration"), default=24.0, help="s")
+    p.add_argument("--iso-class", default="A", help="ISO 8608 road class A-H (default A)")
+    p.add_argument("--road-level", choices=("upper", "geometric_mean"), default="upper")
+    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=0)
+    p.add_argument("--solver", default=None, help="engine method (see docs/solver.md)")
+    p.add_argument("--dt", type=positive_float("--dt"), default=None, help="fixed step, s")
+    p.add_argument("--rtol", type=positive_float("--rtol"), default=None)
+    p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    p.add_argument("--chunk-size", type=positive_int("--chunk-size"), default=256)
+    p.add_argument("--progress", action="store_true", help="force the progress bar on")
+
+
+def scenario_from_args(args):
+    from ..inputs._scenario import ConstantSpeed, Lap
+
+    if getattr(args, "scenario", "constant") == "lap":
+        return Lap(track=args.track)
+    return ConstantSpeed(speed=args.speed, duration=args.duration)
+
+
+def road_from_args(args):
+    from ..engine import RoadSpec
+    from ..inputs import iso_class_k
+
+    iso_class_k(args.iso_class)  # validates, one-line error
+    return RoadSpec(iso_class=args.iso_class.upper(), level=args.road_level)
+
+
+def solver_from_args(args):
+    from ..engine import SolverConfig
+
+    kw = {}
+    if args.solver is not None:
+        kw["method"] = args.solver
+    if args.dt is not None:
+        kw["dt"] = args.dt
+    if args.rtol is not None:
+        kw["rtol"] = args.rtol
+    return SolverConfig(**kw)
+
+
+def dtype_from_args(args):
+    import jax.numpy as jnp
+
+    return jnp.float32 if args.dtype == "float32" else jnp.float64
+
+
+def require(cond: bool, message: str) -> None:
+    if not cond:
+        raise InputError(message)

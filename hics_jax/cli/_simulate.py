@@ -1,0 +1,87 @@
+"""``hics simulate SETUP``: Monte Carlo over road seeds, aggregated metrics as JSON."""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+
+from ._common import (
+    add_run_options,
+    dtype_from_args,
+    positive_int,
+    road_from_args,
+    scenario_from_args,
+    solver_from_args,
+)
+
+NAME = "simulate"
+HELP = "simulate a setup over N random ISO 8608 roads and report the SPEC §7 metrics"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
+    p.add_argument("--seeds", type=positive_int("--seeds"), default=20)
+    p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0)
+    p.add_argument("--per-seed", action="store_true", help="also list every seed's metrics")
+    p.add_argument("--out", default=None, help="write the per-seed results to a .nc file")
+    add_run_options(p)
+
+
+def run(args: argparse.Namespace) -> dict:
+    from .. import load_setup, simulate
+
+    setup = load_setup(args.setup)
+    scenario = scenario_from_args(args)
+    seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = simulate(
+            setup, scenario, seeds,
+            master_seed=args.master_seed,
+            road=road_from_args(args),
+            solver=solver_from_args(args),
+            chunk_size=args.chunk_size,
+            dtype=dtype_from_args(args),
+            progress=True if args.progress else None,
+        )
+    import sys
+
+    for w in caught:
+        sys.stderr.write(f"hics: warning: {w.message}\n")
+    agg = res.aggregate()
+    payload = {
+        "setup": setup.name,
+        "model": setup.model,
+        "scenario": scenario.name,
+        "scenario_detail": scenario.describe(),
+        "seeds": int(args.seeds),
+        "seed_offset": int(args.seed_offset),
+        "master_seed": int(args.master_seed),
+        "n_failed": res.n_failed,
+        "failed_seeds": [int(s) for s, ok in zip(res.seeds, res.ok, strict=True) if not ok],
+        "solver": res.solver,
+        "dtype": res.dtype,
+        "metrics": {k: {"mean": v["mean"], "std": v["std"], "ci95": v["ci95"]}
+                    for k, v in agg.items()},
+    }
+    if args.per_seed:
+        payload["per_seed"] = res.per_seed()
+        payload["per_seed"]["seed"] = [int(s) for s in res.seeds]
+        payload["per_seed"]["status"] = [int(s) for s in np.asarray(res.status)]
+    if args.out:
+        payload["out"] = str(res.save(args.out))
+    return payload
+
+
+def render(payload: dict) -> str:
+    lines = [
+        f"{payload['setup']} on {payload['scenario']}: {payload['seeds']} seeds "
+        f"({payload['n_failed']} failed), solver {payload['solver']}",
+        f"{'metric':<24}{'mean':>13}{'std':>13}{'95% CI':>28}",
+    ]
+    for k, v in payload["metrics"].items():
+        lo, hi = v["ci95"]
+        lines.append(f"{k:<24}{v['mean']:>13.5g}{v['std']:>13.4g}   [{lo:.5g}, {hi:.5g}]")
+    return "\n".join(lines)

@@ -1,0 +1,48 @@
+"""``hics spectral SETUP``: expected metrics from the frequency response (no Monte Carlo)."""
+
+from __future__ import annotations
+
+import argparse
+
+from ._common import positive_float
+
+NAME = "spectral"
+HELP = "expected time-std and RMS of every output from the frequency response (linear model)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("setup", metavar="SETUP")
+    p.add_argument("--speed", type=positive_float("--speed"), default=25.0)
+    p.add_argument("--duration", type=positive_float("--duration"), default=24.0)
+    p.add_argument("--iso-class", default="A")
+
+
+def run(args: argparse.Namespace) -> dict:
+    from .. import ConstantSpeed, load_setup
+    from ..engine import RoadSpec, spectral_prediction
+    from ..inputs import iso_class_k
+
+    setup = load_setup(args.setup)
+    iso_class_k(args.iso_class)
+    pred = spectral_prediction(
+        setup, ConstantSpeed(speed=args.speed, duration=args.duration),
+        RoadSpec(iso_class=args.iso_class.upper()),
+    )
+    import jax
+
+    laws = {d.law for d in jax.tree_util.tree_leaves(
+        setup.suspension, is_leaf=lambda x: hasattr(x, "law")) if hasattr(d, "law")}
+    metrics = {}
+    for out, p in pred.items():
+        metrics[f"{out}_std"] = p["std"]
+        metrics[f"{out}_rms"] = p["rms"]
+        metrics[f"{out}_std_stationary"] = p["std_stationary"]
+    return {
+        "setup": setup.name,
+        "model": setup.model,
+        "linear": laws == {"linear"},
+        "speed_mps": args.speed,
+        "duration_s": args.duration,
+        "iso_class": args.iso_class.upper(),
+        "metrics": metrics,
+    }
