@@ -127,7 +127,42 @@ def _finish(acc, ref, st: _Static, solved):
     return metrics, status.astype(jnp.int32)
 
 
-def _solve(term, y0, args, st: _Static, record=None):
+def _steepest_slopes(model) -> Array:
+    """Each element damper's largest dF/dv over its working range, over its rate ``C_D``."""
+    from ..models import damper_force
+
+    factors = []
+    for d in model.dampers:
+        if d.law == "linear":
+            factors.append(jnp.ones((), d.rate.dtype))
+            continue
+        span = jnp.maximum(4.0 * d.knee, 1.0)
+        v = jnp.concatenate([jnp.linspace(-span, span, 129), d.smoothing * jnp.linspace(
+            -3.0, 3.0, 25), jnp.stack([-d.knee, d.knee])])
+        slope = jax.vmap(jax.grad(lambda x, d=d: damper_force(d, x)))(v)
+        factors.append(jnp.max(jnp.abs(slope)) / jnp.maximum(d.rate, 1e-30))
+    return jnp.stack(factors)
+
+
+def stable_step(model, cfg: SolverConfig) -> Array:
+    """The automatic fixed step: ``min(dt_max, safety * limit / ρ)`` (not differentiated)."""
+    from ..models import linear_matrices
+
+    model = jax.lax.stop_gradient(model)
+    m, c, k = linear_matrices(model)
+    pd = model.P @ model.D
+    c_steep = c + pd.T @ (((_steepest_slopes(model) - 1.0) * model.element_rates)[:, None] * pd)
+    minv = 1.0 / model.mass
+    a = jnp.block([[jnp.zeros_like(k), jnp.eye(7, dtype=k.dtype)],
+                   [-minv[:, None] * k, -minv[:, None] * c_steep]])
+    rho = jnp.max(jnp.abs(jnp.linalg.eigvals(a)))
+    from ._solver import STABILITY_LIMIT
+
+    dt = cfg.safety * STABILITY_LIMIT[cfg.method] / rho
+    return jnp.minimum(jnp.asarray(cfg.dt_max, k.dtype), dt.astype(k.dtype))
+
+
+def _solve(term, y0, args, st: _Static, record=None, dt0=None):
     cfg = st.solver
     dtype = y0[0].dtype
     subs = [diffrax.SubSaveAt(t1=True)]
@@ -139,7 +174,7 @@ def _solve(term, y0, args, st: _Static, record=None):
         cfg.solver(),
         t0=jnp.zeros((), dtype),
         t1=jnp.asarray(st.duration, dtype),
-        dt0=jnp.asarray(cfg.dt, dtype),
+        dt0=jnp.asarray(cfg.first_step if dt0 is None else dt0, dtype),
         y0=y0,
         args=args,
         saveat=diffrax.SaveAt(subs=subs),
@@ -192,8 +227,16 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: _
             state[0], args[0]
         )
 
-    sol = _solve(diffrax.ODETerm(field), state0, (roads, ref), st, record)
-    solved = jnp.broadcast_to(sol.result == diffrax.RESULTS.successful, seed_idx.shape)
+    cfg = st.solver
+    if cfg.dt is None:
+        dt = stable_step(model, cfg)
+        too_stiff = dt < cfg.dt_min  # the step budget is sized for dt_min: flag, don't crawl
+        dt = jnp.maximum(dt, jnp.asarray(cfg.dt_min, dt.dtype))
+    else:
+        dt, too_stiff = jnp.asarray(cfg.dt, dtype), jnp.zeros((), bool)
+    sol = _solve(diffrax.ODETerm(field), state0, (roads, ref), st, record, dt0=dt)
+    ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff
+    solved = jnp.broadcast_to(ok, seed_idx.shape)
     metrics, status = jax.vmap(lambda a, r, ok: _finish(a, r, st, ok))(
         sol.ys[0][1][-1], ref, solved
     )

@@ -25,6 +25,9 @@ FIXED = {
     "ralston": diffrax.Ralston,
     "tsit5-fixed": diffrax.Tsit5,
 }
+# Where each fixed-step method's stability region meets the negative real axis (|h λ|).
+STABILITY_LIMIT = {"rk4": 2.785, "heun": 2.0, "midpoint": 2.0, "ralston": 2.0,
+                   "tsit5-fixed": 3.5}
 
 
 class _RK4(diffrax.AbstractERK):
@@ -55,24 +58,35 @@ class SolverConfig:
             ``"kvaerno3"`` (adaptive, PID step control) or ``"rk4"``, ``"heun"``,
             ``"midpoint"``, ``"ralston"``, ``"tsit5-fixed"`` (fixed step ``dt``).
         rtol, atol: tolerances of the adaptive methods, on the 14 physical states only.
-        dt: the fixed step, or the first step of an adaptive method, s.
-        max_steps_per_second: step budget per simulated second; a seed that needs more is
-            flagged as failed (this is how a diverging setup is caught).
+        dt: the fixed step, or the first step of an adaptive method, s. ``None`` (default)
+            lets a fixed-step method choose ``min(dt_max, safety * limit / ρ)`` per setup,
+            with ``ρ`` the spectral radius of the linearised model at the dampers' steepest
+            slopes and ``limit`` the method's real-axis stability bound.
+        dt_max: the accuracy cap of the automatic step, s.
+        safety: fraction of the stability bound used by the automatic step.
+        dt_min: below this automatic step a setup counts as diverging and is flagged.
+        max_steps_per_second: step budget per simulated second of an adaptive method; a
+            seed that needs more is flagged as failed.
     """
 
-    method: str = "tsit5"
+    method: str = "rk4"
     rtol: float = 1e-6
     atol: float = 1e-8
-    dt: float = 5e-4
+    dt: float | None = None
+    dt_max: float = 2e-3
+    safety: float = 0.6
+    dt_min: float = 2e-5
     max_steps_per_second: int = 10_000
 
     def __post_init__(self):
         if self.method not in ADAPTIVE and self.method not in FIXED:
             names = ", ".join([*ADAPTIVE, *FIXED])
             raise InputError(f"solver: unknown method {self.method!r} (choose from {names})")
-        for key in ("rtol", "atol", "dt"):
+        for key in ("rtol", "atol", "dt", "dt_max", "safety", "dt_min"):
             v = getattr(self, key)
-            if not (math.isfinite(v) and v > 0):
+            if v is None and key == "dt":
+                continue
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise InputError(f"solver {key}: must be > 0, got {v!r}")
 
     @property
@@ -97,5 +111,9 @@ class SolverConfig:
 
     def max_steps(self, duration: float) -> int:
         if not self.adaptive:
-            return int(math.ceil(duration / self.dt)) + 1
+            return int(math.ceil(duration / (self.dt or self.dt_min))) + 1
         return int(math.ceil(self.max_steps_per_second * duration)) + 16
+
+    @property
+    def first_step(self) -> float:
+        return 1e-3 if self.dt is None else self.dt

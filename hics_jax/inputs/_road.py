@@ -95,7 +95,8 @@ def isotropic_coherence(n: ArrayLike, track_width: float) -> np.ndarray:
     For a homogeneous isotropic surface whose track PSD is ``c n^-2`` the 2-D spectrum is
     ``(c/2) |κ|^-3``; integrating it across the track with the phase ``exp(2πi m B)`` gives the
     cross-spectrum ``c n^-2 x K1(x)``, ``x = 2π n B``, so ``γ(n) = x K1(x)`` (real, 1 at n → 0,
-    0.74 at 0.1 cycles/m for B = 1.1 m). ``K1`` is computed from ``K1(x) = ∫_0^∞ exp(-x cosh t) cosh t dt``.
+    0.74 at 0.1 cycles/m for B = 1.1 m). ``K1`` is computed from its integral
+    ``K1(x) = ∫_0^∞ exp(-x cosh t) cosh t dt`` (no scipy at run time).
 
     Example:
         >>> g = isotropic_coherence([1e-4, 0.1, 1.0], track_width=1.1)
@@ -117,7 +118,7 @@ def isotropic_coherence(n: ArrayLike, track_width: float) -> np.ndarray:
         f = np.exp(-xs * np.cosh(t)) * np.cosh(t)
         res[a : a + 2048] = xs[:, 0] * np.trapezoid(f, t, axis=1)
     out[pos] = res
-    return out
+    return np.clip(out, 0.0, 1.0)  # x K1(x) <= 1; keep rounding from going past it
 
 
 class Road(eqx.Module):
@@ -159,7 +160,9 @@ def _validate(length: float, dx: float, band: tuple[float, float]) -> tuple[int,
     try:
         lo, hi = (float(b) for b in band)
     except (TypeError, ValueError):
-        raise InputError(f"band: expected two frequencies (lo, hi) in cycles/m, got {band!r}")
+        raise InputError(
+            f"band: expected two frequencies (lo, hi) in cycles/m, got {band!r}"
+        ) from None
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
         raise InputError(f"band: need 0 < lo < hi (cycles/m), got {band!r}")
     if not (math.isfinite(float(dx)) and dx > 0):
@@ -262,7 +265,7 @@ def iso8608_road(
         if not (math.isfinite(float(track_width)) and track_width >= 0):
             raise InputError(f"track_width: must be >= 0 m, got {track_width!r}")
         gamma = jnp.asarray(isotropic_coherence(n, track_width), dtype)
-        other = jnp.sqrt(1.0 - gamma**2)
+        other = jnp.sqrt(jnp.clip(1.0 - gamma**2, 0.0, 1.0))
         re = jnp.stack([re[0], gamma * re[0] + other * re[1]])
         im = jnp.stack([im[0], gamma * im[0] + other * im[1]])
     # irfft(X)[j] = Σ_k a_k cos(2π k j/N + φ_k) when X_k = (N/2) a_k e^{iφ_k}; the slope is

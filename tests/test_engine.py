@@ -1,0 +1,167 @@
+"""The engine: accuracy against a tight reference, reproducibility, dtypes, failures, grads."""
+
+import json
+import os
+import subprocess
+import sys
+import warnings
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hics_jax as h
+from hics_jax.cli import main
+from hics_jax.engine import METRICS
+
+SHORT = h.ConstantSpeed(duration=2.0)
+REFERENCE = h.SolverConfig(method="dopri8", rtol=1e-11, atol=1e-13, dt=1e-4,
+                           max_steps_per_second=400_000)
+
+
+def stack(res):
+    return np.stack([np.asarray(res.metrics[k]) for k in METRICS])
+
+
+@pytest.fixture(scope="module")
+def default_runs(passive, his):
+    return {m: h.simulate(s, SHORT, 3) for m, s in (("passive", passive), ("his", his))}
+
+
+@pytest.mark.parametrize("model", ["passive", "his"])
+def test_default_solver_matches_tight_reference(model, default_runs, passive, his):
+    setup = passive if model == "passive" else his
+    ref = h.simulate(setup, SHORT, 3, solver=REFERENCE)
+    err = np.abs(stack(default_runs[model]) / stack(ref) - 1)
+    assert err.max() < 1e-3, f"worst metric error {err.max():.2e} (SPEC §10: 0.1%)"
+    assert default_runs[model].ok.all()
+
+
+def test_per_seed_results_independent_of_chunking(passive):
+    full = h.simulate(passive, SHORT, 5, chunk_size=5)
+    chunked = h.simulate(passive, SHORT, 5, chunk_size=2)
+    alone = h.simulate(passive, SHORT, np.array([3]), chunk_size=1)
+    np.testing.assert_allclose(stack(full), stack(chunked), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(stack(full)[:, 3], stack(alone)[:, 0], rtol=1e-12, atol=0)
+
+
+def test_adaptive_solver_per_seed_independent_of_batch(his):
+    cfg = h.SolverConfig(method="tsit5", rtol=1e-5, atol=1e-8)
+    a = h.simulate(his, h.ConstantSpeed(duration=1.0), 4, solver=cfg, chunk_size=4)
+    b = h.simulate(his, h.ConstantSpeed(duration=1.0), np.array([2]), solver=cfg)
+    np.testing.assert_allclose(stack(a)[:, 2], stack(b)[:, 0], rtol=1e-12, atol=0)
+
+
+def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
+    code = (
+        "import json, numpy as np, hics_jax as h, jax\n"
+        "assert len(jax.devices()) == 2\n"
+        "r = h.simulate(h.load_setup('bs19-passive'), h.ConstantSpeed(duration=2.0), 5,"
+        " chunk_size=4)\n"
+        "print(json.dumps({k: np.asarray(v).tolist() for k, v in r.metrics.items()}))\n"
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=True, timeout=600)
+    two = json.loads(out.stdout.strip().splitlines()[-1])
+    one = h.simulate(passive, SHORT, 5, chunk_size=4)
+    for k in METRICS:
+        np.testing.assert_allclose(two[k], np.asarray(one.metrics[k]), rtol=1e-12, atol=0)
+
+
+def test_float32_matches_float64(default_runs, his):
+    r32 = h.simulate(his, SHORT, 3, dtype=jnp.float32)
+    assert r32.metrics["bounce_rms"].dtype == jnp.float32
+    err = np.abs(stack(r32).astype(float) / stack(default_runs["his"]) - 1)
+    assert err.max() < 1e-3
+
+
+def test_diverging_setup_is_flagged_not_nan(passive):
+    # An absurd tyre rate makes the fixed-step solve blow up; an adaptive one runs out of steps.
+    wild = eqx.tree_at(lambda s: s.vehicle.k_tf, passive, jnp.asarray(1e13))
+    with pytest.warns(RuntimeWarning, match="seeds failed"):
+        res = h.simulate(wild, h.ConstantSpeed(duration=0.5), 2)
+    assert res.n_failed == 2
+    assert all(v is None for v in res.per_seed()["bounce_rms"])
+    agg = res.aggregate()
+    assert agg["bounce_rms"]["n"] == 0
+    cfg = h.SolverConfig(method="tsit5", max_steps_per_second=200)
+    with pytest.warns(RuntimeWarning):
+        res = h.simulate(wild, h.ConstantSpeed(duration=0.5), 1, solver=cfg)
+    assert np.asarray(res.status)[0] == h.engine.STATUS_SOLVER_FAILED
+
+
+def test_good_seeds_kept_when_others_fail(passive):
+    res = h.simulate(passive, SHORT, 3)
+    bad = h.Results(**{**res.__dict__, "status": np.array([0, 1, 0], np.int32)})
+    agg = bad.aggregate()["bounce_rms"]
+    vals = np.asarray(res.metrics["bounce_rms"])[[0, 2]]
+    assert agg["n"] == 2 and agg["mean"] == pytest.approx(vals.mean())
+    assert bad.per_seed()["bounce_rms"][1] is None
+
+
+def test_results_dataset_roundtrip(passive, tmp_path):
+    res = h.simulate(passive, SHORT, 2)
+    ds = res.to_dataset()
+    assert set(METRICS) <= set(ds.data_vars) and "status" in ds
+    assert ds["roll_rms"].attrs["units"] == "rad"
+    back = h.Results.load(res.save(tmp_path / "r.nc"))
+    np.testing.assert_array_equal(stack(back), stack(res))
+    assert back.scenario == res.scenario
+
+
+def test_gradient_through_solve_matches_finite_differences(his):
+    sc = h.ConstantSpeed(duration=1.0)
+
+    def objective(k_b, c_r):
+        s = eqx.tree_at(lambda x: (x.suspension.k_b, x.suspension.damper_r.rate), his,
+                        (k_b, c_r))
+        res = h.simulate(s, sc, 2, chunk_size=2)
+        return jnp.mean(res.metrics["tyre_load_FL_std"]) + 1e3 * jnp.mean(
+            res.metrics["pitch_std"])
+
+    x0 = (jnp.asarray(324000.0), jnp.asarray(459740.0))
+    g = jax.grad(objective, argnums=(0, 1))(*x0)
+    for i in range(2):
+        hstep = 1e-4 * float(x0[i])
+        xp = list(x0)
+        xm = list(x0)
+        xp[i] = x0[i] + hstep
+        xm[i] = x0[i] - hstep
+        fd = (objective(*xp) - objective(*xm)) / (2 * hstep)
+        assert float(g[i]) == pytest.approx(float(fd), rel=1e-4)
+        assert float(g[i]) != 0.0
+
+
+def test_simulate_json_contract(capsys):
+    rc = main(["simulate", "bs19-passive", "--seeds", "2", "--duration", "1", "--per-seed",
+               "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("setup", "scenario", "seeds", "metrics", "per_seed"):
+        assert key in out
+    assert out["setup"] == "bs19-passive" and out["scenario"] == "constant" and out["seeds"] == 2
+    assert set(out["metrics"]) == set(METRICS)
+    for v in out["metrics"].values():
+        assert set(v) == {"mean", "std", "ci95"} and len(v["ci95"]) == 2
+        assert v["ci95"][0] <= v["mean"] <= v["ci95"][1]
+    assert all(len(out["per_seed"][k]) == 2 for k in METRICS)
+
+
+def test_simulate_cli_refuses_bad_options(capsys):
+    assert main(["simulate", "bs19-passive", "--speed", "-3"]) == 2
+    assert main(["simulate", "bs19-passive", "--iso-class", "Z"]) == 2
+    assert main(["simulate", "bs19-passive", "--scenario", "lap", "--track", "nope.toml"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 3 and all(e.startswith("hics: error:") for e in err)
+
+
+def test_seed_index_validation():
+    with pytest.raises(h.InputError):
+        h.simulate(h.load_setup("bs19-passive"), SHORT, 0)
+    with pytest.raises(h.InputError):
+        h.simulate(h.load_setup("bs19-passive"), SHORT, np.array([-1]))
+    warnings.simplefilter("default")

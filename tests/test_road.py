@@ -1,0 +1,282 @@
+"""ISO 8608 road generator (SPEC §6.1): spectrum, level, RMS, independence, seeds, interpolant."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import signal
+
+from hics_jax import InputError
+from hics_jax.cli import main
+from hics_jax.inputs import (
+    ISO_BAND,
+    iso8608_road,
+    iso_level,
+    iso_psd,
+    iso_rms,
+    isotropic_coherence,
+    road_eval,
+    road_spectrum,
+)
+
+LONG = 20_000.0  # m: 400k points at dx = 0.05, ~96 Welch segments of 8192 samples
+DX = 0.05
+
+
+@pytest.fixture(scope="module")
+def long_road():
+    return iso8608_road(7, length=LONG, dx=DX)
+
+
+@pytest.fixture(scope="module")
+def batch_fn():
+    return jax.jit(jax.vmap(lambda i: iso8608_road(i, length=300.0, dx=DX)))
+
+
+@pytest.fixture(scope="module")
+def eval_fn():
+    return jax.jit(jax.vmap(road_eval, in_axes=(None, 0)))
+
+
+def test_iso_table():
+    # ISO 8608 Table 1, Gd(n0) in 1e-6 m^3: geometric means 16, 64, 256 ... 262144 (A..H),
+    # class limits 32, 128, ... (upper bounds of A..G).
+    means = [16, 64, 256, 1024, 4096, 16384, 65536, 262144]
+    for cls, mean in zip("ABCDEFGH", means, strict=True):
+        assert iso_level(cls, "geometric_mean") == pytest.approx(mean * 1e-6, rel=1e-12)
+        assert iso_level(cls) == pytest.approx(2 * mean * 1e-6, rel=1e-12)
+    # Eq. 32's amplitude is sqrt(2 Gd(n_i) Δn): Gd(n0) = 2^(2k-1) 1e-6 with k = 3 for A.
+    n, amp = road_spectrum("A", 1000.0, DX)
+    dn = n[1]
+    i = np.flatnonzero(amp)[10]
+    eq32 = math.sqrt(dn) * 2**3 * 1e-3 * (0.1 / n[i])
+    assert amp[i] == pytest.approx(eq32, rel=1e-12)
+
+
+def test_psd_matches_iso_line_welch(long_road):
+    """Welch (Hann, 50% overlap) PSD of a 20 km road against Gd(n0) (n/n0)^-2.
+
+    Tolerance from the estimator's variance: each Welch bin averages K periodograms; for
+    Hann with 50% overlap Var/E² = (1 + 2 c²)/K with c = 1/6 the window's overlap
+    correlation (Welch 1967), i.e. 1.056/K, for a Gaussian road (chi-square bins). Eq. 32 fixes
+    the amplitudes and randomises only the phases, which lowers that variance (the measured
+    spread is about a third of it), so the Gaussian figure is a conservative bound.
+    Averaging M adjacent bins divides the variance by at most
+    M / (1 + 2(4/9) + 2(1/36)) = M / 1.944 (Hann's adjacent-bin periodogram correlations), and
+    the two independent tracks halve it again. We test 4.5 sigma per group of 16 bins, and the
+    mean over the whole band at 4.5 sigma. Bins within 0.05 of the lower edge and above 2.7
+    cycles/m are left out: there the window's leakage across the band edges biases the estimate
+    (the curvature bias elsewhere is < 0.5%, well inside the tolerance).
+    """
+    h = np.asarray(long_road.heights)
+    nseg = 8192
+    n, p = signal.welch(h, fs=1.0 / DX, window="hann", nperseg=nseg, noverlap=nseg // 2, axis=-1)
+    k = (h.shape[1] - nseg) // (nseg // 2) + 1
+    keep = (n >= 0.05) & (n <= 2.7)
+    ratio = (p[:, keep] / iso_psd(n[keep])[None, :]).mean(axis=0)  # both tracks
+    var_bin = 1.056 / k / 2.0
+    m = 16
+    groups = ratio[: ratio.size // m * m].reshape(-1, m).mean(axis=1)
+    sigma_group = math.sqrt(var_bin * 1.944 / m)
+    assert np.max(np.abs(groups - 1.0)) < 4.5 * sigma_group, (groups.min(), groups.max())
+    sigma_all = math.sqrt(var_bin * 1.944 / ratio.size)
+    assert abs(ratio.mean() - 1.0) < 4.5 * sigma_all + 0.005
+    # The slope of the log-log line is the ISO waviness, -2.
+    slope = np.polyfit(np.log(n[keep]), np.log(p[:, keep].mean(axis=0)), 1)[0]
+    assert slope == pytest.approx(-2.0, abs=0.03)
+
+
+def test_band_limited_and_zero_mean():
+    road = iso8608_road(1, length=500.0, dx=DX, band=(0.05, 1.0))
+    spec = np.abs(np.fft.rfft(np.asarray(road.heights), axis=-1))
+    n = np.fft.rfftfreq(road.n_points, DX)
+    inside = (n >= 0.05 - 1e-12) & (n <= 1.0 + 1e-12)
+    assert spec[:, ~inside].max() < 1e-12 * spec[:, inside].max()
+    assert np.all(spec[:, inside] > 0)
+
+
+def test_class_c_is_16_times_class_a():
+    a = iso8608_road(3, length=400.0, iso_class="A")
+    c = iso8608_road(3, length=400.0, iso_class="C")
+    g = iso8608_road(3, length=400.0, iso_class="A", level="geometric_mean")
+    # Same phases, amplitude 2^(k_C - k_A) = 4, so the PSD is 16 times the level.
+    tol = 1e-12 * float(jnp.std(c.heights))
+    np.testing.assert_allclose(np.asarray(c.heights), 4.0 * np.asarray(a.heights), atol=tol)
+    np.testing.assert_allclose(
+        np.asarray(a.heights), math.sqrt(2.0) * np.asarray(g.heights), atol=tol
+    )
+    n = np.fft.rfftfreq(a.n_points, DX)
+    pa = signal.periodogram(np.asarray(a.heights), fs=1 / DX)[1]
+    pc = signal.periodogram(np.asarray(c.heights), fs=1 / DX)[1]
+    band = (n > 0.02) & (n < 2.5)
+    np.testing.assert_allclose(pc[:, band], 16.0 * pa[:, band], rtol=1e-9)
+
+
+def test_rms_matches_closed_form(long_road):
+    h = np.asarray(long_road.heights)
+    rms = np.sqrt(np.mean(h**2, axis=1))
+    # Over a whole period the random-phase sum's mean square is Σ A_i²/2 exactly (Parseval).
+    _, amp = road_spectrum("A", LONG, DX)
+    np.testing.assert_allclose(rms, math.sqrt(np.sum(amp**2) / 2), rtol=1e-10)
+    # The closed form sqrt(∫ Gd dn) over the band: the sum is a midpoint rule on the 1/n²
+    # integrand, whose edge bins shift the limits by up to Δn/2; the variance error is then
+    # below Δn / lo, and the RMS error below half of that.
+    dn = 1.0 / (long_road.n_points * DX)
+    closed = iso_rms("A", ISO_BAND)
+    assert closed == pytest.approx(math.sqrt(32e-6 * 0.01 * (1 / 0.011 - 1 / 2.83)))
+    np.testing.assert_allclose(rms, closed, rtol=0.5 * dn / ISO_BAND[0])
+
+
+def _corr_sigma(amp):
+    # r = Σ w_i cos(Δφ_i) with w_i = A_i² / Σ A²: Var r = Σ w_i² / 2 for independent phases.
+    w = amp**2 / np.sum(amp**2)
+    return math.sqrt(np.sum(w**2) / 2)
+
+
+def test_left_right_uncorrelated_and_seeds_independent(long_road):
+    h = np.asarray(long_road.heights)
+    _, amp = road_spectrum("A", LONG, DX)
+    sigma = _corr_sigma(amp)
+    assert abs(np.corrcoef(h)[0, 1]) < 4 * sigma
+    other = np.asarray(iso8608_road(8, length=LONG, dx=DX).heights)
+    assert abs(np.corrcoef(h[0], other[0])[0, 1]) < 4 * sigma
+    # The slopes weight high frequencies: a far sharper test of phase independence.
+    sl = np.asarray(long_road.slopes)
+    assert abs(np.corrcoef(sl)[0, 1]) < 4 * _corr_sigma(amp * np.arange(amp.size))
+
+
+def test_seeds_reproducible_whatever_the_batch(batch_fn):
+    alone = iso8608_road(5, length=300.0, dx=DX)
+    again = iso8608_road(5, length=300.0, dx=DX)
+    assert np.array_equal(np.asarray(alone.heights), np.asarray(again.heights))
+    batch = batch_fn(jnp.arange(8))
+    assert batch.heights.shape == (8, 2, 6000)
+    assert np.array_equal(np.asarray(batch.heights[5]), np.asarray(alone.heights))
+    assert np.array_equal(np.asarray(batch.slopes[5]), np.asarray(alone.slopes))
+    shifted = batch_fn(jnp.arange(5, 13))
+    assert np.array_equal(np.asarray(shifted.heights[0]), np.asarray(alone.heights))
+    # Different seeds and master seeds give different roads.
+    assert not np.allclose(np.asarray(batch.heights[4]), np.asarray(batch.heights[5]))
+    other_master = iso8608_road(5, length=300.0, dx=DX, master_seed=1)
+    assert not np.allclose(np.asarray(other_master.heights), np.asarray(alone.heights))
+
+
+def _exact(road, s):
+    """The band-limited Fourier series through the grid values, and its derivative."""
+    h = np.asarray(road.heights)
+    x = np.fft.rfft(h, axis=-1) * 2.0 / road.n_points
+    n = np.fft.rfftfreq(road.n_points, road.dx)
+    ph = np.exp(2j * np.pi * n[None, :] * s[:, None])  # (S, K)
+    height = np.real(ph @ x.T)  # (S, 2), zero mean and no Nyquist term
+    slope = np.real((ph * (2j * np.pi * n)[None, :]) @ x.T)
+    return height, slope, np.abs(x), 2 * np.pi * n
+
+
+def test_interpolant_accuracy_and_c1(eval_fn):
+    road = iso8608_road(2, length=100.0, dx=DX)
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0.0, 100.0, 400)
+    h, dh = eval_fn(road, jnp.asarray(s))
+    he, se, amp, w = _exact(road, s)
+    # Cubic Hermite bounds per component: |f - H| <= h^4/384 max|f''''| and
+    # |f' - H'| <= sqrt(3)/216 h^3 max|f''''|; summed over components.
+    bound_h = np.sum(amp * w**4, axis=1) * DX**4 / 384
+    bound_s = np.sum(amp * w**4, axis=1) * math.sqrt(3) / 216 * DX**3
+    assert np.all(np.abs(np.asarray(h) - he) <= bound_h[None, :] * 1.0001)
+    assert np.all(np.abs(np.asarray(dh) - se) <= bound_s[None, :] * 1.0001)
+    # ... and the errors are small against the signal.
+    assert bound_h.max() < 0.01 * np.std(he)
+    assert np.max(np.abs(np.asarray(dh) - se)) < 0.01 * np.std(se)
+    # C1 at the nodes: both sides agree, and equal the stored values.
+    nodes = DX * np.arange(100, 140)
+    eps = 1e-9
+    lo, dlo = eval_fn(road, jnp.asarray(nodes - eps))
+    hi, dhi = eval_fn(road, jnp.asarray(nodes + eps))
+    np.testing.assert_allclose(np.asarray(hi), np.asarray(lo), atol=1e-9 * 0.2)
+    np.testing.assert_allclose(np.asarray(dhi), np.asarray(dlo), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(dhi).T, np.asarray(road.slopes[:, 100:140]), atol=1e-6)
+    # The slope is the derivative of the height (central difference of the cubic).
+    d = 1e-5
+    hp, _ = eval_fn(road, jnp.asarray(s + d))
+    hm, _ = eval_fn(road, jnp.asarray(s - d))
+    np.testing.assert_allclose((np.asarray(hp) - np.asarray(hm)) / (2 * d), np.asarray(dh),
+                               atol=1e-6)
+    # Periodic: one period later is the same road.
+    hw, _ = eval_fn(road, jnp.asarray(s + road.length))
+    np.testing.assert_allclose(np.asarray(hw), np.asarray(h), atol=1e-12)
+
+
+def test_interpolant_grad_and_vmap_over_seeds():
+    roads = jax.vmap(lambda i: iso8608_road(i, length=50.0))(jnp.arange(3))
+    f = jax.vmap(road_eval, in_axes=(0, None))
+    h, dh = f(roads, jnp.asarray(12.34))
+    assert h.shape == (3, 2)
+    one = jax.tree.map(lambda x: x[1], roads)  # seed 1 of the batch
+    g = jax.grad(lambda s: road_eval(one, s)[0][0])(jnp.asarray(12.34))
+    np.testing.assert_allclose(float(g), float(dh[1, 0]), rtol=1e-10)
+
+
+def test_coherence_option():
+    same = iso8608_road(4, length=2000.0, track_width=1e-9)
+    np.testing.assert_allclose(np.asarray(same.heights[1]), np.asarray(same.heights[0]), rtol=0,
+                               atol=1e-9)  # 1e-7 of the RMS
+    road = iso8608_road(4, length=2000.0, track_width=1.1)
+    n, amp = road_spectrum("A", 2000.0, DX)
+    gamma = isotropic_coherence(n, 1.1)
+    w = amp**2 / np.sum(amp**2)
+    expected = np.sum(w * gamma)
+    sigma = math.sqrt(np.sum(w**2 * (1 - gamma**2)) / 2) + 0.02
+    r = np.corrcoef(np.asarray(road.heights))[0, 1]
+    assert abs(r - expected) < 4 * sigma
+    assert expected > 0.3  # a real coupling at the long wavelengths
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "key"),
+    [
+        ({"iso_class": "J"}, "iso_class"),
+        ({"dx": 0.2}, "dx"),
+        ({"dx": -1.0}, "dx"),
+        ({"band": (2.0, 1.0)}, "band"),
+        ({"length": 0.0}, "length"),
+        ({"length": 5.0, "band": (0.011, 0.1)}, "length"),  # too short for any of the band
+        ({"level": "mean"}, "level"),
+    ],
+)
+def test_bad_arguments_refused(kwargs, key):
+    args = {"length": 100.0, **kwargs}
+    with pytest.raises(InputError, match=f"^{key}:"):
+        iso8608_road(0, **args)
+
+
+def test_cli_road(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "road.csv"
+    png = tmp_path / "road.png"
+    rc = main(["road", "--iso-class", "B", "--length", "120", "--seed", "4", "--out", str(out),
+               "--plot", str(png), "--json"])
+    assert rc == 0
+    payload = json.loads(capsys.readouterr().out)
+    with open(out) as fh:
+        assert fh.readline().strip() == "s,left,right"
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape == (2400, 3) == (payload["n_points"], 3)
+    road = iso8608_road(4, length=120.0, iso_class="B")
+    np.testing.assert_array_equal(data[:, 1:].T, np.asarray(road.heights))
+    np.testing.assert_allclose(data[:, 0], road.s)
+    assert payload["iso_class"] == "B" and payload["seed"] == 4
+    assert payload["rms_left_m"] == pytest.approx(np.sqrt(np.mean(data[:, 1] ** 2)))
+    assert png.stat().st_size > 10_000
+    for argv, opt in [
+        (["road", "--iso-class", "Q", "--length", "10"], "--iso-class"),
+        (["road", "--length", "-3"], "--length"),
+        (["road", "--length", "3 s"], "--length"),
+        (["road", "--length", "100", "--dx", "0.5"], "--dx"),
+        (["road", "--length", "100", "--seed", "-1"], "--seed"),
+    ]:
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and opt in err, err

@@ -1,0 +1,40 @@
+"""Monte Carlo against the exact spectral expectation (SPEC §8), both linear built-ins."""
+
+import numpy as np
+import pytest
+
+import hics_jax as h
+from hics_jax.engine import OUTPUTS, spectral_prediction
+
+N_SEEDS = 48
+SCENARIO = h.ConstantSpeed(speed=25.0, duration=4.0)
+
+
+@pytest.mark.parametrize("name", ["bs19-passive-linear", "bs19-his-linear"])
+def test_monte_carlo_mean_converges_to_spectral(name):
+    setup = h.load_setup(name)
+    pred = spectral_prediction(setup, SCENARIO)
+    res = h.simulate(setup, SCENARIO, N_SEEDS, chunk_size=N_SEEDS)
+    assert res.ok.all()
+    for out in OUTPUTS:
+        for kind in ("std", "rms"):
+            x = np.asarray(res.metrics[f"{out}_{kind}"]) ** 2  # unbiased for E[metric²]
+            se = x.std(ddof=1) / np.sqrt(x.size)
+            expect = pred[out][f"{kind}2"]
+            # 4.5 standard errors: over 60 checks a false alarm has odds below 1 in 2000.
+            assert abs(x.mean() - expect) < 4.5 * se + 2e-3 * expect, (out, kind)
+
+
+def test_spectral_scales_with_road_class():
+    setup = h.load_setup("bs19-passive-linear")
+    a = spectral_prediction(setup, SCENARIO, h.RoadSpec(iso_class="A"))
+    c = spectral_prediction(setup, SCENARIO, h.RoadSpec(iso_class="C"))
+    for out in OUTPUTS:
+        assert c[out]["std2"] == pytest.approx(16 * a[out]["std2"], rel=1e-9)
+
+
+def test_longer_runs_approach_the_stationary_value():
+    setup = h.load_setup("bs19-his-linear")
+    long = spectral_prediction(setup, h.ConstantSpeed(duration=200.0))
+    for out in OUTPUTS:
+        assert long[out]["std"] == pytest.approx(long[out]["std_stationary"], rel=2e-2)
