@@ -90,7 +90,9 @@ def _vector_field(t, state, args):
 
 
 def _make_road(seed_index, master_seed, st: _Static, dtype):
-    return iso8608_road(
+    # Draw the phases at the default precision whatever the run's dtype, so a float32 run
+    # drives over the same road as a float64 one (random bits depend on the dtype drawn).
+    road = iso8608_road(
         seed_index,
         length=st.road_length,
         iso_class=st.road.iso_class,
@@ -99,8 +101,8 @@ def _make_road(seed_index, master_seed, st: _Static, dtype):
         band=st.road.band,
         level=st.road.level,
         track_width=st.road.track_width,
-        dtype=dtype,
     )
+    return jax.tree_util.tree_map(lambda a: a.astype(dtype), road)
 
 
 def _initial(model, vehicle, man, road):
@@ -136,9 +138,13 @@ def _steepest_slopes(model) -> Array:
         if d.law == "linear":
             factors.append(jnp.ones((), d.rate.dtype))
             continue
+        dt = d.rate.dtype
         span = jnp.maximum(4.0 * d.knee, 1.0)
-        v = jnp.concatenate([jnp.linspace(-span, span, 129), d.smoothing * jnp.linspace(
-            -3.0, 3.0, 25), jnp.stack([-d.knee, d.knee])])
+        v = jnp.concatenate([
+            span * jnp.linspace(-1.0, 1.0, 129, dtype=dt),
+            d.smoothing * jnp.linspace(-3.0, 3.0, 25, dtype=dt),
+            jnp.stack([-d.knee, d.knee]),
+        ])
         slope = jax.vmap(jax.grad(lambda x, d=d: damper_force(d, x)))(v)
         factors.append(jnp.max(jnp.abs(slope)) / jnp.maximum(d.rate, 1e-30))
     return jnp.stack(factors)
