@@ -291,7 +291,7 @@ def _damper(table: Any, rate: float, where: str) -> Damper:
         rate=f(rate),
         asymmetry=f(1.0 - 1.0 / math.sqrt(v["rebound_ratio"])),
         knee=f(v["knee_velocity"]),
-        progressivity=f(v["progressivity"]),
+        progressivity=float(v["progressivity"]),
         high_speed_ratio=f(v["high_speed_ratio"]),
         smoothing=f(v["smoothing"]),
         law=law,

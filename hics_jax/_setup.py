@@ -131,7 +131,8 @@ class Damper(eqx.Module):
             compression rate is ``C_D (1 - e_D)`` and the rebound rate ``C_D / (1 - e_D)``.
         asymmetry: ``e_D``; ``rebound/compression = 1 / (1 - e_D)^2``.
         knee: knee velocity ``l`` at the piston, m/s.
-        progressivity: ``λ`` (0 Coulomb, 1 viscous, 2 quadratic).
+        progressivity: ``λ`` (0 Coulomb, 1 viscous, 2 quadratic): a static choice of law
+            shape, so each value compiles to its cheapest form.
         high_speed_ratio: ``r``, low-speed over high-speed damping.
         smoothing: width ``ε`` of the smooth form, m/s.
         law: ``"smooth"`` (C-infinity, default), ``"exact"`` (piecewise Eq. 29) or
@@ -141,7 +142,7 @@ class Damper(eqx.Module):
     rate: Scalar
     asymmetry: Scalar
     knee: Scalar
-    progressivity: Scalar
+    progressivity: float = eqx.field(static=True)
     high_speed_ratio: Scalar
     smoothing: Scalar
     law: DamperLaw = eqx.field(static=True, default="smooth")

@@ -17,7 +17,7 @@ E_D = 1.0 - 1.0 / np.sqrt(3.0)  # rebound/compression = 3
 
 def make(law="exact", rate=2000.0, e=E_D, knee=0.2, lam=1.0, r=2.0, eps=0.005):
     f = lambda x: jnp.asarray(x, jnp.float64)  # noqa: E731
-    return Damper(rate=f(rate), asymmetry=f(e), knee=f(knee), progressivity=f(lam),
+    return Damper(rate=f(rate), asymmetry=f(e), knee=f(knee), progressivity=float(lam),
                   high_speed_ratio=f(r), smoothing=f(eps), law=law)
 
 
@@ -93,16 +93,16 @@ def test_smooth_gradients_finite_and_match_fd(lam, v0):
     assert g == pytest.approx(float(_central_fd(f, jnp.asarray(v0), 1e-7)), rel=1e-5, abs=1e-6)
 
     def by_params(p):
-        dd = Damper(rate=p[0], asymmetry=p[1], knee=p[2], progressivity=p[3],
-                    high_speed_ratio=p[4], smoothing=p[5], law="smooth")
+        dd = Damper(rate=p[0], asymmetry=p[1], knee=p[2], progressivity=lam,
+                    high_speed_ratio=p[3], smoothing=p[4], law="smooth")
         return damper_force_smooth(dd, jnp.asarray(v0))
 
-    p0 = jnp.array([2000.0, E_D, 0.2, lam, 2.0, 0.005])
+    p0 = jnp.array([2000.0, E_D, 0.2, 2.0, 0.005])
     grad = np.asarray(jax.grad(by_params)(p0))
     assert np.all(np.isfinite(grad))
-    for i in range(6):
+    for i in range(5):
         h = 1e-6 * max(1.0, abs(float(p0[i])))
-        e = jnp.zeros(6).at[i].set(h)
+        e = jnp.zeros(5).at[i].set(h)
         fd = float((by_params(p0 + e) - by_params(p0 - e)) / (2 * h))
         assert grad[i] == pytest.approx(fd, rel=1e-4, abs=1e-5)
 
@@ -110,8 +110,10 @@ def test_smooth_gradients_finite_and_match_fd(lam, v0):
 def test_smooth_coulomb_is_smooth_at_zero():
     d = make(law="smooth", lam=0.0, e=0.0)
     g = float(jax.grad(lambda v: damper_force_smooth(d, v))(0.0))
-    # d/dv of C v / sqrt(v² + ε²) at 0 is C/ε.
-    assert g == pytest.approx(2000.0 / 0.005, rel=1e-9)
+    # F = C [s(v)/r + (1 - 1/r) s(clip(v))] with s(x) = x/sqrt(x² + ε²), so at 0
+    # dF/dv = (C/ε) [1/r + (1 - 1/r) clip'(0)] and clip'(0) = l / sqrt(l² + ε²).
+    clip0 = 0.2 / np.sqrt(0.2**2 + 0.005**2)
+    assert g == pytest.approx(2000.0 / 0.005 * (0.5 + 0.5 * clip0), rel=1e-9)
 
 
 @settings(max_examples=60, deadline=None)

@@ -56,8 +56,22 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
     return parser, handlers
 
 
+def _use_all_cores() -> None:
+    """Expose every CPU core as a JAX device, so seeds shard over all cores.
+
+    XLA runs one CPU device's small kernels on one thread; the engine's seeds are
+    independent, so one device per core roughly multiplies throughput by the core count.
+    It only takes effect before JAX starts its backend, and never overrides the user.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        n = os.cpu_count() or 1
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    _use_all_cores()
     try:
         parser, handlers = build_parser()
         args = parser.parse_args(argv)

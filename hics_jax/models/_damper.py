@@ -6,18 +6,21 @@ Force is positive in compression, as the piston velocity ``v``. With the asymmet
     F(v) = C_D A(v) sign(v) [ |v|^λ / r + (1 - 1/r) min(|v|, l)^λ ]
 
 which is ``C_D A |v|^λ`` below the knee ``l`` and ``C_D A [l^λ (1 - 1/r) + |v|^λ / r]`` above
-it. The smooth form replaces each kink by a C-infinity blend of width ``ε``:
+it. The smooth form replaces each kink by a C-infinity blend of width ``ε``, built from
+square roots only (they are several times cheaper than exp/log in the hot loop):
 
-- ``sign(v)|v|^λ  →  v (v² + ε²)^((λ-1)/2)``  (exact for λ = 1; smooth Coulomb for λ = 0);
-- ``clip(v, -l, l) →  v - ε [softplus((v - l)/ε) - softplus((-v - l)/ε)]``;
-- the compression/rebound switch ``→`` a logistic blend ``σ(v/ε)``.
+- ``|x| → sqrt(x² + ε²)``, hence ``clip(v, -l, l) = (|v + l| - |v - l|)/2`` is smoothed;
+- ``sign(v)|v|^λ → v (v² + ε²)^((λ-1)/2)``: exactly ``v`` for λ = 1, smooth Coulomb
+  ``v / sqrt(v² + ε²)`` for λ = 0, ``v sqrt(v² + ε²)`` for λ = 2;
+- the compression/rebound switch ``→ ½ (1 + v / sqrt(v² + ε²))``.
 
-Every piece tends to the exact one as ``ε → 0``.
+Every piece tends to the exact one as ``ε → 0``. ``λ`` is a static choice of law shape
+(Coulomb, viscous, quadratic …), not a tuned parameter, so each λ compiles to its own
+cheapest form; the other five parameters are differentiable leaves.
 """
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -49,13 +52,22 @@ def damper_force_exact(d: Damper, v: Float[ArrayLike, "..."]) -> Float[Array, ".
     return d.rate * a * jnp.sign(v) * mag
 
 
-def _spow(v: Array, lam: Array, eps: Array) -> Array:
-    # sign(v)|v|^λ, smoothed; v (v²+ε²)^0 is exactly v for the common λ = 1.
-    return v * (v * v + eps * eps) ** ((lam - 1.0) / 2.0)
+def _spow(v: Array, lam: float, eps: Array) -> Array:
+    """sign(v)|v|^λ, smoothed, in its cheapest form for the common λ."""
+    if lam == 1.0:
+        return v
+    r = jnp.sqrt(v * v + eps * eps)
+    if lam == 0.0:
+        return v / r
+    if lam == 2.0:
+        return v * r
+    return v * r ** (lam - 1.0)
 
 
 def _sclip(v: Array, knee: Array, eps: Array) -> Array:
-    return v - eps * (jax.nn.softplus((v - knee) / eps) - jax.nn.softplus((-v - knee) / eps))
+    """clip(v, -l, l) = (|v + l| - |v - l|) / 2 with smooth absolute values."""
+    e2 = eps * eps
+    return 0.5 * (jnp.sqrt((v + knee) ** 2 + e2) - jnp.sqrt((v - knee) ** 2 + e2))
 
 
 def damper_force_smooth(d: Damper, v: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
@@ -77,7 +89,8 @@ def damper_force_smooth(d: Damper, v: Float[ArrayLike, "..."]) -> Float[Array, "
     psi = _spow(v, d.progressivity, eps) / r + (1.0 - 1.0 / r) * _spow(
         _sclip(v, d.knee, eps), d.progressivity, eps
     )
-    return d.rate * _asym(d, jax.nn.sigmoid(v / eps)) * psi
+    compression = 0.5 + 0.5 * v / jnp.sqrt(v * v + eps * eps)
+    return d.rate * _asym(d, compression) * psi
 
 
 def damper_force(d: Damper, v: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
