@@ -1,0 +1,180 @@
+"""The paper's claims C1–C7 (SPEC §7) as tests with numbers, over seeds.
+
+Decision rules, stated once so that every verdict can be checked by hand:
+
+- "A > B" (or "<") holds when the 95% confidence interval of the difference of the seed
+  means (Welch, normal quantile) lies entirely on that side of zero;
+- "about equal" holds when the 95% CI of the relative difference ``mean_A / mean_B - 1``
+  lies within ±10 %;
+- "less spread over seeds" holds when the 95% CI of the ratio of the seed standard
+  deviations lies below 1 (log-ratio of sample variances, ``var ≈ 2/(n-1)`` each).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+Z95 = 1.959963984540054
+EQUAL_BAND = 0.10  # "about equal" means within ±10 %
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """HIS against passive on one metric: means, their 95% CIs and the difference."""
+
+    metric: str
+    his_mean: float
+    his_ci: tuple[float, float]
+    passive_mean: float
+    passive_ci: tuple[float, float]
+    diff_ci: tuple[float, float]  # HIS - passive
+    rel_ci: tuple[float, float]  # HIS / passive - 1 (delta method)
+    spread_ratio: float  # std over seeds, HIS / passive
+    spread_ci: tuple[float, float]
+    n: int
+
+
+def _ci(x: np.ndarray) -> tuple[float, float]:
+    half = Z95 * x.std(ddof=1) / math.sqrt(x.size) if x.size > 1 else math.nan
+    return (float(x.mean() - half), float(x.mean() + half))
+
+
+def compare(metric: str, his: np.ndarray, passive: np.ndarray) -> Comparison:
+    """Compare the per-seed values of one metric (failed seeds already removed)."""
+    his, passive = np.asarray(his, float), np.asarray(passive, float)
+    mh, mp = float(his.mean()), float(passive.mean())
+    vh = his.var(ddof=1) / his.size if his.size > 1 else math.nan
+    vp = passive.var(ddof=1) / passive.size if passive.size > 1 else math.nan
+    d_half = Z95 * math.sqrt(vh + vp)
+    rel = mh / mp - 1.0
+    rel_half = Z95 * abs(mh / mp) * math.sqrt(vh / mh**2 + vp / mp**2)
+    sh, sp = his.std(ddof=1), passive.std(ddof=1)
+    ratio = float(sh / sp) if sp > 0 else math.inf
+    lr_half = Z95 * math.sqrt(2 / (his.size - 1) + 2 / (passive.size - 1)) / 2  # on log(std)
+    return Comparison(
+        metric=metric,
+        his_mean=mh,
+        his_ci=_ci(his),
+        passive_mean=mp,
+        passive_ci=_ci(passive),
+        diff_ci=(mh - mp - d_half, mh - mp + d_half),
+        rel_ci=(rel - rel_half, rel + rel_half),
+        spread_ratio=ratio,
+        spread_ci=(ratio * math.exp(-lr_half), ratio * math.exp(lr_half)),
+        n=int(min(his.size, passive.size)),
+    )
+
+
+def greater(c: Comparison) -> bool:
+    return c.diff_ci[0] > 0
+
+
+def smaller(c: Comparison) -> bool:
+    return c.diff_ci[1] < 0
+
+
+def about_equal(c: Comparison) -> bool:
+    return -EQUAL_BAND < c.rel_ci[0] and c.rel_ci[1] < EQUAL_BAND
+
+
+def less_spread(c: Comparison) -> bool:
+    return c.spread_ci[1] < 1.0
+
+
+CLAIMS = {
+    "C1": ("constant", "bounce is about equal"),
+    "C2": ("constant", "HIS rolls more"),
+    "C3": ("constant", "HIS has lower wheel-road RMS and less spread over seeds"),
+    "C4": ("constant", "HIS pitches more"),
+    "C5": ("lap", "HIS has lower wheel-road RMS and is more consistent"),
+    "C6": ("lap", "bounce is about equal and HIS rolls more"),
+    "C7": ("lap", "HIS pitches less"),
+}
+
+
+def evaluate_claims(per_seed: dict[tuple[str, str], dict[str, np.ndarray]]) -> dict[str, dict]:
+    """Verdicts on C1–C7 from per-seed metrics ``per_seed[(scenario, model)][metric]``.
+
+    The paper's figures use RMS of all samples (``*_rms``) and the front-left wheel; those
+    are the metrics judged. Each verdict lists the comparisons it rests on.
+    """
+
+    def cmp(scen: str, metric: str) -> Comparison:
+        return compare(metric, per_seed[(scen, "his")][metric], per_seed[(scen, "passive")][metric])
+
+    out = {}
+    for cid, (scen, text) in CLAIMS.items():
+        if cid in ("C1",):
+            parts = [(cmp(scen, "bounce_rms"), about_equal, "about equal")]
+        elif cid == "C2":
+            parts = [(cmp(scen, "roll_rms"), greater, "HIS greater")]
+        elif cid in ("C3", "C5"):
+            c = cmp(scen, "wheel_road_FL_rms")
+            parts = [(c, smaller, "HIS smaller"), (c, less_spread, "HIS less spread")]
+        elif cid == "C4":
+            parts = [(cmp(scen, "pitch_rms"), greater, "HIS greater")]
+        elif cid == "C6":
+            parts = [(cmp(scen, "bounce_rms"), about_equal, "about equal"),
+                     (cmp(scen, "roll_rms"), greater, "HIS greater")]
+        else:  # C7
+            parts = [(cmp(scen, "pitch_rms"), smaller, "HIS smaller")]
+        checks = [{"metric": c.metric, "test": name, "passed": bool(rule(c)), **_as_dict(c)}
+                  for c, rule, name in parts]
+        out[cid] = {"scenario": scen, "claim": text, "holds": all(ch["passed"] for ch in checks),
+                    "checks": checks}
+    return out
+
+
+def _as_dict(c: Comparison) -> dict:
+    return {
+        "his_mean": c.his_mean, "his_ci95": list(c.his_ci),
+        "passive_mean": c.passive_mean, "passive_ci95": list(c.passive_ci),
+        "diff_ci95": list(c.diff_ci), "rel_ci95": list(c.rel_ci),
+        "spread_ratio": c.spread_ratio, "spread_ratio_ci95": list(c.spread_ci), "n": c.n,
+    }
+
+
+def claims_markdown(claims: dict[str, dict], n_seeds: int, subset: dict | None = None) -> str:
+    """The claims report: a verdict table and the numbers behind each verdict."""
+    lines = [
+        "# Claims of the paper, tested",
+        "",
+        f"Seeds per run: **{n_seeds}** (ISO 8608 class A, independent tracks). Verdict rules:",
+        "a difference holds when its 95% CI excludes zero; \"about equal\" when the 95% CI of",
+        "the relative difference lies within ±10%; \"less spread\" when the 95% CI of the ratio",
+        "of seed standard deviations lies below 1. Metrics are the paper's RMS of all samples.",
+        "",
+        "| claim | scenario | statement | verdict |" + (" first 20 seeds |" if subset else ""),
+        "|---|---|---|---|" + ("---|" if subset else ""),
+    ]
+    for cid, c in claims.items():
+        v = "holds" if c["holds"] else "does not hold"
+        row = f"| {cid} | {c['scenario']} | {c['claim']} | **{v}** |"
+        if subset:
+            row += f" {'holds' if subset[cid]['holds'] else 'does not hold'} |"
+        lines.append(row)
+    lines += ["", "## Numbers", ""]
+    for cid, c in claims.items():
+        lines.append(f"### {cid}: {c['claim']} ({c['scenario']})")
+        lines.append("")
+        lines.append("| metric | test | HIS mean [95% CI] | passive mean [95% CI] | HIS/passive − 1 "
+                     "[95% CI] | spread ratio [95% CI] | passed |")
+        lines.append("|---|---|---|---|---|---|---|")
+        for ch in c["checks"]:
+            lines.append(
+                f"| {ch['metric']} | {ch['test']} | {_fmt(ch['his_mean'], ch['his_ci95'])} | "
+                f"{_fmt(ch['passive_mean'], ch['passive_ci95'])} | "
+                f"{100 * (ch['his_mean'] / ch['passive_mean'] - 1):+.1f}% "
+                f"[{100 * ch['rel_ci95'][0]:+.1f}, {100 * ch['rel_ci95'][1]:+.1f}] | "
+                f"{ch['spread_ratio']:.3f} [{ch['spread_ratio_ci95'][0]:.3f}, "
+                f"{ch['spread_ratio_ci95'][1]:.3f}] | {'yes' if ch['passed'] else 'no'} |"
+            )
+        lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(m: float, ci) -> str:
+    return f"{m:.4g} [{ci[0]:.4g}, {ci[1]:.4g}]"

@@ -1,0 +1,189 @@
+"""``hics reproduce``: the paper's whole Section 3 study, with its figures and claims."""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .._config import load_setup
+from ..engine import METRICS, Results, simulate
+from ..engine._metrics import UNITS
+from ..inputs import PointMass, iso8608_road, simulate_lap
+from ..inputs._plots import plot_ggv, plot_lap, plot_road
+from ..inputs._scenario import ConstantSpeed, Lap
+from ..models import modes
+from ._claims import claims_markdown, evaluate_claims
+from ._figures import plot_dampers, plot_delay, plot_rms_over_seeds, plot_time_responses
+
+SETUPS = {"passive": "bs19-passive", "his": "bs19-his"}
+# Paper's Tables A2/A3, with SPEC §4's reading of the swapped roll/pitch of Table A2.
+PAPER_MODES = {
+    "passive": {"bounce": 1.76, "roll": 5.9, "pitch": 1.9, "warp": 1.9},
+    "his": {"bounce": 2.5, "roll": 5.9, "pitch": 3.63, "warp": 14.44},
+}
+
+
+def _scenarios():
+    return {"constant": ConstantSpeed(), "lap": Lap("fs-paper")}
+
+
+def _log(msg: str, quiet: bool) -> None:
+    if not quiet:
+        import sys
+
+        sys.stderr.write(f"[reproduce] {msg}\n")
+
+
+def _metrics_table(per_seed: dict, scen: str) -> list[dict]:
+    rows = []
+    for k in METRICS:
+        row = {"metric": k, "unit": UNITS[k.rsplit("_", 1)[0]]}
+        for model in ("passive", "his"):
+            x = np.asarray(per_seed[(scen, model)][k], float)
+            half = 1.96 * x.std(ddof=1) / np.sqrt(x.size) if x.size > 1 else float("nan")
+            row[f"{model}_mean"] = float(x.mean())
+            row[f"{model}_ci95_lo"] = float(x.mean() - half)
+            row[f"{model}_ci95_hi"] = float(x.mean() + half)
+            row[f"{model}_seed_std"] = float(x.std(ddof=1)) if x.size > 1 else float("nan")
+        row["his_over_passive"] = row["his_mean"] / row["passive_mean"]
+        rows.append(row)
+    return rows
+
+
+def _write_csv(rows: list[dict], path: Path) -> Path:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
+def _md_table(rows: list[dict], cols: list[str], fmt: dict | None = None) -> str:
+    fmt = fmt or {}
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        out.append("| " + " | ".join(fmt.get(c, "{}").format(r[c]) if not isinstance(r[c], str)
+                                     else r[c] for c in cols) + " |")
+    return "\n".join(out)
+
+
+def _modal_rows(setups) -> list[dict]:
+    rows = []
+    for model, setup in setups.items():
+        for m in modes(setup):
+            body = m.label if m.label in ("bounce", "pitch", "roll") else (
+                "warp" if m.label == "wheel_warp" and model == "his" else None)
+            paper = PAPER_MODES[model].get(body) if body else None
+            rows.append({
+                "model": model, "mode": m.label, "frequency_hz": m.frequency_hz,
+                "damped_frequency_hz": m.damped_frequency_hz, "damping_ratio": m.damping_ratio,
+                "paper_hz": paper if paper is not None else "",
+            })
+    return rows
+
+
+def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool = False) -> dict:
+    """Run the study of SPEC §7 and write figures, tables, claims and results to ``out``.
+
+    Both built-ins (``bs19-passive``, ``bs19-his``, smooth dampers) on both scenarios
+    (25 m/s for 24 s; the ``fs-paper`` lap), class A roads, seeds ``0 … n_seeds-1``.
+
+    Returns:
+        A summary dict: the output folder, seed count, verdicts and the files written.
+    """
+    t_start = time.perf_counter()
+    out = Path(out)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    setups = {m: load_setup(n) for m, n in SETUPS.items()}
+    files: list[Path] = []
+    per_seed: dict = {}
+    results: dict = {}
+    histories: dict = {}
+    times: dict = {}
+    for scen_name, scen in _scenarios().items():
+        for model, setup in setups.items():
+            _log(f"{setup.name} on {scen_name}: {n_seeds} seeds", quiet)
+            res = simulate(setup, scen, n_seeds, progress=not quiet and n_seeds > 64)
+            results[(scen_name, model)] = res
+            ok = res.ok
+            per_seed[(scen_name, model)] = {k: np.asarray(v)[ok] for k, v in res.metrics.items()}
+            h = simulate(setup, scen, np.array([0]), n_save=2401)
+            histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
+            times[scen_name] = h.history_times
+    # Results file: one netCDF per run, plus a JSON summary of all of them.
+    for (scen_name, model), res in results.items():
+        files.append(res.save(out / f"results_{scen_name}_{model}.nc"))
+    claims = evaluate_claims(per_seed)
+    subset = None
+    if n_seeds > 20:
+        subset = evaluate_claims({k: {m: v[:20] for m, v in d.items()} for k, d in per_seed.items()})
+    (out / "claims.md").write_text(claims_markdown(claims, n_seeds, subset))
+    files.append(out / "claims.md")
+    (out / "claims.json").write_text(json.dumps(claims, indent=1))
+    files.append(out / "claims.json")
+
+    md = ["# Reproduction of the paper's Section 3 study", "",
+          f"Seeds per run: {n_seeds}; dampers: smooth form of Eq. (29) (ε = 0.005 m/s); "
+          "solver: fixed-step RK4 with automatic step (docs/solver.md).", ""]
+    for scen_name in ("constant", "lap"):
+        rows = _metrics_table(per_seed, scen_name)
+        files.append(_write_csv(rows, out / f"metrics_{scen_name}.csv"))
+        md += [f"## Metrics, {scen_name}", "",
+               _md_table(rows, ["metric", "unit", "passive_mean", "his_mean", "his_over_passive",
+                                "passive_seed_std", "his_seed_std"],
+                         {c: "{:.4g}" for c in ("passive_mean", "his_mean", "his_over_passive",
+                                                "passive_seed_std", "his_seed_std")}), ""]
+    modal = _modal_rows(setups)
+    files.append(_write_csv(modal, out / "modes.csv"))
+    md += ["## Modes (linearised, dampers at low-speed rates) against Tables A2/A3", "",
+           _md_table(modal, ["model", "mode", "frequency_hz", "damped_frequency_hz",
+                             "damping_ratio", "paper_hz"],
+                     {c: "{:.3f}" for c in ("frequency_hz", "damped_frequency_hz",
+                                            "damping_ratio")}), ""]
+    (out / "modes.md").write_text(md[-3] + "\n")
+    files.append(out / "modes.md")
+
+    # Figures.
+    _log("figures", quiet)
+    files.append(plot_time_responses(histories["constant"], times["constant"],
+                                     fig_dir / "time_constant.png", "one seed, 25 m/s, class A"))
+    files.append(plot_time_responses(histories["lap"], times["lap"], fig_dir / "time_lap.png",
+                                     "one seed, fs-paper lap, class A"))
+    for scen_name in ("constant", "lap"):
+        files.append(plot_rms_over_seeds(
+            {m: per_seed[(scen_name, m)] for m in ("passive", "his")},
+            fig_dir / f"rms_{scen_name}.png", f"RMS over {n_seeds} seeds, {scen_name}"))
+    files.append(plot_delay(times["lap"], histories["lap"]["passive"], fig_dir / "delay_lap.png"))
+    road = iso8608_road(0, length=24 * 25.0 + 1.525 + 10.0)
+    files.append(plot_road(road, fig_dir / "road_psd.png"))
+    lap = simulate_lap(setups["passive"].vehicle, "fs-paper")
+    car = PointMass.from_vehicle(setups["passive"].vehicle)
+    files += plot_lap(lap, fig_dir / "lap")
+    files.append(plot_ggv(car, lap, fig_dir / "ggv.png"))
+    files.append(plot_dampers(setups, fig_dir / "dampers.png"))
+
+    md += ["## Figures", ""] + [f"![{p.stem}](figures/{p.relative_to(fig_dir)})"
+                                 for p in files if p.suffix == ".png"]
+    md += ["", "## Claims", "", (out / "claims.md").read_text().split("\n", 2)[2]]
+    (out / "report.md").write_text("\n".join(md) + "\n")
+    files.append(out / "report.md")
+    summary = {
+        "out": str(out),
+        "seeds": n_seeds,
+        "wall_time_s": time.perf_counter() - t_start,
+        "claims": {cid: {"holds": c["holds"], "scenario": c["scenario"], "claim": c["claim"]}
+                   for cid, c in claims.items()},
+        "n_failed": {f"{s}_{m}": r.n_failed for (s, m), r in results.items()},
+        "lap_time_s": lap.lap_time,
+        "files": sorted(str(p.relative_to(out)) for p in files),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+__all__ = ["Results", "reproduce"]

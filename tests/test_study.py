@@ -1,0 +1,68 @@
+"""The claims' decision rules, and `hics reproduce` end to end."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hics_jax.cli import main
+from hics_jax.study import compare, evaluate_claims
+from hics_jax.study._claims import about_equal, greater, less_spread, smaller
+
+
+def test_decision_rules_on_known_samples():
+    rng = np.random.default_rng(1)
+    base = rng.normal(1.0, 0.05, 400)
+    c = compare("m", base + 0.1, base[::-1].copy())
+    assert greater(c) and not smaller(c) and not about_equal(c)
+    c = compare("m", base * 1.01, base[::-1].copy())
+    assert about_equal(c)  # 1 % apart: detectably greater, but about equal
+    narrow = 1.0 + 0.3 * (base - 1.0)
+    c = compare("m", narrow, base)
+    assert less_spread(c) and c.spread_ratio == pytest.approx(0.3, rel=1e-9)
+    # Too few seeds to tell: nothing is claimed.
+    c = compare("m", base[:3] + 0.01, base[3:6])
+    assert not greater(c) and not smaller(c)
+
+
+def test_claims_follow_the_data():
+    rng = np.random.default_rng(2)
+    n = 200
+
+    def model(scale):
+        return {k: rng.normal(scale.get(k, 1.0), 0.02, n)
+                for k in ("bounce_rms", "roll_rms", "pitch_rms", "wheel_road_FL_rms")}
+
+    # A world where the paper is right at constant speed and on the lap.
+    his = model({"roll_rms": 1.5, "pitch_rms": 1.3, "wheel_road_FL_rms": 0.7})
+    his["wheel_road_FL_rms"] = 0.7 + 0.3 * (his["wheel_road_FL_rms"] - 0.7)
+    his_lap = model({"roll_rms": 1.5, "pitch_rms": 0.7, "wheel_road_FL_rms": 0.7})
+    his_lap["wheel_road_FL_rms"] = 0.7 + 0.3 * (his_lap["wheel_road_FL_rms"] - 0.7)
+    data = {("constant", "his"): his, ("constant", "passive"): model({}),
+            ("lap", "his"): his_lap, ("lap", "passive"): model({})}
+    verdicts = evaluate_claims(data)
+    assert all(v["holds"] for v in verdicts.values())
+    data[("lap", "his")]["pitch_rms"] = data[("lap", "his")]["pitch_rms"] + 1.0
+    assert not evaluate_claims(data)["C7"]["holds"]
+
+
+def test_reproduce_end_to_end(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--seeds", "2", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(summary["claims"]) == {f"C{i}" for i in range(1, 8)}
+    expected = [
+        "claims.md", "claims.json", "report.md", "modes.md", "modes.csv", "summary.json",
+        "metrics_constant.csv", "metrics_lap.csv",
+        *(f"results_{s}_{m}.nc" for s in ("constant", "lap") for m in ("passive", "his")),
+        *(f"figures/{f}.png" for f in ("time_constant", "time_lap", "rms_constant", "rms_lap",
+                                       "delay_lap", "road_psd", "ggv", "dampers")),
+        "figures/lap/lap_traces.png", "figures/lap/track_map.png",
+    ]
+    for f in expected:
+        assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    text = (out / "claims.md").read_text()
+    for cid in summary["claims"]:
+        assert f"| {cid} |" in text
+    modes = (out / "modes.csv").read_text().splitlines()
+    assert len(modes) == 1 + 14
