@@ -20,14 +20,13 @@ import hics_jax as h
 from hics_jax.engine import METRICS
 
 CANDIDATES = [
+    ("rk4", {}),  # the default: fixed-step RK4, automatic step from the stiffness
+    ("rk4", {"dt": 1e-3}),
+    ("rk4", {"dt": 4e-4}),
+    ("heun", {"dt": 2.5e-4}),
     ("tsit5", {"rtol": 1e-4, "atol": 1e-7}),
-    ("tsit5", {"rtol": 1e-5, "atol": 1e-8}),
     ("tsit5", {"rtol": 1e-6, "atol": 1e-9}),
     ("dopri5", {"rtol": 1e-5, "atol": 1e-8}),
-    ("rk4", {"dt": 1e-3}),
-    ("rk4", {"dt": 7.5e-4}),
-    ("rk4", {"dt": 5e-4}),
-    ("heun", {"dt": 2.5e-4}),
     ("kvaerno5", {"rtol": 1e-5, "atol": 1e-8, "dt": 1e-3}),
     ("kvaerno3", {"rtol": 1e-4, "atol": 1e-7, "dt": 1e-3}),
 ]

@@ -98,7 +98,7 @@ class SolverConfig:
             return _RK4()
         cls = ADAPTIVE.get(self.method) or FIXED[self.method]
         if self.method.startswith("kvaerno"):
-            return cls(root_finder=diffrax.VeryChord(rtol=self.rtol * 1e-2, atol=self.atol * 1e-2))
+            return cls(root_finder=diffrax.VeryChord(rtol=self.rtol, atol=self.atol))
         return cls()
 
     def controller(self):

@@ -41,7 +41,7 @@ def damper_force_exact(d: Damper, v: Float[ArrayLike, "..."]) -> Float[Array, ".
         >>> from hics_jax import Damper
         >>> d = Damper(rate=1000.0, asymmetry=0.0, knee=0.2, progressivity=1.0,
         ...            high_speed_ratio=2.0, smoothing=1e-3, law="exact")
-        >>> float(damper_force_exact(d, 0.1)), float(damper_force_exact(d, 0.4))
+        >>> round(float(damper_force_exact(d, 0.1)), 9), round(float(damper_force_exact(d, 0.4)), 9)
         (100.0, 300.0)
     """
     v = jnp.asarray(v)

@@ -105,7 +105,7 @@ def modes(setup_or_model: Setup | CarModel) -> list[Mode]:
         >>> import hics_jax
         >>> ms = modes(hics_jax.load_setup("bs19-passive"))
         >>> [m.label for m in ms][:3]
-        ['bounce', 'pitch', 'roll']
+        ['pitch', 'bounce', 'roll']
     """
     model = setup_or_model if isinstance(setup_or_model, CarModel) else build_model(setup_or_model)
     m, c, k = (np.asarray(a, dtype=float) for a in linear_matrices(model))

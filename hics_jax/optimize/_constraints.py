@@ -1,0 +1,120 @@
+"""Design constraints from the linearised model: roll gradient and aero ride-height change.
+
+Both come from :func:`~hics_jax.models.static_equilibrium`, ``K q = Q``, so they are cheap,
+exact for the linear springs, and differentiable in the setup:
+
+- **Roll gradient**, deg/g: the body roll angle ``|φ|`` at rest under the loads of a steady
+  1 g lateral acceleration (elastic, geometric and unsprung transfer, Eqs. 2–9), per g.
+  It includes the tyres' compliance, as a roll gradient measured on the car would.
+- **Aero ride-height change**, m: how far the body drops at the front and rear axle lines
+  (``x - a1 θ`` and ``x + a2 θ``) under the downforce at ``aero_speed`` (Eq. 10), tyre
+  deflection included. Reported as positive drops.
+
+Constraints are ``value <= limit``. The optimiser adds the penalty
+``μ Σ max(0, value / ((1 - margin) limit) - 1)²`` (a quadratic hinge on the relative
+violation, starting 2% inside the limit), and every
+report states each final value and whether it holds; a violated constraint is never hidden.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .._setup import Setup
+from ..models import build_model, generalized_loads, static_equilibrium
+
+G = 9.81
+RAD2DEG = 180.0 / 3.141592653589793
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Constraint limits (SI except the roll gradient).
+
+    Attributes:
+        roll_gradient: largest allowed roll gradient, deg/g. Both paper setups satisfy the
+            default (passive 0.60, HIS 1.29 deg/g).
+        ride_height: largest allowed static body drop at either axle line under downforce, m
+            (passive 36.4 mm front, HIS 15.3 mm rear at 25 m/s).
+        aero_speed: the reference speed of the downforce, m/s.
+        penalty: ``μ``, the weight of the quadratic hinge penalty.
+        margin: the penalty starts at ``(1 - margin) limit``, so that the small violation a
+            penalty method settles at still lies inside the real limit.
+    """
+
+    roll_gradient: float = 1.5
+    ride_height: float = 0.040
+    aero_speed: float = 25.0
+    penalty: float = 100.0
+    margin: float = 0.02
+
+
+def roll_gradient(setup: Setup) -> Float[Array, ""]:
+    """Roll angle per g of steady lateral acceleration, deg/g (linear model).
+
+    Example:
+        >>> import hics_jax
+        >>> round(float(roll_gradient(hics_jax.load_setup("bs19-passive"))), 3)
+        0.595
+    """
+    model = build_model(setup)
+    dt = model.K.dtype
+    loads = generalized_loads(setup.vehicle, jnp.zeros((), dt), jnp.asarray(G, dt),
+                              jnp.zeros((), dt))
+    q = static_equilibrium(model, jnp.zeros(4, dt), loads)
+    return jnp.abs(q[1]) * RAD2DEG
+
+
+def aero_ride_height_change(setup: Setup, speed: float = 25.0) -> Float[Array, "2"]:
+    """Static body drop at the front and rear axle lines under downforce at ``speed``, m.
+
+    Example:
+        >>> import hics_jax
+        >>> [round(float(x) * 1e3, 1) for x in aero_ride_height_change(
+        ...     hics_jax.load_setup("bs19-his"))]
+        [15.1, 15.3]
+    """
+    model = build_model(setup)
+    dt = model.K.dtype
+    v = setup.vehicle
+    loads = generalized_loads(v, jnp.asarray(speed, dt), jnp.zeros((), dt), jnp.zeros((), dt))
+    q = static_equilibrium(model, jnp.zeros(4, dt), loads)
+    front = q[0] - v.a1 * q[2]
+    rear = q[0] + v.a2 * q[2]
+    return -jnp.stack([front, rear])
+
+
+def constraint_values(setup: Setup, limits: Limits) -> dict[str, Array]:
+    """``{"roll_gradient_deg_per_g", "ride_height_front_m", "ride_height_rear_m"}``."""
+    rh = aero_ride_height_change(setup, limits.aero_speed)
+    return {
+        "roll_gradient_deg_per_g": roll_gradient(setup),
+        "ride_height_front_m": rh[0],
+        "ride_height_rear_m": rh[1],
+    }
+
+
+def _limit_of(name: str, limits: Limits) -> float:
+    return limits.roll_gradient if name.startswith("roll") else limits.ride_height
+
+
+def penalty(setup: Setup, limits: Limits) -> Float[Array, ""]:
+    """``μ Σ max(0, value / ((1 - margin) limit) - 1)²``: zero well inside every limit."""
+    vals = constraint_values(setup, limits)
+    scale = 1.0 - limits.margin
+    viol = jnp.stack([jnp.maximum(v / (scale * _limit_of(k, limits)) - 1.0, 0.0)
+                      for k, v in vals.items()])
+    return limits.penalty * jnp.sum(viol * viol)
+
+
+def constraint_report(setup: Setup, limits: Limits) -> dict[str, dict]:
+    """Each constraint's value, limit and whether it holds, as plain floats (for JSON)."""
+    vals = constraint_values(setup, limits)
+    out = {}
+    for k, v in vals.items():
+        lim = _limit_of(k, limits)
+        out[k] = {"value": float(v), "limit": float(lim), "satisfied": bool(float(v) <= lim)}
+    return out

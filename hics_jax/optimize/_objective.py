@@ -1,0 +1,162 @@
+"""The grip-and-pitch objective over a fixed set of road seeds.
+
+Per scenario and seed set (train or held-out), two terms:
+
+- **grip**: the mean over the four wheels of ``std(dynamic tyre load) / static wheel load``,
+  averaged over the seeds. The static wheel load is the weight on that wheel at rest,
+  ``g = 9.81``: the sprung weight split by the CG position (front axle ``m a2 / L``, rear
+  ``m a1 / L``, halved per side) plus the unsprung weight of that corner (BS19: 578.5 N
+  front, 632.4 N rear per wheel). A smaller grip term is a steadier contact patch.
+- **pitch**: ``pitch_std``, rad, averaged over the seeds (downforce stability: the wings'
+  angle of attack follows pitch).
+
+The objective is ``J = Σ_s (1/S) [w_g grip_s / grip0_s + w_p pitch_s / pitch0_s]`` over the
+``S`` scenarios, with ``grip0``, ``pitch0`` the baseline setup's terms on the same seeds, so
+with the default weights ``w_g = w_p = 0.5`` the baseline scores exactly 1.0. Seeds whose
+solve failed are left out of the means (and counted).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._errors import InputError
+from .._setup import Setup, Vehicle
+from ..engine import RoadSpec, SolverConfig, simulate
+from ..inputs._scenario import ConstantSpeed, Lap
+from ..models._geometry import WHEELS
+
+G = 9.81
+SCENARIOS = ("constant", "lap", "both")
+Terms = dict[str, dict[str, Array]]
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Weights of the two normalised terms (the default sums to 1, so the baseline is 1.0)."""
+
+    grip: float = 0.5
+    pitch: float = 0.5
+
+    def __post_init__(self):
+        for k in ("grip", "pitch"):
+            v = getattr(self, k)
+            if not (isinstance(v, int | float) and np.isfinite(v) and v >= 0):
+                raise InputError(f"weights {k}: must be a finite number >= 0, got {v!r}")
+        if self.grip + self.pitch <= 0:
+            raise InputError("weights: grip and pitch cannot both be 0")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """What one objective evaluation simulates (everything but the setup and the seeds).
+
+    Attributes:
+        scenarios: the scenario objects, e.g. ``(ConstantSpeed(duration=8.0),)``.
+        master_seed: the study's master seed.
+        road: the road spec (ISO class A by default).
+        solver: the engine solver (default: fixed-step RK4 with the automatic step).
+        devices: devices to shard seeds over. 1 by default: reverse-mode gradients through
+            the engine's multi-device ``shard_map`` path fail in equinox's checkpointed loop.
+    """
+
+    scenarios: tuple = (ConstantSpeed(duration=8.0),)
+    master_seed: int = 0
+    road: RoadSpec = field(default_factory=RoadSpec)
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    devices: int = 1
+
+
+def make_scenarios(
+    kind: str, *, speed: float = 25.0, duration: float = 8.0, track: str = "fs-paper"
+) -> tuple:
+    """``"constant"``, ``"lap"`` or ``"both"`` as scenario objects.
+
+    Example:
+        >>> [s.name for s in make_scenarios("both")]
+        ['constant', 'lap']
+    """
+    if kind not in SCENARIOS:
+        raise InputError(f"--scenario: expected one of {', '.join(SCENARIOS)}, got {kind!r}")
+    out = []
+    if kind in ("constant", "both"):
+        out.append(ConstantSpeed(speed=float(speed), duration=float(duration)))
+    if kind in ("lap", "both"):
+        out.append(Lap(track=track))
+    return tuple(out)
+
+
+def static_wheel_loads(vehicle: Vehicle) -> Float[Array, "4"]:
+    """Static load on each tyre, FL FR RL RR, N (sprung share by CG position + unsprung).
+
+    Example:
+        >>> import hics_jax
+        >>> [round(float(x), 1) for x in static_wheel_loads(hics_jax.load_vehicle("bs19"))]
+        [578.5, 578.5, 632.4, 632.4]
+    """
+    v = vehicle
+    front = 0.5 * v.m * v.sprung_front_share * G + v.m_f * G
+    rear = 0.5 * v.m * (1.0 - v.sprung_front_share) * G + v.m_r * G
+    return jnp.stack([front, front, rear, rear])
+
+
+def _masked_mean(x: Array, ok: Array) -> Array:
+    okf = ok.astype(x.dtype)
+    return jnp.sum(jnp.where(ok, x, jnp.zeros_like(x))) / jnp.maximum(jnp.sum(okf), 1.0)
+
+
+def terms_from_metrics(metrics: dict[str, Array], ok: Array, vehicle: Vehicle) -> dict[str, Array]:
+    """The raw ``grip`` and ``pitch`` terms from per-seed metrics (failed seeds left out)."""
+    fz = static_wheel_loads(vehicle)
+    rel = jnp.stack([metrics[f"tyre_load_{w}_std"] / fz[i] for i, w in enumerate(WHEELS)])
+    return {
+        "grip": _masked_mean(jnp.mean(rel, axis=0), ok),
+        "pitch": _masked_mean(metrics["pitch_std"], ok),
+    }
+
+
+def evaluate_terms(
+    setup: Setup, problem: Problem, seeds: np.ndarray
+) -> tuple[Terms, Array]:
+    """Simulate ``setup`` on every scenario of ``problem`` and return the raw terms.
+
+    Differentiable in the setup's float leaves. Returns ``({scenario: {"grip", "pitch"}},
+    n_failed)``.
+    """
+    terms: Terms = {}
+    n_failed = jnp.zeros((), jnp.int32)
+    for sc in problem.scenarios:
+        res = simulate(
+            setup, sc, seeds, master_seed=problem.master_seed, road=problem.road,
+            solver=problem.solver, chunk_size=len(seeds), devices=problem.devices,
+        )
+        ok = jnp.asarray(res.status) == 0
+        terms[sc.name] = terms_from_metrics(res.metrics, ok, setup.vehicle)
+        n_failed = n_failed + jnp.sum((~ok).astype(jnp.int32))
+    return terms, n_failed
+
+
+def combine(terms: Terms, norm: Terms, weights: Weights) -> Array:
+    """``J``: the weighted, normalised terms averaged over the scenarios."""
+    parts = [
+        weights.grip * t["grip"] / norm[k]["grip"] + weights.pitch * t["pitch"] / norm[k]["pitch"]
+        for k, t in terms.items()
+    ]
+    return sum(parts[1:], parts[0]) / len(parts)
+
+
+def summarize_terms(terms: Terms, norm: Terms, weights: Weights) -> dict:
+    """Plain floats for reports: ``J``, and each term raw and normalised, per scenario."""
+    out = {"objective": float(combine(terms, norm, weights)), "scenarios": {}}
+    for k, t in terms.items():
+        out["scenarios"][k] = {
+            "grip": float(t["grip"]),
+            "pitch_std_rad": float(t["pitch"]),
+            "grip_normalised": float(t["grip"] / norm[k]["grip"]),
+            "pitch_normalised": float(t["pitch"] / norm[k]["pitch"]),
+        }
+    return out

@@ -1,0 +1,198 @@
+"""Free parameters by name: read them from a Setup, write them back, in log space.
+
+The optimiser works on ``θ = log(p / p0)``, one entry per free parameter, where ``p0`` is
+the baseline value. ``θ = 0`` is the baseline, every ``p = p0 exp(θ)`` is positive, and one
+unit of ``θ`` means the same relative change for a spring of 7 kN/m and a damper of 460 kN s/m,
+so one learning rate fits all.
+
+Names (all wheel- or unit-level, SI):
+
+- HIS: ``k_b k_p k_r k_w`` (unit stiffnesses), ``c_b c_p c_r c_w`` (unit dampers' rates
+  ``C_D``), ``mr_f mr_r`` (motion ratios) and ``area_ratios`` (the 4×4 ``|T|``).
+- passive: ``k_f k_r`` (wheel rates), ``c_f c_r`` (wheel damping; the piston rate is
+  ``c MR²``), ``arb_f arb_r`` (roll stiffness at the wheels, N m/rad), ``mr_f mr_r``.
+
+Damping is held at the wheel: freeing ``mr_f`` of a passive car with ``c_f`` fixed keeps the
+wheel rate ``c_f`` and rescales the piston rate to ``c_f mr_f²``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._errors import InputError
+from .._setup import Setup
+
+Params = dict[str, Float[Array, "..."]]
+
+HIS_PARAMS: tuple[str, ...] = (
+    "k_b", "k_p", "k_r", "k_w", "c_b", "c_p", "c_r", "c_w", "mr_f", "mr_r", "area_ratios",
+)
+PASSIVE_PARAMS: tuple[str, ...] = ("k_f", "k_r", "c_f", "c_r", "arb_f", "arb_r", "mr_f", "mr_r")
+# The default free set: the model's stiffnesses and dampings. HIS k_w is left out because
+# the paper's warp unit has k_w = 0 (warp is free), which no log parameterisation can start.
+DEFAULT_FREE: dict[str, tuple[str, ...]] = {
+    "his": ("k_b", "k_p", "k_r", "c_b", "c_p", "c_r", "c_w"),
+    "passive": ("k_f", "k_r", "c_f", "c_r", "arb_f", "arb_r"),
+}
+UNITS: dict[str, str] = {
+    **{f"k_{x}": "N/m" for x in "bprwf"},
+    **{f"c_{x}": "N*s/m" for x in "bprwf"},
+    "arb_f": "N*m/rad", "arb_r": "N*m/rad", "mr_f": "", "mr_r": "", "area_ratios": "",
+}
+_HIS_DAMPER = {"c_b": "damper_b", "c_p": "damper_p", "c_r": "damper_r", "c_w": "damper_w"}
+
+
+def allowed_params(model: str) -> tuple[str, ...]:
+    """The free-parameter names of a model (``"his"`` or ``"passive"``)."""
+    return HIS_PARAMS if model == "his" else PASSIVE_PARAMS
+
+
+def parse_free(text: str | Sequence[str] | None, model: str) -> tuple[str, ...]:
+    """Validate a comma-separated (or listed) set of free-parameter names.
+
+    Args:
+        text: ``"k_b,c_b"``, ``["k_b", "c_b"]`` or None for the model's default set.
+        model: ``"his"`` or ``"passive"``.
+
+    Raises:
+        InputError: an unknown or repeated name (one line, naming it).
+
+    Example:
+        >>> parse_free("k_b, c_b", "his")
+        ('k_b', 'c_b')
+    """
+    if text is None:
+        return DEFAULT_FREE[model]
+    names = [n.strip() for n in text.split(",")] if isinstance(text, str) else list(text)
+    names = [n for n in names if n]
+    if not names:
+        raise InputError("--free: give at least one parameter name")
+    allowed = allowed_params(model)
+    for n in names:
+        if not isinstance(n, str) or n not in allowed:
+            raise InputError(
+                f"--free: unknown parameter {n!r} for the {model} model "
+                f"(allowed: {', '.join(allowed)})"
+            )
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"--free: parameter {dup[0]!r} given twice")
+    return tuple(names)
+
+
+def get_values(setup: Setup, names: Sequence[str]) -> Params:
+    """The physical values of the named parameters (wheel/unit level, SI).
+
+    Example:
+        >>> import hics_jax
+        >>> v = get_values(hics_jax.load_setup("bs19-passive"), ["c_f", "arb_f"])
+        >>> round(float(v["c_f"]), 6)
+        794.0
+    """
+    s = setup.suspension
+    out: Params = {}
+    for n in names:
+        if setup.model == "his" and n in _HIS_DAMPER:
+            out[n] = getattr(s, _HIS_DAMPER[n]).rate
+        elif setup.model == "passive" and n in ("c_f", "c_r"):
+            out[n] = getattr(s, n)  # property: rate / MR²
+        elif n in allowed_params(setup.model):
+            out[n] = getattr(s, n)
+        else:
+            raise InputError(f"--free: unknown parameter {n!r} for the {setup.model} model")
+    return out
+
+
+def set_values(setup: Setup, values: Params) -> Setup:
+    """The setup with the named parameters replaced (differentiable in ``values``).
+
+    Example:
+        >>> import hics_jax, jax.numpy as jnp
+        >>> s = set_values(hics_jax.load_setup("bs19-passive"), {"c_f": jnp.asarray(1000.0)})
+        >>> round(float(s.suspension.damper_f.rate), 6)  # C_D = c MR², MR = 2
+        4000.0
+    """
+    s = setup.suspension
+    if setup.model == "his":
+        for n, v in values.items():
+            if n in _HIS_DAMPER:
+                d = getattr(s, _HIS_DAMPER[n])
+                s = eqx.tree_at(lambda x, a=_HIS_DAMPER[n]: getattr(x, a), s,
+                                eqx.tree_at(lambda d: d.rate, d, v))
+            else:
+                s = eqx.tree_at(lambda x, a=n: getattr(x, a), s, v)
+    else:
+        # Wheel damping is what is held or changed; the piston rate follows c MR².
+        c = {ax: values.get(f"c_{ax}", getattr(s, f"c_{ax}")) for ax in "fr"}
+        for n, v in values.items():
+            if n not in ("c_f", "c_r"):
+                s = eqx.tree_at(lambda x, a=n: getattr(x, a), s, v)
+        for ax in "fr":
+            d = getattr(s, f"damper_{ax}")
+            rate = c[ax] * getattr(s, f"mr_{ax}") ** 2
+            s = eqx.tree_at(lambda x, a=f"damper_{ax}": getattr(x, a), s,
+                            eqx.tree_at(lambda d: d.rate, d, rate))
+    return eqx.tree_at(lambda x: x.suspension, setup, s)
+
+
+def check_startable(values: Params) -> None:
+    """Refuse a free parameter whose baseline is not > 0 (log space cannot start there)."""
+    for n, v in values.items():
+        a = np.asarray(v)
+        if not np.all(np.isfinite(a) & (a > 0)):
+            raise InputError(
+                f"--free: {n} has baseline value {float(a.min()):g}, which log "
+                "parameterisation cannot start from; set a positive value in the setup"
+            )
+
+
+def to_physical(theta: Params, base: Params) -> Params:
+    """``p = p0 exp(θ)`` for every free parameter."""
+    return {n: base[n] * jnp.exp(theta[n]) for n in theta}
+
+
+def zero_params(base: Params) -> Params:
+    """``θ = 0``: the baseline."""
+    return {n: jnp.zeros_like(v) for n, v in base.items()}
+
+
+def apply_params(setup: Setup, theta: Params, base: Params) -> Setup:
+    """The setup at log-ratios ``θ`` from the baseline values ``base``."""
+    return set_values(setup, to_physical(theta, base))
+
+
+def log_bounds(
+    base: Params, bounds: dict[str, tuple[float, float]], factor: float | None
+) -> tuple[Params, Params]:
+    """Lower and upper limits of ``θ`` from physical bounds and a default ±factor.
+
+    A parameter without explicit bounds stays within ``[p0 / factor, p0 factor]`` (no limit
+    if ``factor`` is None). Explicit bounds must bracket the baseline.
+    """
+    lo, hi = {}, {}
+    for n, v in base.items():
+        p0 = np.asarray(v, float)
+        if n in bounds:
+            b_lo, b_hi = bounds[n]
+            if not (0 < b_lo < b_hi):
+                raise InputError(f"[optimize.bounds] {n}: need 0 < lower < upper")
+            if np.any(p0 < b_lo * (1 - 1e-12)) or np.any(p0 > b_hi * (1 + 1e-12)):
+                raise InputError(
+                    f"[optimize.bounds] {n}: [{b_lo:g}, {b_hi:g}] does not contain the "
+                    f"baseline value {float(p0.mean()):g}"
+                )
+            lo[n] = jnp.asarray(np.log(b_lo / p0))
+            hi[n] = jnp.asarray(np.log(b_hi / p0))
+        elif factor is not None:
+            lo[n] = jnp.full(p0.shape, -np.log(factor))
+            hi[n] = jnp.full(p0.shape, np.log(factor))
+        else:
+            lo[n] = jnp.full(p0.shape, -np.inf)
+            hi[n] = jnp.full(p0.shape, np.inf)
+    return lo, hi

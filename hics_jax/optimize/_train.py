@@ -1,0 +1,490 @@
+"""Training loop: optax Adam on log-parameters, held-out validation, early stopping, resume.
+
+The objective is a sample-average approximation: the road seeds are fixed (train seeds
+``0 … N-1``), so ``J(θ)`` is deterministic and smooth and its gradient is exact, taken by
+reverse mode through the diffrax solve. Generalisation is checked on held-out seeds
+(``val_offset …``, by default 10000 on), which the optimiser never sees.
+
+Optimiser: ``optax.chain(clip_by_global_norm(clip), adam(lr))``. Adam normalises each
+parameter's step by its own gradient scale, which matters here: in log space the pitch
+damper's sensitivity and the bounce spring's differ by orders of magnitude, and plain
+gradient descent would need a learning rate per parameter. The learning rate is then a
+relative change per step (0.05 ≈ 5%). Clipping the global norm before Adam keeps one
+outlier gradient (a seed close to wheel lift-off, or the first steps into the penalty) from
+inflating Adam's second-moment estimate for many steps afterwards.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .._errors import InputError
+from .._setup import Setup
+from ._constraints import Limits, constraint_report, penalty
+from ._objective import Problem, Weights, combine, evaluate_terms, summarize_terms
+from ._params import (
+    Params,
+    apply_params,
+    check_startable,
+    get_values,
+    log_bounds,
+    parse_free,
+    to_physical,
+    zero_params,
+)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How long and how carefully to train.
+
+    Attributes:
+        steps: the most gradient steps.
+        lr: Adam's learning rate, in log-parameter units (0.05 ≈ 5% per step).
+        clip_norm: the global-norm clip of the gradient.
+        n_train: training seeds, indices ``0 … n_train-1``.
+        n_val: held-out seeds, indices ``val_offset … val_offset + n_val - 1``.
+        val_offset: first held-out seed index.
+        val_every: validate every this many steps (and at the start and end).
+        patience: stop after this many validations without an improvement of the best
+            held-out objective by more than ``min_delta``.
+        min_delta: the improvement that counts.
+        bound_factor: parameters without explicit bounds stay within ``[p0/F, p0 F]``;
+            None for no default bound.
+    """
+
+    steps: int = 40
+    lr: float = 0.05
+    clip_norm: float = 1.0
+    n_train: int = 12
+    n_val: int = 12
+    val_offset: int = 10_000
+    val_every: int = 5
+    patience: int = 3
+    min_delta: float = 1e-4
+    bound_factor: float | None = 4.0
+
+    def __post_init__(self):
+        for k in ("steps", "n_train", "n_val", "val_every", "patience"):
+            v = getattr(self, k)
+            if not (isinstance(v, int) and v >= (0 if k == "steps" else 1)):
+                raise InputError(f"{k}: must be a positive integer, got {v!r}")
+        for k in ("lr", "clip_norm"):
+            v = getattr(self, k)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise InputError(f"{k}: must be a finite number > 0, got {v!r}")
+        if self.bound_factor is not None and not self.bound_factor > 1:
+            raise InputError(f"bound_factor: must be > 1, got {self.bound_factor!r}")
+
+
+@dataclass
+class OptimizeResult:
+    """What :func:`optimize` returns.
+
+    Attributes:
+        setup: the best setup (by held-out objective, feasible first).
+        baseline: the starting setup.
+        free: the free parameter names.
+        initial, final: ``{"train": ..., "val": ...}`` objective summaries (see
+            :func:`~hics_jax.optimize.summarize_terms`) of the baseline and the best setup.
+        constraints: ``{"initial": ..., "final": ...}`` from
+            :func:`~hics_jax.optimize.constraint_report`.
+        parameters: ``{name: {"initial", "final", "unit"}}``.
+        history: one dict per step (``step``, ``loss``, ``objective``, ``penalty``,
+            ``grad_norm``, and ``val_objective`` on validation steps).
+        best_step: the step whose parameters were kept (0 = the baseline).
+        stopped_early: whether early stopping ended the run.
+        timing: wall time and measured cost of a value-and-gradient vs a forward pass.
+    """
+
+    setup: Setup
+    baseline: Setup
+    free: tuple[str, ...]
+    initial: dict
+    final: dict
+    constraints: dict
+    parameters: dict
+    history: list[dict]
+    best_step: int
+    stopped_early: bool
+    steps_run: int
+    n_failed_seeds: int
+    timing: dict = field(default_factory=dict)
+
+    def as_json(self) -> dict:
+        return {
+            "free": list(self.free),
+            "initial": self.initial,
+            "final": self.final,
+            "improvement": {
+                k: 1.0 - self.final[k]["objective"] / self.initial[k]["objective"]
+                for k in ("train", "val")
+            },
+            "constraints": self.constraints,
+            "feasible": all(c["satisfied"] for c in self.constraints["final"].values()),
+            "parameters": self.parameters,
+            "best_step": self.best_step,
+            "steps_run": self.steps_run,
+            "stopped_early": self.stopped_early,
+            "n_failed_seeds": self.n_failed_seeds,
+            "timing": self.timing,
+            "history": self.history,
+        }
+
+
+def make_optimizer(lr: float, clip_norm: float) -> optax.GradientTransformation:
+    """``clip_by_global_norm`` then Adam (see the module docstring for why)."""
+    return optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(lr))
+
+
+def _project(theta: Params, lo: Params, hi: Params) -> Params:
+    return {n: jnp.clip(v, lo[n], hi[n]) for n, v in theta.items()}
+
+
+def _to_list(tree) -> list:
+    return [np.asarray(x).tolist() for x in jax.tree_util.tree_leaves(tree)]
+
+
+def _from_list(template, leaves: list):
+    ref = jax.tree_util.tree_leaves(template)
+    if len(ref) != len(leaves):
+        raise InputError("--resume: checkpoint does not match this optimiser state")
+    arrs = [jnp.asarray(np.asarray(v, dtype=np.asarray(r).dtype)) for v, r in zip(leaves, ref,
+                                                                                 strict=True)]
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), arrs)
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half a file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(obj, fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _fingerprint(setup, free, problem, weights, limits, cfg) -> dict:
+    c = asdict(cfg)
+    c.pop("steps")  # a resumed run may go further
+    return {
+        "setup": setup.name,
+        "model": setup.model,
+        "free": list(free),
+        "scenarios": [s.describe() for s in problem.scenarios],
+        "master_seed": problem.master_seed,
+        "weights": asdict(weights),
+        "limits": asdict(limits),
+        "train": json.loads(json.dumps(c)),
+        "baseline": {n: np.asarray(v).tolist()
+                     for n, v in get_values(setup, free).items()},
+    }
+
+
+class _Evaluator:
+    """The objective pieces of one run: baseline norms, the loss and its gradient."""
+
+    def __init__(self, setup, free, problem, weights, limits, cfg):
+        self.setup, self.problem, self.weights, self.limits = setup, problem, weights, limits
+        self.base = get_values(setup, free)
+        check_startable(self.base)
+        self.train_seeds = np.arange(cfg.n_train)
+        self.val_seeds = np.arange(cfg.val_offset, cfg.val_offset + cfg.n_val)
+        self.norm_train, _ = evaluate_terms(setup, problem, self.train_seeds)
+        self.norm_val, self.val_failed0 = evaluate_terms(setup, problem, self.val_seeds)
+        for nm in (self.norm_train, self.norm_val):
+            for sc, t in nm.items():
+                for k, v in t.items():
+                    if not (np.isfinite(float(v)) and float(v) > 0):
+                        raise InputError(
+                            f"baseline {sc} {k} term is {float(v)!r}: the baseline setup "
+                            "cannot be used to normalise the objective"
+                        )
+        self.vg = jax.value_and_grad(self._loss, has_aux=True)
+        self.t_fwd: list[float] = []
+        self.t_vg: list[float] = []
+
+    def setup_at(self, theta: Params) -> Setup:
+        return apply_params(self.setup, theta, self.base)
+
+    def _loss(self, theta):
+        s = self.setup_at(theta)
+        terms, n_failed = evaluate_terms(s, self.problem, self.train_seeds)
+        j = combine(terms, self.norm_train, self.weights)
+        pen = penalty(s, self.limits)
+        return j + pen, (j, pen, terms, n_failed)
+
+    def value_and_grad(self, theta):
+        t0 = time.perf_counter()
+        (loss, (j, pen, terms, nf)), g = self.vg(theta)
+        jax.block_until_ready(g)
+        self.t_vg.append(time.perf_counter() - t0)
+        return float(loss), float(j), float(pen), terms, int(nf), g
+
+    def evaluate(self, theta, which: str) -> tuple[dict, float, int]:
+        """Forward only: the summary on ``"train"`` or ``"val"`` seeds and the penalty."""
+        s = self.setup_at(theta)
+        seeds, norm = ((self.train_seeds, self.norm_train) if which == "train"
+                       else (self.val_seeds, self.norm_val))
+        t0 = time.perf_counter()
+        terms, nf = evaluate_terms(s, self.problem, seeds)
+        summ = summarize_terms(terms, norm, self.weights)
+        self.t_fwd.append((time.perf_counter() - t0) / len(seeds))
+        return summ, float(penalty(s, self.limits)), int(nf)
+
+    def timing(self) -> dict:
+        # The first call of each compiles; the medians of the rest are steady-state costs.
+        vg = self.t_vg[1:] or self.t_vg
+        fw = self.t_fwd[1:] or self.t_fwd
+        out = {}
+        if vg and fw:
+            per_seed_vg = float(np.median(vg)) / len(self.train_seeds)
+            out = {
+                "value_and_grad_s": float(np.median(vg)),
+                "forward_per_seed_s": float(np.median(fw)),
+                "grad_cost_ratio": per_seed_vg / float(np.median(fw)),
+            }
+        return out
+
+
+def _better(cand: tuple[bool, float], best: tuple[bool, float], min_delta: float) -> bool:
+    """Feasible beats infeasible; then lower held-out objective (+ penalty) by min_delta."""
+    if cand[0] != best[0]:
+        return cand[0]
+    return cand[1] < best[1] - min_delta
+
+
+def optimize(
+    setup: Setup,
+    free: str | tuple[str, ...] | None = None,
+    *,
+    problem: Problem | None = None,
+    weights: Weights | None = None,
+    limits: Limits | None = None,
+    bounds: dict[str, tuple[float, float]] | None = None,
+    config: TrainConfig | None = None,
+    checkpoint: str | Path | None = None,
+    resume: bool = False,
+    progress: bool | None = None,
+) -> OptimizeResult:
+    """Tune the free parameters of ``setup`` for grip and pitch, subject to the constraints.
+
+    Args:
+        setup: the baseline (the start point and the normaliser of the objective).
+        free: parameter names (see :mod:`hics_jax.optimize._params`), or None for the
+            model's stiffnesses and dampings.
+        problem: scenarios, road, solver (default: 8 s at 25 m/s).
+        weights: objective weights (default 0.5 / 0.5).
+        limits: constraint limits (default :class:`Limits`).
+        bounds: physical ``(lower, upper)`` per parameter name.
+        config: the training settings.
+        checkpoint: a JSON file written atomically after every step.
+        resume: continue from ``checkpoint`` if it exists (it must be of the same run).
+        progress: a tqdm bar on stderr (default: when stderr is a terminal).
+
+    Returns:
+        An :class:`OptimizeResult`.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.optimize import optimize, Problem, TrainConfig, make_scenarios
+        >>> r = optimize(hics_jax.load_setup("bs19-passive"), "k_f",
+        ...              problem=Problem(scenarios=make_scenarios("constant", duration=0.5)),
+        ...              config=TrainConfig(steps=1, n_train=1, n_val=1), progress=False)
+        >>> round(r.initial["train"]["objective"], 12)
+        1.0
+    """
+    t_start = time.perf_counter()
+    problem = problem or Problem()
+    weights = weights or Weights()
+    limits = limits or Limits()
+    cfg = config or TrainConfig()
+    free = parse_free(free if free is None or isinstance(free, str) else list(free),
+                      setup.model)
+    ev = _Evaluator(setup, free, problem, weights, limits, cfg)
+    lo, hi = log_bounds(ev.base, bounds or {}, cfg.bound_factor)
+    opt = make_optimizer(cfg.lr, cfg.clip_norm)
+    theta = zero_params(ev.base)
+    opt_state = opt.init(theta)
+    fp = _fingerprint(setup, free, problem, weights, limits, cfg)
+
+    start, history, patience_left = 0, [], cfg.patience
+    stopped_early = False
+    best = None  # (feasible, score, step, theta as lists)
+    ckpt = Path(checkpoint) if checkpoint else None
+    if resume and ckpt is None:
+        raise InputError("--resume: needs --checkpoint PATH")
+    if resume and ckpt.exists():
+        try:
+            saved = json.loads(ckpt.read_text())
+        except (OSError, json.JSONDecodeError) as err:
+            raise InputError(f"--resume: cannot read checkpoint {ckpt} ({err})") from None
+        if saved.get("fingerprint") != json.loads(json.dumps(fp)):
+            raise InputError(f"--resume: checkpoint {ckpt} was written by a different run "
+                             "(setup, free parameters, problem or settings differ)")
+        theta = {n: jnp.asarray(np.asarray(v, float)) for n, v in saved["theta"].items()}
+        opt_state = _from_list(opt_state, saved["opt_state"])
+        start, history = int(saved["step"]), saved["history"]
+        patience_left, stopped_early = int(saved["patience_left"]), bool(saved["stopped_early"])
+        best = tuple(saved["best"])
+        best = (best[0], best[1], best[2], {n: jnp.asarray(np.asarray(v, float))
+                                            for n, v in best[3].items()})
+
+    def validate(step: int, th: Params) -> dict:
+        nonlocal best, patience_left
+        summ, pen, _ = ev.evaluate(th, "val")
+        cand = (pen == 0.0, summ["objective"] + pen)
+        improved = best is None or _better(cand, best[:2], cfg.min_delta)
+        if improved:
+            best = (cand[0], cand[1], step, th)
+            patience_left = cfg.patience
+        else:
+            patience_left -= 1
+        return {"val_objective": summ["objective"], "val_penalty": pen}
+
+    if best is None:
+        history.append({"step": 0, **validate(0, theta)})
+
+    show = sys.stderr.isatty() if progress is None else progress
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=cfg.steps, initial=min(start, cfg.steps), desc=f"optimize {setup.name}",
+               unit="step", file=sys.stderr, disable=not show, leave=False)
+    n_failed = 0
+    step = start
+    try:
+        while step < cfg.steps and not stopped_early:
+            loss, j, pen, _, nf, g = ev.value_and_grad(theta)
+            n_failed += nf
+            gnorm = float(optax.global_norm(g))
+            rec = {"step": step + 1, "loss": loss, "objective": j, "penalty": pen,
+                   "grad_norm": gnorm}
+            if math.isfinite(loss) and math.isfinite(gnorm):
+                updates, opt_state = opt.update(g, opt_state, theta)
+                theta = _project(optax.apply_updates(theta, updates), lo, hi)
+            else:
+                rec["skipped"] = True  # a non-finite loss or gradient: keep θ, say so
+            step += 1
+            if step % cfg.val_every == 0 or step == cfg.steps:
+                rec.update(validate(step, theta))
+                stopped_early = patience_left <= 0 and step < cfg.steps
+            history.append(rec)
+            bar.update(1)
+            bar.set_postfix(J=f"{j:.4f}", val=f"{best[1]:.4f}" if best else "-")
+            if ckpt is not None:
+                write_json_atomic(ckpt, {
+                    "fingerprint": fp, "step": step,
+                    "theta": {n: np.asarray(v).tolist() for n, v in theta.items()},
+                    "opt_state": _to_list(opt_state), "history": history,
+                    "patience_left": patience_left, "stopped_early": stopped_early,
+                    "best": [bool(best[0]), float(best[1]), int(best[2]),
+                             {n: np.asarray(v).tolist() for n, v in best[3].items()}],
+                })
+    finally:
+        bar.close()
+
+    zero = zero_params(ev.base)
+    th_best = best[3]
+    best_setup = ev.setup_at(th_best)
+    initial = {"train": ev.evaluate(zero, "train")[0], "val": ev.evaluate(zero, "val")[0]}
+    final = {"train": ev.evaluate(th_best, "train")[0], "val": ev.evaluate(th_best, "val")[0]}
+    p0, p1 = to_physical(zero, ev.base), to_physical(th_best, ev.base)
+    from ._params import UNITS
+
+    params = {n: {"initial": np.asarray(p0[n]).tolist(), "final": np.asarray(p1[n]).tolist(),
+                  "unit": UNITS[n]} for n in free}
+    timing = {"wall_time_s": time.perf_counter() - t_start, **ev.timing()}
+    return OptimizeResult(
+        setup=best_setup, baseline=setup, free=free, initial=initial, final=final,
+        constraints={"initial": constraint_report(setup, limits),
+                     "final": constraint_report(best_setup, limits)},
+        parameters=params, history=history, best_step=int(best[2]),
+        stopped_early=stopped_early, steps_run=step, n_failed_seeds=n_failed, timing=timing,
+    )
+
+
+def random_search(
+    setup: Setup,
+    free: str | tuple[str, ...] | None = None,
+    *,
+    samples: int = 100,
+    seed: int = 0,
+    problem: Problem | None = None,
+    weights: Weights | None = None,
+    limits: Limits | None = None,
+    bounds: dict[str, tuple[float, float]] | None = None,
+    config: TrainConfig | None = None,
+    progress: bool | None = None,
+) -> OptimizeResult:
+    """Gradient-free baseline: ``samples`` log-uniform draws inside the bounds.
+
+    Each draw costs one forward solve of the training seeds; the best draw (feasible first,
+    then the lowest training objective + penalty; the baseline counts as draw 0) is then
+    scored on the held-out seeds. The bounds are those :func:`optimize` uses (by default
+    ``[p0/4, 4 p0]``), so both methods search the same box. ``config`` supplies the seeds and
+    the bounds; its ``steps`` and learning rate are not used.
+    """
+    t_start = time.perf_counter()
+    problem = problem or Problem()
+    weights = weights or Weights()
+    limits = limits or Limits()
+    cfg = config or TrainConfig()
+    if not (isinstance(samples, int) and samples >= 1):
+        raise InputError(f"--samples: must be a positive integer, got {samples!r}")
+    free = parse_free(free if free is None or isinstance(free, str) else list(free),
+                      setup.model)
+    ev = _Evaluator(setup, free, problem, weights, limits, cfg)
+    lo, hi = log_bounds(ev.base, bounds or {}, cfg.bound_factor)
+    if any(not np.all(np.isfinite(np.asarray(lo[n]))) or not np.all(np.isfinite(
+            np.asarray(hi[n]))) for n in lo):
+        raise InputError("random search: every free parameter needs finite bounds")
+    rng = np.random.default_rng(seed)
+    zero = zero_params(ev.base)
+    summ, pen, _ = ev.evaluate(zero, "train")
+    best = (pen == 0.0, summ["objective"] + pen, 0, zero)
+    history = [{"step": 0, "objective": summ["objective"], "penalty": pen,
+                "best": best[1]}]
+    from tqdm.auto import tqdm
+
+    show = sys.stderr.isatty() if progress is None else progress
+    for i in tqdm(range(1, samples + 1), desc=f"random {setup.name}", file=sys.stderr,
+                  disable=not show, leave=False):
+        th = {n: jnp.asarray(rng.uniform(np.asarray(lo[n]), np.asarray(hi[n])))
+              for n in free}
+        summ, pen, _ = ev.evaluate(th, "train")
+        cand = (pen == 0.0, summ["objective"] + pen)
+        if math.isfinite(cand[1]) and _better(cand, best[:2], 0.0):
+            best = (cand[0], cand[1], i, th)
+        history.append({"step": i, "objective": summ["objective"], "penalty": pen,
+                        "best": best[1]})
+    th_best = best[3]
+    best_setup = ev.setup_at(th_best)
+    initial = {"train": ev.evaluate(zero, "train")[0], "val": ev.evaluate(zero, "val")[0]}
+    final = {"train": ev.evaluate(th_best, "train")[0], "val": ev.evaluate(th_best, "val")[0]}
+    from ._params import UNITS
+
+    p0, p1 = to_physical(zero, ev.base), to_physical(th_best, ev.base)
+    params = {n: {"initial": np.asarray(p0[n]).tolist(), "final": np.asarray(p1[n]).tolist(),
+                  "unit": UNITS[n]} for n in free}
+    return OptimizeResult(
+        setup=best_setup, baseline=setup, free=free, initial=initial, final=final,
+        constraints={"initial": constraint_report(setup, limits),
+                     "final": constraint_report(best_setup, limits)},
+        parameters=params, history=history, best_step=int(best[2]), stopped_early=False,
+        steps_run=samples, n_failed_seeds=0,
+        timing={"wall_time_s": time.perf_counter() - t_start, **ev.timing()},
+    )
