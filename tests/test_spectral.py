@@ -38,3 +38,16 @@ def test_longer_runs_approach_the_stationary_value():
     long = spectral_prediction(setup, h.ConstantSpeed(duration=200.0))
     for out in OUTPUTS:
         assert long[out]["std"] == pytest.approx(long[out]["std_stationary"], rel=2e-2)
+
+
+def test_spectral_cli_json(capsys):
+    import json
+
+    from hics_jax.cli import main
+
+    assert main(["spectral", "bs19-his-linear", "--duration", "4", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["linear"] is True and out["model"] == "his"
+    pred = spectral_prediction(h.load_setup("bs19-his-linear"), SCENARIO)
+    assert out["metrics"]["pitch_std"] == pytest.approx(pred["pitch"]["std"], rel=1e-12)
+    assert main(["spectral", "bs19-his", "--iso-class", "Q"]) == 2

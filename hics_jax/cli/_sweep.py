@@ -1,0 +1,54 @@
+"""``hics sweep STUDY.toml --out DIR``: resumable sweeps over setups, grids and seeds."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from ._common import positive_int
+
+NAME = "sweep"
+HELP = "run a sweep study (setups × scenarios × parameter grid × seeds), resumable"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("study", metavar="STUDY.toml")
+    p.add_argument("--out", required=True, help="output folder (chunks, manifest, results.nc)")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
+    p.add_argument("--overwrite", action="store_true", help="discard existing results first")
+    p.add_argument("--coordinator", default=os.environ.get("HICS_COORDINATOR"),
+                   help="host:port of process 0 for jax.distributed (or $HICS_COORDINATOR)")
+    p.add_argument("--num-processes", type=positive_int("--num-processes"),
+                   default=int(os.environ.get("HICS_NUM_PROCESSES", "1")))
+    p.add_argument("--process-id", type=positive_int("--process-id", 0),
+                   default=int(os.environ.get("HICS_PROCESS_ID", "0")))
+    p.add_argument("--distributed", action="store_true",
+                   help="initialise jax.distributed from the cluster environment (SLURM, ...)")
+    p.add_argument("--progress", action="store_true")
+
+
+def run(args: argparse.Namespace) -> dict:
+    from .._errors import InputError
+    from ..sweep import load_study, run_sweep
+
+    pid, nproc = args.process_id, args.num_processes
+    if args.coordinator or args.distributed:
+        import jax
+
+        try:
+            if args.coordinator:
+                jax.distributed.initialize(coordinator_address=args.coordinator,
+                                           num_processes=nproc, process_id=pid)
+            else:
+                jax.distributed.initialize()
+        except Exception as err:  # bad address, wrong counts, cluster not detected
+            raise InputError(f"--coordinator: cannot start jax.distributed ({err})") from None
+        pid, nproc = jax.process_index(), jax.process_count()
+    elif nproc > 1:
+        raise InputError("--num-processes > 1 needs --coordinator or --distributed")
+    if pid >= nproc:
+        raise InputError(f"--process-id: {pid} is not below --num-processes {nproc}")
+    study = load_study(args.study)
+    return run_sweep(study, args.out, resume=args.resume, overwrite=args.overwrite,
+                     process_id=pid, num_processes=nproc,
+                     progress=True if args.progress else None)

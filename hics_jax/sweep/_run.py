@@ -1,0 +1,218 @@
+"""Running a sweep: chunk files written atomically, resumption, several processes, assembly.
+
+Layout of an output folder::
+
+    OUT/manifest.json      the study's digest; a resume must match it
+    OUT/chunks/*.npz       one finished unit each: (setup, scenario, point, seed chunk)
+    OUT/results.nc         the assembled dataset (written last, atomically)
+
+A unit's file appears only once it is complete (written to a temporary name, then renamed),
+so a run killed at any moment, even by SIGKILL, leaves only whole units behind; ``--resume``
+recomputes exactly the missing ones. Per-seed numbers depend only on ``(master_seed,
+seed_index, setup, scenario)``, so the assembled file is bitwise the same whether the run was
+interrupted, chunked differently across processes, or run on more devices.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from .._config import load_setup
+from .._errors import InputError
+from ..engine import METRICS, simulate
+from ..optimize._params import set_values
+from ._study import SweepStudy
+
+
+def _unit_name(u: tuple[int, int, int, int]) -> str:
+    return "u_s{}_c{}_p{}_k{}.npz".format(*u)
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)  # atomic on POSIX: the unit is either whole or absent
+
+
+def _prepare_out(study: SweepStudy, out: Path, resume: bool, overwrite: bool, primary: bool):
+    manifest = out / "manifest.json"
+    if out.exists() and any(out.iterdir()):
+        if overwrite and primary:
+            shutil.rmtree(out)
+        elif not resume and not overwrite:
+            raise InputError(
+                f"--out: {out} already holds results; pass --resume to continue it or "
+                "--overwrite to start again"
+            )
+        elif manifest.exists():
+            have = json.loads(manifest.read_text()).get("digest")
+            if have != study.digest:
+                raise InputError(
+                    f"--resume: {out} belongs to a different study (digest {have}, "
+                    f"this study {study.digest})"
+                )
+    (out / "chunks").mkdir(parents=True, exist_ok=True)
+    if primary and not manifest.exists():
+        _atomic_write_bytes(manifest, json.dumps(
+            {"digest": study.digest, "name": study.name}, indent=1).encode())
+
+
+def _wait_for_manifest(study: SweepStudy, out: Path, timeout: float) -> None:
+    manifest = out / "manifest.json"
+    deadline = time.monotonic() + timeout
+    while not manifest.exists():
+        if time.monotonic() > deadline:
+            raise InputError(f"sweep: process 0 did not prepare {out} within {timeout} s")
+        time.sleep(0.2)
+    have = json.loads(manifest.read_text()).get("digest")
+    if have != study.digest:
+        raise InputError(f"--out: {out} belongs to a different study (digest {have})")
+    (out / "chunks").mkdir(parents=True, exist_ok=True)
+
+
+def run_sweep(
+    study: SweepStudy,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    process_id: int = 0,
+    num_processes: int = 1,
+    progress: bool | None = None,
+    wait_timeout: float = 3600.0,
+) -> dict:
+    """Run (or resume) a sweep and assemble ``OUT/results.nc``.
+
+    Args:
+        study: from :func:`load_study`.
+        out: the output folder.
+        resume: continue an interrupted run (only missing units are computed).
+        overwrite: delete existing results first.
+        process_id, num_processes: this process's share of the units (unit ``i`` belongs to
+            process ``i mod num_processes``); process 0 assembles the result once every
+            unit's file exists (a shared filesystem is assumed).
+        progress: tqdm bar on stderr (default: on when stderr is a terminal).
+
+    Returns:
+        A summary: units computed and skipped, failed seeds and points, wall time, the path.
+    """
+    t0 = time.perf_counter()
+    out = Path(out)
+    primary = process_id == 0
+    if primary:
+        _prepare_out(study, out, resume, overwrite, primary)
+    else:
+        # Let process 0 inspect the folder first (and refuse it if need be); then join.
+        _wait_for_manifest(study, out, wait_timeout)
+    chunks = out / "chunks"
+    units = study.units()
+    mine = [u for i, u in enumerate(units) if i % num_processes == process_id]
+    todo = [u for u in mine if not (chunks / _unit_name(u)).exists()]
+    setups = [load_setup(s) for s in study.setups]
+    seeds = study.seed_indices
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if show:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(mine), initial=len(mine) - len(todo), unit="chunk",
+                   desc=f"sweep {study.name}", file=sys.stderr)
+    computed = 0
+    for u in todo:
+        i_set, i_sc, i_pt, i_ch = u
+        setup = setups[i_set]
+        if study.param_names:
+            vals = {n: jnp.asarray(float(v)) for n, v in
+                    zip(study.param_names, study.points[i_pt], strict=True)}
+            setup = set_values(setup, vals)
+        part = seeds[i_ch * study.chunk_size : (i_ch + 1) * study.chunk_size]
+        # Pad a short last chunk to the full size so that every unit reuses one compilation.
+        padded = np.concatenate([part, np.full(study.chunk_size - part.size, part[0])])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # failures are counted below
+            res = simulate(setup, study.scenarios[i_sc][1], padded,
+                           master_seed=study.master_seed, road=study.road,
+                           chunk_size=min(study.chunk_size, 256), progress=False)
+        n = part.size
+        buf = io.BytesIO()
+        np.savez(buf, metrics=np.stack([np.asarray(res.metrics[k], np.float64)[:n]
+                                        for k in METRICS]),
+                 status=np.asarray(res.status, np.int32)[:n], seeds=part)
+        _atomic_write_bytes(chunks / _unit_name(u), buf.getvalue())
+        computed += 1
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    summary = {"out": str(out), "units_total": len(units), "units_mine": len(mine),
+               "units_computed": computed, "units_skipped": len(mine) - len(todo),
+               "process_id": process_id, "num_processes": num_processes}
+    if primary:
+        deadline = time.monotonic() + wait_timeout
+        while not all((chunks / _unit_name(u)).exists() for u in units):
+            if time.monotonic() > deadline:
+                raise InputError(f"sweep: other processes did not finish within {wait_timeout} s")
+            time.sleep(0.5)
+        summary.update(assemble(study, out))
+    summary["wall_time_s"] = time.perf_counter() - t0
+    return summary
+
+
+def assemble(study: SweepStudy, out: Path) -> dict:
+    """Gather every unit file into ``OUT/results.nc`` (dims setup, scenario, param, seed)."""
+    import xarray as xr
+
+    from ..engine._metrics import UNITS
+
+    n_set, n_sc, n_pt = len(study.setups), len(study.scenarios), max(len(study.points), 1)
+    shape = (n_set, n_sc, n_pt, study.seeds)
+    metrics = np.full((len(METRICS), *shape), np.nan)
+    status = np.full(shape, -1, np.int32)
+    for u in study.units():
+        i_set, i_sc, i_pt, i_ch = u
+        with np.load(out / "chunks" / _unit_name(u)) as z:
+            sl = slice(i_ch * study.chunk_size, i_ch * study.chunk_size + z["status"].size)
+            metrics[:, i_set, i_sc, i_pt, sl] = z["metrics"]
+            status[i_set, i_sc, i_pt, sl] = z["status"]
+    ok = status == 0
+    dims = ("setup", "scenario", "param", "seed")
+    data = {k: (dims, np.where(ok, metrics[i], np.nan), {"units": UNITS[k.rsplit("_", 1)[0]]})
+            for i, k in enumerate(METRICS)}
+    data["status"] = (dims, status, {"meaning": "0 ok, 1 solver failed, 2 non-finite"})
+    coords = {"setup": list(study.setup_names), "scenario": [s for s, _ in study.scenarios],
+              "param": np.arange(n_pt), "seed": study.seed_indices}
+    for j, nm in enumerate(study.param_names):
+        coords[nm] = ("param", study.points[:, j])
+    ds = xr.Dataset(data, coords=coords, attrs={
+        "study": study.name, "digest": study.digest, "master_seed": study.master_seed,
+        "iso_class": study.road.iso_class, "note": "failed seeds are NaN and flagged in status",
+    })
+    path = out / "results.nc"
+    tmp = out / ".results.nc.tmp"
+    ds.to_netcdf(tmp, engine="h5netcdf")
+    os.replace(tmp, path)
+    failed_points = int(np.sum(np.any(~ok, axis=-1)))
+    # NaN-free aggregates: means over each point's successful seeds (None if none succeeded).
+    n_ok = ok.sum(-1)
+    agg = {}
+    for k in ("bounce_rms", "roll_rms", "pitch_rms", "wheel_road_FL_rms", "tyre_load_FL_std"):
+        i = METRICS.index(k)
+        tot = np.where(ok, metrics[i], 0.0).sum(-1)
+        mean = np.where(n_ok > 0, tot / np.maximum(n_ok, 1), np.nan)
+        agg[k] = [None if not np.isfinite(x) else float(x) for x in mean.ravel()]
+    return {"results": str(path), "failed_seeds": int((~ok).sum()),
+            "failed_points": failed_points, "points": n_set * n_sc * n_pt,
+            "point_means": agg, "point_ok_seeds": [int(x) for x in n_ok.ravel()]}

@@ -1,0 +1,242 @@
+"""Sweep study files: setups × scenarios × a parameter grid (or Latin hypercube) × seeds.
+
+```toml
+name = "his-bounce"
+setups = ["bs19-his"]            # built-in names or paths (relative to this file)
+seeds = 1000                     # seed indices seed_offset … seed_offset + seeds - 1
+chunk_size = 250                 # seeds per chunk file (the unit of work and of resumption)
+master_seed = 0
+
+[road]                           # optional; ISO 8608 class and level
+iso_class = "A"
+
+[[scenario]]                     # one or more; default: constant, 25 m/s for 24 s
+type = "constant"
+speed = "25 m/s"
+duration = "24 s"
+
+[[scenario]]
+type = "lap"
+track = "fs-paper"
+
+[grid]                           # full factorial over named parameters (SI or with units)
+k_b = ["250 N/mm", "324 N/mm", "400 N/mm"]
+c_r = [230000, 459740]
+
+# or, instead of [grid]:
+# [lhs]
+# samples = 16
+# seed = 1
+# [lhs.ranges]
+# k_b = ["200 N/mm", "500 N/mm"]
+```
+
+Parameter names are those of ``hics optimize`` (``k_b``, ``c_r``, ``arb_f`` …, wheel or unit
+level). Every point of the grid is applied to every setup, so the names must suit each model.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._config import BUILTIN_SETUPS, Field, load_setup, parse_table, read_toml
+from .._errors import ConfigError
+from .._units import parse_quantity
+from ..engine import RoadSpec
+from ..inputs._scenario import ConstantSpeed, Lap
+from ..optimize._params import allowed_params
+
+TOP_KEYS = ("name", "description", "setups", "seeds", "seed_offset", "chunk_size",
+            "master_seed", "road", "scenario", "grid", "lhs")
+KINDS = {"k": "stiffness", "c": "damping", "arb": "roll_stiffness", "mr": "dimensionless"}
+
+
+def _kind(name: str) -> str:
+    return KINDS.get(name.split("_")[0], "dimensionless")
+
+
+@dataclass(frozen=True)
+class SweepStudy:
+    """A validated sweep study (see the module docstring for the file format)."""
+
+    name: str
+    setups: tuple[str, ...]
+    setup_names: tuple[str, ...]
+    scenarios: tuple[tuple[str, Any], ...]  # (label, ConstantSpeed | Lap)
+    param_names: tuple[str, ...]
+    points: np.ndarray  # (n_points, n_params), SI
+    seeds: int
+    seed_offset: int
+    chunk_size: int
+    master_seed: int
+    road: RoadSpec
+    digest: str
+
+    @property
+    def seed_indices(self) -> np.ndarray:
+        return np.arange(self.seed_offset, self.seed_offset + self.seeds, dtype=np.int64)
+
+    @property
+    def n_chunks(self) -> int:
+        return math.ceil(self.seeds / self.chunk_size)
+
+    def units(self) -> list[tuple[int, int, int, int]]:
+        """Every unit of work: (setup, scenario, point, chunk) indices, in a fixed order."""
+        return list(itertools.product(range(len(self.setups)), range(len(self.scenarios)),
+                                      range(max(len(self.points), 1)), range(self.n_chunks)))
+
+
+def _int(raw: dict, key: str, where: str, default: int | None, minimum: int) -> int:
+    if key not in raw:
+        if default is None:
+            raise ConfigError(f"{where}: missing key {key!r}")
+        return default
+    v = raw[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ConfigError(f"{where} {key}: expected an integer, got {v!r}")
+    if v < minimum:
+        raise ConfigError(f"{where} {key}: must be >= {minimum}, got {v}")
+    return v
+
+
+def _scenario(raw: Any, i: int, where: str):
+    w = f"{where} [[scenario]] {i + 1}"
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{w}: expected a table")
+    kind = raw.get("type")
+    if kind == "constant":
+        v = parse_table({k: x for k, x in raw.items() if k != "type"},
+                        {"speed": Field("velocity", "positive"),
+                         "duration": Field("time", "positive")}, w,
+                        optional={"speed": 25.0, "duration": 24.0})
+        sc = ConstantSpeed(speed=v["speed"], duration=v["duration"])
+        return f"constant_{v['speed']:g}mps_{v['duration']:g}s", sc
+    if kind == "lap":
+        extra = sorted(set(raw) - {"type", "track"})
+        if extra:
+            raise ConfigError(f"{w}: unknown key {extra[0]!r} (allowed: type, track)")
+        track = raw.get("track", "fs-paper")
+        if not isinstance(track, str):
+            raise ConfigError(f"{w} track: expected a name or path, got {track!r}")
+        return f"lap_{Path(track).stem}", Lap(track=track)
+    raise ConfigError(f"{w} type: expected 'constant' or 'lap', got {kind!r}")
+
+
+def _values(raw: Any, name: str, where: str) -> list[float]:
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError(f"{where} {name}: expected a non-empty list of values")
+    return [parse_quantity(x, _kind(name), f"{where} {name}[{j}]") for j, x in enumerate(raw)]
+
+
+def load_study(path: str | Path) -> SweepStudy:
+    """Read and validate a sweep study TOML file.
+
+    Raises:
+        ConfigError: one line naming the offending key.
+    """
+    path = Path(path)
+    raw = read_toml(path, "study")
+    where = path.name
+    unknown = sorted(set(raw) - set(TOP_KEYS))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (allowed: {', '.join(TOP_KEYS)})")
+    setups = raw.get("setups")
+    if not isinstance(setups, list) or not setups or not all(isinstance(s, str) for s in setups):
+        raise ConfigError(f"{where} setups: expected a non-empty list of setup names or paths")
+    resolved = tuple(s if s in BUILTIN_SETUPS else str((path.parent / s).resolve()) for s in setups)
+    loaded = [load_setup(s) for s in resolved]
+    names = tuple(s.name for s in loaded)
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{where} setups: two setups share the name {names!r}")
+    scen_raw = raw.get("scenario", [{"type": "constant"}])
+    if not isinstance(scen_raw, list) or not scen_raw:
+        raise ConfigError(f"{where} scenario: expected one or more [[scenario]] tables")
+    scenarios = tuple(_scenario(s, i, where) for i, s in enumerate(scen_raw))
+    if len({lab for lab, _ in scenarios}) != len(scenarios):
+        raise ConfigError(f"{where} scenario: two scenarios are the same")
+    road_raw = raw.get("road", {})
+    if not isinstance(road_raw, dict) or set(road_raw) - {"iso_class", "level"}:
+        raise ConfigError(f"{where} [road]: allowed keys are iso_class and level")
+    from ..inputs import iso_class_k
+
+    iso = road_raw.get("iso_class", "A")
+    if not isinstance(iso, str):
+        raise ConfigError(f"{where} [road] iso_class: expected a letter A-H, got {iso!r}")
+    try:
+        iso_class_k(iso)
+    except Exception as err:
+        raise ConfigError(f"{where} [road] {err}") from None
+    level = road_raw.get("level", "upper")
+    if level not in ("upper", "geometric_mean"):
+        raise ConfigError(f"{where} [road] level: expected 'upper' or 'geometric_mean'")
+    if "grid" in raw and "lhs" in raw:
+        raise ConfigError(f"{where}: give [grid] or [lhs], not both")
+    param_names: tuple[str, ...] = ()
+    points = np.zeros((1, 0))
+    if "grid" in raw:
+        grid = raw["grid"]
+        if not isinstance(grid, dict) or not grid:
+            raise ConfigError(f"{where} [grid]: expected named lists of values")
+        param_names = tuple(grid)
+        axes = [_values(grid[n], n, f"{where} [grid]") for n in param_names]
+        points = np.array(list(itertools.product(*axes)), float)
+    elif "lhs" in raw:
+        lhs = raw["lhs"]
+        if not isinstance(lhs, dict) or set(lhs) - {"samples", "seed", "ranges"}:
+            raise ConfigError(f"{where} [lhs]: allowed keys are samples, seed and ranges")
+        n = _int(lhs, "samples", f"{where} [lhs]", None, 1)
+        rng_seed = _int(lhs, "seed", f"{where} [lhs]", 0, 0)
+        ranges = lhs.get("ranges")
+        if not isinstance(ranges, dict) or not ranges:
+            raise ConfigError(f"{where} [lhs.ranges]: expected named [lo, hi] pairs")
+        param_names = tuple(ranges)
+        lo_hi = []
+        for nm in param_names:
+            v = _values(ranges[nm], nm, f"{where} [lhs.ranges]")
+            if len(v) != 2 or not v[0] < v[1]:
+                raise ConfigError(f"{where} [lhs.ranges] {nm}: expected [lo, hi] with lo < hi")
+            lo_hi.append(v)
+        rng = np.random.default_rng(rng_seed)
+        # One stratum per sample and dimension, shuffled independently (McKay et al. 1979).
+        u = (np.stack([rng.permutation(n) for _ in param_names], 1) + rng.random((n, len(
+            param_names)))) / n
+        lo, hi = np.array(lo_hi).T
+        points = lo + u * (hi - lo)
+    for s in loaded:
+        for nm in param_names:
+            if nm not in allowed_params(s.model) or nm == "area_ratios":
+                raise ConfigError(
+                    f"{where}: parameter {nm!r} does not apply to {s.name} ({s.model}); "
+                    f"allowed: {', '.join(p for p in allowed_params(s.model) if p != 'area_ratios')}"
+                )
+    for nm, col in zip(param_names, points.T, strict=True):
+        # A free warp, no damper or no ARB is physical; a zero spring or motion ratio is not.
+        may_be_zero = nm == "k_w" or nm.startswith(("c_", "arb_"))
+        if np.any(col < 0) or (not may_be_zero and np.any(col <= 0)):
+            raise ConfigError(f"{where} {nm}: values must be {'>= 0' if may_be_zero else '> 0'}")
+    seeds = _int(raw, "seeds", where, None, 1)
+    chunk = _int(raw, "chunk_size", where, 256, 1)
+    offset = _int(raw, "seed_offset", where, 0, 0)
+    master = _int(raw, "master_seed", where, 0, 0)
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str):
+        raise ConfigError(f"{where} name: expected a string")
+    spec = {"setups": resolved, "scenarios": [lab for lab, _ in scenarios],
+            "params": param_names, "points": points.tolist(), "seeds": seeds,
+            "offset": offset, "chunk": chunk, "master": master, "iso": iso.upper(),
+            "level": level}
+    digest = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
+    return SweepStudy(
+        name=name, setups=resolved, setup_names=names, scenarios=scenarios,
+        param_names=param_names, points=points, seeds=seeds, seed_offset=offset,
+        chunk_size=chunk, master_seed=master, road=RoadSpec(iso_class=iso.upper(), level=level),
+        digest=digest,
+    )

@@ -1,0 +1,163 @@
+"""Sweeps: resumption after SIGKILL, refusal to overwrite, reproducibility across chunking and
+processes (two jax.distributed processes on 127.0.0.1), and failure isolation."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from hics_jax.cli import main
+
+STUDY = """
+name = "t"
+setups = ["bs19-passive", "bs19-his"]
+seeds = 6
+chunk_size = {chunk}
+[[scenario]]
+type = "constant"
+duration = "0.6 s"
+[grid]
+mr_f = [1.8, 2.0]
+"""
+
+
+def write(tmp: Path, text: str, name="study.toml") -> Path:
+    p = tmp / name
+    p.write_text(text)
+    return p
+
+
+def env_one_device():
+    return dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1",
+                JAX_PLATFORMS="cpu")
+
+
+def load(path: Path) -> xr.Dataset:
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        return ds.load()
+
+
+def run_cli(*args, check=True):
+    cmd = [sys.executable, "-m", "hics_jax.cli", "sweep", *map(str, args)]
+    return subprocess.run(cmd, env=env_one_device(), capture_output=True, text=True,
+                          check=check, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    # Run as the resumed and multi-process runs do (one CPU device per process), so that the
+    # comparisons below can be bitwise.
+    tmp = tmp_path_factory.mktemp("ref")
+    study = write(tmp, STUDY.format(chunk=2))
+    run_cli(study, "--out", tmp / "out", "--json")
+    return study, tmp / "out" / "results.nc"
+
+
+def test_layout_and_dims(reference):
+    _, path = reference
+    ds = load(path)
+    assert dict(ds.sizes) == {"setup": 2, "scenario": 1, "param": 2, "seed": 6}
+    assert "bounce_rms" in ds and "status" in ds and "mr_f" in ds.coords
+    assert (ds["status"] == 0).all()
+    # The motion ratio matters to the HIS (unit strokes) and to the passive dampers.
+    b = ds["bounce_std"].values
+    assert not np.allclose(b[:, 0, 0], b[:, 0, 1])
+
+
+def test_refuses_to_overwrite_and_checks_resume_digest(reference, tmp_path, capsys):
+    study, path = reference
+    out = str(path.parent)
+    assert main(["sweep", str(study), "--out", out]) == 2
+    other = write(tmp_path, STUDY.format(chunk=3), "other.toml")
+    assert main(["sweep", str(other), "--out", out, "--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "--resume" in err[0] and "different study" in err[1]
+
+
+def test_sigkill_then_resume_is_bitwise_identical(reference, tmp_path):
+    study, ref_path = reference
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "hics_jax.cli", "sweep", str(study), "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=env_one_device(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    chunks = out / "chunks"
+    while time.time() < deadline:
+        done = list(chunks.glob("u_*.npz")) if chunks.exists() else []
+        if len(done) >= 2 or proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    n_done = len(list(chunks.glob("u_*.npz")))
+    assert 1 <= n_done < 12, "the kill must land mid-run"
+    assert not (out / "results.nc").exists()
+    summary = json.loads(run_cli(study, "--out", out, "--resume", "--json").stdout)
+    assert summary["units_skipped"] == n_done
+    assert summary["units_computed"] == 12 - n_done
+    assert (out / "results.nc").read_bytes() == ref_path.read_bytes()
+
+
+def test_chunk_size_does_not_change_per_seed_results(reference, tmp_path):
+    _, ref_path = reference
+    study = write(tmp_path, STUDY.format(chunk=5))
+    assert main(["sweep", str(study), "--out", str(tmp_path / "o")]) == 0
+    a, b = load(ref_path), load(tmp_path / "o" / "results.nc")
+    for k in a.data_vars:  # another batch shape may round differently: SPEC §10's 1e-12
+        np.testing.assert_allclose(a[k].values, b[k].values, rtol=1e-12, atol=0)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_on_localhost_equal_one(reference, tmp_path):
+    study, ref_path = reference
+    out = tmp_path / "mp"
+    port = _free_port()
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "hics_jax.cli", "sweep", str(study), "--out", str(out),
+             "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2", "--process-id",
+             str(i), "--json"],
+            env=env_one_device(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for i in range(2)
+    ]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    s0, s1 = (json.loads(o[0]) for o in outs)
+    assert s0["units_computed"] + s1["units_computed"] == 12
+    assert s1["units_computed"] > 0
+    assert (out / "results.nc").read_bytes() == ref_path.read_bytes()
+
+
+def test_diverging_point_is_flagged_and_sweep_goes_on(tmp_path, capsys):
+    text = """
+name = "wild"
+setups = ["bs19-passive"]
+seeds = 2
+chunk_size = 2
+[[scenario]]
+type = "constant"
+duration = "0.3 s"
+[grid]
+k_f = ["7138 N/m", "1e14 N/m"]
+"""
+    out = tmp_path / "o"
+    assert main(["sweep", str(write(tmp_path, text)), "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["failed_points"] == 1 and summary["failed_seeds"] == 2
+    means = summary["point_means"]["bounce_rms"]
+    assert means[0] is not None and np.isfinite(means[0]) and means[1] is None
+    ds = load(out / "results.nc")
+    assert (ds["status"].values[0, 0, 1] != 0).all() and (ds["status"].values[0, 0, 0] == 0).all()
