@@ -44,9 +44,9 @@ def scipy_reference(setup, seed, duration):
     from hics_jax.engine import _simulate as S
 
     setup, man = S.prepare(setup, h.ConstantSpeed(duration=duration))
-    road_len = float(man.distance) + float(setup.vehicle.wheelbase) + 10.0
+    road_len = float(man.distance) + S.RoadSpec().margin
     st = S._Static(road=S.RoadSpec(), solver=h.SolverConfig(), road_length=road_len,
-                   duration=duration, wheelbase_hint=0.0)
+                   duration=duration)
     road = S._make_road(seed, 0, st, jnp.float64)
     model = h.models.build_model(setup)
     x0, ref = S._initial(model, setup.vehicle, man, road)

@@ -9,6 +9,7 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from . import models  # noqa: E402
+from . import optimize  # noqa: E402
 from ._config import (  # noqa: E402
     BUILTIN_SETUPS,
     damping_from_ratio,
@@ -49,6 +50,7 @@ __all__ = [
     "load_setup",
     "load_vehicle",
     "models",
+    "optimize",
     "setup_from_dict",
     "simulate",
 ]

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
+
 import diffrax
 import equinox as eqx
 import jax
@@ -22,9 +23,8 @@ from jaxtyping import Array, Int
 
 from .._errors import InputError
 from .._setup import Setup
-from ..inputs import iso8608_road, road_eval
+from ..inputs import LapTrace, iso8608_road, road_eval, trace_eval
 from ..inputs._road import ISO_BAND
-from ..inputs import LapTrace, trace_eval
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
 from ._metrics import METRICS, OUTPUTS, finalize, outputs
@@ -46,7 +46,10 @@ class RoadSpec:
         band: spatial-frequency band, cycles/m.
         dx: road grid step, m.
         track_width: None for independent tracks (the paper), or a width for coherent ones.
-        margin: road length beyond distance + wheelbase, m.
+        margin: road length beyond the distance driven, m. It must exceed the wheelbase (the
+            front wheels run that far ahead); it is a fixed number, not the wheelbase plus a
+            margin, so that the road of a seed is the same whether or not the setup is being
+            differentiated (a traced wheelbase has no value to size an array with).
     """
 
     iso_class: str = "A"
@@ -63,9 +66,7 @@ class _Static:
     solver: SolverConfig
     road_length: float
     duration: float
-    wheelbase_hint: float
     n_save: int = 0
-    extras: tuple = field(default=())
 
 
 def _excitation(vehicle, man: LapTrace, road, t):
@@ -352,14 +353,18 @@ def simulate(
     setup_c, man = prepare(setup, scenario, dtype)
     n_dev = len(jax.local_devices()) if devices is None else int(devices)
     n_dev = max(1, min(n_dev, len(jax.local_devices())))
-    wheelbase = float(jax.device_get(setup_c.vehicle.wheelbase)) if not isinstance(
-        setup_c.vehicle.wheelbase, jax.core.Tracer) else 3.0
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(setup_c)):
+        # Under jax.grad/jit of the setup, stay on one device: reverse mode through a
+        # checkpointed diffrax loop inside shard_map is not supported by equinox (yet).
+        n_dev = 1
+    wb = setup_c.vehicle.wheelbase
+    if not isinstance(wb, jax.core.Tracer) and not float(wb) < road.margin:
+        raise InputError(f"road margin: {road.margin} m must exceed the wheelbase {float(wb)} m")
     st = _Static(
         road=road,
         solver=solver,
-        road_length=float(man.distance) + wheelbase + road.margin,
+        road_length=float(man.distance) + road.margin,
         duration=float(man.lap_time),
-        wheelbase_hint=wheelbase,
         n_save=int(n_save),
     )
     fn = _compiled(st, n_dev)

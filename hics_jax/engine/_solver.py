@@ -74,7 +74,7 @@ class SolverConfig:
     atol: float = 1e-8
     dt: float | None = None
     dt_max: float = 2e-3
-    safety: float = 0.6
+    safety: float = 0.85
     dt_min: float = 2e-5
     max_steps_per_second: int = 10_000
 

@@ -87,7 +87,7 @@ def spectral_prediction(
     veh = setup.vehicle
     wb = float(veh.wheelbase)
     speed, duration = float(sc.speed), float(sc.duration)
-    length = speed * duration + wb + road.margin  # exactly the engine's road length
+    length = speed * duration + road.margin  # exactly the engine's road length
     n, amp = road_spectrum(road.iso_class, length, road.dx, road.band, road.level)
     keep = amp > 0
     n, amp = n[keep], amp[keep]

@@ -41,11 +41,11 @@ from ._train import OptimizeResult, TrainConfig, make_optimizer, optimize, rando
 __all__ = [
     "DEFAULT_FREE",
     "HIS_PARAMS",
+    "PASSIVE_PARAMS",
+    "SCENARIOS",
     "Limits",
     "OptimizeResult",
-    "PASSIVE_PARAMS",
     "Problem",
-    "SCENARIOS",
     "TrainConfig",
     "Weights",
     "aero_ride_height_change",

@@ -55,9 +55,9 @@ def _damper_lines(table: str, d: Damper) -> list[str]:
         f"[{table}]",
         f"law = {_str(d.law)}",
         f"knee_velocity = {_q(d.knee, 'm/s')}",
-        f"rebound_ratio = {repr(1.0 / (g * g))}",
+        f"rebound_ratio = {1.0 / (g * g)!r}",
         f"high_speed_ratio = {_num(d.high_speed_ratio)}",
-        f"progressivity = {repr(float(d.progressivity))}",
+        f"progressivity = {float(d.progressivity)!r}",
         f"smoothing = {_q(d.smoothing, 'm/s')}",
     ]
 
@@ -65,7 +65,7 @@ def _damper_lines(table: str, d: Damper) -> list[str]:
 def setup_toml(setup: Setup, description: str | None = None) -> str:
     """The setup as TOML text (see :func:`write_setup_toml`)."""
     s = setup.suspension
-    out = [f"# Written by hics_jax.optimize. All values SI.", f"name = {_str(setup.name)}"]
+    out = ["# Written by hics_jax.optimize. All values SI.", f"name = {_str(setup.name)}"]
     if description:
         out.append(f"description = {_str(description)}")
     out += [f'model = "{setup.model}"', ""]
@@ -78,14 +78,14 @@ def setup_toml(setup: Setup, description: str | None = None) -> str:
                          for row in np.asarray(s.area_ratios))
         out += [f"area_ratios = [{rows}]", ""]
         for u in "bprw":
-            out += _damper_lines(f"his.damper_{u}", getattr(s, f"damper_{u}")) + [""]
+            out += [*_damper_lines(f"his.damper_{u}", getattr(s, f"damper_{u}")), ""]
     else:
         out += ["[passive]", f"k_f = {_q(s.k_f, 'N/m')}", f"k_r = {_q(s.k_r, 'N/m')}",
                 f"c_f = {_q(s.c_f, 'N*s/m')}", f"c_r = {_q(s.c_r, 'N*s/m')}",
                 f"arb_f = {_q(s.arb_f, 'N*m/rad')}", f"arb_r = {_q(s.arb_r, 'N*m/rad')}",
                 f"motion_ratio_f = {_num(s.mr_f)}", f"motion_ratio_r = {_num(s.mr_r)}", ""]
         for ax in "fr":
-            out += _damper_lines(f"passive.damper_{ax}", getattr(s, f"damper_{ax}")) + [""]
+            out += [*_damper_lines(f"passive.damper_{ax}", getattr(s, f"damper_{ax}")), ""]
     out += _vehicle_lines(setup.vehicle)
     return "\n".join(out) + "\n"
 

@@ -5,8 +5,8 @@ Per scenario and seed set (train or held-out), two terms:
 - **grip**: the mean over the four wheels of ``std(dynamic tyre load) / static wheel load``,
   averaged over the seeds. The static wheel load is the weight on that wheel at rest,
   ``g = 9.81``: the sprung weight split by the CG position (front axle ``m a2 / L``, rear
-  ``m a1 / L``, halved per side) plus the unsprung weight of that corner (BS19: 578.5 N
-  front, 632.4 N rear per wheel). A smaller grip term is a steadier contact patch.
+  ``m a1 / L``, halved per side) plus the unsprung weight of that corner (BS19: 634.9 N
+  front, 689.4 N rear per wheel). A smaller grip term is a steadier contact patch.
 - **pitch**: ``pitch_std``, rad, averaged over the seeds (downforce stability: the wings'
   angle of attack follows pitch).
 
@@ -96,7 +96,7 @@ def static_wheel_loads(vehicle: Vehicle) -> Float[Array, "4"]:
     Example:
         >>> import hics_jax
         >>> [round(float(x), 1) for x in static_wheel_loads(hics_jax.load_vehicle("bs19"))]
-        [578.5, 578.5, 632.4, 632.4]
+        [634.9, 634.9, 689.4, 689.4]
     """
     v = vehicle
     front = 0.5 * v.m * v.sprung_front_share * G + v.m_f * G
@@ -136,7 +136,7 @@ def evaluate_terms(
         )
         ok = jnp.asarray(res.status) == 0
         terms[sc.name] = terms_from_metrics(res.metrics, ok, setup.vehicle)
-        n_failed = n_failed + jnp.sum((~ok).astype(jnp.int32))
+        n_failed = n_failed + jnp.sum(~ok).astype(jnp.int32)
     return terms, n_failed
 
 

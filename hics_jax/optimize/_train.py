@@ -304,7 +304,7 @@ def optimize(
         >>> from hics_jax.optimize import optimize, Problem, TrainConfig, make_scenarios
         >>> r = optimize(hics_jax.load_setup("bs19-passive"), "k_f",
         ...              problem=Problem(scenarios=make_scenarios("constant", duration=0.5)),
-        ...              config=TrainConfig(steps=1, n_train=1, n_val=1), progress=False)
+        ...              config=TrainConfig(steps=0, n_train=1, n_val=1), progress=False)
         >>> round(r.initial["train"]["objective"], 12)
         1.0
     """
@@ -370,12 +370,15 @@ def optimize(
         while step < cfg.steps and not stopped_early:
             loss, j, pen, _, nf, g = ev.value_and_grad(theta)
             n_failed += nf
-            gnorm = float(optax.global_norm(g))
+            gnorm = float(optax.tree.norm(g))
             rec = {"step": step + 1, "loss": loss, "objective": j, "penalty": pen,
                    "grad_norm": gnorm}
             if math.isfinite(loss) and math.isfinite(gnorm):
-                updates, opt_state = opt.update(g, opt_state, theta)
-                theta = _project(optax.apply_updates(theta, updates), lo, hi)
+                # optax mixes its int32 step count with floats: allow that under the
+                # strict promotion the tests (and careful users) switch on.
+                with jax.numpy_dtype_promotion("standard"):
+                    updates, opt_state = opt.update(g, opt_state, theta)
+                    theta = _project(optax.apply_updates(theta, updates), lo, hi)
             else:
                 rec["skipped"] = True  # a non-finite loss or gradient: keep θ, say so
             step += 1

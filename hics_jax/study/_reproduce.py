@@ -159,7 +159,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
             {m: per_seed[(scen_name, m)] for m in ("passive", "his")},
             fig_dir / f"rms_{scen_name}.png", f"RMS over {n_seeds} seeds, {scen_name}"))
     files.append(plot_delay(times["lap"], histories["lap"]["passive"], fig_dir / "delay_lap.png"))
-    road = iso8608_road(0, length=24 * 25.0 + 1.525 + 10.0)
+    road = iso8608_road(0, length=24 * 25.0 + 10.0)  # the engine's road for seed 0
     files.append(plot_road(road, fig_dir / "road_psd.png"))
     lap = simulate_lap(setups["passive"].vehicle, "fs-paper")
     car = PointMass.from_vehicle(setups["passive"].vehicle)
