@@ -68,10 +68,13 @@ def main():
     ap.add_argument("--duration", type=float, default=24.0)
     ap.add_argument("--scipy", action="store_true", help="also cross-check with scipy DOP853")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--models", default="bs19-passive,bs19-his")
+    ap.add_argument("--methods", default=None, help="comma list to keep, e.g. rk4,tsit5")
     args = ap.parse_args()
     sc = h.ConstantSpeed(duration=args.duration)
     out = {"device": str(jax.devices()[0]), "duration_s": args.duration, "models": {}}
-    for name in ("bs19-passive", "bs19-his"):
+    keep = None if args.methods is None else set(args.methods.split(","))
+    for name in args.models.split(","):
         setup = h.load_setup(name)
         ref_cfg = h.SolverConfig(method="dopri8", rtol=1e-11, atol=1e-13, dt=1e-4,
                                  max_steps_per_second=200_000)
@@ -82,6 +85,8 @@ def main():
             rows.append({"method": "scipy DOP853 rtol 1e-10 (seed 0)",
                          "max_rel_err": float(np.max(np.abs(sp / ref[:, 0] - 1))), "nfev": nfev})
         for meth, kw in CANDIDATES:
+            if keep is not None and meth not in keep:
+                continue
             cfg = h.SolverConfig(method=meth, **kw)
             res = h.simulate(setup, sc, args.seeds, solver=cfg)
             err = float(np.nanmax(np.abs(metrics_of(res) / ref - 1)))

@@ -165,3 +165,18 @@ def test_seed_index_validation():
     with pytest.raises(h.InputError):
         h.simulate(h.load_setup("bs19-passive"), SHORT, np.array([-1]))
     warnings.simplefilter("default")
+
+
+def test_fixed_step_beyond_stability_is_flagged(his):
+    # RK4 at 1 ms is unstable for the paper's HIS damping (real eigenvalues near -3500 1/s):
+    # the numbers would be finite but wrong, so the seeds are flagged.
+    cfg = h.SolverConfig(method="rk4", dt=1e-3)
+    with pytest.warns(RuntimeWarning, match="seeds failed"):
+        res = h.simulate(his, h.ConstantSpeed(duration=0.5), 2, solver=cfg)
+    assert (np.asarray(res.status) == h.engine.STATUS_SOLVER_FAILED).all()
+    from hics_jax.engine._simulate import stability_bound, stable_step
+
+    model = h.models.build_model(his)
+    bound = float(stability_bound(model, h.SolverConfig()))
+    assert 2.785 / 3600 < bound < 2.785 / 3400  # the fast roots near -3493 1/s
+    assert float(stable_step(model, h.SolverConfig())) == pytest.approx(0.85 * bound)

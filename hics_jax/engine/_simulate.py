@@ -151,9 +151,14 @@ def _steepest_slopes(model) -> Array:
     return jnp.stack(factors)
 
 
-def stable_step(model, cfg: SolverConfig) -> Array:
-    """The automatic fixed step: ``min(dt_max, safety * limit / ρ)`` (not differentiated)."""
+def stability_bound(model, cfg: SolverConfig) -> Array:
+    """The largest stable fixed step of ``cfg.method``: ``limit / ρ`` (not differentiated).
+
+    ``ρ`` is the spectral radius of the linearised model with every damper at its steepest
+    slope, and ``limit`` where the method's stability region meets the negative real axis.
+    """
     from ..models import linear_matrices
+    from ._solver import STABILITY_LIMIT
 
     model = jax.lax.stop_gradient(model)
     m, c, k = linear_matrices(model)
@@ -163,10 +168,13 @@ def stable_step(model, cfg: SolverConfig) -> Array:
     a = jnp.block([[jnp.zeros_like(k), jnp.eye(7, dtype=k.dtype)],
                    [-minv[:, None] * k, -minv[:, None] * c_steep]])
     rho = jnp.max(jnp.abs(jnp.linalg.eigvals(a)))
-    from ._solver import STABILITY_LIMIT
+    return (STABILITY_LIMIT[cfg.method] / rho).astype(k.dtype)
 
-    dt = cfg.safety * STABILITY_LIMIT[cfg.method] / rho
-    return jnp.minimum(jnp.asarray(cfg.dt_max, k.dtype), dt.astype(k.dtype))
+
+def stable_step(model, cfg: SolverConfig) -> Array:
+    """The automatic fixed step: ``min(dt_max, safety * limit / ρ)``."""
+    bound = stability_bound(model, cfg)
+    return jnp.minimum(jnp.asarray(cfg.dt_max, bound.dtype), cfg.safety * bound)
 
 
 def _solve(term, y0, args, st: _Static, record=None, dt0=None):
@@ -240,7 +248,10 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: _
         too_stiff = dt < cfg.dt_min  # the step budget is sized for dt_min: flag, don't crawl
         dt = jnp.maximum(dt, jnp.asarray(cfg.dt_min, dt.dtype))
     else:
-        dt, too_stiff = jnp.asarray(cfg.dt, dtype), jnp.zeros((), bool)
+        # A step the user fixed beyond the stability bound would give finite but wrong
+        # numbers: flag the seeds instead of returning them.
+        dt = jnp.asarray(cfg.dt, dtype)
+        too_stiff = dt > stability_bound(model, cfg)
     sol = _solve(diffrax.ODETerm(field), state0, (roads, ref), st, record, dt0=dt)
     ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff
     solved = jnp.broadcast_to(ok, seed_idx.shape)
