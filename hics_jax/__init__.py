@@ -8,8 +8,7 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
-from . import models  # noqa: E402
-from . import optimize  # noqa: E402
+from . import models, optimize  # noqa: E402
 from ._config import (  # noqa: E402
     BUILTIN_SETUPS,
     damping_from_ratio,
@@ -18,8 +17,6 @@ from ._config import (  # noqa: E402
     setup_from_dict,
 )
 from ._errors import ConfigError, InputError  # noqa: E402
-from .engine import Results, RoadSpec, SolverConfig, simulate  # noqa: E402
-from .inputs._scenario import ConstantSpeed, Lap  # noqa: E402
 from ._setup import (  # noqa: E402
     Damper,
     HISuspension,
@@ -28,6 +25,8 @@ from ._setup import (  # noqa: E402
     Setup,
     Vehicle,
 )
+from .engine import Results, RoadSpec, SolverConfig, simulate  # noqa: E402
+from .inputs._scenario import ConstantSpeed, Lap  # noqa: E402
 
 __version__ = "0.1.0"
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from dataclasses import dataclass, field
@@ -21,7 +22,7 @@ def _t_quantile_975(dof: int) -> float:
     if dof >= 200:
         return 1.96
     keys = sorted(table)
-    for lo, hi in zip(keys, keys[1:], strict=False):
+    for lo, hi in itertools.pairwise(keys):
         if lo <= dof <= hi:  # interpolate in 1/dof, which is close to linear
             w = (1 / dof - 1 / hi) / (1 / lo - 1 / hi)
             return w * table[lo] + (1 - w) * table[hi]

@@ -161,7 +161,7 @@ def stability_bound(model, cfg: SolverConfig) -> Array:
     from ._solver import STABILITY_LIMIT
 
     model = jax.lax.stop_gradient(model)
-    m, c, k = linear_matrices(model)
+    _, c, k = linear_matrices(model)
     pd = model.P @ model.D
     c_steep = c + pd.T @ (((_steepest_slopes(model) - 1.0) * model.element_rates)[:, None] * pd)
     minv = 1.0 / model.mass
@@ -396,7 +396,8 @@ def simulate(
         padded = np.concatenate([part, np.full(pad, part[0])]) if pad else part
         out = fn(setup_c, man, jnp.asarray(padded), ms)
         if pad:
-            out = jax.tree_util.tree_map(lambda a, n=len(part): a[:n], out)
+            n_real = len(part)
+            out = jax.tree_util.tree_map(lambda a, n=n_real: a[:n], out)
         parts.append(out)
         if bar is not None:
             bar.update(len(part))

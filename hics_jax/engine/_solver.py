@@ -111,8 +111,8 @@ class SolverConfig:
 
     def max_steps(self, duration: float) -> int:
         if not self.adaptive:
-            return int(math.ceil(duration / (self.dt or self.dt_min))) + 1
-        return int(math.ceil(self.max_steps_per_second * duration)) + 16
+            return math.ceil(duration / (self.dt or self.dt_min)) + 1
+        return math.ceil(self.max_steps_per_second * duration) + 16
 
     @property
     def first_step(self) -> float:

@@ -11,7 +11,8 @@ and ``x0_i`` the engine's initial condition (static equilibrium on the road at `
 the second term is the start-up transient. With independent uniform phases, the expectation
 over roads of the run's time variance and mean square are exact sums of closed-form integrals:
 
-    E[std²] = Σ_i ½ [ (1/T)∫|z_i|² dt - |(1/T)∫ z_i dt|² ],   E[rms²] = o_static² + Σ_i ½ (1/T)∫|z_i|² dt.
+    E[std²] = Σ_i ½ [ (1/T)∫|z_i|² dt - |(1/T)∫ z_i dt|² ],
+    E[rms²] = o_static² + Σ_i ½ (1/T)∫|z_i|² dt.
 
 The Monte Carlo mean of ``std²`` and ``rms²`` over seeds must converge to these. The stationary
 limit (``T → ∞``) is ``Σ_i ½ |c_i|²``, the classical PSD integral.

@@ -160,8 +160,8 @@ def claims_markdown(claims: dict[str, dict], n_seeds: int, subset: dict | None =
     for cid, c in claims.items():
         lines.append(f"### {cid}: {c['claim']} ({c['scenario']})")
         lines.append("")
-        lines.append("| metric | test | HIS mean [95% CI] | passive mean [95% CI] | HIS/passive − 1 "
-                     "[95% CI] | spread ratio [95% CI] | passed |")
+        lines.append("| metric | test | HIS mean [95% CI] | passive mean [95% CI] | "
+                     "HIS/passive − 1 [95% CI] | spread ratio [95% CI] | passed |")
         lines.append("|---|---|---|---|---|---|---|")
         for ch in c["checks"]:
             lines.append(

@@ -7,12 +7,12 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import jax.numpy as jnp  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import jax.numpy as jnp
+import matplotlib.pyplot as plt
+import numpy as np
 
-from ..engine import OUTPUTS  # noqa: E402
-from ..models import damper_force, damper_force_exact  # noqa: E402
+from ..engine import OUTPUTS
+from ..models import damper_force, damper_force_exact
 
 COLORS = {"passive": "tab:blue", "his": "tab:red"}
 LABELS = {"passive": "passive + ARBs", "his": "HIS (Smith–Walker)"}
@@ -91,7 +91,8 @@ def plot_delay(times: np.ndarray, history: np.ndarray, path: Path) -> Path:
 def plot_dampers(setups: dict, path: Path) -> Path:
     """Force–velocity curves of every damper, exact and smooth (Figs A1–A5)."""
     passive, his = setups["passive"].suspension, setups["his"].suspension
-    items = [("passive front (piston)", passive.damper_f), ("passive rear (piston)", passive.damper_r),
+    items = [("passive front (piston)", passive.damper_f),
+             ("passive rear (piston)", passive.damper_r),
              ("HIS bounce unit", his.damper_b), ("HIS roll unit", his.damper_r),
              ("HIS pitch unit", his.damper_p), ("HIS warp unit", his.damper_w)]
     fig, axes = plt.subplots(2, 3, figsize=(13, 7))

@@ -121,7 +121,8 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     claims = evaluate_claims(per_seed)
     subset = None
     if n_seeds > 20:
-        subset = evaluate_claims({k: {m: v[:20] for m, v in d.items()} for k, d in per_seed.items()})
+        first20 = {k: {m: v[:20] for m, v in d.items()} for k, d in per_seed.items()}
+        subset = evaluate_claims(first20)
     (out / "claims.md").write_text(claims_markdown(claims, n_seeds, subset))
     files.append(out / "claims.md")
     (out / "claims.json").write_text(json.dumps(claims, indent=1))

@@ -215,7 +215,7 @@ def load_study(path: str | Path) -> SweepStudy:
             if nm not in allowed_params(s.model) or nm == "area_ratios":
                 raise ConfigError(
                     f"{where}: parameter {nm!r} does not apply to {s.name} ({s.model}); "
-                    f"allowed: {', '.join(p for p in allowed_params(s.model) if p != 'area_ratios')}"
+                    f"allowed: {', '.join(p for p in allowed_params(s.model) if p != 'area_ratios')}"  # noqa: E501
                 )
     for nm, col in zip(param_names, points.T, strict=True):
         # A free warp, no damper or no ARB is physical; a zero spring or motion ratio is not.
