@@ -26,8 +26,8 @@ def main() -> None:
     out = args.out or tempfile.mkdtemp(prefix="hics_sweep_")
     t0 = time.perf_counter()
     res = subprocess.run([sys.executable, "-m", "hics_jax.cli", "sweep", args.study, "--out",
-                          out, "--overwrite", "--json"], capture_output=True, text=True,
-                         check=True)
+                          out, "--overwrite", "--json"], stdout=subprocess.PIPE, text=True,
+                         check=True)  # stderr (progress, errors) passes through
     wall = time.perf_counter() - t0
     peak_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     summary = json.loads(res.stdout)
