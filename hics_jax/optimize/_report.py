@@ -7,13 +7,11 @@ from pathlib import Path
 
 def history_plot(payload: dict, path: str | Path) -> Path:
     """Plot the training objective, the penalty and the held-out objective against the step."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot state, no backend switch
 
     hist = payload["history"]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    fig = Figure(figsize=(6.4, 4.0), dpi=120)
+    ax = fig.subplots()
     tr = [(h["step"], h["objective"]) for h in hist if "objective" in h]
     va = [(h["step"], h["val_objective"]) for h in hist if "val_objective" in h]
     pen = [(h["step"], h["penalty"]) for h in hist if h.get("penalty")]
@@ -37,7 +35,6 @@ def history_plot(payload: dict, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 

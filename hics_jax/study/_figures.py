@@ -1,15 +1,16 @@
-"""Figures of the reproduction (the paper's Figs 4–29 and A1–A5), with matplotlib (Agg)."""
+"""Figures of the reproduction (the paper's Figs 4–29 and A1–A5).
+
+Built on ``matplotlib.figure.Figure`` (no pyplot state, no backend switch), so importing the
+study never changes how a user's own plots display.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
 import jax.numpy as jnp
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from ..engine import OUTPUTS
 from ..models import damper_force, damper_force_exact
@@ -23,8 +24,12 @@ def _save(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
     return path
+
+
+def _subplots(nrows: int, ncols: int, figsize, **kw):
+    fig = Figure(figsize=figsize)
+    return fig, fig.subplots(nrows, ncols, **kw)
 
 
 def plot_time_responses(histories: dict, times: np.ndarray, path: Path, title: str) -> Path:
@@ -37,7 +42,7 @@ def plot_time_responses(histories: dict, times: np.ndarray, path: Path, title: s
         ("wheel_road_FL", 1e3, "FL wheel − road [mm]"),
         ("wheel_abs_FL", 1e3, "FL wheel [mm]"),
     ]
-    fig, axes = plt.subplots(len(panels), 1, figsize=(10, 11), sharex=True)
+    fig, axes = _subplots(len(panels), 1, figsize=(10, 11), sharex=True)
     for ax, (name, scale, label) in zip(axes, panels, strict=True):
         for model, h in histories.items():
             ax.plot(times, scale * h[:, _IDX[name]], lw=0.7, color=COLORS[model],
@@ -56,7 +61,7 @@ def plot_rms_over_seeds(per_seed: dict, path: Path, title: str) -> Path:
     panels = [("bounce_rms", 1e3, "bounce RMS [mm]"), ("roll_rms", 180 / np.pi, "roll RMS [deg]"),
               ("pitch_rms", 180 / np.pi, "pitch RMS [deg]"),
               ("wheel_road_FL_rms", 1e3, "FL wheel − road RMS [mm]")]
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7))
+    fig, axes = _subplots(2, 2, figsize=(11, 7))
     for ax, (name, scale, label) in zip(axes.ravel(), panels, strict=True):
         for model, m in per_seed.items():
             x = scale * np.asarray(m[name])
@@ -77,7 +82,7 @@ def plot_rms_over_seeds(per_seed: dict, path: Path, title: str) -> Path:
 def plot_delay(times: np.ndarray, history: np.ndarray, path: Path) -> Path:
     """Road height under the front-left and rear-left wheels in the lap (Fig 20): the rear
     sees the same road one wheelbase later, so its delay is wheelbase / v(t)."""
-    fig, ax = plt.subplots(figsize=(10, 3.5))
+    fig, ax = _subplots(1, 1, figsize=(10, 3.5))
     ax.plot(times, 1e3 * history[:, 15], lw=0.8, label="road under FL")
     ax.plot(times, 1e3 * history[:, 17], lw=0.8, label="road under RL")
     ax.set_xlabel("t [s]")
@@ -95,7 +100,7 @@ def plot_dampers(setups: dict, path: Path) -> Path:
              ("passive rear (piston)", passive.damper_r),
              ("HIS bounce unit", his.damper_b), ("HIS roll unit", his.damper_r),
              ("HIS pitch unit", his.damper_p), ("HIS warp unit", his.damper_w)]
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    fig, axes = _subplots(2, 3, figsize=(13, 7))
     for ax, (label, d) in zip(axes.ravel(), items, strict=True):
         v = jnp.linspace(-3 * float(d.knee), 3 * float(d.knee), 601)
         ax.plot(v, damper_force_exact(d, v), "k-", lw=1.2, label="Eq. 29 exact")
