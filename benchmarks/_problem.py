@@ -39,6 +39,28 @@ N_OUT = len(OUTPUTS)  # 15
 # ----------------------------------------------------------------------------- export
 
 
+def road_length(man, wheelbase: float) -> float:
+    """The engine's road length for a run, whichever rule the installed engine uses."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(S._Static)}
+    if "wheelbase_hint" in names:  # older engine: distance + wheelbase + margin
+        return float(man.distance) + wheelbase + S.RoadSpec().margin
+    return float(man.distance) + S.RoadSpec().margin
+
+
+def static_config(setup_c, man, **kw):
+    """The engine's ``_Static`` for a constant-speed run of ``man`` (either engine version)."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(S._Static)}
+    wb = float(setup_c.vehicle.wheelbase)
+    extra = {"wheelbase_hint": wb} if "wheelbase_hint" in names else {}
+    return S._Static(road=S.RoadSpec(), solver=kw.pop("solver", h.SolverConfig()),
+                     road_length=road_length(man, wb), duration=float(man.lap_time),
+                     **extra, **kw)
+
+
 def export_model(setup_name: str, speed: float = 25.0, duration: float = 24.0) -> dict:
     """Model matrices, damper parameters, loads, and the engine's automatic RK4 step."""
     setup = h.load_setup(setup_name)
@@ -77,7 +99,7 @@ def export_model(setup_name: str, speed: float = 25.0, duration: float = 24.0) -
         "wheelbase": wheelbase,
         "speed": float(speed),
         "duration": float(duration),
-        "road_length": float(man.distance) + wheelbase + S.RoadSpec().margin,
+        "road_length": road_length(man, wheelbase),
         "dt_auto": float(S.stable_step(model, h.SolverConfig())),
     }
 
@@ -308,7 +330,7 @@ def numba_kernel():
         ns = heights.shape[0]
         n = heights.shape[2]
         acc_out = np.zeros((ns, 30))
-        nsteps = int(math.ceil(T / dt - 1e-12))
+        nsteps = math.ceil(T / dt - 1e-12)
         for sidx in nb.prange(ns):
             hts = heights[sidx]
             slp = slopes[sidx]

@@ -1,0 +1,128 @@
+"""GPU throughput (issue 6, item 5): one short prepared script for an H100 / H200.
+
+Seeds/s of the paper's 24 s case, both models, the engine's default solver, float32 and
+float64, for batches up to 100,000 seeds (and 200,000 when memory allows), one device.
+Also times the SoA engine variant of benchmarks/engine_variants.py, and reports the ratio
+to the scipy peer's per-seed throughput measured on the CPU (read from
+benchmarks/results/throughput-full.json when present).
+
+Targets: 100,000 seeds in under 10 s (float32), and over 1,000x the scipy peer.
+
+    python benchmarks/gpu.py --out benchmarks/results/gpu-h100.json     # ~5 min
+    python benchmarks/gpu.py --quick                                     # batches <= 10^4
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+import hics_jax as h  # noqa: E402
+
+
+def log(*a):
+    print(*a, file=sys.stderr, flush=True)
+
+
+def run(name, n, chunk, dtype, duration=24.0):
+    t0 = time.perf_counter()
+    res = h.simulate(h.load_setup(name), h.ConstantSpeed(duration=duration), seeds=n,
+                     chunk_size=chunk, dtype=dtype, devices=1, progress=False)
+    jax.block_until_ready(res.metrics)
+    return time.perf_counter() - t0, res
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=str(HERE / "results" / "gpu.json"))
+    ap.add_argument("--budget-s", type=float, default=480.0, help="stop adding batches after")
+    args = ap.parse_args()
+    t_start = time.perf_counter()
+    dev = jax.devices()[0]
+    log("device:", dev, dev.platform)
+    batches = [1_000, 10_000] if args.quick else [1_000, 10_000, 100_000, 200_000]
+    cpu = HERE / "results" / "throughput-full.json"
+    scipy_sps = {}
+    if cpu.exists():
+        c = json.loads(cpu.read_text())
+        scipy_sps = {k: v["scipy"]["seeds_per_s"]["median"] for k, v in c["models"].items()
+                     if "scipy" in v}
+    out = {"device": str(dev), "platform": dev.platform, "kind": getattr(dev, "device_kind", ""),
+           "jax": jax.__version__, "date": time.strftime("%Y-%m-%dT%H:%M:%S"), "rows": []}
+    # float32 first (the target), passive then HIS; float64 after.
+    for dtype in (jnp.float32, jnp.float64):
+        for name in ("bs19-passive", "bs19-his"):
+            ref = None
+            for n in batches:
+                if time.perf_counter() - t_start > args.budget_s:
+                    log("budget reached; skipping", name, n)
+                    continue
+                chunk = n  # the whole batch in one compiled call
+                try:
+                    t_first, _ = run(name, n, chunk, dtype)
+                    t_run, res = run(name, n, chunk, dtype)
+                except Exception as exc:
+                    out["rows"].append({"model": name, "dtype": jnp.dtype(dtype).name,
+                                        "seeds": n, "error": f"{type(exc).__name__}: "
+                                        f"{str(exc)[:200]}"})
+                    log(out["rows"][-1])
+                    continue
+                m = np.asarray(res.metrics["bounce_rms"])
+                if ref is None:
+                    ref = m[:1000]
+                row = {"model": name, "dtype": jnp.dtype(dtype).name, "seeds": n,
+                       "run_s": t_run, "compile_s": t_first - t_run, "seeds_per_s": n / t_run,
+                       "failed": int(np.sum(np.asarray(res.status) != 0)),
+                       "steps": int(np.asarray(res.num_steps)[0]),
+                       "bounce_rms_mean": float(np.mean(m))}
+                if name in scipy_sps:
+                    row["over_scipy_cpu"] = row["seeds_per_s"] / scipy_sps[name]
+                if n == 100_000 and dtype == jnp.float32:
+                    row["target_100k_under_10s"] = bool(t_run < 10.0)
+                try:
+                    row["peak_bytes_in_use"] = dev.memory_stats().get("peak_bytes_in_use")
+                except Exception:
+                    pass
+                out["rows"].append(row)
+                log(row)
+                Path(args.out).write_text(json.dumps(out, indent=1))
+    # the SoA variant (benchmarks/engine_variants.py), float64, 10^4 and 10^5 seeds
+    try:
+        import engine_variants as EV
+
+        for name in ("bs19-passive", "bs19-his"):
+            for n in ([10_000] if args.quick else [10_000, 100_000]):
+                if time.perf_counter() - t_start > args.budget_s:
+                    continue
+                f = EV.variant_fn(name, 24.0, layout="soa", solver="rk4u")
+                idx = np.arange(n)
+                t0 = time.perf_counter()
+                jax.block_until_ready(f(idx))
+                t_first = time.perf_counter() - t0
+                t0 = time.perf_counter()
+                jax.block_until_ready(f(idx))
+                t_run = time.perf_counter() - t0
+                row = {"model": name, "dtype": "float64", "seeds": n, "variant": "soa+rk4u",
+                       "run_s": t_run, "compile_s": t_first - t_run, "seeds_per_s": n / t_run}
+                out["rows"].append(row)
+                log(row)
+    except Exception as exc:
+        out["variant_error"] = f"{type(exc).__name__}: {str(exc)[:300]}"
+    out["wall_s"] = time.perf_counter() - t_start
+    Path(args.out).write_text(json.dumps(out, indent=1))
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
