@@ -1,7 +1,7 @@
 """Smoke test of the benchmark scripts (issue 6: "a smoke test in CI keeps the scripts working").
 
-Not collected by the default ``pytest`` run (``testpaths = ["tests"]``); run it with
-``pytest benchmarks/test_smoke.py`` (needs the ``bench`` extra: numba, scipy, matplotlib).
+Part of the default ``pytest`` run (pyproject's ``testpaths``), so CI runs it; numba and scipy
+come with the ``test`` extra.
 """
 
 import json
