@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import diffrax
 import jax.numpy as jnp
+import numpy as np
 
 from .._errors import InputError
 
@@ -34,13 +35,13 @@ class _RK4(diffrax.AbstractERK):
     """The classic fourth-order Runge–Kutta method (diffrax ships none by that name)."""
 
     tableau = diffrax.ButcherTableau(
-        c=__import__("numpy").array([0.5, 0.5, 1.0]),
-        b_sol=__import__("numpy").array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
-        b_error=__import__("numpy").array([0.0, 0.0, 0.0, 0.0]),
+        c=np.array([0.5, 0.5, 1.0]),
+        b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
+        b_error=np.array([0.0, 0.0, 0.0, 0.0]),
         a_lower=(
-            __import__("numpy").array([0.5]),
-            __import__("numpy").array([0.0, 0.5]),
-            __import__("numpy").array([0.0, 0.0, 1.0]),
+            np.array([0.5]),
+            np.array([0.0, 0.5]),
+            np.array([0.0, 0.0, 1.0]),
         ),
     )
     interpolation_cls = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k

@@ -401,15 +401,7 @@ def optimize(
         bar.close()
 
     zero = zero_params(ev.base)
-    th_best = best[3]
-    best_setup = ev.setup_at(th_best)
-    initial = {"train": ev.evaluate(zero, "train")[0], "val": ev.evaluate(zero, "val")[0]}
-    final = {"train": ev.evaluate(th_best, "train")[0], "val": ev.evaluate(th_best, "val")[0]}
-    p0, p1 = to_physical(zero, ev.base), to_physical(th_best, ev.base)
-    from ._params import UNITS
-
-    params = {n: {"initial": np.asarray(p0[n]).tolist(), "final": np.asarray(p1[n]).tolist(),
-                  "unit": UNITS[n]} for n in free}
+    best_setup, initial, final, params = _before_after(ev, free, zero, best[3])
     timing = {"wall_time_s": time.perf_counter() - t_start, **ev.timing()}
     return OptimizeResult(
         setup=best_setup, baseline=setup, free=free, initial=initial, final=final,
@@ -474,15 +466,7 @@ def random_search(
             best = (cand[0], cand[1], i, th)
         history.append({"step": i, "objective": summ["objective"], "penalty": pen,
                         "best": best[1]})
-    th_best = best[3]
-    best_setup = ev.setup_at(th_best)
-    initial = {"train": ev.evaluate(zero, "train")[0], "val": ev.evaluate(zero, "val")[0]}
-    final = {"train": ev.evaluate(th_best, "train")[0], "val": ev.evaluate(th_best, "val")[0]}
-    from ._params import UNITS
-
-    p0, p1 = to_physical(zero, ev.base), to_physical(th_best, ev.base)
-    params = {n: {"initial": np.asarray(p0[n]).tolist(), "final": np.asarray(p1[n]).tolist(),
-                  "unit": UNITS[n]} for n in free}
+    best_setup, initial, final, params = _before_after(ev, free, zero, best[3])
     return OptimizeResult(
         setup=best_setup, baseline=setup, free=free, initial=initial, final=final,
         constraints={"initial": constraint_report(setup, limits),
@@ -491,3 +475,17 @@ def random_search(
         steps_run=samples, n_failed_seeds=0,
         timing={"wall_time_s": time.perf_counter() - t_start, **ev.timing()},
     )
+
+
+def _before_after(ev, free, zero, th_best):
+    """The best setup, the objective before/after on train and held-out seeds, and the
+    parameters before/after (shared by the gradient method and the random-search baseline)."""
+    from ._params import UNITS
+
+    best_setup = ev.setup_at(th_best)
+    initial = {"train": ev.evaluate(zero, "train")[0], "val": ev.evaluate(zero, "val")[0]}
+    final = {"train": ev.evaluate(th_best, "train")[0], "val": ev.evaluate(th_best, "val")[0]}
+    p0, p1 = to_physical(zero, ev.base), to_physical(th_best, ev.base)
+    params = {n: {"initial": np.asarray(p0[n]).tolist(), "final": np.asarray(p1[n]).tolist(),
+                  "unit": UNITS[n]} for n in free}
+    return best_setup, initial, final, params
