@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from hics_jax.cli import main
-from hics_jax.study import compare, evaluate_claims
+from hics_jax import InputError
+from hics_jax.study import compare, evaluate_claims, reproduce
 from hics_jax.study._claims import about_equal, greater, less_spread, smaller
 
 
@@ -44,6 +45,15 @@ def test_claims_follow_the_data():
     assert all(v["holds"] for v in verdicts.values())
     data[("lap", "his")]["pitch_rms"] = data[("lap", "his")]["pitch_rms"] + 1.0
     assert not evaluate_claims(data)["C7"]["holds"]
+
+
+def test_one_seed_is_refused_before_any_work(tmp_path):
+    # A spread needs two seeds: refuse up front, not after minutes of simulation.
+    with pytest.raises(InputError, match="need at least 2"):
+        compare("bounce_rms", np.array([1.0]), np.array([1.0, 2.0]))
+    with pytest.raises(InputError, match="need >= 2 seeds"):
+        reproduce(tmp_path / "out", n_seeds=1, quiet=True)
+    assert not (tmp_path / "out").exists()
 
 
 def test_reproduce_end_to_end(tmp_path, capsys):

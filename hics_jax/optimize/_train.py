@@ -63,6 +63,16 @@ class TrainConfig:
         min_delta: the improvement that counts.
         bound_factor: parameters without explicit bounds stay within ``[p0/F, p0 F]``;
             None for no default bound.
+
+    Example:
+        >>> cfg = TrainConfig(steps=10, n_train=2, n_val=2)
+        >>> cfg.lr, cfg.val_offset, cfg.bound_factor  # the defaults kept
+        (0.05, 10000, 4.0)
+        >>> try:
+        ...     TrainConfig(lr=0)
+        ... except ValueError as err:  # an InputError, one line naming the key
+        ...     print(err)
+        lr: must be a finite number > 0, got 0
     """
 
     steps: int = 40
@@ -106,7 +116,21 @@ class OptimizeResult:
             ``grad_norm``, and ``val_objective`` on validation steps).
         best_step: the step whose parameters were kept (0 = the baseline).
         stopped_early: whether early stopping ended the run.
+        steps_run: gradient steps taken (for :func:`random_search`, the number of draws).
+        n_failed_seeds: failed training-seed solves summed over the gradient steps
+            (:func:`random_search` does not count them and reports 0).
         timing: wall time and measured cost of a value-and-gradient vs a forward pass.
+
+    Example:
+        >>> import hics_jax
+        >>> r = optimize(hics_jax.load_setup("bs19-passive"), "k_f",
+        ...              problem=Problem(scenarios=(hics_jax.ConstantSpeed(duration=0.5),)),
+        ...              config=TrainConfig(steps=0, n_train=1, n_val=1), progress=False)
+        >>> r.free, r.best_step, r.steps_run, r.stopped_early  # no steps: the baseline is kept
+        (('k_f',), 0, 0, False)
+        >>> j = r.as_json()
+        >>> j["feasible"], {k: round(v, 12) for k, v in j["improvement"].items()}
+        (True, {'train': 0.0, 'val': 0.0})
     """
 
     setup: Setup
@@ -145,7 +169,17 @@ class OptimizeResult:
 
 
 def make_optimizer(lr: float, clip_norm: float) -> optax.GradientTransformation:
-    """``clip_by_global_norm`` then Adam (see the module docstring for why)."""
+    """``clip_by_global_norm`` then Adam (see the module docstring for why).
+
+    Example:
+        >>> import jax, jax.numpy as jnp
+        >>> opt = make_optimizer(lr=0.05, clip_norm=1.0)
+        >>> theta = {"k_f": jnp.asarray(0.0)}
+        >>> with jax.numpy_dtype_promotion("standard"):  # optax mixes int32 and floats
+        ...     updates, _ = opt.update({"k_f": jnp.asarray(100.0)}, opt.init(theta), theta)
+        >>> round(float(updates["k_f"]), 6)  # Adam's first step is -lr, whatever the scale
+        -0.05
+    """
     return optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(lr))
 
 
@@ -432,6 +466,18 @@ def random_search(
     scored on the held-out seeds. The bounds are those :func:`optimize` uses (by default
     ``[p0/4, 4 p0]``), so both methods search the same box. ``config`` supplies the seeds and
     the bounds; its ``steps`` and learning rate are not used.
+
+    Example:
+        >>> import hics_jax
+        >>> r = random_search(hics_jax.load_setup("bs19-passive"), "k_f", samples=1,
+        ...                   problem=Problem(scenarios=(hics_jax.ConstantSpeed(duration=0.5),)),
+        ...                   config=TrainConfig(n_train=1, n_val=1), progress=False)
+        >>> len(r.history), r.steps_run  # the baseline (draw 0) and one draw
+        (2, 1)
+        >>> r.final["train"]["objective"] <= r.initial["train"]["objective"]  # never worse
+        True
+        >>> 0.25 <= r.parameters["k_f"]["final"] / r.parameters["k_f"]["initial"] <= 4.0
+        True
     """
     t_start = time.perf_counter()
     problem = problem or Problem()
@@ -449,7 +495,7 @@ def random_search(
         raise InputError("random search: every free parameter needs finite bounds")
     rng = np.random.default_rng(seed)
     zero = zero_params(ev.base)
-    summ, pen, _ = ev.evaluate(zero, "train")
+    summ, pen, n_failed = ev.evaluate(zero, "train")
     best = (pen == 0.0, summ["objective"] + pen, 0, zero)
     history = [{"step": 0, "objective": summ["objective"], "penalty": pen,
                 "best": best[1]}]
@@ -460,7 +506,8 @@ def random_search(
                   disable=not show, leave=False):
         th = {n: jnp.asarray(rng.uniform(np.asarray(lo[n]), np.asarray(hi[n])))
               for n in free}
-        summ, pen, _ = ev.evaluate(th, "train")
+        summ, pen, nf = ev.evaluate(th, "train")
+        n_failed += nf
         cand = (pen == 0.0, summ["objective"] + pen)
         if math.isfinite(cand[1]) and _better(cand, best[:2], 0.0):
             best = (cand[0], cand[1], i, th)
@@ -472,7 +519,7 @@ def random_search(
         constraints={"initial": constraint_report(setup, limits),
                      "final": constraint_report(best_setup, limits)},
         parameters=params, history=history, best_step=int(best[2]), stopped_early=False,
-        steps_run=samples, n_failed_seeds=0,
+        steps_run=samples, n_failed_seeds=n_failed,
         timing={"wall_time_s": time.perf_counter() - t_start, **ev.timing()},
     )
 

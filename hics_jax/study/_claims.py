@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._errors import InputError
+
 Z95 = 1.959963984540054
 EQUAL_BAND = 0.10  # "about equal" means within ±10 %
 
@@ -43,8 +45,26 @@ def _ci(x: np.ndarray) -> tuple[float, float]:
 
 
 def compare(metric: str, his: np.ndarray, passive: np.ndarray) -> Comparison:
-    """Compare the per-seed values of one metric (failed seeds already removed)."""
+    """Compare the per-seed values of one metric (failed seeds already removed).
+
+    Example:
+        >>> import numpy as np
+        >>> his = np.array([1.10, 1.20, 1.15, 1.25, 1.18])
+        >>> passive = np.array([1.00, 1.05, 0.98, 1.02, 1.01])
+        >>> c = compare("roll_rms", his, passive)
+        >>> c.n, round(c.his_mean, 3), round(c.passive_mean, 3)
+        (5, 1.176, 1.012)
+        >>> c.diff_ci[0] > 0  # the 95% CI of HIS - passive excludes 0: HIS rolls more
+        True
+        >>> c.spread_ci[0] < 1 < c.spread_ci[1]  # 5 seeds cannot tell the spreads apart
+        True
+    """
     his, passive = np.asarray(his, float), np.asarray(passive, float)
+    if min(his.size, passive.size) < 2:
+        raise InputError(
+            f"{metric}: need at least 2 successful seeds per model to compare, got "
+            f"{his.size} (HIS) and {passive.size} (passive)"
+        )
     mh, mp = float(his.mean()), float(passive.mean())
     vh = his.var(ddof=1) / his.size if his.size > 1 else math.nan
     vp = passive.var(ddof=1) / passive.size if passive.size > 1 else math.nan
@@ -100,6 +120,19 @@ def evaluate_claims(per_seed: dict[tuple[str, str], dict[str, np.ndarray]]) -> d
 
     The paper's figures use RMS of all samples (``*_rms``) and the front-left wheel; those
     are the metrics judged. Each verdict lists the comparisons it rests on.
+
+    Example:
+        >>> import numpy as np
+        >>> x = 1.0 + 0.02 * np.sin(np.arange(100.0))  # 100 seeds' scatter around 1
+        >>> same = {k: x for k in ("bounce_rms", "roll_rms", "pitch_rms", "wheel_road_FL_rms")}
+        >>> data = {(s, m): same for s in ("constant", "lap") for m in ("his", "passive")}
+        >>> v = evaluate_claims(data)  # two identical cars: only "about equal" holds
+        >>> {cid: c["holds"] for cid, c in v.items()}
+        {'C1': True, 'C2': False, 'C3': False, 'C4': False, 'C5': False, 'C6': False, 'C7': False}
+        >>> data[("constant", "his")] = {**same, "roll_rms": 1.5 * x}
+        >>> c2 = evaluate_claims(data)["C2"]
+        >>> c2["holds"], [(ch["metric"], ch["test"]) for ch in c2["checks"]]
+        (True, [('roll_rms', 'HIS greater')])
     """
 
     def cmp(scen: str, metric: str) -> Comparison:

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .._config import load_setup
+from .._errors import InputError
 from ..engine import METRICS, Results, simulate
 from ..engine._metrics import UNITS
 from ..inputs import PointMass, iso8608_road, simulate_lap
@@ -94,7 +95,22 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
 
     Returns:
         A summary dict: the output folder, seed count, verdicts and the files written.
+
+    Example:
+        The smallest study (2 seeds: a confidence interval needs two) still runs the full
+        24 s and the lap for both cars, so it takes tens of seconds:
+
+        >>> import tempfile
+        >>> s = reproduce(tempfile.mkdtemp(), n_seeds=2, quiet=True)
+        >>> s["seeds"], sorted(s["claims"]) == [f"C{i}" for i in range(1, 8)]
+        (2, True)
+        >>> sorted(s["n_failed"].items())
+        [('constant_his', 0), ('constant_passive', 0), ('lap_his', 0), ('lap_passive', 0)]
+        >>> [f for f in s["files"] if f.endswith(".md")]
+        ['claims.md', 'modes.md', 'report.md']
     """
+    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 2:
+        raise InputError(f"seeds: the study compares spreads; need >= 2 seeds, got {n_seeds!r}")
     t_start = time.perf_counter()
     out = Path(out)
     fig_dir = out / "figures"

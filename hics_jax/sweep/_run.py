@@ -108,6 +108,29 @@ def run_sweep(
 
     Returns:
         A summary: units computed and skipped, failed seeds and points, wall time, the path.
+
+    Example:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> from hics_jax.sweep import load_study
+        >>> d = Path(tempfile.mkdtemp())
+        >>> _ = (d / "study.toml").write_text('''
+        ... setups = ["bs19-passive"]
+        ... seeds = 2
+        ... chunk_size = 1
+        ... [[scenario]]
+        ... type = "constant"
+        ... duration = "0.5 s"
+        ... [grid]
+        ... k_f = ["6 N/mm", "8 N/mm"]
+        ... ''')
+        >>> study = load_study(d / "study.toml")
+        >>> r = run_sweep(study, d / "out", progress=False)
+        >>> r["units_computed"], r["failed_seeds"], r["points"], len(r["point_means"]["bounce_rms"])
+        (4, 0, 2, 2)
+        >>> r = run_sweep(study, d / "out", resume=True, progress=False)  # nothing left to do
+        >>> r["units_computed"], r["units_skipped"]
+        (0, 4)
     """
     t0 = time.perf_counter()
     out = Path(out)
@@ -171,10 +194,35 @@ def run_sweep(
     return summary
 
 
-def assemble(study: SweepStudy, out: Path) -> dict:
-    """Gather every unit file into ``OUT/results.nc`` (dims setup, scenario, param, seed)."""
+def assemble(study: SweepStudy, out: str | Path) -> dict:
+    """Gather every unit file into ``OUT/results.nc`` (dims setup, scenario, param, seed).
+
+    Example:
+        >>> import tempfile, xarray as xr
+        >>> from pathlib import Path
+        >>> from hics_jax.sweep import load_study
+        >>> d = Path(tempfile.mkdtemp())
+        >>> _ = (d / "study.toml").write_text('''
+        ... setups = ["bs19-passive"]
+        ... seeds = 2
+        ... chunk_size = 1
+        ... [[scenario]]
+        ... type = "constant"
+        ... duration = "0.5 s"
+        ... ''')
+        >>> study = load_study(d / "study.toml")
+        >>> _ = run_sweep(study, d / "out", progress=False)
+        >>> (d / "out" / "results.nc").unlink()  # the chunk files are all it needs
+        >>> a = assemble(study, d / "out")
+        >>> a["failed_seeds"], a["point_ok_seeds"]
+        (0, [2])
+        >>> with xr.open_dataset(a["results"], engine="h5netcdf") as ds:
+        ...     dict(ds.sizes), ds["seed"].values.tolist()
+        ({'setup': 1, 'scenario': 1, 'param': 1, 'seed': 2}, [0, 1])
+    """
     import xarray as xr
 
+    out = Path(out)
     from ..engine._metrics import UNITS
 
     n_set, n_sc, n_pt = len(study.setups), len(study.scenarios), max(len(study.points), 1)
