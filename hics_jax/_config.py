@@ -393,7 +393,28 @@ def damping_from_ratio(zeta: float, k: float, m: float) -> float:
 
 
 def setup_from_dict(raw: dict[str, Any], where: str = "setup", name: str | None = None) -> Setup:
-    """Build a :class:`Setup` from an already-parsed setup dict (``vehicle`` resolved)."""
+    """Build a :class:`Setup` from an already-parsed setup dict (``vehicle`` resolved).
+
+    ``vehicle`` must be a path to a vehicle TOML or an inline table; ``name`` is used only
+    when the dict has no ``name`` key of its own.
+
+    Example:
+        >>> import tomllib
+        >>> from pathlib import Path
+        >>> import hics_jax
+        >>> configs = Path(hics_jax.__file__).parent / "configs"
+        >>> raw = tomllib.loads((configs / "bs19-passive.toml").read_text())
+        >>> raw["vehicle"] = str(configs / "vehicles" / "bs19.toml")
+        >>> raw["passive"]["k_f"] = "8 N/mm"
+        >>> raw["name"] = "stiff-front"
+        >>> setup = setup_from_dict(raw)
+        >>> setup.name, float(setup.suspension.k_f)
+        ('stiff-front', 8000.0)
+        >>> setup_from_dict({**raw, "colour": "red"})
+        Traceback (most recent call last):
+        ...
+        hics_jax._errors.ConfigError: setup: unknown key 'colour' (allowed: ...)
+    """
     unknown = sorted(set(raw) - set(TOP_KEYS))
     if unknown:
         raise ConfigError(f"{where}: unknown key {unknown[0]!r} (allowed: {', '.join(TOP_KEYS)})")

@@ -29,6 +29,12 @@ class LapSimParams(eqx.Module):
         rolling_resistance: rolling-resistance coefficient.
         driven_share: share of the tyre load on the driven (rear) axle, for the traction
             limit when accelerating.
+
+    Example:
+        >>> import hics_jax
+        >>> p = hics_jax.load_vehicle("bs19").lapsim
+        >>> round(float(p.mu), 3), 0 < float(p.driven_share) <= 1  # mu: calibrated to the lap
+        (1.116, True)
     """
 
     mu: Scalar
@@ -45,6 +51,12 @@ class Vehicle(eqx.Module):
     Distances ``a1``/``a2`` run from the front/rear axle to the sprung-mass CG, ``b1``/``b2``
     are the front/rear half tracks. ``dz_roll``/``dz_pitch`` are the distances from the sprung
     CG down to the roll and pitch axes (Eq. 1). Tyre rates are per wheel.
+
+    Example:
+        >>> import hics_jax
+        >>> veh = hics_jax.load_vehicle("bs19")
+        >>> round(float(veh.wheelbase), 3) == round(float(veh.a1 + veh.a2), 3), float(veh.m) > 0
+        (True, True)
     """
 
     m: Scalar  # sprung mass
@@ -137,6 +149,15 @@ class Damper(eqx.Module):
         smoothing: width ``ε`` of the smooth form, m/s.
         law: ``"smooth"`` (C-infinity, default), ``"exact"`` (piecewise Eq. 29) or
             ``"linear"`` (``F = C_D v`` exactly).
+
+    Example:
+        >>> import equinox as eqx, hics_jax
+        >>> d = hics_jax.load_setup("bs19-his").suspension.damper_r
+        >>> d.law, float(d.rate) > 0
+        ('smooth', True)
+        >>> stiffer = eqx.tree_at(lambda x: x.rate, d, 2.0 * d.rate)  # modules are immutable
+        >>> bool(stiffer.rate == 2.0 * d.rate), bool(d.rate < stiffer.rate)
+        (True, True)
     """
 
     rate: Scalar
@@ -154,6 +175,12 @@ class PassiveSuspension(eqx.Module):
     ``k_f``/``k_r`` are wheel rates; ``arb_f``/``arb_r`` are roll stiffnesses at the wheels
     (N m/rad). The dampers act on the piston, whose stroke is wheel travel over the motion
     ratio, so a damper's wheel-level rate is ``rate / MR^2``.
+
+    Example:
+        >>> import hics_jax
+        >>> s = hics_jax.load_setup("bs19-passive").suspension
+        >>> round(float(s.c_f), 1), round(float(s.c_r), 1)  # wheel-level damping, N s/m
+        (794.0, 1022.0)
     """
 
     k_f: Scalar
@@ -187,6 +214,12 @@ class HISuspension(eqx.Module):
         area_ratios: ``|T[i, j]|``, the area of unit j's chamber in wheel i's circuit over the
             wheel-cylinder area; shape (4, 4), rows FL FR RL RR.
         mr_f, mr_r: wheel travel per cylinder travel.
+
+    Example:
+        >>> import hics_jax
+        >>> s = hics_jax.load_setup("bs19-his").suspension
+        >>> s.unit_stiffness().shape, s.area_ratios.shape, len(s.unit_dampers())
+        ((4,), (4, 4), 4)
     """
 
     k_b: Scalar

@@ -72,6 +72,18 @@ def _use_all_cores() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``hics`` command line on ``argv``; return the exit status.
+
+    Bad input gives a one-line ``hics: error: ...`` on stderr and status 2, never a traceback.
+
+    Example:
+        >>> from hics_jax.cli import main
+        >>> main(["modes", "bs19-his", "--json"])  # doctest: +ELLIPSIS
+        {"setup": "bs19-his", ...}
+        0
+        >>> main(["modes", "bs19-typo"])
+        2
+    """
     argv = sys.argv[1:] if argv is None else argv
     _use_all_cores()
     try:

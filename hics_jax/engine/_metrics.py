@@ -43,7 +43,19 @@ def outputs(
     road: Float[Array, "4"],
     road_rate: Float[Array, "4"],
 ) -> Float[Array, "15"]:
-    """The 15 outputs in :data:`OUTPUTS` order: body motions, wheel-road, wheel, tyre load."""
+    """The 15 outputs in :data:`OUTPUTS` order: body motions, wheel-road, wheel, tyre load.
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.engine import OUTPUTS, outputs
+        >>> from hics_jax.models import build_model
+        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> q = jnp.zeros(7).at[0].set(0.01).at[3:].set(0.002)  # body up 10 mm, wheels 2 mm
+        >>> o = dict(zip(OUTPUTS, [float(x) for x in outputs(model, q, jnp.zeros(7), jnp.zeros(4),
+        ...                                                   jnp.zeros(4))]))
+        >>> o["bounce"], o["wheel_road_FL"], o["tyre_load_FL"] < 0  # wheel off its static load
+        (0.01, 0.002, True)
+    """
     return jnp.concatenate(
         [q[:3], q[3:] - road, q[3:], tyre_loads(model, q, qd, road, road_rate)]
     )
@@ -52,7 +64,18 @@ def outputs(
 def finalize(
     acc: Float[Array, "2 15"], ref: Float[Array, "15"], duration: float
 ) -> dict[str, Array]:
-    """Turn the two integrals per output into ``*_rms`` and ``*_std`` metrics."""
+    """Turn the two integrals per output into ``*_rms`` and ``*_std`` metrics.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> from hics_jax.engine import finalize
+        >>> T = 2.0  # a signal that is 0.1 for the first second, 0.3 for the next; reference 0.1
+        >>> ref = jnp.full(15, 0.1)
+        >>> acc = jnp.stack([jnp.full(15, 0.2), jnp.full(15, 0.04)])  # ∫(o-r) dt, ∫(o-r)² dt
+        >>> m = finalize(acc, ref, T)
+        >>> round(float(m["bounce_rms"]), 12), round(float(m["bounce_std"]), 12)  # sqrt(0.05), 0.1
+        (0.22360679775, 0.1)
+    """
     mean_dev = acc[0] / duration
     msq_dev = acc[1] / duration
     rms = jnp.sqrt(jnp.maximum(msq_dev + 2.0 * ref * mean_dev + ref * ref, 0.0))

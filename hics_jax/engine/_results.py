@@ -30,7 +30,13 @@ def _t_quantile_975(dof: int) -> float:
 
 
 def summarize(values: np.ndarray) -> dict[str, Any]:
-    """Mean, sample std and 95% CI of the mean (Student t) of one metric over seeds."""
+    """Mean, sample std and 95% CI of the mean (Student t) of one metric over seeds.
+
+    Example:
+        >>> s = summarize(np.array([1.0, 2.0, 3.0, 4.0]))
+        >>> s["mean"], round(s["std"], 6), [round(x, 3) for x in s["ci95"]], s["n"]
+        (2.5, 1.290994, [0.446, 4.554], 4)
+    """
     v = np.asarray(values, float)
     n = v.size
     if n == 0:
@@ -51,6 +57,20 @@ class Results:
             non-finite metrics. Failed seeds are left out of :meth:`aggregate`.
         seeds: the seed indices; ``master_seed`` the study's master seed.
         histories: optional ``(n_seeds, n_save, 19)`` outputs then road heights.
+
+    Example:
+        >>> import tempfile, pathlib, hics_jax
+        >>> res = hics_jax.simulate(hics_jax.load_setup("bs19-passive"),
+        ...                         hics_jax.ConstantSpeed(duration=1.0), seeds=3)
+        >>> res.n_failed, res.aggregate()["bounce_rms"]["n"], len(res.per_seed()["pitch_std"])
+        (0, 3, 3)
+        >>> ds = res.to_dataset()
+        >>> ds["bounce_rms"].dims, ds["bounce_rms"].attrs["units"]
+        (('seed',), 'm')
+        >>> path = res.save(pathlib.Path(tempfile.mkdtemp()) / "run.nc")
+        >>> back = hics_jax.Results.load(path)
+        >>> bool((back.metrics["roll_rms"] == res.metrics["roll_rms"]).all())
+        True
     """
 
     setup_name: str

@@ -178,6 +178,12 @@ class LapSimResult:
         trace: the lap resampled on a uniform time grid (what the engine consumes).
         track: the track, or None for a lap read from a CSV trace.
         vehicle: the vehicle's name.
+
+    Example:
+        >>> from hics_jax import load_vehicle
+        >>> lap = simulate_lap(load_vehicle("bs19"), "fs-paper")
+        >>> round(lap.lap_time, 3), lap.distance, lap.trace.name
+        (19.616, 259.5, 'fs-paper (BS19)')
     """
 
     s: np.ndarray

@@ -37,6 +37,13 @@ def welch_psd(x: np.ndarray, dx: float, segment: int = 4096) -> tuple[np.ndarray
 
     Returns ``(n, psd)`` with ``n`` in cycles per unit of ``dx`` and ``psd`` in units² per
     cycle, normalised so that ``Σ psd Δn`` is the signal's variance.
+
+    Example:
+        >>> import numpy as np
+        >>> x = np.random.default_rng(0).normal(size=8192)  # white noise, variance 1
+        >>> n, p = welch_psd(x, dx=0.1, segment=1024)
+        >>> n.shape, round(float(np.sum(p) * (n[1] - n[0])), 1)  # Σ psd Δn is the variance
+        ((513,), 1.0)
     """
     x = np.asarray(x, float)
     nseg = int(min(segment, x.size))
@@ -60,7 +67,17 @@ def _lap_arrays(lap: LapSimResult | LapTrace):
 
 
 def plot_track_map(lap: LapSimResult, path=None, ax=None):
-    """The track's centre line, coloured by the simulated speed."""
+    """The track's centre line, coloured by the simulated speed.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> from hics_jax import load_vehicle
+        >>> from hics_jax.inputs import simulate_lap
+        >>> lap = simulate_lap(load_vehicle("bs19"), "fs-paper")
+        >>> path = plot_track_map(lap, pathlib.Path(tempfile.mkdtemp()) / "map.png")
+        >>> path.name, path.stat().st_size > 0
+        ('map.png', True)
+    """
     from matplotlib.collections import LineCollection
 
     if lap.track is None:
@@ -88,7 +105,15 @@ def plot_track_map(lap: LapSimResult, path=None, ax=None):
 
 
 def plot_lap_traces(lap: LapSimResult | LapTrace, path=None, axes=None):
-    """Speed, longitudinal and lateral acceleration against time."""
+    """Speed, longitudinal and lateral acceleration against time.
+
+    Example:
+        >>> from hics_jax import load_vehicle
+        >>> from hics_jax.inputs import simulate_lap
+        >>> axes = plot_lap_traces(simulate_lap(load_vehicle("bs19"), "fs-paper"))
+        >>> [ax.get_ylabel() for ax in axes]
+        ['v [m/s]', 'a_long [g]', 'a_lat [g] (left +)']
+    """
     t, _, v, a_long, a_lat = _lap_arrays(lap)
     fig = None
     if axes is None:
@@ -109,7 +134,16 @@ def plot_lap_traces(lap: LapSimResult | LapTrace, path=None, axes=None):
 
 
 def ggv_envelope(car: PointMass, speeds, n_points: int = 181):
-    """Boundary of the g-g-v envelope: ``a_lat, a_long`` (m/s²) per speed, shape (S, 2n)."""
+    """Boundary of the g-g-v envelope: ``a_lat, a_long`` (m/s²) per speed, shape (S, 2n).
+
+    Example:
+        >>> from hics_jax import load_vehicle
+        >>> from hics_jax.inputs import PointMass
+        >>> car = PointMass.from_vehicle(load_vehicle("bs19"))
+        >>> lat, lon = ggv_envelope(car, [10.0, 30.0], n_points=11)
+        >>> lat.shape, bool(lat[1].max() > lat[0].max())  # downforce widens the envelope
+        ((2, 22), True)
+    """
     speeds = np.atleast_1d(np.asarray(speeds, float))
     frac = np.linspace(-1.0, 1.0, n_points)
     out_lat, out_long = [], []
@@ -122,7 +156,15 @@ def ggv_envelope(car: PointMass, speeds, n_points: int = 181):
 
 
 def plot_ggv(car: PointMass, lap: LapSimResult | LapTrace | None = None, path=None, ax=None):
-    """The g-g-v envelope at a few speeds, with the lap's operating points on top."""
+    """The g-g-v envelope at a few speeds, with the lap's operating points on top.
+
+    Example:
+        >>> from hics_jax import load_vehicle
+        >>> from hics_jax.inputs import PointMass
+        >>> ax = plot_ggv(PointMass.from_vehicle(load_vehicle("bs19")))
+        >>> ax.get_title(), len(ax.get_lines())
+        ('g-g-v envelope', 5)
+    """
     fig = None
     if ax is None:
         fig = _figure(6, 5)
@@ -154,6 +196,16 @@ def plot_lap(lap: LapSimResult | LapTrace, out, car: PointMass | None = None) ->
         out: a ``.png`` path (one figure) or a folder (``track_map.png``, ``lap_traces.png``,
             ``ggv.png``).
         car: the point-mass car, for the envelope (left out when None).
+
+    Example:
+        >>> import tempfile
+        >>> from hics_jax import load_vehicle
+        >>> from hics_jax.inputs import PointMass, simulate_lap
+        >>> veh = load_vehicle("bs19")
+        >>> lap = simulate_lap(veh, "fs-paper")
+        >>> paths = plot_lap(lap, tempfile.mkdtemp(), PointMass.from_vehicle(veh))
+        >>> sorted(p.name for p in paths)
+        ['ggv.png', 'lap_traces.png', 'track_map.png']
     """
     out = Path(out)
     has_map = isinstance(lap, LapSimResult) and lap.track is not None
@@ -184,6 +236,14 @@ def plot_road(
 
     ``segment`` is the Welch segment length in samples (default: a quarter of the road, at
     most 8192, so that about seven half-overlapping segments are averaged).
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> from hics_jax.inputs import iso8608_road
+        >>> road = iso8608_road(0, length=200.0)
+        >>> path = plot_road(road, pathlib.Path(tempfile.mkdtemp()) / "road.png")
+        >>> path.suffix, path.stat().st_size > 0
+        ('.png', True)
     """
     h = np.asarray(road.heights)
     if segment is None:

@@ -67,6 +67,13 @@ class Lap(eqx.Module):
         track: ``"fs-paper"``, a track TOML path, or a CSV trace path (``t, v, a_long,
             a_lat``).
         dt: time step of the trace table, s.
+
+    Example:
+        >>> import hics_jax
+        >>> lap = hics_jax.Lap(track="fs-paper")
+        >>> tr = lap.trace(hics_jax.load_vehicle("bs19"))
+        >>> lap.describe(), round(tr.lap_time, 2), round(tr.distance, 1)
+        ({'type': 'lap', 'track': 'fs-paper'}, 19.62, 259.5)
     """
 
     track: str = "fs-paper"

@@ -41,6 +41,13 @@ class LapTrace(eqx.Module):
         a_lat: lateral acceleration, m/s², positive toward the left.
         dt: grid step, s (static).
         name: a label (static).
+
+    Example:
+        >>> import numpy as np
+        >>> tr = trace_from_arrays(np.array([0.0, 1.0, 2.0]), np.array([10.0, 12.0, 14.0]),
+        ...                        np.full(3, 2.0), np.zeros(3), name="accel")
+        >>> tr.n_points, tr.lap_time, tr.distance  # s is the trapezoid integral of v
+        (3, 2.0, 24.0)
     """
 
     t: Float[Array, " M"]
@@ -65,7 +72,16 @@ class LapTrace(eqx.Module):
 
 
 class TraceSample(NamedTuple):
-    """The manoeuvre at one time: distance, speed and the two accelerations (SI)."""
+    """The manoeuvre at one time: distance, speed and the two accelerations (SI).
+
+    Example:
+        >>> import numpy as np
+        >>> tr = trace_from_arrays(np.array([0.0, 2.0]), np.array([10.0, 14.0]), np.full(2, 2.0),
+        ...                        np.zeros(2))
+        >>> smp = trace_eval(tr, 1.0)
+        >>> smp._fields, float(smp.v)
+        (('s', 'v', 'a_long', 'a_lat'), 12.0)
+    """
 
     s: Float[Array, ""]
     v: Float[Array, ""]
@@ -132,6 +148,17 @@ def trace_from_arrays(
     Raises:
         InputError: fewer than two samples, NaN or infinite values, time not strictly
             increasing, or a negative speed; the message names the column and the row.
+
+    Example:
+        >>> import numpy as np
+        >>> tr = trace_from_arrays(np.array([5.0, 5.5, 6.0]), np.array([20.0, 20.0, 20.0]),
+        ...                        np.zeros(3), np.array([0.0, 9.81, 0.0]))
+        >>> [float(x) for x in tr.t], tr.distance  # time shifted to start at 0
+        ([0.0, 0.5, 1.0], 20.0)
+        >>> trace_from_arrays(np.array([0.0, 1.0]), np.array([1.0, -1.0]), np.zeros(2), np.zeros(2))
+        Traceback (most recent call last):
+        ...
+        hics_jax._errors.InputError: trace: column 'v' row 2: speed must be >= 0, got -1.0
     """
     cols = {}
     for key, x in (("t", t), ("v", v), ("a_long", a_long), ("a_lat", a_lat)):
@@ -150,12 +177,13 @@ def trace_from_arrays(
     if bad.size:
         raise InputError(
             f"{where}: column 't' row {bad[0] + 2}: time must increase strictly "
-            f"({cols['t'][bad[0] + 1]!r} after {cols['t'][bad[0]]!r})"
+            f"({float(cols['t'][bad[0] + 1])!r} after {float(cols['t'][bad[0]])!r})"
         )
     bad = np.flatnonzero(cols["v"] < 0)
     if bad.size:
         raise InputError(
-            f"{where}: column 'v' row {bad[0] + 1}: speed must be >= 0, got {cols['v'][bad[0]]!r}"
+            f"{where}: column 'v' row {bad[0] + 1}: speed must be >= 0, "
+            f"got {float(cols['v'][bad[0]])!r}"
         )
     tt = cols["t"] - cols["t"][0]
     uniform = np.allclose(steps, steps.mean(), rtol=1e-9, atol=0.0)
@@ -233,7 +261,16 @@ load_trace = read_trace_csv  # the name the scenarios use
 
 
 def write_trace_csv(trace: LapTrace, path: str | Path) -> Path:
-    """Write a trace as CSV with the header ``t,s,v,a_long,a_lat`` (full float precision)."""
+    """Write a trace as CSV with the header ``t,s,v,a_long,a_lat`` (full float precision).
+
+    Example:
+        >>> import tempfile, pathlib, numpy as np
+        >>> tr = trace_from_arrays(np.array([0.0, 1.0]), np.array([10.0, 12.0]), np.full(2, 2.0),
+        ...                        np.zeros(2))
+        >>> path = write_trace_csv(tr, pathlib.Path(tempfile.mkdtemp()) / "lap.csv")
+        >>> path.read_text().splitlines()[0], read_trace_csv(path).distance
+        ('t,s,v,a_long,a_lat', 11.0)
+    """
     path = Path(path)
     arrays = (trace.t, trace.s, trace.v, trace.a_long, trace.a_lat)
     cols = np.stack([np.asarray(x, dtype=float) for x in arrays], axis=1)

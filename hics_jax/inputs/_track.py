@@ -53,6 +53,11 @@ class Segment:
         radius: turn radius, m (``inf`` for a straight).
         direction: ``"left"``, ``"right"`` or ``"straight"``.
         name: optional label.
+
+    Example:
+        >>> turn = Segment(kind="arc", length=15.7, radius=10.0, direction="right")
+        >>> turn.curvature  # negative: a right-hand turn (left is +)
+        -0.1
     """
 
     kind: Literal["straight", "arc"]

@@ -120,5 +120,12 @@ def low_speed_rate(d: Damper) -> Float[Array, ""]:
     ``C_D`` is the geometric mean of the compression rate ``C_D (1-e)`` and the rebound rate
     ``C_D / (1-e)``, and it is exactly the rate of the ``linear`` law, so a setup and its
     ``-linear`` variant have the same modes.
+
+    Example:
+        >>> from hics_jax import Damper
+        >>> d = Damper(rate=800.0, asymmetry=0.3, knee=0.1, progressivity=0.8,
+        ...            high_speed_ratio=2.0, smoothing=5e-3, law="smooth")
+        >>> float(low_speed_rate(d))
+        800.0
     """
     return d.rate

@@ -24,6 +24,13 @@ def linear_matrices(model: CarModel) -> tuple[Array, Array, Array]:
     """``(M, C, K)`` of the linearised model, each 7×7.
 
     ``C = Dᵀ Pᵀ diag(c_e) P D + Eᵀ diag(c_t) E``, symmetric positive semi-definite.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import build_model, linear_matrices
+        >>> m, c, k = linear_matrices(build_model(hics_jax.load_setup("bs19-his")))
+        >>> bool((c == c.T).all()), bool((k == k.T).all()), bool((jnp.linalg.eigvalsh(k) > 0).all())
+        (True, True, True)
     """
     m = jnp.diag(model.mass)
     pd = model.P @ model.D
@@ -38,6 +45,15 @@ def frequency_response(
     """Complex receptance from road heights to coordinates, ``H(ω)`` of shape (F, 7, 4).
 
     ``q̂ = H(ω) ŷ`` with ``H = (K - ω² M + iω C)^{-1} Eᵀ (k_t + iω c_t)``.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import build_model, frequency_response
+        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> h = frequency_response(model, jnp.array([1e-6]))
+        >>> q = h[0] @ jnp.ones(4)  # all four wheels lifted 1 m, quasi-statically
+        >>> bool(jnp.allclose(q.real, jnp.array([1.0, 0, 0, 1, 1, 1, 1]), atol=1e-6))  # as one
+        True
     """
     m, c, k = linear_matrices(model)
     e = wheel_selector(k.dtype)
@@ -49,7 +65,16 @@ def frequency_response(
 
 @dataclass(frozen=True)
 class Mode:
-    """One mode of the linearised model (SPEC §9 ``hics modes``)."""
+    """One mode of the linearised model (SPEC §9 ``hics modes``).
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import modes
+        >>> all_modes = modes(hics_jax.load_setup("bs19-passive"))
+        >>> bounce = next(m for m in all_modes if m.label == "bounce")
+        >>> round(bounce.frequency_hz, 2), sorted(bounce.as_json())
+        (1.86, ['damped_frequency_hz', 'damping_ratio', 'frequency_hz', 'label'])
+    """
 
     label: str
     frequency_hz: float

@@ -23,7 +23,16 @@ from .._setup import Vehicle
 
 
 def aero_downforce(vehicle: Vehicle, v: Float[ArrayLike, ""]) -> Float[Array, ""]:
-    """Total downforce ``½ ρ A_f C_L v²`` (Eq. 10), N."""
+    """Total downforce ``½ ρ A_f C_L v²`` (Eq. 10), N.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import aero_downforce
+        >>> veh = hics_jax.load_vehicle("bs19")
+        >>> f10, f20 = aero_downforce(veh, 10.0), aero_downforce(veh, 20.0)
+        >>> bool(f10 > 0), round(float(f20 / f10), 12)  # grows with v²
+        (True, 4.0)
+    """
     return 0.5 * vehicle.rho * vehicle.A_f * vehicle.C_L * jnp.asarray(v) ** 2
 
 
@@ -34,6 +43,17 @@ def weight_transfer_terms(
 
     Returns a dict with ``R_lat`` and ``P_long`` (moments, N m) and ``WT_geo_f``,
     ``WT_geo_r``, ``WT_nsm_f``, ``WT_nsm_r``, ``WT_geo_long``, ``WT_nsm_long`` (forces, N).
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import weight_transfer_terms
+        >>> veh = hics_jax.load_vehicle("bs19")
+        >>> t = weight_transfer_terms(veh, a_lat=9.81, a_long=0.0)  # left-hand turn, 1 g
+        >>> sorted(t)
+        ['P_long', 'R_lat', 'WT_geo_f', 'WT_geo_long', 'WT_geo_r', 'WT_nsm_f', 'WT_nsm_long',
+         'WT_nsm_r']
+        >>> float(t["P_long"]), bool(t["R_lat"] > 0), bool(t["WT_geo_f"] > 0)
+        (0.0, True, True)
     """
     v = vehicle
     wd = v.sprung_front_share

@@ -43,6 +43,15 @@ class Limits:
         penalty: ``μ``, the weight of the quadratic hinge penalty.
         margin: the penalty starts at ``(1 - margin) limit``, so that the small violation a
             penalty method settles at still lies inside the real limit.
+
+    Example:
+        >>> import hics_jax
+        >>> lim = Limits(ride_height=0.030)  # 30 mm: tighter than the passive car's 36.4 mm
+        >>> lim.roll_gradient, lim.ride_height
+        (1.5, 0.03)
+        >>> constraint_report(hics_jax.load_setup("bs19-passive"), lim)[
+        ...     "ride_height_front_m"]["satisfied"]
+        False
     """
 
     roll_gradient: float = 1.5
@@ -88,7 +97,17 @@ def aero_ride_height_change(setup: Setup, speed: float = 25.0) -> Float[Array, "
 
 
 def constraint_values(setup: Setup, limits: Limits) -> dict[str, Array]:
-    """``{"roll_gradient_deg_per_g", "ride_height_front_m", "ride_height_rear_m"}``."""
+    """``{"roll_gradient_deg_per_g", "ride_height_front_m", "ride_height_rear_m"}``.
+
+    Example:
+        >>> import hics_jax
+        >>> v = constraint_values(hics_jax.load_setup("bs19-passive"), Limits())
+        >>> sorted(v)
+        ['ride_height_front_m', 'ride_height_rear_m', 'roll_gradient_deg_per_g']
+        >>> rg, front = v["roll_gradient_deg_per_g"], v["ride_height_front_m"]
+        >>> round(float(rg), 3), round(float(front) * 1e3, 1)  # deg/g, mm
+        (0.595, 36.4)
+    """
     rh = aero_ride_height_change(setup, limits.aero_speed)
     return {
         "roll_gradient_deg_per_g": roll_gradient(setup),
@@ -102,7 +121,16 @@ def _limit_of(name: str, limits: Limits) -> float:
 
 
 def penalty(setup: Setup, limits: Limits) -> Float[Array, ""]:
-    """``μ Σ max(0, value / ((1 - margin) limit) - 1)²``: zero well inside every limit."""
+    """``μ Σ max(0, value / ((1 - margin) limit) - 1)²``: zero well inside every limit.
+
+    Example:
+        >>> import hics_jax
+        >>> s = hics_jax.load_setup("bs19-passive")  # roll gradient 0.595 deg/g
+        >>> float(penalty(s, Limits()))
+        0.0
+        >>> bool(penalty(s, Limits(roll_gradient=0.5)) > 0)
+        True
+    """
     vals = constraint_values(setup, limits)
     scale = 1.0 - limits.margin
     viol = jnp.stack([jnp.maximum(v / (scale * _limit_of(k, limits)) - 1.0, 0.0)
@@ -111,7 +139,17 @@ def penalty(setup: Setup, limits: Limits) -> Float[Array, ""]:
 
 
 def constraint_report(setup: Setup, limits: Limits) -> dict[str, dict]:
-    """Each constraint's value, limit and whether it holds, as plain floats (for JSON)."""
+    """Each constraint's value, limit and whether it holds, as plain floats (for JSON).
+
+    Example:
+        >>> import hics_jax
+        >>> rep = constraint_report(hics_jax.load_setup("bs19-passive"),
+        ...                         Limits(roll_gradient=0.5))
+        >>> {k: c["satisfied"] for k, c in rep.items()}
+        {'roll_gradient_deg_per_g': False, 'ride_height_front_m': True, 'ride_height_rear_m': True}
+        >>> rep["roll_gradient_deg_per_g"]["limit"]
+        0.5
+    """
     vals = constraint_values(setup, limits)
     out = {}
     for k, v in vals.items():

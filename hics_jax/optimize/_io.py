@@ -63,7 +63,14 @@ def _damper_lines(table: str, d: Damper) -> list[str]:
 
 
 def setup_toml(setup: Setup, description: str | None = None) -> str:
-    """The setup as TOML text (see :func:`write_setup_toml`)."""
+    """The setup as TOML text (see :func:`write_setup_toml`).
+
+    Example:
+        >>> import tomllib, hics_jax
+        >>> t = tomllib.loads(setup_toml(hics_jax.load_setup("bs19-passive"), "baseline"))
+        >>> t["model"], t["description"], t["passive"]["k_f"], sorted(t["vehicle"])[:3]
+        ('passive', 'baseline', '7138.0 N/m', ['aero', 'geometry', 'lapsim'])
+    """
     s = setup.suspension
     out = ["# Written by hics_jax.optimize. All values SI.", f"name = {_str(setup.name)}"]
     if description:

@@ -37,7 +37,18 @@ Terms = dict[str, dict[str, Array]]
 
 @dataclass(frozen=True)
 class Weights:
-    """Weights of the two normalised terms (the default sums to 1, so the baseline is 1.0)."""
+    """Weights of the two normalised terms (the default sums to 1, so the baseline is 1.0).
+
+    Example:
+        >>> w = Weights(grip=1.0, pitch=0.0)  # grip only
+        >>> w.grip + w.pitch
+        1.0
+        >>> try:
+        ...     Weights(grip=-1.0)
+        ... except ValueError as err:  # an InputError, one line naming the key
+        ...     print(err)
+        weights grip: must be a finite number >= 0, got -1.0
+    """
 
     grip: float = 0.5
     pitch: float = 0.5
@@ -62,6 +73,11 @@ class Problem:
         solver: the engine solver (default: fixed-step RK4 with the automatic step).
         devices: devices to shard seeds over. 1 by default: reverse-mode gradients through
             the engine's multi-device ``shard_map`` path fail in equinox's checkpointed loop.
+
+    Example:
+        >>> p = Problem(scenarios=make_scenarios("constant", duration=0.5))
+        >>> [s.name for s in p.scenarios], p.scenarios[0].speed, p.master_seed, p.devices
+        (['constant'], 25.0, 0, 1)
     """
 
     scenarios: tuple = (ConstantSpeed(duration=8.0),)
@@ -110,7 +126,20 @@ def _masked_mean(x: Array, ok: Array) -> Array:
 
 
 def terms_from_metrics(metrics: dict[str, Array], ok: Array, vehicle: Vehicle) -> dict[str, Array]:
-    """The raw ``grip`` and ``pitch`` terms from per-seed metrics (failed seeds left out)."""
+    """The raw ``grip`` and ``pitch`` terms from per-seed metrics (failed seeds left out).
+
+    Example:
+        >>> import hics_jax, jax.numpy as jnp, numpy as np
+        >>> s = hics_jax.load_setup("bs19-passive")
+        >>> res = hics_jax.simulate(s, hics_jax.ConstantSpeed(duration=0.5), np.arange(2),
+        ...                         chunk_size=1)
+        >>> t = terms_from_metrics(res.metrics, jnp.asarray(res.status) == 0, s.vehicle)
+        >>> sorted(t), 0.0 < float(t["grip"]) < 1.0, float(t["pitch"]) > 0.0
+        (['grip', 'pitch'], True, True)
+        >>> t1 = terms_from_metrics(res.metrics, jnp.asarray([True, False]), s.vehicle)
+        >>> bool(t1["pitch"] == res.metrics["pitch_std"][0])  # seed 1 "failed": left out
+        True
+    """
     fz = static_wheel_loads(vehicle)
     rel = jnp.stack([metrics[f"tyre_load_{w}_std"] / fz[i] for i, w in enumerate(WHEELS)])
     return {
@@ -126,6 +155,14 @@ def evaluate_terms(
 
     Differentiable in the setup's float leaves. Returns ``({scenario: {"grip", "pitch"}},
     n_failed)``.
+
+    Example:
+        >>> import hics_jax, numpy as np
+        >>> p = Problem(scenarios=make_scenarios("constant", duration=0.5))
+        >>> terms, n_failed = evaluate_terms(hics_jax.load_setup("bs19-passive"), p,
+        ...                                  np.arange(1))
+        >>> sorted(terms), sorted(terms["constant"]), int(n_failed)
+        (['constant'], ['grip', 'pitch'], 0)
     """
     terms: Terms = {}
     n_failed = jnp.zeros((), jnp.int32)
@@ -141,7 +178,17 @@ def evaluate_terms(
 
 
 def combine(terms: Terms, norm: Terms, weights: Weights) -> Array:
-    """``J``: the weighted, normalised terms averaged over the scenarios."""
+    """``J``: the weighted, normalised terms averaged over the scenarios.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> norm = {"constant": {"grip": jnp.asarray(0.10), "pitch": jnp.asarray(2e-3)}}
+        >>> terms = {"constant": {"grip": jnp.asarray(0.09), "pitch": jnp.asarray(2e-3)}}
+        >>> round(float(combine(norm, norm, Weights())), 12)  # the baseline scores 1
+        1.0
+        >>> round(float(combine(terms, norm, Weights())), 12)  # 0.5 * 0.9 + 0.5 * 1.0
+        0.95
+    """
     parts = [
         weights.grip * t["grip"] / norm[k]["grip"] + weights.pitch * t["pitch"] / norm[k]["pitch"]
         for k, t in terms.items()
@@ -150,7 +197,18 @@ def combine(terms: Terms, norm: Terms, weights: Weights) -> Array:
 
 
 def summarize_terms(terms: Terms, norm: Terms, weights: Weights) -> dict:
-    """Plain floats for reports: ``J``, and each term raw and normalised, per scenario."""
+    """Plain floats for reports: ``J``, and each term raw and normalised, per scenario.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> norm = {"constant": {"grip": jnp.asarray(0.10), "pitch": jnp.asarray(2e-3)}}
+        >>> terms = {"constant": {"grip": jnp.asarray(0.09), "pitch": jnp.asarray(2e-3)}}
+        >>> out = summarize_terms(terms, norm, Weights())
+        >>> round(out["objective"], 12), sorted(out["scenarios"]["constant"])
+        (0.95, ['grip', 'grip_normalised', 'pitch_normalised', 'pitch_std_rad'])
+        >>> round(out["scenarios"]["constant"]["grip_normalised"], 12)
+        0.9
+    """
     out = {"objective": float(combine(terms, norm, weights)), "scenarios": {}}
     for k, t in terms.items():
         out["scenarios"][k] = {

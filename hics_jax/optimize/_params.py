@@ -163,7 +163,18 @@ def zero_params(base: Params) -> Params:
 
 
 def apply_params(setup: Setup, theta: Params, base: Params) -> Setup:
-    """The setup at log-ratios ``θ`` from the baseline values ``base``."""
+    """The setup at log-ratios ``θ`` from the baseline values ``base``.
+
+    Example:
+        >>> import hics_jax, jax.numpy as jnp
+        >>> s = hics_jax.load_setup("bs19-passive")
+        >>> base = get_values(s, ["k_f", "arb_r"])
+        >>> s2 = apply_params(s, {"k_f": jnp.log(2.0), "arb_r": jnp.asarray(0.0)}, base)
+        >>> round(float(s2.suspension.k_f / s.suspension.k_f), 12)  # θ = log 2: twice as stiff
+        2.0
+        >>> bool(s2.suspension.arb_r == s.suspension.arb_r)  # θ = 0: the baseline value
+        True
+    """
     return set_values(setup, to_physical(theta, base))
 
 
@@ -174,6 +185,15 @@ def log_bounds(
 
     A parameter without explicit bounds stays within ``[p0 / factor, p0 factor]`` (no limit
     if ``factor`` is None). Explicit bounds must bracket the baseline.
+
+    Example:
+        >>> import hics_jax, jax.numpy as jnp
+        >>> base = get_values(hics_jax.load_setup("bs19-his"), ["k_b", "c_b"])  # 324 kN/m, ...
+        >>> lo, hi = log_bounds(base, {"k_b": (1e5, 1e6)}, factor=4.0)
+        >>> round(float(base["k_b"] * jnp.exp(lo["k_b"])), 6)  # the explicit lower bound
+        100000.0
+        >>> round(float(jnp.exp(hi["c_b"])), 12)  # no explicit bound: at most 4 × baseline
+        4.0
     """
     lo, hi = {}, {}
     for n, v in base.items():

@@ -65,7 +65,26 @@ def _kind(name: str) -> str:
 
 @dataclass(frozen=True)
 class SweepStudy:
-    """A validated sweep study (see the module docstring for the file format)."""
+    """A validated sweep study (see the module docstring for the file format).
+
+    Built by :func:`load_study`; one unit of work is one chunk of seeds of one point.
+
+    Example:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> p = Path(tempfile.mkdtemp()) / "study.toml"
+        >>> _ = p.write_text('''
+        ... setups = ["bs19-his"]
+        ... seeds = 5
+        ... seed_offset = 10
+        ... chunk_size = 2
+        ... ''')
+        >>> s = load_study(p)
+        >>> s.setup_names, s.seed_indices.tolist(), s.n_chunks
+        (('bs19-his',), [10, 11, 12, 13, 14], 3)
+        >>> s.units()  # (setup, scenario, point, chunk)
+        [(0, 0, 0, 0), (0, 0, 0, 1), (0, 0, 0, 2)]
+    """
 
     name: str
     setups: tuple[str, ...]
@@ -141,6 +160,36 @@ def load_study(path: str | Path) -> SweepStudy:
 
     Raises:
         ConfigError: one line naming the offending key.
+
+    Example:
+        >>> import tempfile
+        >>> from pathlib import Path
+        >>> p = Path(tempfile.mkdtemp()) / "study.toml"
+        >>> _ = p.write_text('''
+        ... setups = ["bs19-passive", "bs19-his"]
+        ... seeds = 4
+        ... [[scenario]]
+        ... type = "constant"
+        ... speed = "20 m/s"
+        ... duration = "2 s"
+        ... [grid]
+        ... mr_f = [1.8, 2.0]
+        ... c_r = ["1 N*s/mm", "1.5 N*s/mm", "2 N*s/mm"]
+        ... ''')
+        >>> s = load_study(p)
+        >>> s.param_names, s.points.shape, s.points[-1].tolist()  # full factorial, SI
+        (('mr_f', 'c_r'), (6, 2), [2.0, 2000.0])
+        >>> [label for label, _ in s.scenarios], len(s.units())  # 2 setups × 6 points
+        (['constant_20mps_2s'], 12)
+        >>> _ = p.write_text('''
+        ... setups = ["bs19-passive"]
+        ... seeds = 0
+        ... ''')
+        >>> try:
+        ...     load_study(p)
+        ... except ValueError as err:  # a ConfigError, one line naming the key
+        ...     print(err)
+        study.toml seeds: must be >= 1, got 0
     """
     path = Path(path)
     raw = read_toml(path, "study")
