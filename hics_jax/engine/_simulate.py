@@ -23,7 +23,16 @@ from jaxtyping import Array, Int
 
 from .._errors import InputError
 from .._setup import Setup
-from ..inputs import LapTrace, iso8608_road, road_eval, trace_eval
+from ..inputs import (
+    LapTrace,
+    Road,
+    RoadBatch,
+    iso8608_road,
+    road_batch,
+    road_batch_eval,
+    road_eval,
+    trace_eval,
+)
 from ..inputs._road import ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
@@ -50,6 +59,17 @@ class RoadSpec:
             front wheels run that far ahead); it is a fixed number, not the wheelbase plus a
             margin, so that the road of a seed is the same whether or not the setup is being
             differentiated (a traced wheelbase has no value to size an array with).
+
+    Example:
+        >>> import hics_jax
+        >>> rough = hics_jax.RoadSpec(iso_class="C")
+        >>> res = hics_jax.simulate(hics_jax.load_setup("bs19-passive"),
+        ...                         hics_jax.ConstantSpeed(duration=1.0), seeds=2, road=rough)
+        >>> smooth = hics_jax.simulate(hics_jax.load_setup("bs19-passive"),
+        ...                            hics_jax.ConstantSpeed(duration=1.0), seeds=2)
+        >>> # class C is 4x the height of class A
+        >>> bool((res.metrics["bounce_std"] > 3 * smooth.metrics["bounce_std"]).all())
+        True
     """
 
     iso_class: str = "A"
@@ -69,18 +89,21 @@ class _Static:
     n_save: int = 0
 
 
-def _excitation(vehicle, man: LapTrace, road, t):
+def _excitation(vehicle, man: LapTrace, road: Road | RoadBatch, t):
+    """Road under the four wheels, its rate, and the loads: ``(4,)`` per road, batch last."""
     s, v, a_long, a_lat = trace_eval(man, t)
+    at = road_batch_eval if isinstance(road, RoadBatch) else road_eval
     # Rear wheels at s, front wheels one wheelbase ahead (SPEC §3): the rear sees the same
     # road wheelbase/v later, and the right delay in a lap with varying v.
-    hf, sf = road_eval(road, s + vehicle.wheelbase)
-    hr, sr = road_eval(road, s)
+    hf, sf = at(road, s + vehicle.wheelbase)
+    hr, sr = at(road, s)
     y = jnp.concatenate([hf, hr])
     y_rate = v * jnp.concatenate([sf, sr])
     return y, y_rate, generalized_loads(vehicle, v, a_lat, a_long)
 
 
 def _vector_field(t, state, args):
+    """The 14 states and the metric integrands; one seed, or a batch (batch-last axes)."""
     model, vehicle, man, road, ref = args
     x, _ = state
     q, qd = x[:7], x[7:]
@@ -218,29 +241,26 @@ def _solve_one(setup: Setup, man: LapTrace, seed_index, master_seed, st: _Static
 
 
 def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: _Static):
-    """Fixed-step methods: one solve whose state holds the whole batch.
+    """Fixed-step methods: one solve whose state holds the whole batch, batch last.
 
     With a fixed step nothing couples the seeds (there is no error norm), so each seed's
     numbers are those of a solve on its own, and the loop overhead is paid once per batch.
+    The batch is the last axis of every state (``x`` is ``(14, B)``, the integrals
+    ``(2, 15, B)``), so the dynamics run as ``(7, 7) @ (7, B)`` products and elementwise ops
+    over rows of B seeds; all seeds share ``s(t)``, so the road is read from one
+    :class:`RoadBatch` slice per wheel axle.
     """
     dtype = man.v.dtype
     roads = jax.vmap(lambda i: _make_road(i, master_seed, st, dtype))(seed_idx)
     model = build_model(setup)
     vehicle = setup.vehicle
     x0, ref = jax.vmap(lambda road: _initial(model, vehicle, man, road))(roads)
-    state0 = (x0, jnp.zeros((x0.shape[0], 2, len(OUTPUTS)), dtype))
-
-    def one(t, x, a, road, r):
-        return _vector_field(t, (x, a), (model, vehicle, man, road, r))
-
-    def field(t, state, args):
-        roads, ref = args
-        return jax.vmap(one, in_axes=(None, 0, 0, 0, 0))(t, state[0], state[1], roads, ref)
+    state0 = (x0.T, jnp.zeros((2, len(OUTPUTS), x0.shape[0]), dtype))
+    args = (model, vehicle, man, road_batch(roads), ref.T)
 
     def record(t, state, args):
-        return jax.vmap(lambda x, road: _record(t, x, model, vehicle, man, road))(
-            state[0], args[0]
-        )
+        model, vehicle, man, table, _ = args
+        return _record(t, state[0], model, vehicle, man, table)
 
     cfg = st.solver
     if cfg.dt is None:
@@ -252,14 +272,13 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: _
         # numbers: flag the seeds instead of returning them.
         dt = jnp.asarray(cfg.dt, dtype)
         too_stiff = dt > stability_bound(model, cfg)
-    sol = _solve(diffrax.ODETerm(field), state0, (roads, ref), st, record, dt0=dt)
+    sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, record, dt0=dt)
     ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff
     solved = jnp.broadcast_to(ok, seed_idx.shape)
-    metrics, status = jax.vmap(lambda a, r, ok: _finish(a, r, st, ok))(
-        sol.ys[0][1][-1], ref, solved
-    )
+    acc = jnp.transpose(sol.ys[0][1][-1], (2, 0, 1))  # (B, 2, 15)
+    metrics, status = jax.vmap(lambda a, r, ok: _finish(a, r, st, ok))(acc, ref, solved)
     steps = jnp.broadcast_to(sol.stats["num_steps"], seed_idx.shape)
-    hist = jnp.swapaxes(sol.ys[1], 0, 1) if st.n_save else None
+    hist = jnp.transpose(sol.ys[1], (2, 0, 1)) if st.n_save else None  # (B, n_save, 19)
     return metrics, status, steps, hist
 
 
@@ -306,7 +325,16 @@ def _seed_array(seeds) -> np.ndarray:
 
 
 def prepare(setup: Setup, scenario, dtype=None) -> tuple[Setup, LapTrace]:
-    """Cast the setup and build the scenario's manoeuvre table in the run's dtype."""
+    """Cast the setup and build the scenario's manoeuvre table in the run's dtype.
+
+    Example:
+        >>> import hics_jax, jax.numpy as jnp
+        >>> from hics_jax.engine import prepare
+        >>> setup, trace = prepare(hics_jax.load_setup("bs19-his"),
+        ...                        hics_jax.ConstantSpeed(duration=2.0), jnp.float32)
+        >>> setup.suspension.k_b.dtype, trace.v.dtype, trace.lap_time, trace.distance
+        (dtype('float32'), dtype('float32'), 2.0, 50.0)
+    """
     dtype = jnp.float64 if dtype is None else jnp.dtype(dtype)
     setup = setup.astype(dtype)
     if not isinstance(scenario, ConstantSpeed | Lap):

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import diffrax
+import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .._errors import InputError
 
@@ -31,23 +32,45 @@ STABILITY_LIMIT = {"rk4": 2.785, "heun": 2.0, "midpoint": 2.0, "ralston": 2.0,
                    "tsit5-fixed": 3.5}
 
 
-class _RK4(diffrax.AbstractERK):
-    """The classic fourth-order Runge–Kutta method (diffrax ships none by that name)."""
+def _axpy(y, h, k):
+    return jax.tree_util.tree_map(lambda a, b: a + h * b, y, k)
 
-    tableau = diffrax.ButcherTableau(
-        c=np.array([0.5, 0.5, 1.0]),
-        b_sol=np.array([1 / 6, 1 / 3, 1 / 3, 1 / 6]),
-        b_error=np.array([0.0, 0.0, 0.0, 0.0]),
-        a_lower=(
-            np.array([0.5]),
-            np.array([0.0, 0.5]),
-            np.array([0.0, 0.0, 1.0]),
-        ),
-    )
-    interpolation_cls = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
+
+class _RK4(diffrax.AbstractSolver):
+    """The classic fourth-order Runge–Kutta method (diffrax ships none by that name).
+
+    Its four stages are written out rather than read from a Butcher tableau: diffrax's
+    generic explicit RK loops over the stages and keeps a ``(4, *state)`` stage buffer, which
+    for a state of a few kilobytes per seed costs more than the vector field itself
+    (benchmarks/README.md). The dense output is the cubic Hermite from the first and last
+    stage, as for diffrax's own RK methods, so ``SaveAt(ts=...)`` works.
+    """
+
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = diffrax.ThirdOrderHermitePolynomialInterpolation.from_k
 
     def order(self, terms):
         return 4
+
+    def init(self, terms, t0, t1, y0, args):
+        return None
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del solver_state, made_jump
+        h = t1 - t0
+        half = 0.5 * h
+        k1 = terms.vf(t0, y0, args)
+        k2 = terms.vf(t0 + half, _axpy(y0, half, k1), args)
+        k3 = terms.vf(t0 + half, _axpy(y0, half, k2), args)
+        k4 = terms.vf(t1, _axpy(y0, h, k3), args)
+        y1 = jax.tree_util.tree_map(
+            lambda y, a, b, c, d: y + (h / 6.0) * (a + 2.0 * (b + c) + d), y0, k1, k2, k3, k4
+        )
+        k = jax.tree_util.tree_map(lambda a, b: jnp.stack([h * a, h * b]), k1, k4)
+        return y1, None, dict(y0=y0, y1=y1, k=k), None, diffrax.RESULTS.successful
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
 
 
 @dataclass(frozen=True)
@@ -68,6 +91,16 @@ class SolverConfig:
         dt_min: below this automatic step a setup counts as diverging and is flagged.
         max_steps_per_second: step budget per simulated second of an adaptive method; a
             seed that needs more is flagged as failed.
+
+    Example:
+        >>> import hics_jax
+        >>> cfg = hics_jax.SolverConfig()  # fixed-step RK4 at the automatic stable step
+        >>> cfg.method, cfg.adaptive, hics_jax.SolverConfig(method="tsit5", rtol=1e-8).adaptive
+        ('rk4', False, True)
+        >>> hics_jax.SolverConfig(method="euler")
+        Traceback (most recent call last):
+        ...
+        hics_jax._errors.InputError: solver: unknown method 'euler' (choose from tsit5, ...)
     """
 
     method: str = "rk4"

@@ -2,7 +2,8 @@
 
 - Roads (SPEC §6.1): :func:`iso8608_road` generates one seed of a two-track road on a
   uniform grid (jittable, vmappable over seeds); :func:`road_eval` gives height and slope at
-  any distance with a C1 cubic Hermite interpolant.
+  any distance with a C1 cubic Hermite interpolant; :func:`road_batch` and
+  :func:`road_batch_eval` do the same for a batch of roads driven at one distance.
 - Tracks (SPEC §6.2): :func:`load_track` reads a TOML ``[[segment]]`` list.
 - Lap simulation: :func:`simulate_lap` is a quasi-steady point-mass lap simulator (the open
   equivalent of OptimumLap) that returns the lap on a distance mesh and a :class:`LapTrace`
@@ -25,12 +26,15 @@ from ._road import (
     ISO_CLASSES,
     N0,
     Road,
+    RoadBatch,
     iso8608_road,
     iso_class_k,
     iso_level,
     iso_psd,
     iso_rms,
     isotropic_coherence,
+    road_batch,
+    road_batch_eval,
     road_eval,
     road_spectrum,
 )
@@ -57,6 +61,7 @@ __all__ = [
     "LapTrace",
     "PointMass",
     "Road",
+    "RoadBatch",
     "Segment",
     "TraceSample",
     "Track",
@@ -75,6 +80,8 @@ __all__ = [
     "plot_road",
     "plot_track_map",
     "read_trace_csv",
+    "road_batch",
+    "road_batch_eval",
     "road_eval",
     "road_spectrum",
     "simulate_lap",

@@ -73,7 +73,14 @@ def iso_level(iso_class: str, level: Level = "upper") -> float:
 
 
 def iso_psd(n: ArrayLike, iso_class: str = "A", level: Level = "upper") -> np.ndarray:
-    """The ISO 8608 target PSD ``Gd(n) = Gd(n0) (n/n0)^-2`` in m³ (waviness w = 2)."""
+    """The ISO 8608 target PSD ``Gd(n) = Gd(n0) (n/n0)^-2`` in m³ (waviness w = 2).
+
+    Example:
+        >>> round(float(iso_psd(0.1, "A")) * 1e6, 3)  # Gd(n0) of class A, 1e-6 m³
+        32.0
+        >>> round(float(iso_psd(0.2, "A") / iso_psd(0.1, "A")), 3)  # falls as n^-2
+        0.25
+    """
     n = np.asarray(n, dtype=float)
     return iso_level(iso_class, level) * (n / N0) ** -2
 
@@ -134,6 +141,11 @@ class Road(eqx.Module):
     The profile repeats with period ``n_points * dx`` (it is a finite Fourier series), so it
     can be evaluated at any ``s``; choose the length so that a run never wraps. Only the two
     arrays are leaves, so a ``jax.vmap`` over seeds gives ``heights`` of shape ``(B, 2, N)``.
+
+    Example:
+        >>> road = iso8608_road(0, length=100.0, dx=0.05)
+        >>> road.heights.shape, road.n_points, road.length
+        ((2, 2000), 2000, 100.0)
     """
 
     heights: Float[Array, "2 N"]
@@ -295,13 +307,22 @@ def road_eval(road: Road, s: Float[ArrayLike, ""]) -> tuple[Float[Array, "2"], F
         (True, True)
     """
     s = jnp.asarray(s, road.heights.dtype)
-    u = (s - road.s0) / road.dx
-    cell = jnp.floor(u)
-    tau = u - cell  # in [0, 1)
-    i0 = jnp.mod(cell.astype(jnp.int32), road.n_points)
+    i0, tau = _cell(s, road.s0, road.dx, road.n_points)
     i1 = jnp.mod(i0 + 1, road.n_points)
     h0, h1 = road.heights[:, i0], road.heights[:, i1]
     m0, m1 = road.slopes[:, i0] * road.dx, road.slopes[:, i1] * road.dx  # per unit tau
+    return _hermite(tau, h0, m0, h1, m1, road.dx)
+
+
+def _cell(s: Array, s0: float, dx: float, n_points: int) -> tuple[Array, Array]:
+    """Index of the grid cell holding ``s`` (wrapped on the period) and the offset in it."""
+    u = (s - s0) / dx
+    cell = jnp.floor(u)
+    return jnp.mod(cell.astype(jnp.int32), n_points), u - cell  # tau in [0, 1)
+
+
+def _hermite(tau, h0, m0, h1, m1, dx):
+    """Cubic Hermite height and its ``d/ds`` from node heights and slopes·dx."""
     t2 = tau * tau
     t3 = t2 * tau
     height = (
@@ -313,4 +334,66 @@ def road_eval(road: Road, s: Float[ArrayLike, ""]) -> tuple[Float[Array, "2"], F
     dheight = (6.0 * t2 - 6.0 * tau) * (h0 - h1) + (3.0 * t2 - 4.0 * tau + 1.0) * m0 + (
         3.0 * t2 - 2.0 * tau
     ) * m1
-    return height, dheight / road.dx
+    return height, dheight / dx
+
+
+class RoadBatch(eqx.Module):
+    """B roads on one grid, stored node-major for a batch that drives them all at one ``s``.
+
+    In a Monte Carlo batch every seed follows the same manoeuvre, so all wheels of all seeds
+    are at the same distance: the cell and the Hermite basis are computed once per
+    evaluation, and the two nodes of every seed come out of one contiguous
+    ``dynamic_slice`` instead of a gather per seed and node.
+
+    Attributes:
+        nodes: ``(N + 1, 4, B)``: left and right heights, then left and right slopes·dx, with
+            node 0 repeated at the end so that a cell's two nodes never wrap.
+        dx, s0: the grid, as in :class:`Road`.
+
+    Example:
+        >>> roads = jax.vmap(lambda i: iso8608_road(i, length=50.0))(jnp.arange(8))
+        >>> batch = road_batch(roads)
+        >>> batch.n_points, batch.nodes.shape[-1]
+        (1000, 8)
+    """
+
+    nodes: Float[Array, "N1 4 B"]
+    dx: float = eqx.field(static=True)
+    s0: float = eqx.field(static=True, default=0.0)
+
+    @property
+    def n_points(self) -> int:
+        return self.nodes.shape[0] - 1
+
+
+def road_batch(roads: Road) -> RoadBatch:
+    """Stack vmapped roads (``heights`` of shape ``(B, 2, N)``) into a :class:`RoadBatch`.
+
+    Example:
+        >>> roads = jax.vmap(lambda i: iso8608_road(i, length=50.0))(jnp.arange(3))
+        >>> road_batch(roads).nodes.shape
+        (1001, 4, 3)
+    """
+    tab = jnp.concatenate([roads.heights, roads.slopes * roads.dx], axis=1)  # (B, 4, N)
+    tab = jnp.concatenate([tab, tab[..., :1]], axis=-1)
+    return RoadBatch(jnp.transpose(tab, (2, 1, 0)), roads.dx, roads.s0)
+
+
+def road_batch_eval(
+    batch: RoadBatch, s: Float[ArrayLike, ""]
+) -> tuple[Float[Array, "2 B"], Float[Array, "2 B"]]:
+    """Height and slope of both tracks of every road at one distance ``s``.
+
+    The same numbers as :func:`road_eval` on each road, batch last.
+
+    Example:
+        >>> roads = jax.vmap(lambda i: iso8608_road(i, length=50.0))(jnp.arange(3))
+        >>> h, dh = road_batch_eval(road_batch(roads), 12.34)
+        >>> h1, dh1 = road_eval(iso8608_road(1, length=50.0), 12.34)
+        >>> h.shape, bool(jnp.allclose(h[:, 1], h1, rtol=1e-14, atol=0))
+        ((2, 3), True)
+    """
+    s = jnp.asarray(s, batch.nodes.dtype)
+    i0, tau = _cell(s, batch.s0, batch.dx, batch.n_points)
+    both = jax.lax.dynamic_slice_in_dim(batch.nodes, i0, 2, axis=0)  # (2, 4, B)
+    return _hermite(tau, both[0, :2], both[0, 2:], both[1, :2], both[1, 2:], batch.dx)

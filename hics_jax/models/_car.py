@@ -40,6 +40,13 @@ class CarModel(eqx.Module):
         k_tyre, c_tyre: per-wheel tyre rate and damping (4,).
         dampers: the four element dampers (passive: FL FR RL RR; HIS: b p r w).
         kind: ``"passive"`` or ``"his"``.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import build_model
+        >>> model = build_model(hics_jax.load_setup("bs19-his"))
+        >>> model.kind, model.D.shape, model.P.shape, len(model.dampers)
+        ('his', (4, 7), (4, 4), 4)
     """
 
     D: Float[Array, "4 7"]
@@ -62,6 +69,13 @@ def suspension_stiffness(setup: Setup) -> Float[Array, "4 4"]:
 
     Passive: ``diag(k_f, k_f, k_r, k_r)`` plus each ARB's ``K_arb / (4 b²) [[1, -1], [-1, 1]]``,
     from the ARB potential ``½ K_arb ((d_L - d_R) / (2b))²``. HIS: ``Pᵀ diag(k_unit) P``.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import suspension_stiffness
+        >>> kd = suspension_stiffness(hics_jax.load_setup("bs19-passive"))
+        >>> bool((kd == kd.T).all()), bool(kd[0, 1] < 0)  # the front ARB couples FL and FR
+        (True, True)
     """
     s, v = setup.suspension, setup.vehicle
     if isinstance(s, PassiveSuspension):
@@ -114,55 +128,118 @@ def build_model(setup: Setup) -> CarModel:
     )
 
 
-def element_forces(model: CarModel, e_dot: Float[Array, "4"]) -> Float[Array, "4"]:
-    """Damper force of each element at its own velocity."""
+def _lift(v: Array, like: Array) -> Array:
+    """Give ``v`` trailing unit axes so it broadcasts against ``like``'s batch axes.
+
+    The dynamics accept states of shape ``(7,)`` or batch-last ``(7, B)`` (the engine's fixed
+    step layout, where every elementwise op runs over a contiguous row of seeds); the
+    configuration and the loads, shared by the batch, are lifted explicitly because the
+    tests forbid implicit rank promotion.
+    """
+    return v.reshape(v.shape + (1,) * (like.ndim - v.ndim))
+
+
+def element_forces(model: CarModel, e_dot: Float[Array, "4 ..."]) -> Float[Array, "4 ..."]:
+    """Damper force of each element at its own velocity (trailing batch axes allowed).
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.models import build_model, element_forces
+        >>> model = build_model(hics_jax.load_setup("bs19-passive-linear"))
+        >>> f = element_forces(model, jnp.array([0.1, 0.1, 0.0, -0.1]))
+        >>> bool(f[0] > 0), float(f[2]), bool(f[3] < 0)
+        (True, 0.0, True)
+    """
     return jnp.stack([damper_force(d, e_dot[i]) for i, d in enumerate(model.dampers)])
 
 
 def acceleration(
     model: CarModel,
-    q: Float[Array, "7"],
-    qd: Float[Array, "7"],
-    road: Float[Array, "4"],
-    road_rate: Float[Array, "4"],
-    loads: Float[Array, "7"],
-) -> Float[Array, "7"]:
+    q: Float[Array, "7 ..."],
+    qd: Float[Array, "7 ..."],
+    road: Float[Array, "4 ..."],
+    road_rate: Float[Array, "4 ..."],
+    loads: Float[Array, "7 ..."],
+) -> Float[Array, "7 ..."]:
     """``q''`` from the equations of motion.
 
     Args:
         model: from :func:`build_model`.
-        q, qd: coordinates and velocities.
+        q, qd: coordinates and velocities, ``(7,)`` or batch-last ``(7, B)``.
         road, road_rate: road height under each wheel and its time derivative.
-        loads: generalised loads from :func:`~hics_jax.models.generalized_loads`.
+        loads: generalised loads from :func:`~hics_jax.models.generalized_loads`, ``(7,)``
+            when the whole batch shares them.
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.models import acceleration, build_model, static_equilibrium
+        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> road, loads = jnp.zeros(4), jnp.zeros(7).at[0].set(-1000.0)
+        >>> q0 = static_equilibrium(model, road, loads)
+        >>> bool(jnp.max(jnp.abs(acceleration(model, q0, jnp.zeros(7), road, road, loads))) < 1e-9)
+        True
     """
     e_dot = model.P @ (model.D @ qd)
     f_damp = model.D.T @ (model.P.T @ element_forces(model, e_dot))
     wheel_v = qd[3:]
-    f_tyre = model.k_tyre * road + model.c_tyre * (road_rate - wheel_v)
-    force = -model.K @ q - f_damp + loads + jnp.concatenate([jnp.zeros(3, q.dtype), f_tyre])
-    return force / model.mass
+    f_tyre = _lift(model.k_tyre, road) * road + _lift(model.c_tyre, road) * (road_rate - wheel_v)
+    body = jnp.zeros((3, *q.shape[1:]), q.dtype)
+    force = -model.K @ q - f_damp + _lift(loads, q) + jnp.concatenate([body, f_tyre])
+    return force / _lift(model.mass, q)
 
 
 def dissipated_power(model: CarModel, qd: Float[Array, "7"]) -> Float[Array, ""]:
-    """Power taken out by the dampers (>= 0 for any passive damper law) with the road at rest."""
+    """Power taken out by the dampers (>= 0 for any passive damper law) with the road at rest.
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.models import build_model, dissipated_power
+        >>> model = build_model(hics_jax.load_setup("bs19-his"))
+        >>> qd = jnp.array([0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.0])
+        >>> bool(dissipated_power(model, qd) > 0)
+        True
+    """
     e_dot = model.P @ (model.D @ qd)
     return e_dot @ element_forces(model, e_dot) + qd[3:] @ (model.c_tyre * qd[3:])
 
 
 def mechanical_energy(model: CarModel, q: Float[Array, "7"], qd: Float[Array, "7"]) -> Array:
-    """``½ q'ᵀ M q' + ½ qᵀ K q``, the energy about equilibrium with the road flat."""
+    """``½ q'ᵀ M q' + ½ qᵀ K q``, the energy about equilibrium with the road flat.
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.models import build_model, mechanical_energy
+        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> q = jnp.zeros(7).at[0].set(0.01)
+        >>> e_pot = float(mechanical_energy(model, q, jnp.zeros(7)))
+        >>> e_kin = float(mechanical_energy(model, jnp.zeros(7), jnp.zeros(7).at[0].set(1.0)))
+        >>> e_pot > 0, round(e_kin, 6) == round(0.5 * float(model.mass[0]), 6)
+        (True, True)
+    """
     return 0.5 * qd @ (model.mass * qd) + 0.5 * q @ (model.K @ q)
 
 
 def tyre_loads(
     model: CarModel,
-    q: Float[Array, "7"],
-    qd: Float[Array, "7"],
-    road: Float[Array, "4"],
-    road_rate: Float[Array, "4"],
-) -> Float[Array, "4"]:
-    """Dynamic tyre force at each wheel (positive = more load than static), N."""
-    return model.k_tyre * (road - q[3:]) + model.c_tyre * (road_rate - qd[3:])
+    q: Float[Array, "7 ..."],
+    qd: Float[Array, "7 ..."],
+    road: Float[Array, "4 ..."],
+    road_rate: Float[Array, "4 ..."],
+) -> Float[Array, "4 ..."]:
+    """Dynamic tyre force at each wheel (positive = more load than static), N.
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.models import build_model, tyre_loads
+        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> bump = jnp.array([0.01, 0.0, 0.0, 0.0])  # 10 mm under the front-left tyre
+        >>> f = tyre_loads(model, jnp.zeros(7), jnp.zeros(7), bump, jnp.zeros(4))
+        >>> bool(f[0] > 0), [float(x) for x in f[1:]]
+        (True, [0.0, 0.0, 0.0])
+    """
+    return _lift(model.k_tyre, road) * (road - q[3:]) + _lift(model.c_tyre, road) * (
+        road_rate - qd[3:]
+    )
 
 
 def static_equilibrium(
@@ -171,6 +248,14 @@ def static_equilibrium(
     """Coordinates at rest under ``loads`` with the wheels on ``road``: ``K q = Q + Eᵀ k_t y``.
 
     The dampers carry no force at zero velocity, so only springs and tyres matter.
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.models import build_model, static_equilibrium
+        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> q = static_equilibrium(model, jnp.full(4, 0.02), jnp.zeros(7))  # road 20 mm higher
+        >>> bool(jnp.allclose(q, jnp.array([0.02, 0, 0, 0.02, 0.02, 0.02, 0.02]), atol=1e-12))
+        True
     """
     rhs = loads + jnp.concatenate([jnp.zeros(3, road.dtype), model.k_tyre * road])
     return jnp.linalg.solve(model.K, rhs)
