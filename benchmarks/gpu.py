@@ -2,8 +2,9 @@
 
 Seeds/s of the paper's 24 s case, both models, the engine's default solver, float32 and
 float64, for batches up to 100,000 seeds (and 200,000 when memory allows), one device.
-Also times the SoA engine variant of benchmarks/engine_variants.py, and reports the ratio
-to the scipy peer's per-seed throughput measured on the CPU (read from
+Also times the old engine (the "before" rung of benchmarks/engine_variants.py: per-seed
+roads, vmapped (B, 14) field, tableau RK4) against the engine under the same harness, and
+reports the ratio to the scipy peer's per-seed throughput measured on the CPU (read from
 benchmarks/results/throughput-full.json when present).
 
 Targets: 100,000 seeds in under 10 s (float32), and over 1,000x the scipy peer.
@@ -97,28 +98,34 @@ def main():
                 out["rows"].append(row)
                 log(row)
                 Path(args.out).write_text(json.dumps(out, indent=1))
-    # the SoA variant (benchmarks/engine_variants.py), float64, 10^4 and 10^5 seeds
+    # before/after (benchmarks/engine_variants.py), float64, 10^4 and 10^5 seeds: the old
+    # engine and the engine, both jitted under the same harness
     try:
         import engine_variants as EV
-
-        for name in ("bs19-passive", "bs19-his"):
-            for n in ([10_000] if args.quick else [10_000, 100_000]):
+    except Exception as exc:
+        EV = None
+        out["ladder_error"] = f"{type(exc).__name__}: {str(exc)[:300]}"
+    for name in ("bs19-passive", "bs19-his") if EV is not None else ():
+        for n in [10_000] if args.quick else [10_000, 100_000]:
+            for rung in ("before", EV.ENGINE):
                 if time.perf_counter() - t_start > args.budget_s:
                     continue
-                f = EV.variant_fn(name, 24.0, layout="soa", solver="rk4u")
-                idx = np.arange(n)
-                t0 = time.perf_counter()
-                jax.block_until_ready(f(idx))
-                t_first = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                jax.block_until_ready(f(idx))
-                t_run = time.perf_counter() - t0
-                row = {"model": name, "dtype": "float64", "seeds": n, "variant": "soa+rk4u",
-                       "run_s": t_run, "compile_s": t_first - t_run, "seeds_per_s": n / t_run}
+                row = {"model": name, "dtype": "float64", "seeds": n, "rung": rung}
+                try:
+                    f = EV.variant_fn(name, 24.0, rung=rung)
+                    idx = np.arange(n)
+                    t0 = time.perf_counter()
+                    jax.block_until_ready(f(idx))
+                    t_first = time.perf_counter() - t0
+                    t0 = time.perf_counter()
+                    jax.block_until_ready(f(idx))
+                    t_run = time.perf_counter() - t0
+                    row.update(run_s=t_run, compile_s=t_first - t_run, seeds_per_s=n / t_run)
+                except Exception as exc:  # e.g. out of memory: the roads are 390 KB a seed
+                    row["error"] = f"{type(exc).__name__}: {str(exc)[:200]}"
                 out["rows"].append(row)
                 log(row)
-    except Exception as exc:
-        out["variant_error"] = f"{type(exc).__name__}: {str(exc)[:300]}"
+                Path(args.out).write_text(json.dumps(out, indent=1))
     out["wall_s"] = time.perf_counter() - t_start
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(json.dumps(out, indent=1))

@@ -22,6 +22,28 @@ def med(d):
     return f"{f(d['median'])} ({f(d['min'])}–{f(d['max'])})"
 
 
+def ladder(lad):
+    """Before/after: one row per rung, seeds/s on 1 and 2 devices, and the speedups."""
+    for b, row in lad["batches"].items():
+        worst = max(v["max_all"] for k, v in lad["agreement_vs_engine"].items()
+                    if k.endswith(f"@{b}"))
+        sps = row["seeds_per_s"]
+        rungs = list(dict.fromkeys(k.rsplit(" ", 1)[0] for k in sps))
+        print(f"Before/after ladder, B = {b} ({lad['duration_s']:g} s runs, seeds/s per 24 s "
+              "seed, median (min–max)):\n")
+        print("| rung | 1 dev | 2 dev | 1 dev / before |")
+        print("|---|---:|---:|---:|")
+        for k in rungs:
+            one, two = sps.get(f"{k} 1dev"), sps.get(f"{k} 2dev")
+            ob = row.get("over_before_1dev", {}).get(k)
+            name = f"**{k}**" if k == lad.get("engine_rung") else k
+            print(f"| {name} | {med(one) if one else '–'} | {med(two) if two else '–'} | "
+                  f"{med(ob) if ob else '–'} |")
+        print(f"\nSpeedup engine / before: 1 dev {med(row['speedup_1dev'])}, 2 dev "
+              f"{med(row['speedup_2dev'])}; every rung agrees with the engine to "
+              f"{worst:.1g} (max relative error over all metrics).\n")
+
+
 def main(path):
     r = json.loads(Path(path).read_text())
     m = r["machine"]
@@ -52,17 +74,16 @@ def main(path):
         print(f"\nAccuracy: `{json.dumps(x['accuracy'])}`\n")
         if "flops" in x:
             fl = x["flops"]
-            print(f"FLOPs: field {fl['field_xla']['xla_flops']:.0f} (XLA) / "
+            before = fl.get("field_xla_before", {}).get("xla_flops")
+            print(f"FLOPs: field {fl['field_xla']['xla_flops']:.0f} (XLA"
+                  + (f"; old engine's field {before:.0f}" if before else "") + ") / "
                   f"{fl['field_analytic']['total']} (hand), per step {fl['per_step']:.0f}, "
                   "per seed "
                   f"{fl['per_seed'] / 1e6:.1f} M; fractions of the peak: "
                   + ", ".join(f"{k[len('fraction_of_peak_'):]} {100 * v:.1f}%"
                               for k, v in fl.items() if k.startswith("fraction")) + "\n")
-        if "variants" in x:
-            for b, v in x["variants"].items():
-                if isinstance(v, dict) and "speedup_2dev" in v:
-                    print(f"Variants at B={b}: " + ", ".join(
-                        f"{k} {f(w['median'])}" for k, w in v.items()) + "\n")
+        if "ladder" in x:
+            ladder(x["ladder"])
         if "gradient" in x:
             for k, g in x["gradient"].items():
                 if "ratio" in g:

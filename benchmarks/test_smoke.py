@@ -16,6 +16,10 @@ pytest.importorskip("numba")
 pytest.importorskip("scipy")
 
 HERE = Path(__file__).resolve().parent
+# Rungs vs engine: only reassociation differs (≤ 2e-15 seen on short runs, ≤ 7e-15 on the
+# RMS metrics at 24 s); the std metrics, sqrt(msq - mean²), can lose a few more digits.
+REASSOC_RMS = 1e-12
+REASSOC_ALL = 1e-10
 
 
 @pytest.mark.slow
@@ -35,8 +39,47 @@ def test_throughput_smoke(tmp_path):
         assert all(v["seeds_per_s"]["median"] > 0 for v in m[key].values())
     assert m["scipy"]["seeds_per_s"]["median"] > 0
     assert m["flops"]["per_seed"] > 0
+    # the before/after ladder: every rung (1 and 2 devices) is the engine up to reassociation
+    sys.path.insert(0, str(HERE))
+    import engine_variants as EV
+
+    lad = m["ladder"]
+    agree = lad["agreement_vs_engine"]
+    for b in lad["batches"]:  # each rung on 1 and 2 devices (and the check on 1)
+        assert {f"{k} {nd}dev@{b}" for k in EV.RUNGS for nd in (1, 2)} <= set(agree)
+    for k, v in agree.items():
+        assert v["max_rms"] < REASSOC_RMS and v["max_all"] < REASSOC_ALL, (k, v)
+    for row in lad["batches"].values():
+        assert all(v["median"] > 0 for v in row["seeds_per_s"].values())
+        assert row["speedup_1dev"]["median"] > 0 and row["speedup_2dev"]["median"] > 0
     summary = json.loads(r.stdout)
     assert "ratios_median" in summary["models"]["bs19-passive"]
+    assert "speedup_over_before" in summary["models"]["bs19-passive"]
+
+
+def test_ladder_rungs_match_engine_short():
+    """Every rung of the before/after ladder gives the engine's metrics (0.2 s, 3 seeds, 1 dev).
+
+    The rungs differ from the engine only in how the same arithmetic is laid out (per-seed vs
+    shared road lookup, (B, 14) vs (14, B), tableau vs unrolled RK4), so they agree to
+    floating-point reassociation, a few ulps: a real change (step, road, formula) would be
+    off by far more than the bound.
+    """
+    sys.path.insert(0, str(HERE))
+    import _problem as P
+    import engine_variants as EV
+    import numpy as np
+
+    import hics_jax as h
+
+    for name in ("bs19-passive", "bs19-his"):
+        e = P.engine_metrics(h.simulate(h.load_setup(name), h.ConstantSpeed(duration=0.2),
+                                        seeds=3, devices=1, progress=False))
+        for rung in (*EV.RUNGS, *EV.CHECK):
+            m = np.asarray(EV.variant_fn(name, 0.2, devices=1, rung=rung)(np.arange(3)))
+            err = np.abs(m / e - 1)
+            assert np.max(err[:, P.RMS_COLS]) < REASSOC_RMS, (name, rung)
+            assert np.max(err) < REASSOC_ALL, (name, rung)
 
 
 def test_peers_match_engine_short():

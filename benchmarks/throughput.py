@@ -11,9 +11,12 @@ the same machine:
 - a Numba ``njit``/``prange`` fixed-step RK4 over seeds on both cores, same step;
 - ratios engine/peer (throughput ratios, i.e. peer time over engine time), median and
   spread (min–max) over the repeats;
-- FLOPs per step and per seed (XLA cost analysis of the vector field, plus an analytic count),
-  the CPU peak from lscpu/cpuinfo, the achieved fraction;
-- before/after of engine variants (benchmarks/engine_variants.py);
+- FLOPs per step and per seed (XLA cost analysis of the engine's batch-last vector field,
+  plus an analytic count), the CPU peak from lscpu/cpuinfo, the achieved fraction;
+- the before/after ladder (benchmarks/engine_variants.py): the old engine ("before": per-seed
+  roads, vmapped ``(B, 14)`` field, tableau RK4), then + shared road table, + batch-last
+  state, + unrolled RK4 = the engine; every rung checked against the engine's metrics, then
+  timed interleaved on 1 and 2 devices under one harness; speedup = before / engine;
 - cost of value_and_grad over 64 seeds for two diffrax adjoints;
 - peak RSS of a 10,000-seed run, in a subprocess.
 
@@ -165,8 +168,14 @@ def rel_err(m, ref) -> dict:
 # ----------------------------------------------------------------------------- FLOPs
 
 
-def field_flops(name) -> dict:
-    """XLA's count for one evaluation of the engine's vmapped vector field, per seed."""
+def field_flops(name, layout="soa") -> dict:
+    """XLA's count for one evaluation of a vector field, per seed.
+
+    ``"soa"``: the engine's field on a batch-last state with a shared :class:`RoadBatch`;
+    ``"aos"``: the old engine's per-seed field vmapped over ``(B, 14)`` with per-seed roads.
+    """
+    from hics_jax.inputs import road_batch
+
     setup_c, man = S.prepare(h.load_setup(name), h.ConstantSpeed())
     st = P.static_config(setup_c, man)
     B = 256
@@ -174,13 +183,14 @@ def field_flops(name) -> dict:
     model = h.models.build_model(setup_c)
     veh = setup_c.vehicle
     x0, ref = jax.vmap(lambda r: S._initial(model, veh, man, r))(roads)
-
-    def one(t, x, a, road, r):
-        return S._vector_field(t, (x, a), (model, veh, man, road, r))
-
-    f = jax.jit(lambda t, x, a, rd, r: jax.vmap(one, in_axes=(None, 0, 0, 0, 0))(t, x, a, rd, r))
-    ca = f.lower(jnp.asarray(1.0), x0, jnp.zeros((B, 2, 15)), roads, ref).compile()
-    ca = ca.cost_analysis()
+    t = jnp.asarray(1.0)
+    if layout == "soa":
+        f = jax.jit(lambda t, x, a, rb, r: S._vector_field(t, (x, a), (model, veh, man, rb, r)))
+        lowered = f.lower(t, x0.T, jnp.zeros((2, 15, B)), road_batch(roads), ref.T)
+    else:
+        f = jax.jit(lambda t, x, a, rd, r: EV._aos_field(t, (x, a), (model, veh, man, rd, r)))
+        lowered = f.lower(t, x0, jnp.zeros((B, 2, 15)), roads, ref)
+    ca = lowered.compile().cost_analysis()
     ca = ca[0] if isinstance(ca, list | tuple) else ca
     return {"xla_flops": ca["flops"] / B, "xla_transcendentals": ca.get("transcendentals", 0) / B,
             "xla_bytes": ca["bytes accessed"] / B}
@@ -317,6 +327,59 @@ def memory_run(name, n, duration, chunk) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+# ----------------------------------------------------------------------------- ladder
+
+
+def ladder_run(name, batches, duration, repeats) -> dict:
+    """The before/after ladder of engine_variants.py at each batch, on 1 and 2 devices.
+
+    Every rung is jitted under the same harness (``EV.variant_fn``; the engine rung calls
+    the engine's ``_solve_fixed_batch``), checked against ``hics_jax.simulate``'s metrics,
+    then timed interleaved over the repeats. ``speedup_Ndev`` = before / engine time per
+    repeat; ``over_before_1dev`` the same for every rung on one device.
+    """
+    rungs = [*EV.RUNGS, *EV.CHECK]
+    fns = {f"{k} {nd}dev": EV.variant_fn(name, duration, devices=nd, rung=k)
+           for k in EV.RUNGS for nd in (1, 2)}
+    timed = list(fns)
+    # the check (rung 3 + unrolled RK4 through engine_variants' own solve): agreement only
+    fns.update({f"{k} 1dev": EV.variant_fn(name, duration, rung=k) for k in EV.CHECK})
+    out = {"duration_s": duration, "engine_rung": EV.ENGINE,
+           "rungs": {k: EV.rung_options(k) or "hics_jax.engine._simulate._solve_fixed_batch"
+                     for k in rungs},
+           "agreement_vs_engine": {}, "batches": {}}
+    before, engine = "before", EV.ENGINE
+    for B in batches:
+        idx = np.arange(B)
+        e_m = P.engine_metrics(engine_run(name, B, duration, 2)[1])
+        t0 = time.perf_counter()
+        for k, f in fns.items():
+            m = np.asarray(f(idx))  # compiles, and checks the rung
+            out["agreement_vs_engine"][f"{k}@{B}"] = rel_err(m, e_m)
+        log(f"ladder {name} B={B}: compiled and checked {len(fns)} fns in "
+            f"{time.perf_counter() - t0:.0f} s; worst rel err "
+            f"{max(v['max_all'] for v in out['agreement_vs_engine'].values()):.1e}")
+        ts = {k: [] for k in timed}
+        for _ in range(repeats):
+            for k in timed:
+                t0 = time.perf_counter()
+                np.asarray(fns[k](idx))
+                ts[k].append(time.perf_counter() - t0)
+        scale = 24.0 / duration
+        t1 = np.array(ts[f"{before} 1dev"])
+        row = out["batches"][str(B)] = {
+            "seeds_per_s": {k: spread([B / (t * scale) for t in v]) for k, v in ts.items()},
+            "speedup_1dev": spread(t1 / np.array(ts[f"{engine} 1dev"])),
+            "speedup_2dev": spread(np.array(ts[f"{before} 2dev"])
+                                   / np.array(ts[f"{engine} 2dev"])),
+            "over_before_1dev": {k: spread(t1 / np.array(ts[f"{k} 1dev"])) for k in EV.RUNGS},
+        }
+        log("ladder", name, B, {k: round(v["median"], 1) for k, v in row["seeds_per_s"].items()},
+            "speedup 1dev/2dev", round(row["speedup_1dev"]["median"], 2),
+            round(row["speedup_2dev"]["median"], 2))
+    return out
+
+
 # ----------------------------------------------------------------------------- plot
 
 
@@ -334,10 +397,11 @@ def plot(results, path: Path):
                              ("engine_2dev", "engine, 2 devices", "s-"),
                              ("numba", "Numba prange RK4, 2 cores", "^-")):
             ax.plot(bs, [r[key][str(b)]["seeds_per_s"]["median"] for b in bs], st, label=lab)
-        if "variant_2dev" in r:
-            vb = sorted(int(b) for b in r["variant_2dev"])
-            ax.plot(vb, [r["variant_2dev"][str(b)]["seeds_per_s"]["median"] for b in vb], "D--",
-                    label="engine variant (SoA + shared road + unrolled RK4), 2 dev")
+        if "ladder" in r:
+            lb = r["ladder"]["batches"]
+            vb = sorted(int(b) for b in lb)
+            ax.plot(vb, [lb[str(b)]["seeds_per_s"]["before 2dev"]["median"] for b in vb], "D--",
+                    label="before (old engine), 2 dev")
         sp = r["scipy"]["seeds_per_s"]["median"]
         ax.plot(bs, [sp] * len(bs), "k:", label=f"scipy RK45 rtol {r['scipy']['rtol']:g}, 1 core")
         ax.set_xscale("log")
@@ -370,8 +434,11 @@ def main():
     ap.add_argument("--plot", default=None, help="PNG path (full run: benchmarks/throughput.png)")
     ap.add_argument("--fresh-reference", action="store_true")
     ap.add_argument("--skip", nargs="*", default=[],
-                    choices=["scipy", "numba", "gradient", "memory", "variants", "flops"])
+                    choices=["scipy", "numba", "gradient", "memory", "ladder", "variants",
+                             "flops"], help="parts to leave out (variants: the ladder)")
     args = ap.parse_args()
+    if "variants" in args.skip:  # the old name of the ladder
+        args.skip.append("ladder")
     t_start = time.perf_counter()
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
     # Timing durations: engine and Numba cost is exactly linear in the number of fixed steps,
@@ -559,7 +626,8 @@ def main():
             an = analytic_field_flops(name)
             per_step = 4 * ff["xla_flops"] + RK4_COMBINE
             per_seed = per_step * steps
-            fl = r["flops"] = {"field_xla": ff, "field_analytic": an,
+            fl = r["flops"] = {"field_xla": ff, "field_xla_before": field_flops(name, "aos"),
+                               "field_analytic": an,
                                "rk4_combine_per_step": RK4_COMBINE, "per_step": per_step,
                                "per_seed": per_seed}
             for key in ("engine_1dev", "engine_2dev", "numba"):
@@ -570,46 +638,9 @@ def main():
                 fl[f"fraction_of_peak_{key}"] = sps * per_seed / mach["peak_flops"]
             log("flops", name, fl)
 
-        # --- before/after: engine variants, interleaved with the engine
-        if "variants" not in args.skip:
-            vr = r["variant_2dev"] = {}
-            vd = cfg["var_dur"]
-            fns = {"soa+rk4u": EV.variant_fn(name, vd, layout="soa", solver="rk4u", devices=2),
-                   "soa+rk4u 1dev": EV.variant_fn(name, vd, layout="soa", solver="rk4u",
-                                                  devices=1),
-                   "aos+rk4 (shared road only)": EV.variant_fn(name, vd, layout="aos",
-                                                               solver="rk4", devices=1)}
-            var = r["variants"] = {}
-            for B in cfg["var_batches"]:
-                idx = np.arange(B)
-                e_m = P.engine_metrics(engine_run(name, B, vd, 2)[1])
-                vt = {k: [] for k in fns}
-                vt["engine 2dev"], vt["engine 1dev"] = [], []
-                for k, f in fns.items():
-                    m = np.asarray(f(idx))
-                    var.setdefault("agreement_vs_engine", {})[f"{k}@{B}"] = rel_err(m, e_m)
-                for _ in range(repeats):
-                    for nd in (2, 1):
-                        vt[f"engine {nd}dev"].append(engine_run(name, B, vd, nd)[0])
-                    for k, f in fns.items():
-                        t0 = time.perf_counter()
-                        np.asarray(f(idx))
-                        vt[k].append(time.perf_counter() - t0)
-                var[str(B)] = {k: spread([B / (t * 24.0 / vd) for t in v]) for k, v in vt.items()}
-                var[str(B)]["speedup_2dev"] = spread(np.array(vt["engine 2dev"])
-                                                     / np.array(vt["soa+rk4u"]))
-                var[str(B)]["speedup_1dev"] = spread(np.array(vt["engine 1dev"])
-                                                     / np.array(vt["soa+rk4u 1dev"]))
-                vr[str(B)] = {"seeds_per_s": var[str(B)]["soa+rk4u"]}
-                log("variants", name, B, {k: v["median"] for k, v in var[str(B)].items()})
-            if r.get("numba"):
-                nb_best = max(r["numba"][b]["seeds_per_s"]["median"] for b in r["numba"])
-                bestv = max(var[str(B)]["soa+rk4u"]["median"] for B in cfg["var_batches"])
-                var["variant_2dev_over_numba_best"] = bestv / nb_best
-            if "flops" not in args.skip:
-                bestv = max(var[str(B)]["soa+rk4u"]["median"] for B in cfg["var_batches"])
-                r["flops"]["fraction_of_peak_variant_2dev"] = (
-                    bestv * r["flops"]["per_seed"] / mach["peak_flops"])
+        # --- before/after ladder: the old engine, one change per rung, the engine
+        if "ladder" not in args.skip:
+            r["ladder"] = ladder_run(name, cfg["var_batches"], cfg["var_dur"], repeats)
 
         # --- gradient cost
         if "gradient" not in args.skip and (name == args.models[0] or mode == "full"):
@@ -654,10 +685,16 @@ def summary(out) -> dict:
             m["flops_per_seed"] = r["flops"]["per_seed"]
             m["fraction_of_peak"] = {k: round(v, 4) for k, v in r["flops"].items()
                                      if k.startswith("fraction")}
-        if "variants" in r:
-            m["variant_speedup"] = {b: round(v["speedup_2dev"]["median"], 2)
-                                    for b, v in r["variants"].items() if isinstance(v, dict)
-                                    and "speedup_2dev" in v}
+        if "ladder" in r:
+            lb = r["ladder"]["batches"]
+            m["ladder_seeds_per_s"] = {b: {k: round(w["median"], 2)
+                                           for k, w in v["seeds_per_s"].items()}
+                                       for b, v in lb.items()}
+            m["speedup_over_before"] = {
+                b: {k: round(v[k]["median"], 2) for k in ("speedup_1dev", "speedup_2dev")}
+                for b, v in lb.items()}
+            m["ladder_agreement_max_rel"] = max(
+                v["max_all"] for v in r["ladder"]["agreement_vs_engine"].values())
         if "gradient" in r:
             m["grad_ratio"] = {k: (round(v["ratio"]["median"], 2) if "ratio" in v else v)
                                for k, v in r["gradient"].items()}
