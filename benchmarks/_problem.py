@@ -331,6 +331,10 @@ def numba_kernel():
         n = heights.shape[2]
         acc_out = np.zeros((ns, 30))
         nsteps = math.ceil(T / dt - 1e-12)
+        # diffrax's ConstantStepSize splits [0, T] into nsteps equal steps (T / nsteps <= dt)
+        # rather than dt steps and a short last one; do the same, or the two differ by their
+        # truncation errors (~1e-7 on the HIS at 24 s) instead of by rounding.
+        hstep = T / nsteps
         for sidx in nb.prange(ns):
             hts = heights[sidx]
             slp = slopes[sidx]
@@ -350,7 +354,6 @@ def numba_kernel():
             fe = np.empty(4)
             t = 0.0
             for step in range(nsteps):
-                hstep = dt if step < nsteps - 1 else T - t
                 half = 0.5 * hstep
                 _field(t, x, k1, a1, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
                        v, wb, ed, fe)
@@ -371,7 +374,7 @@ def numba_kernel():
                     x[i] += c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
                 for i in range(30):
                     acc[i] += c * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i])
-                t = (step + 1) * dt
+                t = (step + 1) * hstep
             for i in range(30):
                 acc_out[sidx, i] = acc[i]
         return acc_out

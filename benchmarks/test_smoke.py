@@ -34,7 +34,7 @@ def test_throughput_smoke(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(out.read_text())
     m = res["models"]["bs19-passive"]
-    assert m["accuracy"]["numba_vs_engine"]["max_all"] < 1e-9  # passive: agree to rounding
+    assert m["accuracy"]["numba_vs_engine"]["max_all"] < 1e-9  # agree to rounding
     for key in ("engine_1dev", "engine_2dev", "numba"):
         assert all(v["seeds_per_s"]["median"] > 0 for v in m[key].values())
     assert m["scipy"]["seeds_per_s"]["median"] > 0
@@ -95,7 +95,8 @@ def test_peers_match_engine_short():
         road = P.export_roads(prob, [0, 1])
         e = P.engine_metrics(h.simulate(h.load_setup(name), h.ConstantSpeed(duration=1.0),
                                         seeds=2, devices=1))
-        # passive agrees to ~1e-14; HIS to ~4e-7 (unexplained, 2,500x inside the 0.1% bar)
-        assert np.max(np.abs(P.numba_run(prob, road) / e - 1)) < 1e-5
+        # Same RK4 on the same uniform steps: rounding only (3e-12 worst, a std metric). The
+        # HIS step does not divide 1 s, so this also checks the step rule matches diffrax's.
+        assert np.max(np.abs(P.numba_run(prob, road) / e - 1)) < 1e-10
         sp, _ = P.scipy_seed(prob, road, 0, 1e-9)
         assert np.max(np.abs(sp / e[0] - 1)[P.RMS_COLS]) < 1e-4
