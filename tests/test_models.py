@@ -170,3 +170,22 @@ def test_static_equilibrium_under_aero_and_road(name, request):
     lift = np.asarray(q0 - q_flat)[np.array([0, 3, 4, 5, 6])]
     np.testing.assert_allclose(lift, 0.012, rtol=1e-9)
     np.testing.assert_allclose(np.asarray(q0 - q_flat)[1:3], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["passive", "his"])
+def test_batch_last_dynamics_equal_per_seed(name, request):
+    # The engine's fixed-step batch runs acceleration and tyre_loads on (7, B) states;
+    # every column must be the one-seed result.
+    model = models.build_model(request.getfixturevalue(name))
+    rng = np.random.default_rng(11)
+    q, qd = (jnp.asarray(rng.normal(scale=0.01, size=(7, 6))) for _ in range(2))
+    y, yr = (jnp.asarray(rng.normal(scale=0.005, size=(4, 6))) for _ in range(2))
+    loads = jnp.asarray(rng.normal(scale=100.0, size=7))
+    acc = models.acceleration(model, q, qd, y, yr, loads)
+    tl = models.tyre_loads(model, q, qd, y, yr)
+    one = jax.vmap(lambda a, b, c, d: models.acceleration(model, a, b, c, d, loads),
+                   in_axes=1, out_axes=1)(q, qd, y, yr)
+    one_tl = jax.vmap(lambda a, b, c, d: models.tyre_loads(model, a, b, c, d),
+                      in_axes=1, out_axes=1)(q, qd, y, yr)
+    np.testing.assert_allclose(np.asarray(acc), np.asarray(one), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(tl), np.asarray(one_tl), rtol=1e-13, atol=1e-9)

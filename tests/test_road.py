@@ -17,6 +17,8 @@ from hics_jax.inputs import (
     iso_psd,
     iso_rms,
     isotropic_coherence,
+    road_batch,
+    road_batch_eval,
     road_eval,
     road_spectrum,
 )
@@ -216,6 +218,24 @@ def test_interpolant_grad_and_vmap_over_seeds():
     one = jax.tree.map(lambda x: x[1], roads)  # seed 1 of the batch
     g = jax.grad(lambda s: road_eval(one, s)[0][0])(jnp.asarray(12.34))
     np.testing.assert_allclose(float(g), float(dh[1, 0]), rtol=1e-10)
+
+
+def test_road_batch_is_road_eval_per_seed(batch_fn):
+    # The engine's batch lookup (one slice for all seeds at a shared s) must give each seed
+    # the numbers of its own road_eval, including on the last cell, where road_eval wraps
+    # to node 0 and the batch reads the repeated node instead.
+    roads = batch_fn(jnp.arange(5))
+    table = road_batch(roads)
+    n = roads.heights.shape[-1]
+    s_all = np.concatenate([np.random.default_rng(3).uniform(0.0, 300.0, 40),
+                            [0.0, DX * (n - 1), DX * (n - 0.5), DX * n - 1e-9, 150.0 + DX]])
+    look = jax.jit(road_batch_eval)
+    per_seed = jax.jit(jax.vmap(road_eval, in_axes=(0, None)))
+    for s in s_all:
+        h, dh = look(table, jnp.asarray(s))
+        h1, dh1 = per_seed(roads, jnp.asarray(s))
+        np.testing.assert_allclose(np.asarray(h), np.asarray(h1).T, rtol=1e-13, atol=1e-18)
+        np.testing.assert_allclose(np.asarray(dh), np.asarray(dh1).T, rtol=1e-13, atol=1e-16)
 
 
 def test_coherence_option():

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from hics_jax.cli import main
 from hics_jax import InputError
+from hics_jax.cli import main
 from hics_jax.study import compare, evaluate_claims, reproduce
 from hics_jax.study._claims import about_equal, greater, less_spread, smaller
 
