@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from itertools import permutations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -51,15 +52,20 @@ def frequency_response(
         >>> from hics_jax.models import build_model, frequency_response
         >>> model = build_model(hics_jax.load_setup("bs19-passive"))
         >>> h = frequency_response(model, jnp.array([1e-6]))
-        >>> q = h[0] @ jnp.ones(4)  # all four wheels lifted 1 m, quasi-statically
+        >>> q = h[0] @ jnp.ones(4, h.dtype)  # all four wheels lifted 1 m, quasi-statically
         >>> bool(jnp.allclose(q.real, jnp.array([1.0, 0, 0, 1, 1, 1, 1]), atol=1e-6))  # as one
         True
     """
     m, c, k = linear_matrices(model)
     e = wheel_selector(k.dtype)
-    w = jnp.asarray(omega)[:, None, None]
-    a = k[None] - w**2 * m[None] + 1j * w * c[None]
-    b = e.T[None] * (model.k_tyre + 1j * w[..., 0] * model.c_tyre)[:, None, :]
+    # Explicit complex casts: real and imaginary parts are built in the real dtype, so the
+    # function also runs under jax_numpy_dtype_promotion="strict".
+    cdt = jnp.complex128 if k.dtype == jnp.float64 else jnp.complex64
+    w = jnp.asarray(omega, k.dtype)[:, None, None]
+    a = jax.lax.complex(k[None] - w**2 * m[None], w * c[None])
+    wt = w[..., 0] * model.c_tyre[None, :]  # (F, 4)
+    tyre = jax.lax.complex(jnp.broadcast_to(model.k_tyre[None, :], wt.shape), wt)
+    b = e.T[None].astype(cdt) * tyre[:, None, :]
     return jnp.linalg.solve(a, b)
 
 
