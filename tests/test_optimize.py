@@ -28,6 +28,7 @@ from hics_jax.optimize import (
     roll_gradient,
     set_values,
     static_wheel_loads,
+    terms_from_metrics,
     write_setup_toml,
 )
 from hics_jax.optimize._params import log_bounds, zero_params
@@ -125,7 +126,28 @@ def test_random_search_never_returns_worse_than_baseline_on_train(passive):
     assert len(r["history"]) == 3
 
 
+def test_random_search_counts_and_never_picks_a_diverging_draw(passive):
+    # k_f up to 1e16 N/m: with search seed 0 one of the three draws fails on every training
+    # seed. It must be counted, and it must not win with the 0 that an all-failed mean used
+    # to give.
+    r = random_search(passive, ("k_f",), samples=3, problem=PROBLEM, config=TrainConfig(**SMALL),
+                      bounds={"k_f": (7000.0, 1e16)}, seed=0, progress=False)
+    failed = [e["step"] for e in r.history if not np.isfinite(e["objective"])]
+    assert len(failed) == 1
+    assert r.n_failed_seeds == SMALL["n_train"]
+    assert r.best_step not in failed
+    assert np.isfinite(r.final["train"]["objective"])
+
+
 # --- objective and constraints ------------------------------------------------------------
+
+def test_terms_are_nan_when_every_seed_failed(passive):
+    res = h.simulate(passive, PROBLEM.scenarios[0], SEEDS, chunk_size=len(SEEDS))
+    t = terms_from_metrics(res.metrics, jnp.zeros(len(SEEDS), bool), passive.vehicle)
+    assert np.isnan(float(t["grip"])) and np.isnan(float(t["pitch"]))
+    one = terms_from_metrics(res.metrics, jnp.asarray([True, False]), passive.vehicle)
+    assert float(one["pitch"]) == float(res.metrics["pitch_std"][0])
+
 
 def test_static_wheel_loads_sum_to_the_weight(passive):
     v = passive.vehicle

@@ -3,6 +3,7 @@ processes (two jax.distributed processes on 127.0.0.1), and failure isolation.""
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -15,6 +16,7 @@ import pytest
 import xarray as xr
 
 from hics_jax.cli import main
+from hics_jax.sweep import assemble, load_study
 
 STUDY = """
 name = "t"
@@ -70,6 +72,15 @@ def test_layout_and_dims(reference):
     # The motion ratio matters to the HIS (unit strokes) and to the passive dampers.
     b = ds["bounce_std"].values
     assert not np.allclose(b[:, 0, 0], b[:, 0, 1])
+
+
+def test_assemble_rebuilds_the_results_from_the_chunk_files(reference, tmp_path):
+    study, ref = reference
+    out = tmp_path / "out"
+    shutil.copytree(ref.parent, out)
+    (out / "results.nc").unlink()
+    assemble(load_study(study), str(out))  # a str path works as well as a Path
+    xr.testing.assert_identical(load(out / "results.nc"), load(ref))
 
 
 def test_refuses_to_overwrite_and_checks_resume_digest(reference, tmp_path, capsys):

@@ -121,12 +121,17 @@ def static_wheel_loads(vehicle: Vehicle) -> Float[Array, "4"]:
 
 
 def _masked_mean(x: Array, ok: Array) -> Array:
-    okf = ok.astype(x.dtype)
-    return jnp.sum(jnp.where(ok, x, jnp.zeros_like(x))) / jnp.maximum(jnp.sum(okf), 1.0)
+    # No successful seed gives NaN, not 0: a setup that fails everywhere must never score as
+    # the perfect one (the trainers skip or reject non-finite objectives).
+    n = jnp.sum(ok.astype(x.dtype))
+    mean = jnp.sum(jnp.where(ok, x, jnp.zeros_like(x))) / jnp.maximum(n, 1.0)
+    return jnp.where(n > 0, mean, jnp.full_like(mean, jnp.nan))
 
 
 def terms_from_metrics(metrics: dict[str, Array], ok: Array, vehicle: Vehicle) -> dict[str, Array]:
     """The raw ``grip`` and ``pitch`` terms from per-seed metrics (failed seeds left out).
+
+    With no successful seed the terms are NaN.
 
     Example:
         >>> import hics_jax, jax.numpy as jnp, numpy as np

@@ -117,8 +117,8 @@ class OptimizeResult:
         best_step: the step whose parameters were kept (0 = the baseline).
         stopped_early: whether early stopping ended the run.
         steps_run: gradient steps taken (for :func:`random_search`, the number of draws).
-        n_failed_seeds: failed training-seed solves summed over the gradient steps
-            (:func:`random_search` does not count them and reports 0).
+        n_failed_seeds: failed training-seed solves summed over the gradient steps (for
+            :func:`random_search`, over the baseline and the draws).
         timing: wall time and measured cost of a value-and-gradient vs a forward pass.
 
     Example:
@@ -296,7 +296,14 @@ class _Evaluator:
 
 
 def _better(cand: tuple[bool, float], best: tuple[bool, float], min_delta: float) -> bool:
-    """Feasible beats infeasible; then lower held-out objective (+ penalty) by min_delta."""
+    """Finite beats non-finite; then feasible beats infeasible; then lower objective + penalty.
+
+    A non-finite objective means every seed of the evaluation failed: never the best.
+    """
+    if not math.isfinite(cand[1]):
+        return False
+    if not math.isfinite(best[1]):
+        return True
     if cand[0] != best[0]:
         return cand[0]
     return cand[1] < best[1] - min_delta
@@ -509,7 +516,7 @@ def random_search(
         summ, pen, nf = ev.evaluate(th, "train")
         n_failed += nf
         cand = (pen == 0.0, summ["objective"] + pen)
-        if math.isfinite(cand[1]) and _better(cand, best[:2], 0.0):
+        if _better(cand, best[:2], 0.0):
             best = (cand[0], cand[1], i, th)
         history.append({"step": i, "objective": summ["objective"], "penalty": pen,
                         "best": best[1]})
