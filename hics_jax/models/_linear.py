@@ -58,14 +58,13 @@ def frequency_response(
     """
     m, c, k = linear_matrices(model)
     e = wheel_selector(k.dtype)
-    # Explicit complex casts: real and imaginary parts are built in the real dtype, so the
+    # Real and imaginary parts built in the real dtype and joined with lax.complex, so the
     # function also runs under jax_numpy_dtype_promotion="strict".
-    cdt = jnp.complex128 if k.dtype == jnp.float64 else jnp.complex64
     w = jnp.asarray(omega, k.dtype)[:, None, None]
     a = jax.lax.complex(k[None] - w**2 * m[None], w * c[None])
     wt = w[..., 0] * model.c_tyre[None, :]  # (F, 4)
     tyre = jax.lax.complex(jnp.broadcast_to(model.k_tyre[None, :], wt.shape), wt)
-    b = e.T[None].astype(cdt) * tyre[:, None, :]
+    b = e.T[None].astype(tyre.dtype) * tyre[:, None, :]
     return jnp.linalg.solve(a, b)
 
 
