@@ -11,6 +11,7 @@ with ``E[.] = (1/T) ∫ . dt``: the continuous-time RMS over the run and the RMS
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -59,6 +60,28 @@ def outputs(
     return jnp.concatenate(
         [q[:3], q[3:] - road, q[3:], tyre_loads(model, q, qd, road, road_rate)]
     )
+
+
+def output_matrices(
+    model: CarModel,
+) -> tuple[Float[Array, "15 14"], Float[Array, "15 4"], Float[Array, "15 4"]]:
+    """The outputs linearised at rest, ``o = C_o x + D_y y + D_v y'`` with ``x = [q, q']``.
+
+    Taken by differentiating :func:`outputs` itself, so the layout of the outputs is written
+    once; the maps are exact wherever the outputs are linear (the bilateral tyre).
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.engine import output_matrices
+        >>> from hics_jax.models import build_model
+        >>> c_o, d_y, d_v = output_matrices(build_model(hics_jax.load_setup("bs19-passive")))
+        >>> float(c_o[3, 3]), float(d_y[3, 0])  # wheel_road_FL = x_FL - y_FL
+        (1.0, -1.0)
+    """
+    dt = model.K.dtype
+    z7, z4 = jnp.zeros(7, dt), jnp.zeros(4, dt)
+    j_q, j_qd, j_y, j_v = jax.jacfwd(outputs, argnums=(1, 2, 3, 4))(model, z7, z7, z4, z4)
+    return jnp.concatenate([j_q, j_qd], axis=1), j_y, j_v
 
 
 def finalize(

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import itertools
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,39 +10,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
-
-
-def _t_quantile_975(dof: int) -> float:
-    """Two-sided 95% Student-t quantile (normal beyond 200 degrees of freedom)."""
-    table = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
-             9: 2.262, 10: 2.228, 12: 2.179, 15: 2.131, 19: 2.093, 20: 2.086, 25: 2.060,
-             30: 2.042, 40: 2.021, 60: 2.000, 100: 1.984, 200: 1.972}
-    if dof >= 200:
-        return 1.96
-    keys = sorted(table)
-    for lo, hi in itertools.pairwise(keys):
-        if lo <= dof <= hi:  # interpolate in 1/dof, which is close to linear
-            w = (1 / dof - 1 / hi) / (1 / lo - 1 / hi)
-            return w * table[lo] + (1 - w) * table[hi]
-    return table[1]
-
-
-def summarize(values: np.ndarray) -> dict[str, Any]:
-    """Mean, sample std and 95% CI of the mean (Student t) of one metric over seeds.
-
-    Example:
-        >>> s = summarize(np.array([1.0, 2.0, 3.0, 4.0]))
-        >>> s["mean"], round(s["std"], 6), [round(x, 3) for x in s["ci95"]], s["n"]
-        (2.5, 1.290994, [0.446, 4.554], 4)
-    """
-    v = np.asarray(values, float)
-    n = v.size
-    if n == 0:
-        return {"mean": math.nan, "std": math.nan, "ci95": [math.nan, math.nan], "n": 0}
-    mean = float(v.mean())
-    std = float(v.std(ddof=1)) if n > 1 else 0.0
-    half = _t_quantile_975(n - 1) * std / math.sqrt(n) if n > 1 else math.nan
-    return {"mean": mean, "std": std, "ci95": [mean - half, mean + half], "n": n}
+from .._stats import summarize
 
 
 @dataclass

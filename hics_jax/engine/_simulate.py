@@ -180,18 +180,16 @@ def stability_bound(model, cfg: SolverConfig) -> Array:
     ``ρ`` is the spectral radius of the linearised model with every damper at its steepest
     slope, and ``limit`` where the method's stability region meets the negative real axis.
     """
-    from ..models import linear_matrices
+    from ..models import linear_matrices, state_space
     from ._solver import STABILITY_LIMIT
 
     model = jax.lax.stop_gradient(model)
-    _, c, k = linear_matrices(model)
+    _, c, _ = linear_matrices(model)
     pd = model.P @ model.D
     c_steep = c + pd.T @ (((_steepest_slopes(model) - 1.0) * model.element_rates)[:, None] * pd)
-    minv = 1.0 / model.mass
-    a = jnp.block([[jnp.zeros_like(k), jnp.eye(7, dtype=k.dtype)],
-                   [-minv[:, None] * k, -minv[:, None] * c_steep]])
+    a, _, _ = state_space(model, damping=c_steep)
     rho = jnp.max(jnp.abs(jnp.linalg.eigvals(a)))
-    return (STABILITY_LIMIT[cfg.method] / rho).astype(k.dtype)
+    return (STABILITY_LIMIT[cfg.method] / rho).astype(a.dtype)
 
 
 def stable_step(model, cfg: SolverConfig) -> Array:

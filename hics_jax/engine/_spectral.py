@@ -25,8 +25,14 @@ import numpy as np
 from .._setup import Setup
 from ..inputs import road_spectrum
 from ..inputs._scenario import ConstantSpeed
-from ..models import build_model, generalized_loads, linear_matrices, static_equilibrium
-from ._metrics import OUTPUTS
+from ..models import (
+    build_model,
+    generalized_loads,
+    linear_matrices,
+    state_space,
+    static_equilibrium,
+)
+from ._metrics import OUTPUTS, output_matrices
 from ._simulate import RoadSpec
 
 
@@ -35,24 +41,6 @@ def _int_exp(mu: np.ndarray, t: float) -> np.ndarray:
     small = np.abs(mu * t) < 1e-8
     safe = np.where(small, 1.0, mu)
     return np.where(small, t + 0.5 * mu * t * t, np.expm1(safe * t) / safe)
-
-
-def _output_maps(model):
-    """``o = Co x + Du u + Dv u'`` for the 15 outputs, state ``x = [q, q']``."""
-    kt = np.asarray(model.k_tyre)
-    ct = np.asarray(model.c_tyre)
-    co = np.zeros((15, 14))
-    du = np.zeros((15, 4))
-    dv = np.zeros((15, 4))
-    co[0:3, 0:3] = np.eye(3)
-    co[3:7, 3:7] = np.eye(4)
-    du[3:7] = -np.eye(4)
-    co[7:11, 3:7] = np.eye(4)
-    co[11:15, 3:7] = -np.diag(kt)
-    co[11:15, 10:14] = -np.diag(ct)
-    du[11:15] = np.diag(kt)
-    dv[11:15] = np.diag(ct)
-    return co, du, dv
 
 
 def spectral_prediction(
@@ -84,7 +72,7 @@ def spectral_prediction(
     if road.track_width is not None:
         raise NotImplementedError("the spectral check assumes independent left and right tracks")
     model = build_model(setup)
-    m, c, k = (np.asarray(a, float) for a in linear_matrices(model))
+    k = np.asarray(linear_matrices(model)[2], float)
     veh = setup.vehicle
     wb = float(veh.wheelbase)
     speed, duration = float(sc.speed), float(sc.duration)
@@ -94,14 +82,9 @@ def spectral_prediction(
     n, amp = n[keep], amp[keep]
     omega = 2 * np.pi * n * speed
 
-    mass = np.diag(m)
-    kt, ct = np.asarray(model.k_tyre), np.asarray(model.c_tyre)
-    a_mat = np.block([[np.zeros((7, 7)), np.eye(7)], [-k / mass[:, None], -c / mass[:, None]]])
-    bu = np.zeros((14, 4))
-    bv = np.zeros((14, 4))
-    bu[10:14] = np.diag(kt / mass[3:])
-    bv[10:14] = np.diag(ct / mass[3:])
-    co, du, dv = _output_maps(model)
+    kt = np.asarray(model.k_tyre)
+    a_mat, bu, bv = (np.asarray(x, float) for x in state_space(model))
+    co, du, dv = (np.asarray(x, float) for x in output_matrices(model))
     lam, vec = np.linalg.eig(a_mat)
     vinv = np.linalg.inv(vec)
     cv = co @ vec  # (15, 14)

@@ -11,7 +11,7 @@
 - :func:`trace_eval` evaluates a trace at any time inside JAX.
 """
 
-from ._lapsim import G, LapSimResult, PointMass, simulate_lap
+from ._lapsim import LapSimResult, PointMass, simulate_lap
 from ._plots import (
     ggv_envelope,
     plot_ggv,
@@ -56,7 +56,6 @@ __all__ = [
     "ISO_CLASSES",
     "N0",
     "TRACE_COLUMNS",
-    "G",
     "LapSimResult",
     "LapTrace",
     "PointMass",

@@ -32,12 +32,12 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from .._constants import GRAVITY
 from .._errors import InputError
 from .._setup import Vehicle
 from ._trace import LapTrace
 from ._track import Track, load_track
 
-G = 9.80665  # standard gravity, m/s²
 _V_CAP = 150.0  # m/s: "no cornering limit" (a corner that downforce alone can take)
 _V_EPS = 1e-3  # m/s: the power limit P/v is taken at v >= this
 
@@ -52,7 +52,7 @@ class PointMass:
     Example:
         >>> from hics_jax import load_vehicle
         >>> car = PointMass.from_vehicle(load_vehicle("bs19"))
-        >>> round(car.mass, 1), round(float(car.lateral_limit(0.0)) / G, 3)
+        >>> round(car.mass, 1), round(float(car.lateral_limit(0.0)) / GRAVITY, 3)
         (270.0, 1.116)
     """
 
@@ -90,7 +90,7 @@ class PointMass:
         return 0.5 * self.rho * self.area * self.drag_coefficient * np.square(v)
 
     def normal_load(self, v):
-        return self.mass * G + self.downforce(v)
+        return self.mass * GRAVITY + self.downforce(v)
 
     def rolling(self, v):
         return self.rolling_resistance * self.normal_load(v)
@@ -102,7 +102,7 @@ class PointMass:
         load is held at ``N*`` so that more downforce never costs grip.
         """
         n = self.normal_load(v)
-        n0 = self.mass * G
+        n0 = self.mass * GRAVITY
         ls = self.load_sensitivity
         if ls > 0:
             n = np.minimum(n, n0 * (1.0 + ls) / (2.0 * ls))

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import InputError
-from ._lapsim import G, LapSimResult, PointMass
+from .._constants import GRAVITY as G
+from ._lapsim import LapSimResult, PointMass
 from ._road import ISO_BAND, Road, iso_psd
 from ._trace import LapTrace
 

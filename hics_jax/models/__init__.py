@@ -23,7 +23,7 @@ from ._geometry import (
     wheel_selector,
 )
 from ._his import UNITS, his_unit_map, modal_signs, t_matrix, unit_displacements
-from ._linear import Mode, frequency_response, linear_matrices, modes
+from ._linear import Mode, frequency_response, linear_matrices, modes, state_space
 from ._loads import aero_downforce, generalized_loads, weight_transfer_terms
 
 __all__ = [
@@ -52,6 +52,7 @@ __all__ = [
     "mechanical_energy",
     "modal_signs",
     "modes",
+    "state_space",
     "static_equilibrium",
     "suspension_stiffness",
     "t_matrix",

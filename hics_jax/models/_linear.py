@@ -40,6 +40,37 @@ def linear_matrices(model: CarModel) -> tuple[Array, Array, Array]:
     return m, 0.5 * (c + c.T), model.K
 
 
+def state_space(
+    model: CarModel, damping: Float[Array, "7 7"] | None = None
+) -> tuple[Float[Array, "14 14"], Float[Array, "14 4"], Float[Array, "14 4"]]:
+    """First-order form ``x' = A x + B_y y + B_v y'`` of the linearised model, ``x = [q, q']``.
+
+    The one builder of the state-space matrices (spectral prediction, stability bound and
+    frequency analysis all use it).
+
+    Args:
+        model: the car.
+        damping: a 7×7 damping matrix to use instead of the low-speed one (the stability
+            bound passes the dampers' steepest slopes).
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import build_model, state_space
+        >>> a, b_y, b_v = state_space(build_model(hics_jax.load_setup("bs19-passive")))
+        >>> a.shape, b_y.shape, bool(jnp.all(jnp.linalg.eigvals(a).real < 0))  # stable
+        ((14, 14), (14, 4), True)
+    """
+    m, c, k = linear_matrices(model)
+    c = c if damping is None else damping
+    minv = (1.0 / jnp.diag(m))[:, None]
+    a = jnp.block([[jnp.zeros_like(k), jnp.eye(7, dtype=k.dtype)], [-minv * k, -minv * c]])
+    e = wheel_selector(k.dtype)
+    zeros = jnp.zeros((7, 4), k.dtype)
+    b_y = jnp.concatenate([zeros, minv * (e.T * model.k_tyre[None, :])])
+    b_v = jnp.concatenate([zeros, minv * (e.T * model.c_tyre[None, :])])
+    return a, b_y, b_v
+
+
 def frequency_response(
     model: CarModel, omega: Float[Array, " F"]
 ) -> Float[Array, "F 7 4"]:

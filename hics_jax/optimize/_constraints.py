@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._constants import GRAVITY
 from .._setup import Setup
 from ..models import build_model, generalized_loads, static_equilibrium
 
-G = 9.81
 RAD2DEG = 180.0 / 3.141592653589793
 
 
@@ -71,7 +71,7 @@ def roll_gradient(setup: Setup) -> Float[Array, ""]:
     """
     model = build_model(setup)
     dt = model.K.dtype
-    loads = generalized_loads(setup.vehicle, jnp.zeros((), dt), jnp.asarray(G, dt),
+    loads = generalized_loads(setup.vehicle, jnp.zeros((), dt), jnp.asarray(GRAVITY, dt),
                               jnp.zeros((), dt))
     q = static_equilibrium(model, jnp.zeros(4, dt), loads)
     return jnp.abs(q[1]) * RAD2DEG

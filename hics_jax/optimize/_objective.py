@@ -4,7 +4,7 @@ Per scenario and seed set (train or held-out), two terms:
 
 - **grip**: the mean over the four wheels of ``std(dynamic tyre load) / static wheel load``,
   averaged over the seeds. The static wheel load is the weight on that wheel at rest,
-  ``g = 9.81``: the sprung weight split by the CG position (front axle ``m a2 / L``, rear
+  ``g`` (standard gravity): the sprung weight split by the CG position (front axle ``m a2 / L``, rear
   ``m a1 / L``, halved per side) plus the unsprung weight of that corner (BS19: 634.9 N
   front, 689.4 N rear per wheel). A smaller grip term is a steadier contact patch.
 - **pitch**: ``pitch_std``, rad, averaged over the seeds (downforce stability: the wings'
@@ -24,13 +24,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._constants import GRAVITY
 from .._errors import InputError
 from .._setup import Setup, Vehicle
 from ..engine import RoadSpec, SolverConfig, simulate
 from ..inputs._scenario import ConstantSpeed, Lap
 from ..models._geometry import WHEELS
 
-G = 9.81
 SCENARIOS = ("constant", "lap", "both")
 Terms = dict[str, dict[str, Array]]
 
@@ -115,8 +115,8 @@ def static_wheel_loads(vehicle: Vehicle) -> Float[Array, "4"]:
         [634.9, 634.9, 689.4, 689.4]
     """
     v = vehicle
-    front = 0.5 * v.m * v.sprung_front_share * G + v.m_f * G
-    rear = 0.5 * v.m * (1.0 - v.sprung_front_share) * G + v.m_r * G
+    front = 0.5 * v.m * v.sprung_front_share * GRAVITY + v.m_f * GRAVITY
+    rear = 0.5 * v.m * (1.0 - v.sprung_front_share) * GRAVITY + v.m_r * GRAVITY
     return jnp.stack([front, front, rear, rear])
 
 

@@ -3,23 +3,24 @@
 Decision rules, stated once so that every verdict can be checked by hand:
 
 - "A > B" (or "<") holds when the 95% confidence interval of the difference of the seed
-  means (Welch, normal quantile) lies entirely on that side of zero;
+  means (Welch–Satterthwaite t) lies entirely on that side of zero;
 - "about equal" holds when the 95% CI of the relative difference ``mean_A / mean_B - 1``
   lies within ±10 %;
 - "less spread over seeds" holds when the 95% CI of the ratio of the seed standard
-  deviations lies below 1 (log-ratio of sample variances, ``var ≈ 2/(n-1)`` each).
+  deviations lies below 1 (F distribution of the ratio of sample variances).
+
+Every interval comes from :mod:`hics_jax._stats`.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .. import _stats
 from .._errors import InputError
 
-Z95 = 1.959963984540054
 EQUAL_BAND = 0.10  # "about equal" means within ±10 %
 
 
@@ -40,8 +41,8 @@ class Comparison:
 
 
 def _ci(x: np.ndarray) -> tuple[float, float]:
-    half = Z95 * x.std(ddof=1) / math.sqrt(x.size) if x.size > 1 else math.nan
-    return (float(x.mean() - half), float(x.mean() + half))
+    m = _stats.mean_interval(x)
+    return (m.lo, m.hi)
 
 
 def compare(metric: str, his: np.ndarray, passive: np.ndarray) -> Comparison:
@@ -65,25 +66,19 @@ def compare(metric: str, his: np.ndarray, passive: np.ndarray) -> Comparison:
             f"{metric}: need at least 2 successful seeds per model to compare, got "
             f"{his.size} (HIS) and {passive.size} (passive)"
         )
-    mh, mp = float(his.mean()), float(passive.mean())
-    vh = his.var(ddof=1) / his.size if his.size > 1 else math.nan
-    vp = passive.var(ddof=1) / passive.size if passive.size > 1 else math.nan
-    d_half = Z95 * math.sqrt(vh + vp)
-    rel = mh / mp - 1.0
-    rel_half = Z95 * abs(mh / mp) * math.sqrt(vh / mh**2 + vp / mp**2)
-    sh, sp = his.std(ddof=1), passive.std(ddof=1)
-    ratio = float(sh / sp) if sp > 0 else math.inf
-    lr_half = Z95 * math.sqrt(2 / (his.size - 1) + 2 / (passive.size - 1)) / 2  # on log(std)
+    diff = _stats.welch_difference(passive, his)
+    rel = _stats.welch_relative(passive, his)
+    spread = _stats.spread_ratio(passive, his)
     return Comparison(
         metric=metric,
-        his_mean=mh,
+        his_mean=float(his.mean()),
         his_ci=_ci(his),
-        passive_mean=mp,
+        passive_mean=float(passive.mean()),
         passive_ci=_ci(passive),
-        diff_ci=(mh - mp - d_half, mh - mp + d_half),
-        rel_ci=(rel - rel_half, rel + rel_half),
-        spread_ratio=ratio,
-        spread_ci=(ratio * math.exp(-lr_half), ratio * math.exp(lr_half)),
+        diff_ci=(diff.lo, diff.hi),
+        rel_ci=(rel.lo, rel.hi),
+        spread_ratio=spread.estimate,
+        spread_ci=(spread.lo, spread.hi),
         n=int(min(his.size, passive.size)),
     )
 

@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.figure import Figure
 
+from .._stats import mean_interval
 from ..engine import OUTPUTS
 from ..models import damper_force, damper_force_exact
 
@@ -68,9 +69,9 @@ def plot_rms_over_seeds(per_seed: dict, path: Path, title: str) -> Path:
             seeds = np.arange(x.size)
             ax.plot(seeds, x, ".", ms=3 if x.size > 50 else 6, color=COLORS[model],
                     label=LABELS[model], alpha=0.6)
-            half = 1.96 * x.std(ddof=1) / np.sqrt(x.size)
-            ax.axhline(x.mean(), color=COLORS[model], lw=1)
-            ax.axhspan(x.mean() - half, x.mean() + half, color=COLORS[model], alpha=0.15)
+            m = mean_interval(x)
+            ax.axhline(m.estimate, color=COLORS[model], lw=1)
+            ax.axhspan(m.lo, m.hi, color=COLORS[model], alpha=0.15)
         ax.set_title(label)
         ax.set_xlabel("seed")
         ax.grid(alpha=0.3)

@@ -11,6 +11,7 @@ import numpy as np
 
 from .._config import load_setup
 from .._errors import InputError
+from .._stats import mean_interval
 from ..engine import METRICS, Results, simulate
 from ..engine._metrics import UNITS
 from ..inputs import PointMass, iso8608_road, simulate_lap
@@ -45,10 +46,10 @@ def _metrics_table(per_seed: dict, scen: str) -> list[dict]:
         row = {"metric": k, "unit": UNITS[k.rsplit("_", 1)[0]]}
         for model in ("passive", "his"):
             x = np.asarray(per_seed[(scen, model)][k], float)
-            half = 1.96 * x.std(ddof=1) / np.sqrt(x.size) if x.size > 1 else float("nan")
-            row[f"{model}_mean"] = float(x.mean())
-            row[f"{model}_ci95_lo"] = float(x.mean() - half)
-            row[f"{model}_ci95_hi"] = float(x.mean() + half)
+            m = mean_interval(x)
+            row[f"{model}_mean"] = m.estimate
+            row[f"{model}_ci95_lo"] = m.lo
+            row[f"{model}_ci95_hi"] = m.hi
             row[f"{model}_seed_std"] = float(x.std(ddof=1)) if x.size > 1 else float("nan")
         row["his_over_passive"] = row["his_mean"] / row["passive_mean"]
         rows.append(row)

@@ -1,0 +1,171 @@
+"""Confidence intervals over road seeds: the one place where intervals are computed.
+
+Every interval of the package (``hics simulate``'s aggregates, the study's tables, figures and
+claims, and paired comparisons) comes from here, so the CLI and the report agree for every
+seed count. Quantiles come from :mod:`scipy.stats` (Student t, F), never from a table or a
+bare 1.96.
+
+All functions take plain per-seed samples (failed seeds already removed) and return floats.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+from scipy import stats as _st
+
+LEVEL = 0.95
+
+
+class Interval(NamedTuple):
+    """An estimate and its two-sided confidence interval."""
+
+    estimate: float
+    lo: float
+    hi: float
+
+    @property
+    def ci(self) -> list[float]:
+        return [self.lo, self.hi]
+
+
+def t_quantile(dof: float, level: float = LEVEL) -> float:
+    """Two-sided Student-t quantile ``t_{(1+level)/2, dof}``.
+
+    Example:
+        >>> round(t_quantile(4), 3), round(t_quantile(1e9), 3)
+        (2.776, 1.96)
+    """
+    return float(_st.t.ppf(0.5 + 0.5 * level, dof))
+
+
+def _sample(x) -> np.ndarray:
+    return np.asarray(x, dtype=float).ravel()
+
+
+def mean_interval(x, level: float = LEVEL) -> Interval:
+    """The seed mean with its Student-t interval (NaN bounds below two samples).
+
+    Example:
+        >>> m = mean_interval([1.0, 2.0, 3.0, 4.0])
+        >>> m.estimate, [round(v, 3) for v in m.ci]
+        (2.5, [0.446, 4.554])
+    """
+    v = _sample(x)
+    if v.size == 0:
+        return Interval(math.nan, math.nan, math.nan)
+    mean = float(v.mean())
+    if v.size < 2:
+        return Interval(mean, math.nan, math.nan)
+    half = t_quantile(v.size - 1, level) * float(v.std(ddof=1)) / math.sqrt(v.size)
+    return Interval(mean, mean - half, mean + half)
+
+
+def summarize(x, level: float = LEVEL) -> dict[str, Any]:
+    """``{"mean", "std", "ci95": [lo, hi], "n"}`` of one metric over seeds (the JSON form).
+
+    Example:
+        >>> s = summarize(np.array([1.0, 2.0, 3.0, 4.0]))
+        >>> s["mean"], round(s["std"], 6), [round(x, 3) for x in s["ci95"]], s["n"]
+        (2.5, 1.290994, [0.446, 4.554], 4)
+    """
+    v = _sample(x)
+    m = mean_interval(v, level)
+    std = float(v.std(ddof=1)) if v.size > 1 else (0.0 if v.size else math.nan)
+    return {"mean": m.estimate, "std": std, "ci95": m.ci, "n": int(v.size)}
+
+
+def welch_difference(a, b, level: float = LEVEL) -> Interval:
+    """``mean(b) - mean(a)`` for independent samples (Welch–Satterthwaite t).
+
+    Example:
+        >>> d = welch_difference([1.0, 1.1, 0.9, 1.0], [2.0, 2.1, 1.9, 2.0])
+        >>> round(d.estimate, 12), d.lo > 0
+        (1.0, True)
+    """
+    a, b = _sample(a), _sample(b)
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    diff = float(b.mean() - a.mean())
+    se2 = va + vb
+    if se2 == 0:
+        return Interval(diff, diff, diff)
+    dof = se2**2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    half = t_quantile(dof, level) * math.sqrt(se2)
+    return Interval(diff, diff - half, diff + half)
+
+
+def welch_relative(a, b, level: float = LEVEL) -> Interval:
+    """``mean(b) / mean(a) - 1`` for independent samples (delta method, Welch t).
+
+    Example:
+        >>> r = welch_relative([1.0, 1.1, 0.9, 1.0], [1.1, 1.2, 1.0, 1.1])
+        >>> round(r.estimate, 12)
+        0.1
+    """
+    a, b = _sample(a), _sample(b)
+    ma, mb = float(a.mean()), float(b.mean())
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    rel = mb / ma - 1.0
+    ga, gb = (mb / ma) ** 2 * va / ma**2, (mb / ma) ** 2 * vb / mb**2
+    se2 = ga + gb
+    if se2 == 0:
+        return Interval(rel, rel, rel)
+    dof = se2**2 / (ga**2 / (a.size - 1) + gb**2 / (b.size - 1))
+    half = t_quantile(dof, level) * math.sqrt(se2)
+    return Interval(rel, rel - half, rel + half)
+
+
+def spread_ratio(a, b, level: float = LEVEL) -> Interval:
+    """``std(b) / std(a)`` over seeds for independent samples (F distribution).
+
+    Example:
+        >>> r = spread_ratio([1.0, 1.1, 0.9, 1.0, 1.05], [1.0, 1.2, 0.8, 1.0, 1.1])
+        >>> round(r.estimate, 3), r.lo < r.estimate < r.hi
+        (2.0, True)
+    """
+    a, b = _sample(a), _sample(b)
+    sa, sb = float(a.std(ddof=1)), float(b.std(ddof=1))
+    if sa == 0:
+        return Interval(math.inf, math.inf, math.inf)
+    ratio2 = (sb / sa) ** 2
+    p = 0.5 + 0.5 * level
+    # (s_b²/σ_b²) / (s_a²/σ_a²) ~ F(n_b - 1, n_a - 1)
+    f_hi = float(_st.f.ppf(p, b.size - 1, a.size - 1))
+    f_lo = float(_st.f.ppf(1 - p, b.size - 1, a.size - 1))
+    return Interval(math.sqrt(ratio2), math.sqrt(ratio2 / f_hi), math.sqrt(ratio2 / f_lo))
+
+
+def paired_difference(a, b, level: float = LEVEL) -> Interval:
+    """``mean(b - a)`` over paired seeds (both runs on the same roads), Student t.
+
+    Example:
+        >>> d = paired_difference([1.0, 2.0, 3.0], [1.1, 2.1, 3.1])
+        >>> round(d.estimate, 12), round(d.hi - d.lo, 12)  # a constant shift is exact
+        (0.1, 0.0)
+    """
+    a, b = _sample(a), _sample(b)
+    if a.shape != b.shape:
+        raise ValueError(f"paired samples need equal sizes, got {a.size} and {b.size}")
+    return mean_interval(b - a, level)
+
+
+def paired_ratio(a, b, level: float = LEVEL) -> Interval:
+    """``mean(b) / mean(a)`` over paired seeds (delta method on ``b - r a``, Student t).
+
+    Example:
+        >>> r = paired_ratio([1.0, 2.0, 3.0], [2.0, 4.0, 6.0])
+        >>> r.estimate, r.lo, r.hi  # b = 2 a on every seed: the ratio is exact
+        (2.0, 2.0, 2.0)
+    """
+    a, b = _sample(a), _sample(b)
+    if a.shape != b.shape:
+        raise ValueError(f"paired samples need equal sizes, got {a.size} and {b.size}")
+    ma = float(a.mean())
+    r = float(b.mean()) / ma
+    if a.size < 2:
+        return Interval(r, math.nan, math.nan)
+    resid = b - r * a
+    half = t_quantile(a.size - 1, level) * float(resid.std(ddof=1)) / (math.sqrt(a.size) * abs(ma))
+    return Interval(r, r - half, r + half)
