@@ -28,6 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 
 import hics_jax as h
+
+h.enable_x64()
 from hics_jax.engine import METRICS, OUTPUTS
 from hics_jax.engine import _simulate as S
 from hics_jax.inputs import iso8608_road

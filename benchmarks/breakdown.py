@@ -40,6 +40,8 @@ import _problem as P  # noqa: E402
 import engine_variants as EV  # noqa: E402
 
 import hics_jax as h  # noqa: E402
+
+h.enable_x64()
 from hics_jax.engine import _simulate as S  # noqa: E402
 from hics_jax.inputs import road_batch  # noqa: E402
 from hics_jax.models import acceleration  # noqa: E402

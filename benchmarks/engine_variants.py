@@ -134,7 +134,7 @@ def solve_fixed_batch_variant(setup, man, seed_idx, master_seed, st, *, road="pe
         diffrax.ODETerm(field), SOLVERS[solver](), t0=jnp.zeros((), dtype),
         t1=jnp.asarray(st.duration, dtype), dt0=dt, y0=state0, args=args,
         saveat=diffrax.SaveAt(subs=[diffrax.SubSaveAt(t1=True)]),
-        stepsize_controller=cfg.controller(), max_steps=cfg.max_steps(st.duration),
+        stepsize_controller=cfg.step_controller(), max_steps=cfg.max_steps(st.duration),
         throw=False,
     )
     ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff

@@ -30,6 +30,8 @@ sys.path.insert(0, str(HERE))
 
 import hics_jax as h  # noqa: E402
 
+h.enable_x64()
+
 
 def log(*a):
     print(*a, file=sys.stderr, flush=True)

@@ -17,6 +17,8 @@ import jax
 import numpy as np
 
 import hics_jax as h
+
+h.enable_x64()
 from hics_jax.engine import METRICS
 
 CANDIDATES = [

@@ -56,6 +56,8 @@ import _problem as P  # noqa: E402
 import engine_variants as EV  # noqa: E402
 
 import hics_jax as h  # noqa: E402
+
+h.enable_x64()
 from hics_jax.engine import _simulate as S  # noqa: E402
 
 MODELS = ("bs19-passive", "bs19-his")
@@ -299,7 +301,7 @@ def gradient_cost(name, seeds, duration, repeats, alt=True) -> dict:
 MEM_CHILD = r"""
 import os, sys, json, time, resource
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
-import jax, numpy as np, hics_jax as h
+import jax, numpy as np, hics_jax as h; h.enable_x64()
 name, n, dur, chunk = sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 def hwm():
     for line in open("/proc/self/status"):

@@ -1,23 +1,21 @@
 """hics_jax: batched Monte Carlo ride dynamics of a Formula Student car, passive vs HIS.
 
-The public API. Float64 is switched on at import, since the models' accuracy bars (SPEC §10)
-are set in float64; pass ``Setup.astype(jnp.float32)`` for single precision.
+The public API. The engine computes in float64 by default, since its accuracy bars are set in
+float64: call :func:`enable_x64` once (importing the package changes no JAX setting), or pass
+``dtype=jnp.float32`` to :func:`simulate` for single precision.
 """
 
-import jax as _jax
-
-_jax.config.update("jax_enable_x64", True)
-
-from . import models, optimize  # noqa: E402
-from ._config import (  # noqa: E402
+from . import models, optimize
+from ._config import (
     BUILTIN_SETUPS,
     damping_from_ratio,
     load_setup,
     load_vehicle,
     setup_from_dict,
 )
-from ._errors import ConfigError, InputError  # noqa: E402
-from ._setup import (  # noqa: E402
+from ._errors import ConfigError, InputError
+from ._precision import enable_x64
+from ._setup import (
     Damper,
     HISuspension,
     LapSimParams,
@@ -25,12 +23,22 @@ from ._setup import (  # noqa: E402
     Setup,
     Vehicle,
 )
-from .engine import Results, RoadSpec, SolverConfig, simulate  # noqa: E402
-from .inputs._scenario import ConstantSpeed, Lap  # noqa: E402
+from .engine import (
+    BatchConfig,
+    BatchSolution,
+    Results,
+    RoadSpec,
+    SolverConfig,
+    simulate,
+    solve_batch,
+)
+from .inputs._scenario import ConstantSpeed, Lap
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "BatchConfig",
+    "BatchSolution",
     "BUILTIN_SETUPS",
     "ConfigError",
     "ConstantSpeed",
@@ -46,10 +54,12 @@ __all__ = [
     "SolverConfig",
     "Vehicle",
     "damping_from_ratio",
+    "enable_x64",
     "load_setup",
     "load_vehicle",
     "models",
     "optimize",
     "setup_from_dict",
     "simulate",
+    "solve_batch",
 ]

@@ -17,7 +17,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import jax.numpy as jnp
 import numpy as np
 
 from ._errors import ConfigError
@@ -160,6 +159,11 @@ HIS_SCHEMA: dict[str, Field] = {
 TOP_KEYS = ("name", "description", "model", "vehicle", "extends", "passive", "his")
 
 
+def _leaf(value) -> np.ndarray:
+    """A float64 parameter leaf, whatever JAX's x64 mode (the setup is cast per run)."""
+    return np.asarray(value, dtype=np.float64)
+
+
 def config_dir() -> Path:
     """Folder of the built-in configs shipped inside the package."""
     return Path(str(resources.files("hics_jax") / "configs"))
@@ -255,7 +259,7 @@ def vehicle_from_dict(raw: dict[str, Any], where: str) -> Vehicle:
     name = raw.get("name", "vehicle")
     if not isinstance(name, str):
         raise ConfigError(f"{where} name: expected a string, got {name!r}")
-    f = jnp.asarray
+    f = _leaf
     front_share = vals.pop("front_share")
     return Vehicle(
         **{k: f(v) for k, v in vals.items()},
@@ -286,7 +290,7 @@ def _damper(table: Any, rate: float, where: str) -> Damper:
     if law not in DAMPER_LAWS:
         raise ConfigError(f"{where} law: expected one of {', '.join(DAMPER_LAWS)}, got {law!r}")
     v = parse_table(table, DAMPER_SCHEMA, where)
-    f = jnp.asarray
+    f = _leaf
     return Damper(
         rate=f(rate),
         asymmetry=f(1.0 - 1.0 / math.sqrt(v["rebound_ratio"])),
@@ -328,7 +332,7 @@ def _passive(table: Any, vehicle: Vehicle, where: str) -> PassiveSuspension:
             c = damping_from_ratio(v[f"zeta_{ax}"], v[f"k_{ax}"], m_corner[ax])
         # C_D at the piston gives the wheel rate c after the motion ratio squared.
         rate[ax] = c * v[f"motion_ratio_{ax}"] ** 2
-    f = jnp.asarray
+    f = _leaf
     return PassiveSuspension(
         k_f=f(v["k_f"]),
         k_r=f(v["k_r"]),
@@ -366,7 +370,7 @@ def _his(table: Any, where: str) -> HISuspension:
     t = modal_signs() * a
     if abs(np.linalg.det(t)) < 1e-9 * np.abs(t).max() ** 4:
         raise ConfigError(f"{where} area_ratios: the T matrix is singular")
-    f = jnp.asarray
+    f = _leaf
     dampers = {
         u: _damper(subs[u], v[f"c_{u[-1]}"], f"{where[:-1]}.{u}]") for u in units
     }

@@ -5,7 +5,9 @@ import math
 import shutil
 from pathlib import Path
 
+import equinox as eqx
 import jax
+import numpy as np
 import jax.numpy as jnp
 import pytest
 
@@ -150,7 +152,8 @@ def test_setup_is_immutable_pytree_that_grad_reaches(passive):
     with pytest.raises(dataclasses.FrozenInstanceError):
         passive.suspension.k_f = 1.0
     leaves = jax.tree_util.tree_leaves(passive)
-    assert all(isinstance(x, jax.Array) and x.dtype == jnp.float64 for x in leaves)
+    # float64 leaves whatever JAX's x64 mode: the loader keeps full precision, runs cast
+    assert all(eqx.is_inexact_array(x) and x.dtype == np.float64 for x in leaves)
 
     from hics_jax.models import build_model
 

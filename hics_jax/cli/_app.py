@@ -86,6 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = sys.argv[1:] if argv is None else argv
     _use_all_cores()
+    from .._precision import enable_x64
+
+    enable_x64()  # the command computes in float64; the library leaves that to its user
     try:
         parser, handlers = build_parser()
         args = parser.parse_args(argv)

@@ -6,9 +6,12 @@ from ._simulate import (
     STATUS_NONFINITE,
     STATUS_OK,
     STATUS_SOLVER_FAILED,
+    BatchConfig,
+    BatchSolution,
     RoadSpec,
     prepare,
     simulate,
+    solve_batch,
 )
 from ._solver import SolverConfig
 from ._spectral import spectral_prediction
@@ -19,6 +22,8 @@ __all__ = [
     "STATUS_NONFINITE",
     "STATUS_OK",
     "STATUS_SOLVER_FAILED",
+    "BatchConfig",
+    "BatchSolution",
     "Results",
     "RoadSpec",
     "SolverConfig",
@@ -27,6 +32,7 @@ __all__ = [
     "outputs",
     "prepare",
     "simulate",
+    "solve_batch",
     "spectral_prediction",
     "summarize",
 ]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import warnings
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -21,7 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Int
 
+from .._concrete import concrete_float
 from .._errors import InputError
+from .._precision import run_dtype
 from .._setup import Setup
 from ..inputs import (
     LapTrace,
@@ -81,12 +84,54 @@ class RoadSpec:
 
 
 @dataclass(frozen=True)
-class _Static:
+class BatchConfig:
+    """The static part of a batch solve: everything that fixes the compiled shapes.
+
+    Separate from the dynamic inputs (setup, trace, seeds) so that one compiled function
+    serves every setup of the same model and every seed chunk; build it from a concrete trace
+    with :meth:`for_trace`.
+
+    Attributes:
+        road: the road spec every seed draws from.
+        solver: the integration method.
+        road_length: length of each seed's road, m (distance driven plus ``road.margin``).
+        duration: the run's length, s.
+        n_save: number of uniform time samples of the outputs to keep (0: none).
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.engine import BatchConfig
+        >>> cfg = BatchConfig.for_trace(hics_jax.ConstantSpeed(duration=2.0).trace())
+        >>> cfg.duration, cfg.road_length  # 50 m driven plus the 10 m margin
+        (2.0, 60.0)
+    """
+
     road: RoadSpec
     solver: SolverConfig
     road_length: float
     duration: float
     n_save: int = 0
+
+    @classmethod
+    def for_trace(
+        cls,
+        trace: LapTrace,
+        road: RoadSpec | None = None,
+        solver: SolverConfig | None = None,
+        n_save: int = 0,
+    ) -> BatchConfig:
+        """The configuration for a run of ``trace`` (its arrays must be concrete)."""
+        road = RoadSpec() if road is None else road
+        return cls(
+            road=road,
+            solver=SolverConfig() if solver is None else solver,
+            road_length=float(trace.distance) + road.margin,
+            duration=float(trace.lap_time),
+            n_save=int(n_save),
+        )
+
+
+_Static = BatchConfig  # the benchmarks' name for it
 
 
 def _excitation(vehicle, man: LapTrace, road: Road | RoadBatch, t):
@@ -113,7 +158,7 @@ def _vector_field(t, state, args):
     return jnp.concatenate([qd, qdd]), jnp.stack([dev, dev * dev])
 
 
-def _make_road(seed_index, master_seed, st: _Static, dtype):
+def _make_road(seed_index, master_seed, st: BatchConfig, dtype):
     # Draw the phases at the default precision whatever the run's dtype, so a float32 run
     # drives over the same road as a float64 one (random bits depend on the dtype drawn).
     road = iso8608_road(
@@ -143,7 +188,7 @@ def _record(t, x, model, vehicle, man, road):
     return jnp.concatenate([outputs(model, x[:7], x[7:], y, y_rate), y])
 
 
-def _finish(acc, ref, st: _Static, solved):
+def _finish(acc, ref, st: BatchConfig, solved):
     metrics = finalize(acc, ref, st.duration)
     vals = jnp.stack([metrics[k] for k in sorted(metrics)])
     finite = jnp.all(jnp.isfinite(vals))
@@ -181,7 +226,6 @@ def stability_bound(model, cfg: SolverConfig) -> Array:
     slope, and ``limit`` where the method's stability region meets the negative real axis.
     """
     from ..models import linear_matrices, state_space
-    from ._solver import STABILITY_LIMIT
 
     model = jax.lax.stop_gradient(model)
     _, c, _ = linear_matrices(model)
@@ -189,7 +233,7 @@ def stability_bound(model, cfg: SolverConfig) -> Array:
     c_steep = c + pd.T @ (((_steepest_slopes(model) - 1.0) * model.element_rates)[:, None] * pd)
     a, _, _ = state_space(model, damping=c_steep)
     rho = jnp.max(jnp.abs(jnp.linalg.eigvals(a)))
-    return (STABILITY_LIMIT[cfg.method] / rho).astype(a.dtype)
+    return (cfg.stability_limit / rho).astype(a.dtype)
 
 
 def stable_step(model, cfg: SolverConfig) -> Array:
@@ -198,7 +242,7 @@ def stable_step(model, cfg: SolverConfig) -> Array:
     return jnp.minimum(jnp.asarray(cfg.dt_max, bound.dtype), cfg.safety * bound)
 
 
-def _solve(term, y0, args, st: _Static, record=None, dt0=None):
+def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
     cfg = st.solver
     dtype = y0[0].dtype
     subs = [diffrax.SubSaveAt(t1=True)]
@@ -214,13 +258,14 @@ def _solve(term, y0, args, st: _Static, record=None, dt0=None):
         y0=y0,
         args=args,
         saveat=diffrax.SaveAt(subs=subs),
-        stepsize_controller=cfg.controller(),
+        stepsize_controller=cfg.step_controller(),
+        adjoint=cfg.adjoint_method(),
         max_steps=cfg.max_steps(st.duration),
         throw=False,
     )
 
 
-def _solve_one(setup: Setup, man: LapTrace, seed_index, master_seed, st: _Static):
+def _solve_one(setup: Setup, man: LapTrace, seed_index, master_seed, st: BatchConfig):
     """Adaptive methods: one solve per seed, so each seed has its own step sizes."""
     road = _make_road(seed_index, master_seed, st, man.v.dtype)
     model = build_model(setup)
@@ -238,7 +283,7 @@ def _solve_one(setup: Setup, man: LapTrace, seed_index, master_seed, st: _Static
     return metrics, status, sol.stats["num_steps"], hist
 
 
-def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: _Static):
+def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: BatchConfig):
     """Fixed-step methods: one solve whose state holds the whole batch, batch last.
 
     With a fixed step nothing couples the seeds (there is no error norm), so each seed's
@@ -269,7 +314,10 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: _
         # A step the user fixed beyond the stability bound would give finite but wrong
         # numbers: flag the seeds instead of returning them.
         dt = jnp.asarray(cfg.dt, dtype)
-        too_stiff = dt > stability_bound(model, cfg)
+        if cfg.stability_limit is None:  # a diffrax solver object: its region is not known
+            too_stiff = jnp.zeros((), bool)
+        else:
+            too_stiff = dt > stability_bound(model, cfg)
     sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, record, dt0=dt)
     ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff
     solved = jnp.broadcast_to(ok, seed_idx.shape)
@@ -280,31 +328,99 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: _
     return metrics, status, steps, hist
 
 
-def _batched(setup, man, seed_idx, master_seed, st: _Static):
-    if st.solver.adaptive:
-        return jax.vmap(lambda i: _solve_one(setup, man, i, master_seed, st))(seed_idx)
-    return _solve_fixed_batch(setup, man, seed_idx, master_seed, st)
+class BatchSolution(eqx.Module):
+    """What :func:`solve_batch` returns for ``B`` seeds (all arrays, seed axis first).
+
+    Attributes:
+        metrics: metric name → ``(B,)``.
+        status: ``(B,)`` int32: 0 ok, 1 solver failed (step budget, or a step beyond the
+            stability bound), 2 non-finite metrics.
+        num_steps: ``(B,)`` solver steps taken.
+        histories: ``(B, n_save, 19)`` outputs then road heights, or None.
+    """
+
+    metrics: dict[str, Array]
+    status: Int[Array, " B"]
+    num_steps: Int[Array, " B"]
+    histories: Array | None
+
+
+def solve_batch(
+    setup: Setup,
+    trace: LapTrace,
+    seed_indices: Int[Array, " B"],
+    master_seed: Int[Array, ""],
+    config: BatchConfig,
+) -> BatchSolution:
+    """The pure core of the engine: one batch of road seeds, solved, to metric arrays.
+
+    No devices, chunks, progress or Python-side checks: a pure function of its array
+    arguments for a fixed ``config``, so it can be wrapped in ``jax.jit``, ``jax.vmap``,
+    ``jax.grad`` or ``shard_map`` as a caller needs. :func:`simulate` is the driver over it.
+
+    Args:
+        setup: the car, already in the run's dtype.
+        trace: the manoeuvre (from ``scenario.trace(vehicle)``), in the run's dtype.
+        seed_indices: the seeds' indices; ``(master_seed, index)`` fixes each road.
+        master_seed: the study's master seed.
+        config: the static configuration (:meth:`BatchConfig.for_trace`).
+
+    Example:
+        >>> import jax, jax.numpy as jnp, hics_jax
+        >>> from hics_jax.engine import BatchConfig, solve_batch
+        >>> setup = hics_jax.load_setup("bs19-passive")
+        >>> trace = hics_jax.ConstantSpeed(duration=0.5).trace()
+        >>> cfg = BatchConfig.for_trace(trace)
+        >>> run = jax.jit(lambda s, i: solve_batch(s, trace, i, jnp.asarray(0), cfg))
+        >>> out = run(setup, jnp.arange(3))
+        >>> out.metrics["bounce_rms"].shape, out.status.tolist()
+        ((3,), [0, 0, 0])
+    """
+    if config.solver.adaptive:
+        one = jax.vmap(lambda i: _solve_one(setup, trace, i, master_seed, config))
+        return BatchSolution(*one(seed_indices))
+    return BatchSolution(*_solve_fixed_batch(setup, trace, seed_indices, master_seed, config))
 
 
 @lru_cache(maxsize=32)
-def _compiled(st: _Static, n_devices: int):
+def _compiled(st: BatchConfig, n_devices: int):
     """One jitted chunk function per static configuration (shared across calls and tests)."""
+
+    def core(setup, man, idx, ms):
+        return solve_batch(setup, man, idx, ms, st)
+
     if n_devices <= 1:
-        return eqx.filter_jit(lambda setup, man, idx, ms: _batched(setup, man, idx, ms, st))
+        return eqx.filter_jit(core)
     from jax.sharding import Mesh, PartitionSpec
 
     mesh = Mesh(np.asarray(jax.local_devices()[:n_devices]), ("seeds",))
     rep, shard = PartitionSpec(), PartitionSpec("seeds")
-
-    def per_device(setup, man, idx, ms):
-        return _batched(setup, man, idx, ms, st)
-
     # Each device runs its own while-loop over its seeds: no per-step synchronisation.
     fn = jax.shard_map(
-        per_device, mesh=mesh, in_specs=(rep, rep, shard, rep), out_specs=shard,
-        check_vma=False,
+        core, mesh=mesh, in_specs=(rep, rep, shard, rep), out_specs=shard, check_vma=False,
     )
     return eqx.filter_jit(fn)
+
+
+def _is_traced(tree) -> bool:
+    """Whether a transformation (grad, jit, vmap) is tracing through ``tree``.
+
+    The driver's only use of it: reverse mode through diffrax's checkpointed loop inside
+    ``shard_map`` is not supported by equinox, so a traced setup runs on one device, and
+    per-seed warnings wait for concrete values.
+    """
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+def _anonymous(setup: Setup, trace: LapTrace) -> tuple[Setup, LapTrace]:
+    """The setup and trace without their names, which are static and would key the jit.
+
+    Two setups equal but for their name then share one compiled function (a sweep over TOML
+    variants of one model compiles once).
+    """
+    vehicle = dataclasses.replace(setup.vehicle, name="vehicle")
+    return (dataclasses.replace(setup, vehicle=vehicle, name="setup"),
+            dataclasses.replace(trace, name="trace"))
 
 
 def _seed_array(seeds) -> np.ndarray:
@@ -333,7 +449,7 @@ def prepare(setup: Setup, scenario, dtype=None) -> tuple[Setup, LapTrace]:
         >>> setup.suspension.k_b.dtype, trace.v.dtype, trace.lap_time, trace.distance
         (dtype('float32'), dtype('float32'), 2.0, 50.0)
     """
-    dtype = jnp.float64 if dtype is None else jnp.dtype(dtype)
+    dtype = run_dtype(dtype)
     setup = setup.astype(dtype)
     if not isinstance(scenario, ConstantSpeed | Lap):
         raise InputError(f"scenario: expected ConstantSpeed or Lap, got {type(scenario).__name__}")
@@ -388,23 +504,44 @@ def simulate(
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise InputError(f"chunk_size: must be a positive integer, got {chunk_size!r}")
     setup_c, man = prepare(setup, scenario, dtype)
-    n_dev = len(jax.local_devices()) if devices is None else int(devices)
-    n_dev = max(1, min(n_dev, len(jax.local_devices())))
-    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(setup_c)):
-        # Under jax.grad/jit of the setup, stay on one device: reverse mode through a
-        # checkpointed diffrax loop inside shard_map is not supported by equinox (yet).
-        n_dev = 1
-    wb = setup_c.vehicle.wheelbase
-    if not isinstance(wb, jax.core.Tracer) and not float(wb) < road.margin:
-        raise InputError(f"road margin: {road.margin} m must exceed the wheelbase {float(wb)} m")
-    st = _Static(
-        road=road,
-        solver=solver,
-        road_length=float(man.distance) + road.margin,
-        duration=float(man.lap_time),
-        n_save=int(n_save),
+    wheelbase = concrete_float(setup_c.vehicle.wheelbase, "road margin (vehicle wheelbase)")
+    if not wheelbase < road.margin:
+        raise InputError(f"road margin: {road.margin} m must exceed the wheelbase {wheelbase} m")
+    traced = _is_traced(setup_c)
+    n_dev = _device_count(devices, traced)
+    cfg = BatchConfig.for_trace(man, road, solver, n_save)
+    out = _run_chunks(*_anonymous(setup_c, man), idx, master_seed, cfg, n_dev, chunk_size,
+                      progress, f"{setup.name} {scenario.name}")
+    res = Results(
+        setup_name=setup.name,
+        model=setup.model,
+        scenario=scenario.describe(),
+        seeds=idx,
+        master_seed=int(master_seed),
+        metrics=out.metrics,
+        status=out.status,
+        num_steps=out.num_steps,
+        histories=out.histories,
+        history_times=np.linspace(0.0, cfg.duration, n_save) if n_save else None,
+        dtype=str(jnp.dtype(man.v.dtype)),
+        solver=solver.name,
     )
-    fn = _compiled(st, n_dev)
+    if not traced:
+        _warn_failures(res)
+    return res
+
+
+def _device_count(devices: int | None, traced: bool) -> int:
+    n_local = len(jax.local_devices())
+    n_dev = n_local if devices is None else int(devices)
+    # Reverse mode through a checkpointed diffrax loop inside shard_map is not supported
+    # by equinox (yet): a traced setup stays on one device.
+    return 1 if traced else max(1, min(n_dev, n_local))
+
+
+def _run_chunks(setup, man, idx, master_seed, cfg, n_dev, chunk_size, progress, label):
+    """Solve the seeds in equal chunks (the last one padded) and join them, with a bar."""
+    fn = _compiled(cfg, n_dev)
     chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
     n_chunks = math.ceil(len(idx) / chunk)
     show = n_chunks > 3 if progress is None else progress
@@ -412,7 +549,7 @@ def simulate(
     if show:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(idx), unit="seed", desc=f"{setup.name} {scenario.name}", leave=False)
+        bar = tqdm(total=len(idx), unit="seed", desc=label, leave=False)
     parts = []
     ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     for c in range(n_chunks):
@@ -420,41 +557,23 @@ def simulate(
         pad = chunk - len(part)
         # Pad the last chunk with repeats of its first seed so the compiled shape is reused.
         padded = np.concatenate([part, np.full(pad, part[0])]) if pad else part
-        out = fn(setup_c, man, jnp.asarray(padded), ms)
+        out = fn(setup, man, jnp.asarray(padded), ms)
         if pad:
-            n_real = len(part)
-            out = jax.tree_util.tree_map(lambda a, n=n_real: a[:n], out)
+            out = jax.tree_util.tree_map(lambda a, n=len(part): a[:n], out)
         parts.append(out)
         if bar is not None:
             bar.update(len(part))
     if bar is not None:
         bar.close()
-    metrics = {k: jnp.concatenate([p[0][k] for p in parts]) for k in METRICS}
-    status = jnp.concatenate([p[1] for p in parts])
-    n_steps = jnp.concatenate([p[2] for p in parts])
-    hist = jnp.concatenate([p[3] for p in parts]) if n_save else None
-    res = Results(
-        setup_name=setup.name,
-        model=setup.model,
-        scenario=scenario.describe(),
-        seeds=idx,
-        master_seed=int(master_seed),
-        metrics=metrics,
-        status=status,
-        num_steps=n_steps,
-        histories=hist,
-        history_times=np.linspace(0.0, st.duration, n_save) if n_save else None,
-        dtype=str(jnp.dtype(man.v.dtype)),
-        solver=solver.method,
-    )
-    if not isinstance(status, jax.core.Tracer):
-        n_bad = int(np.sum(np.asarray(status) != STATUS_OK))
-        if n_bad:
-            warnings.warn(
-                f"{setup.name}: {n_bad} of {len(idx)} seeds failed (solver status flagged); "
-                "they are left out of the aggregates",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-    return res
+    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
 
+
+def _warn_failures(res: Results) -> None:
+    n_bad = int(np.sum(np.asarray(res.status) != STATUS_OK))
+    if n_bad:
+        warnings.warn(
+            f"{res.setup_name}: {n_bad} of {len(res.seeds)} seeds failed (solver status "
+            "flagged); they are left out of the aggregates",
+            RuntimeWarning,
+            stacklevel=3,
+        )

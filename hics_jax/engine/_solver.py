@@ -21,7 +21,7 @@ ADAPTIVE = {
     "kvaerno3": diffrax.Kvaerno3,
 }
 FIXED = {
-    "rk4": None,  # classic RK4 as an explicit Butcher tableau, below
+    "rk4": None,  # classic RK4, _RK4 below
     "heun": diffrax.Heun,
     "midpoint": diffrax.Midpoint,
     "ralston": diffrax.Ralston,
@@ -75,17 +75,24 @@ class _RK4(diffrax.AbstractSolver):
 
 @dataclass(frozen=True)
 class SolverConfig:
-    """How each seed is integrated.
+    """How each seed is integrated: a method by name, or diffrax objects.
 
     Attributes:
-        method: ``"tsit5"``, ``"dopri5"``, ``"dopri8"``, ``"bosh3"``, ``"kvaerno5"``,
+        method: a name — ``"tsit5"``, ``"dopri5"``, ``"dopri8"``, ``"bosh3"``, ``"kvaerno5"``,
             ``"kvaerno3"`` (adaptive, PID step control) or ``"rk4"``, ``"heun"``,
-            ``"midpoint"``, ``"ralston"``, ``"tsit5-fixed"`` (fixed step ``dt``).
-        rtol, atol: tolerances of the adaptive methods, on the 14 physical states only.
+            ``"midpoint"``, ``"ralston"``, ``"tsit5-fixed"`` (fixed step ``dt``) — or any
+            ``diffrax.AbstractSolver`` instance.
+        controller: a ``diffrax.AbstractStepSizeController`` to use instead of the method's
+            default (PID for the adaptive names, constant steps otherwise). A solver object
+            without a controller, or with ``diffrax.ConstantStepSize()``, takes fixed steps
+            and then needs ``dt``.
+        adjoint: a ``diffrax.AbstractAdjoint`` for reverse-mode gradients (default diffrax's
+            ``RecursiveCheckpointAdjoint``).
+        rtol, atol: tolerances of the adaptive named methods, on the 14 physical states only.
         dt: the fixed step, or the first step of an adaptive method, s. ``None`` (default)
-            lets a fixed-step method choose ``min(dt_max, safety * limit / ρ)`` per setup,
-            with ``ρ`` the spectral radius of the linearised model at the dampers' steepest
-            slopes and ``limit`` the method's real-axis stability bound.
+            lets a fixed-step named method choose ``min(dt_max, safety * limit / ρ)`` per
+            setup, with ``ρ`` the spectral radius of the linearised model at the dampers'
+            steepest slopes and ``limit`` the method's real-axis stability bound.
         dt_max: the accuracy cap of the automatic step, s.
         safety: fraction of the stability bound used by the automatic step.
         dt_min: below this automatic step a setup counts as diverging and is flagged.
@@ -93,17 +100,21 @@ class SolverConfig:
             seed that needs more is flagged as failed.
 
     Example:
-        >>> import hics_jax
+        >>> import diffrax, hics_jax
         >>> cfg = hics_jax.SolverConfig()  # fixed-step RK4 at the automatic stable step
         >>> cfg.method, cfg.adaptive, hics_jax.SolverConfig(method="tsit5", rtol=1e-8).adaptive
         ('rk4', False, True)
+        >>> own = hics_jax.SolverConfig(method=diffrax.Tsit5(),
+        ...                             controller=diffrax.PIDController(rtol=1e-7, atol=1e-9))
+        >>> own.adaptive, own.name
+        (True, 'Tsit5')
         >>> hics_jax.SolverConfig(method="euler")
         Traceback (most recent call last):
         ...
         hics_jax._errors.InputError: solver: unknown method 'euler' (choose from tsit5, ...)
     """
 
-    method: str = "rk4"
+    method: str | diffrax.AbstractSolver = "rk4"
     rtol: float = 1e-6
     atol: float = 1e-8
     dt: float | None = None
@@ -111,11 +122,24 @@ class SolverConfig:
     safety: float = 0.85
     dt_min: float = 2e-5
     max_steps_per_second: int = 10_000
+    controller: diffrax.AbstractStepSizeController | None = None
+    adjoint: diffrax.AbstractAdjoint | None = None
 
     def __post_init__(self):
-        if self.method not in ADAPTIVE and self.method not in FIXED:
+        if isinstance(self.method, diffrax.AbstractSolver):
+            if not self.adaptive and self.dt is None:
+                raise InputError(
+                    "solver dt: a fixed-step diffrax solver object needs an explicit step dt"
+                )
+        elif self.method not in ADAPTIVE and self.method not in FIXED:
             names = ", ".join([*ADAPTIVE, *FIXED])
             raise InputError(f"solver: unknown method {self.method!r} (choose from {names})")
+        if self.controller is not None and not isinstance(
+            self.controller, diffrax.AbstractStepSizeController
+        ):
+            raise InputError("solver controller: expected a diffrax step-size controller")
+        if self.adjoint is not None and not isinstance(self.adjoint, diffrax.AbstractAdjoint):
+            raise InputError("solver adjoint: expected a diffrax adjoint")
         for key in ("rtol", "atol", "dt", "dt_max", "safety", "dt_min"):
             v = getattr(self, key)
             if v is None and key == "dt":
@@ -124,10 +148,24 @@ class SolverConfig:
                 raise InputError(f"solver {key}: must be > 0, got {v!r}")
 
     @property
+    def name(self) -> str:
+        """The method's name (a diffrax object's class name)."""
+        return self.method if isinstance(self.method, str) else type(self.method).__name__
+
+    @property
     def adaptive(self) -> bool:
-        return self.method in ADAPTIVE
+        if self.controller is not None:
+            return not isinstance(self.controller, diffrax.ConstantStepSize)
+        return isinstance(self.method, str) and self.method in ADAPTIVE
+
+    @property
+    def stability_limit(self) -> float | None:
+        """Where the named method's stability region meets the negative real axis."""
+        return STABILITY_LIMIT.get(self.method) if isinstance(self.method, str) else None
 
     def solver(self):
+        if isinstance(self.method, diffrax.AbstractSolver):
+            return self.method
         if self.method == "rk4":
             return _RK4()
         cls = ADAPTIVE.get(self.method) or FIXED[self.method]
@@ -135,13 +173,18 @@ class SolverConfig:
             return cls(root_finder=diffrax.VeryChord(rtol=self.rtol, atol=self.atol))
         return cls()
 
-    def controller(self):
+    def step_controller(self):
+        if self.controller is not None:
+            return self.controller
         if not self.adaptive:
             return diffrax.ConstantStepSize()
         # Error control on the 14 physical states only; the metric integrals ride along.
         return diffrax.PIDController(
             rtol=self.rtol, atol=self.atol, norm=lambda e: jnp.sqrt(jnp.mean(e[0] ** 2))
         )
+
+    def adjoint_method(self):
+        return diffrax.RecursiveCheckpointAdjoint() if self.adjoint is None else self.adjoint
 
     def max_steps(self, duration: float) -> int:
         if not self.adaptive:

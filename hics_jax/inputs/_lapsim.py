@@ -32,6 +32,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from .._concrete import concrete_float
 from .._constants import GRAVITY
 from .._errors import InputError
 from .._setup import Vehicle
@@ -69,18 +70,25 @@ class PointMass:
 
     @classmethod
     def from_vehicle(cls, vehicle: Vehicle) -> PointMass:
+        """The point mass of a vehicle. Its values are held fixed under ``jax.grad``: the lap
+        is the manoeuvre the ride model is driven through, not a function being differentiated.
+        """
         lap = vehicle.lapsim
+
+        def val(x, key):
+            return concrete_float(x, f"lap simulator {key}")
+
         return cls(
-            mass=float(vehicle.total_mass),
-            mu=float(lap.mu),
-            load_sensitivity=float(lap.load_sensitivity),
-            power=float(lap.power),
-            rho=float(vehicle.rho),
-            area=float(vehicle.A_f),
-            lift_coefficient=float(vehicle.C_L),
-            drag_coefficient=float(lap.drag_coefficient),
-            rolling_resistance=float(lap.rolling_resistance),
-            driven_share=float(lap.driven_share),
+            mass=val(vehicle.total_mass, "mass"),
+            mu=val(lap.mu, "mu"),
+            load_sensitivity=val(lap.load_sensitivity, "load_sensitivity"),
+            power=val(lap.power, "power"),
+            rho=val(vehicle.rho, "rho"),
+            area=val(vehicle.A_f, "A_f"),
+            lift_coefficient=val(vehicle.C_L, "C_L"),
+            drag_coefficient=val(lap.drag_coefficient, "drag_coefficient"),
+            rolling_resistance=val(lap.rolling_resistance, "rolling_resistance"),
+            driven_share=val(lap.driven_share, "driven_share"),
         )
 
     def downforce(self, v):

@@ -1,0 +1,118 @@
+"""The engine's pure core and its driver: jit keys, transformations, solver objects, x64."""
+
+import dataclasses
+import subprocess
+import sys
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hics_jax as h
+from hics_jax.engine import BatchConfig, solve_batch
+from hics_jax.engine import _simulate as S
+
+SHORT = h.ConstantSpeed(duration=0.5)
+
+
+def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
+    code = (
+        "import jax, hics_jax as h\n"
+        "print(jax.config.jax_enable_x64)\n"
+        "s = h.load_setup('bs19-passive')\n"
+        "try:\n    h.simulate(s, h.ConstantSpeed(duration=0.1), 1)\n"
+        "except h.InputError as e:\n    print(e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    x64, message = out.stdout.strip().splitlines()
+    assert x64 == "False"
+    assert "enable_x64" in message and "float32" in message
+
+
+def test_renamed_setup_does_not_recompile(passive):
+    S._compiled.cache_clear()
+    first = h.simulate(passive, SHORT, 2, devices=1)
+    fn = S._compiled(BatchConfig.for_trace(SHORT.trace(), None, None, 0), 1)
+    renamed = dataclasses.replace(
+        passive, name="my-variant", vehicle=dataclasses.replace(passive.vehicle, name="car2")
+    )
+    second = h.simulate(renamed, SHORT, 2, devices=1)
+    assert second.setup_name == "my-variant"
+    assert fn._cached._cache_size() == 1  # one trace served both names
+    np.testing.assert_array_equal(first.metrics["pitch_rms"], second.metrics["pitch_rms"])
+
+
+def test_solve_batch_is_pure_under_jit_vmap_and_grad(passive):
+    trace = SHORT.trace()
+    cfg = BatchConfig.for_trace(trace)
+    ms = jnp.asarray(0)
+    direct = h.simulate(passive, SHORT, 3, devices=1)
+    out = jax.jit(lambda s, i: solve_batch(s, trace, i, ms, cfg))(passive, jnp.arange(3))
+    np.testing.assert_allclose(out.metrics["bounce_rms"], direct.metrics["bounce_rms"],
+                               rtol=1e-12)
+
+    # vmap over two stiffness variants: each equals its own solve
+    k = jnp.stack([passive.suspension.k_f, 1.3 * passive.suspension.k_f])
+
+    def with_k(kf):
+        s = dataclasses.replace(passive, suspension=dataclasses.replace(passive.suspension,
+                                                                        k_f=kf))
+        return solve_batch(s, trace, jnp.arange(2), ms, cfg).metrics["bounce_rms"]
+
+    both = jax.vmap(with_k)(k)
+    np.testing.assert_allclose(both[0], direct.metrics["bounce_rms"][:2], rtol=1e-12)
+    assert float(both[1, 0]) != float(both[0, 0])
+
+    g = jax.grad(lambda kf: jnp.mean(with_k(kf)))(k[0])
+    eps = 1e-4 * float(k[0])
+    fd = (jnp.mean(with_k(k[0] + eps)) - jnp.mean(with_k(k[0] - eps))) / (2 * eps)
+    assert float(g) == pytest.approx(float(fd), rel=1e-4)
+
+
+def test_solver_config_takes_diffrax_objects(passive):
+    named = h.simulate(passive, SHORT, 2, solver=h.SolverConfig(method="tsit5", rtol=1e-9,
+                                                               atol=1e-11))
+    obj = h.SolverConfig(method=diffrax.Tsit5(),
+                         controller=diffrax.PIDController(rtol=1e-9, atol=1e-11))
+    own = h.simulate(passive, SHORT, 2, solver=obj)
+    assert own.solver == "Tsit5"
+    np.testing.assert_allclose(own.metrics["bounce_rms"], named.metrics["bounce_rms"],
+                               rtol=1e-6)
+    fixed = h.SolverConfig(method=diffrax.Heun(), dt=2e-4,
+                           adjoint=diffrax.RecursiveCheckpointAdjoint())
+    res = h.simulate(passive, SHORT, 2, solver=fixed)
+    np.testing.assert_allclose(res.metrics["bounce_rms"], named.metrics["bounce_rms"],
+                               rtol=1e-3)
+    with pytest.raises(h.InputError, match="dt"):
+        h.SolverConfig(method=diffrax.Heun())
+    with pytest.raises(h.InputError, match="controller"):
+        h.SolverConfig(controller="pid")
+
+
+def test_grad_through_a_lap_matches_finite_differences(passive, tmp_path):
+    track = tmp_path / "short.toml"
+    track.write_text('name = "short"\nstart = "flying"\n'
+                     '[[segment]]\ntype = "straight"\nlength = "15 m"\n'
+                     '[[segment]]\ntype = "arc"\nradius = "12 m"\nlength = "20 m"\n'
+                     'direction = "left"\n')
+    lap = h.Lap(track=str(track))
+
+    def roll(setup):
+        return jnp.mean(h.simulate(setup, lap, 2).metrics["roll_rms"])
+
+    g = jax.grad(roll)(passive)  # raised ConcretizationTypeError in the lap simulator before
+    assert np.isfinite(float(g.vehicle.m))  # the lap itself is held fixed under grad
+    arb = float(passive.suspension.arb_f)
+    eps = 1e-4 * arb
+
+    def at(x):
+        s = dataclasses.replace(passive, suspension=dataclasses.replace(
+            passive.suspension, arb_f=np.float64(x)))
+        return float(roll(s))
+
+    fd = (at(arb + eps) - at(arb - eps)) / (2 * eps)
+    assert float(g.suspension.arb_f) == pytest.approx(fd, rel=1e-4)
+    assert fd < 0  # a stiffer front bar rolls less
