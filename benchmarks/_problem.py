@@ -28,12 +28,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import hics_jax as h
-
-h.enable_x64()
 from hics_jax.engine import METRICS, OUTPUTS
 from hics_jax.engine import _simulate as S
 from hics_jax.inputs import iso8608_road
 from hics_jax.models import build_model, generalized_loads
+
+h.enable_x64()  # the engine's default precision
 
 N_OUT = len(OUTPUTS)  # 15
 

@@ -17,9 +17,9 @@ import jax
 import numpy as np
 
 import hics_jax as h
-
-h.enable_x64()
 from hics_jax.engine import METRICS
+
+h.enable_x64()  # the engine's default precision
 
 CANDIDATES = [
     ("rk4", {}),  # the default: fixed-step RK4, automatic step from the stiffness

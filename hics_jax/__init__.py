@@ -37,9 +37,9 @@ from .inputs._scenario import ConstantSpeed, Lap
 __version__ = "0.1.0"
 
 __all__ = [
+    "BUILTIN_SETUPS",
     "BatchConfig",
     "BatchSolution",
-    "BUILTIN_SETUPS",
     "ConfigError",
     "ConstantSpeed",
     "Damper",

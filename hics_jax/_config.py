@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import ConfigError
+from ._registry import parameters
 from ._setup import Damper, HISuspension, LapSimParams, PassiveSuspension, Setup, Vehicle
 from ._units import parse_quantity
 
@@ -132,30 +133,21 @@ DAMPER_SCHEMA: dict[str, Field] = {
     "smoothing": _POS("velocity", "positive"),
 }
 DAMPER_LAWS = ("smooth", "exact", "linear")
+
+
+def _registry_schema(model: str) -> dict[str, Field]:
+    """A suspension table's scalar keys, from the parameter registry."""
+    return {p.toml_key: Field(p.kind, p.check) for p in parameters(model)
+            if p.name != "area_ratios"}  # a 4x4 array, validated on its own
+
+
+# Damping of the passive car may also be given as a ratio (Eq. 30): config-only keys.
 PASSIVE_SCHEMA: dict[str, Field] = {
-    "k_f": _POS("stiffness", "positive"),
-    "k_r": _POS("stiffness", "positive"),
-    "c_f": _POS("damping", "nonnegative"),
-    "c_r": _POS("damping", "nonnegative"),
+    **_registry_schema("passive"),
     "zeta_f": _POS("dimensionless", "nonnegative"),
     "zeta_r": _POS("dimensionless", "nonnegative"),
-    "arb_f": _POS("roll_stiffness", "nonnegative"),
-    "arb_r": _POS("roll_stiffness", "nonnegative"),
-    "motion_ratio_f": _POS("dimensionless", "positive"),
-    "motion_ratio_r": _POS("dimensionless", "positive"),
 }
-HIS_SCHEMA: dict[str, Field] = {
-    "k_b": _POS("stiffness", "positive"),
-    "k_p": _POS("stiffness", "positive"),
-    "k_r": _POS("stiffness", "positive"),
-    "k_w": _POS("stiffness", "nonnegative"),  # the paper's k_w = 0: warp is free
-    "c_b": _POS("damping", "nonnegative"),
-    "c_p": _POS("damping", "nonnegative"),
-    "c_r": _POS("damping", "nonnegative"),
-    "c_w": _POS("damping", "nonnegative"),
-    "motion_ratio_f": _POS("dimensionless", "positive"),
-    "motion_ratio_r": _POS("dimensionless", "positive"),
-}
+HIS_SCHEMA: dict[str, Field] = _registry_schema("his")
 TOP_KEYS = ("name", "description", "model", "vehicle", "extends", "passive", "his")
 
 

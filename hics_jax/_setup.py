@@ -10,11 +10,36 @@ from __future__ import annotations
 from typing import Literal
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
+
+from ._errors import InputError
 
 Scalar = Float[Array, ""]
 DamperLaw = Literal["smooth", "exact", "linear"]
+
+
+def _check(module: eqx.Module, positive=(), nonnegative=(), unit_interval=()) -> None:
+    """Refuse impossible values of a module built from Python, as the TOML loader does.
+
+    Only concrete values are checked: under ``jax.grad``, ``jit`` or ``vmap`` the leaves are
+    tracers without values (and modules rebuilt by tree operations skip ``__init__``).
+    """
+    name = type(module).__name__
+    for keys, ok, rule in ((positive, lambda a: a > 0, "> 0"),
+                           (nonnegative, lambda a: a >= 0, ">= 0"),
+                           (unit_interval, lambda a: (a >= 0) & (a <= 1), "in [0, 1]")):
+        for key in keys:
+            value = getattr(module, key)
+            if isinstance(value, jax.core.Tracer):
+                continue
+            a = np.asarray(value)
+            if not np.all(np.isfinite(a)):
+                raise InputError(f"{name} {key}: must be finite, got {value!r}")
+            if not np.all(ok(a)):
+                raise InputError(f"{name} {key}: must be {rule}, got {a.tolist()!r}")
 
 
 class LapSimParams(eqx.Module):
@@ -43,6 +68,11 @@ class LapSimParams(eqx.Module):
     drag_coefficient: Scalar
     rolling_resistance: Scalar
     driven_share: Scalar
+
+    def __check_init__(self):
+        _check(self, positive=("mu", "power"),
+               nonnegative=("load_sensitivity", "drag_coefficient", "rolling_resistance"),
+               unit_interval=("driven_share",))
 
 
 class Vehicle(eqx.Module):
@@ -86,6 +116,12 @@ class Vehicle(eqx.Module):
     aero_front_share: Scalar  # share of downforce on the front axle
     lapsim: LapSimParams
     name: str = eqx.field(static=True, default="vehicle")
+
+    def __check_init__(self):
+        _check(self, positive=("m", "m_f", "m_r", "I_xx", "I_yy", "a1", "a2", "b1", "b2",
+                               "h_cg", "h_smcg", "k_tf", "k_tr", "rho", "A_f"),
+               nonnegative=("h_nsm_f", "h_nsm_r", "c_tf", "c_tr", "C_L"),
+               unit_interval=("aero_front_share",))
 
     @property
     def wheelbase(self) -> Scalar:
@@ -168,6 +204,17 @@ class Damper(eqx.Module):
     smoothing: Scalar
     law: DamperLaw = eqx.field(static=True, default="smooth")
 
+    def __check_init__(self):
+        if self.law not in ("smooth", "exact", "linear"):
+            raise InputError(f"Damper law: expected smooth, exact or linear, got {self.law!r}")
+        if not self.progressivity >= 0:
+            raise InputError(f"Damper progressivity: must be >= 0, got {self.progressivity!r}")
+        _check(self, positive=("knee", "high_speed_ratio", "smoothing"),
+               nonnegative=("rate",))
+        a = self.asymmetry
+        if not isinstance(a, jax.core.Tracer) and not np.all(np.asarray(a) < 1):
+            raise InputError(f"Damper asymmetry: must be < 1, got {np.asarray(a).tolist()!r}")
+
 
 class PassiveSuspension(eqx.Module):
     """Conventional suspension: corner springs and dampers plus front and rear ARBs.
@@ -191,6 +238,9 @@ class PassiveSuspension(eqx.Module):
     mr_r: Scalar
     damper_f: Damper
     damper_r: Damper
+
+    def __check_init__(self):
+        _check(self, positive=("k_f", "k_r", "mr_f", "mr_r"), nonnegative=("arb_f", "arb_r"))
 
     @property
     def c_f(self) -> Scalar:
@@ -233,6 +283,10 @@ class HISuspension(eqx.Module):
     area_ratios: Float[Array, "4 4"]
     mr_f: Scalar
     mr_r: Scalar
+
+    def __check_init__(self):
+        _check(self, positive=("k_b", "k_p", "k_r", "mr_f", "mr_r", "area_ratios"),
+               nonnegative=("k_w",))
 
     def unit_stiffness(self) -> Float[Array, "4"]:
         return jnp.stack([self.k_b, self.k_p, self.k_r, self.k_w])

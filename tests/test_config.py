@@ -7,8 +7,8 @@ from pathlib import Path
 
 import equinox as eqx
 import jax
-import numpy as np
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 import hics_jax

@@ -11,9 +11,9 @@ import pytest
 
 import hics_jax
 from hics_jax import ConfigError, InputError
+from hics_jax._constants import GRAVITY as G
 from hics_jax.cli import main
 from hics_jax.inputs import (
-    G,
     PointMass,
     Segment,
     Track,

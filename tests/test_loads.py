@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 from hics_jax import models
-
-G = 9.81
+from hics_jax._constants import GRAVITY as G
 
 
 def steady(setup, v=0.0, a_lat=0.0, a_long=0.0):

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import hics_jax as h
+from hics_jax._constants import GRAVITY
 from hics_jax.cli import main
 from hics_jax.optimize import (
     Limits,
@@ -152,7 +153,7 @@ def test_terms_are_nan_when_every_seed_failed(passive):
 def test_static_wheel_loads_sum_to_the_weight(passive):
     v = passive.vehicle
     fz = static_wheel_loads(v)
-    assert float(jnp.sum(fz)) == pytest.approx(float(v.total_mass) * 9.81, rel=1e-12)
+    assert float(jnp.sum(fz)) == pytest.approx(float(v.total_mass) * GRAVITY, rel=1e-12)
     assert float(fz[2]) > float(fz[0])  # CG nearer the rear axle: a1 > a2
 
 

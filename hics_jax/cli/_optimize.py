@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import InputError
+from .._registry import kind_of, names
 from ._common import positive_float, positive_int
 
 NAME = "optimize"
@@ -43,16 +44,14 @@ _INT_KEYS = ("seeds", "val_seeds", "val_offset", "steps", "val_every", "patience
              "master_seed", "samples", "search_seed")
 _FLOAT_KIND = {"speed": "velocity", "duration": "time", "lr": "dimensionless",
                "clip_norm": "dimensionless", "bound_factor": "dimensionless"}
-_PARAM_KIND = {"k": "stiffness", "c": "damping", "arb": "roll_stiffness", "mr": "dimensionless",
-               "area_ratios": "dimensionless"}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
     p.add_argument("--config", default=None, help="TOML file with an [optimize] table")
     p.add_argument("--free", default=None,
-                   help="comma-separated parameters (HIS: k_b,k_p,k_r,k_w,c_b,c_p,c_r,c_w,"
-                        "mr_f,mr_r,area_ratios; passive: k_f,k_r,c_f,c_r,arb_f,arb_r,mr_f,mr_r)")
+                   help="comma-separated parameters (HIS: " + ",".join(names("his"))
+                        + "; passive: " + ",".join(names("passive")) + ")")
     p.add_argument("--scenario", choices=("constant", "lap", "both"), default=None)
     p.add_argument("--speed", type=positive_float("--speed"), default=None, help="m/s (25)")
     p.add_argument("--duration", type=positive_float("--duration"), default=None,
@@ -158,9 +157,10 @@ def _read_config(path: str | None) -> dict[str, Any]:
         out[f"limit_{k}"] = x
     bounds = {}
     for k, v in table.get("bounds", {}).items():
-        kind = _PARAM_KIND.get(k) or _PARAM_KIND.get(k.split("_")[0])
-        if kind is None:
-            raise InputError(f"{where}.bounds: unknown parameter {k!r}")
+        try:
+            kind = kind_of(k)
+        except InputError:
+            raise InputError(f"{where}.bounds: unknown parameter {k!r}") from None
         if not (isinstance(v, list) and len(v) == 2):
             raise InputError(f"{where}.bounds {k}: expected [lower, upper]")
         bounds[k] = tuple(parse_quantity(x, kind, f"{where}.bounds {k}") for x in v)
@@ -205,7 +205,10 @@ def run(args: argparse.Namespace) -> dict:
     t0 = time.perf_counter()
     cfg = _settings(args)
     setup = load_setup(args.setup)
-    free = parse_free(cfg["free"], setup.model)  # exit 2 on a bad name, before any solve
+    try:  # exit 2 on a bad name, before any solve
+        free = parse_free(cfg["free"], setup.model)
+    except InputError as err:
+        raise InputError(f"--free: {err}") from None
     for k in ("seeds", "val_seeds", "val_every", "patience", "samples"):
         if cfg[k] < 1:
             raise InputError(f"{k}: must be >= 1, got {cfg[k]}")

@@ -9,9 +9,9 @@ metrics with respect to the setup works.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
-import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -39,7 +39,7 @@ from ..inputs import (
 from ..inputs._road import ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
-from ._metrics import METRICS, OUTPUTS, finalize, outputs
+from ._metrics import OUTPUTS, finalize, outputs
 from ._results import Results
 from ._solver import SolverConfig
 
@@ -559,7 +559,8 @@ def _run_chunks(setup, man, idx, master_seed, cfg, n_dev, chunk_size, progress, 
         padded = np.concatenate([part, np.full(pad, part[0])]) if pad else part
         out = fn(setup, man, jnp.asarray(padded), ms)
         if pad:
-            out = jax.tree_util.tree_map(lambda a, n=len(part): a[:n], out)
+            n_real = len(part)
+            out = jax.tree_util.tree_map(lambda a, n=n_real: a[:n], out)
         parts.append(out)
         if bar is not None:
             bar.update(len(part))

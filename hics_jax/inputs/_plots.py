@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .._errors import InputError
 from .._constants import GRAVITY as G
+from .._errors import InputError
 from ._lapsim import LapSimResult, PointMass
 from ._road import ISO_BAND, Road, iso_psd
 from ._trace import LapTrace

@@ -3,10 +3,10 @@
 Per scenario and seed set (train or held-out), two terms:
 
 - **grip**: the mean over the four wheels of ``std(dynamic tyre load) / static wheel load``,
-  averaged over the seeds. The static wheel load is the weight on that wheel at rest,
-  ``g`` (standard gravity): the sprung weight split by the CG position (front axle ``m a2 / L``, rear
-  ``m a1 / L``, halved per side) plus the unsprung weight of that corner (BS19: 634.9 N
-  front, 689.4 N rear per wheel). A smaller grip term is a steadier contact patch.
+  averaged over the seeds. The static wheel load is the weight on that wheel at rest
+  (standard gravity): the sprung weight split by the CG position (front axle ``m a2 / L``,
+  rear ``m a1 / L``, halved per side) plus the unsprung weight of that corner (BS19: 634.7 N
+  front, 689.2 N rear per wheel). A smaller grip term is a steadier contact patch.
 - **pitch**: ``pitch_std``, rad, averaged over the seeds (downforce stability: the wings'
   angle of attack follows pitch).
 
@@ -112,7 +112,7 @@ def static_wheel_loads(vehicle: Vehicle) -> Float[Array, "4"]:
     Example:
         >>> import hics_jax
         >>> [round(float(x), 1) for x in static_wheel_loads(hics_jax.load_vehicle("bs19"))]
-        [634.9, 634.9, 689.4, 689.4]
+        [634.7, 634.7, 689.2, 689.2]
     """
     v = vehicle
     front = 0.5 * v.m * v.sprung_front_share * GRAVITY + v.m_f * GRAVITY

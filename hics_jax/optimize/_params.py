@@ -5,7 +5,8 @@ the baseline value. ``θ = 0`` is the baseline, every ``p = p0 exp(θ)`` is posi
 unit of ``θ`` means the same relative change for a spring of 7 kN/m and a damper of 460 kN s/m,
 so one learning rate fits all.
 
-Names (all wheel- or unit-level, SI):
+The names are those of the parameter registry (``hics_jax._registry``), wheel- or
+unit-level and SI:
 
 - HIS: ``k_b k_p k_r k_w`` (unit stiffnesses), ``c_b c_p c_r c_w`` (unit dampers' rates
   ``C_D``), ``mr_f mr_r`` (motion ratios) and ``area_ratios`` (the 4×4 ``|T|``).
@@ -20,32 +21,24 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _registry as registry
 from .._errors import InputError
 from .._setup import Setup
 
 Params = dict[str, Float[Array, "..."]]
 
-HIS_PARAMS: tuple[str, ...] = (
-    "k_b", "k_p", "k_r", "k_w", "c_b", "c_p", "c_r", "c_w", "mr_f", "mr_r", "area_ratios",
-)
-PASSIVE_PARAMS: tuple[str, ...] = ("k_f", "k_r", "c_f", "c_r", "arb_f", "arb_r", "mr_f", "mr_r")
+HIS_PARAMS: tuple[str, ...] = registry.names("his")
+PASSIVE_PARAMS: tuple[str, ...] = registry.names("passive")
 # The default free set: the model's stiffnesses and dampings. HIS k_w is left out because
 # the paper's warp unit has k_w = 0 (warp is free), which no log parameterisation can start.
 DEFAULT_FREE: dict[str, tuple[str, ...]] = {
     "his": ("k_b", "k_p", "k_r", "c_b", "c_p", "c_r", "c_w"),
     "passive": ("k_f", "k_r", "c_f", "c_r", "arb_f", "arb_r"),
 }
-UNITS: dict[str, str] = {
-    **{f"k_{x}": "N/m" for x in "bprwf"},
-    **{f"c_{x}": "N*s/m" for x in "bprwf"},
-    "arb_f": "N*m/rad", "arb_r": "N*m/rad", "mr_f": "", "mr_r": "", "area_ratios": "",
-}
-_HIS_DAMPER = {"c_b": "damper_b", "c_p": "damper_p", "c_r": "damper_r", "c_w": "damper_w"}
 
 
 def allowed_params(model: str) -> tuple[str, ...]:
@@ -72,18 +65,15 @@ def parse_free(text: str | Sequence[str] | None, model: str) -> tuple[str, ...]:
     names = [n.strip() for n in text.split(",")] if isinstance(text, str) else list(text)
     names = [n for n in names if n]
     if not names:
-        raise InputError("--free: give at least one parameter name")
-    allowed = allowed_params(model)
+        raise InputError("free parameters: give at least one parameter name")
     for n in names:
-        if not isinstance(n, str) or n not in allowed:
-            raise InputError(
-                f"--free: unknown parameter {n!r} for the {model} model "
-                f"(allowed: {', '.join(allowed)})"
-            )
-    dup = sorted({n for n in names if names.count(n) > 1})
+        if not isinstance(n, str):
+            raise InputError(f"free parameters: expected names, got {n!r}")
+    short = [registry.lookup(n, model)[model].name for n in names]
+    dup = sorted({n for n in short if short.count(n) > 1})
     if dup:
-        raise InputError(f"--free: parameter {dup[0]!r} given twice")
-    return tuple(names)
+        raise InputError(f"free parameters: parameter {dup[0]!r} given twice")
+    return tuple(short)
 
 
 def get_values(setup: Setup, names: Sequence[str]) -> Params:
@@ -95,18 +85,7 @@ def get_values(setup: Setup, names: Sequence[str]) -> Params:
         >>> round(float(v["c_f"]), 6)
         794.0
     """
-    s = setup.suspension
-    out: Params = {}
-    for n in names:
-        if setup.model == "his" and n in _HIS_DAMPER:
-            out[n] = getattr(s, _HIS_DAMPER[n]).rate
-        elif setup.model == "passive" and n in ("c_f", "c_r"):
-            out[n] = getattr(s, n)  # property: rate / MR²
-        elif n in allowed_params(setup.model):
-            out[n] = getattr(s, n)
-        else:
-            raise InputError(f"--free: unknown parameter {n!r} for the {setup.model} model")
-    return out
+    return {n: registry.get_value(setup, n) for n in names}
 
 
 def set_values(setup: Setup, values: Params) -> Setup:
@@ -118,27 +97,9 @@ def set_values(setup: Setup, values: Params) -> Setup:
         >>> round(float(s.suspension.damper_f.rate), 6)  # C_D = c MR², MR = 2
         4000.0
     """
-    s = setup.suspension
-    if setup.model == "his":
-        for n, v in values.items():
-            if n in _HIS_DAMPER:
-                d = getattr(s, _HIS_DAMPER[n])
-                s = eqx.tree_at(lambda x, a=_HIS_DAMPER[n]: getattr(x, a), s,
-                                eqx.tree_at(lambda d: d.rate, d, v))
-            else:
-                s = eqx.tree_at(lambda x, a=n: getattr(x, a), s, v)
-    else:
-        # Wheel damping is what is held or changed; the piston rate follows c MR².
-        c = {ax: values.get(f"c_{ax}", getattr(s, f"c_{ax}")) for ax in "fr"}
-        for n, v in values.items():
-            if n not in ("c_f", "c_r"):
-                s = eqx.tree_at(lambda x, a=n: getattr(x, a), s, v)
-        for ax in "fr":
-            d = getattr(s, f"damper_{ax}")
-            rate = c[ax] * getattr(s, f"mr_{ax}") ** 2
-            s = eqx.tree_at(lambda x, a=f"damper_{ax}": getattr(x, a), s,
-                            eqx.tree_at(lambda d: d.rate, d, rate))
-    return eqx.tree_at(lambda x: x.suspension, setup, s)
+    for n, v in values.items():
+        setup = registry.set_value(setup, n, v)
+    return setup
 
 
 def check_startable(values: Params) -> None:
@@ -147,7 +108,7 @@ def check_startable(values: Params) -> None:
         a = np.asarray(v)
         if not np.all(np.isfinite(a) & (a > 0)):
             raise InputError(
-                f"--free: {n} has baseline value {float(a.min()):g}, which log "
+                f"free parameter {n}: baseline value {float(a.min()):g}, which log "
                 "parameterisation cannot start from; set a positive value in the setup"
             )
 

@@ -534,12 +534,13 @@ def random_search(
 def _before_after(ev, free, zero, th_best):
     """The best setup, the objective before/after on train and held-out seeds, and the
     parameters before/after (shared by the gradient method and the random-search baseline)."""
-    from ._params import UNITS
+    from .._registry import lookup
 
+    model = ev.setup.model
     best_setup = ev.setup_at(th_best)
     initial = {"train": ev.evaluate(zero, "train")[0], "val": ev.evaluate(zero, "val")[0]}
     final = {"train": ev.evaluate(th_best, "train")[0], "val": ev.evaluate(th_best, "val")[0]}
     p0, p1 = to_physical(zero, ev.base), to_physical(th_best, ev.base)
     params = {n: {"initial": np.asarray(p0[n]).tolist(), "final": np.asarray(p1[n]).tolist(),
-                  "unit": UNITS[n]} for n in free}
+                  "unit": lookup(n, model)[model].unit} for n in free}
     return best_setup, initial, final, params

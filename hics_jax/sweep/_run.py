@@ -83,6 +83,28 @@ def _wait_for_manifest(study: SweepStudy, out: Path, timeout: float) -> None:
     (out / "chunks").mkdir(parents=True, exist_ok=True)
 
 
+def point_setup(study, setup, i_pt: int):
+    """``setup`` at grid point ``i_pt`` of the study.
+
+    A short name applies to every setup; a qualified one (``his.k_r``) to the setups of its
+    own model only.
+
+    Example:
+        >>> import numpy as np, hics_jax
+        >>> from types import SimpleNamespace
+        >>> study = SimpleNamespace(param_names=("his.k_r", "mr_f"), points=np.array([[1e6, 1.9]]))
+        >>> p = point_setup(study, hics_jax.load_setup("bs19-passive"), 0)
+        >>> float(p.suspension.k_r), float(p.suspension.mr_f)  # passive k_r untouched
+        (9172.0, 1.9)
+        >>> float(point_setup(study, hics_jax.load_setup("bs19-his"), 0).suspension.k_r)
+        1000000.0
+    """
+    vals = {n: jnp.asarray(float(v)) for n, v in
+            zip(study.param_names, study.points[i_pt], strict=True)
+            if "." not in n or n.startswith(f"{setup.model}.")}
+    return set_values(setup, vals) if vals else setup
+
+
 def run_sweep(
     study: SweepStudy,
     out: str | Path,
@@ -157,10 +179,7 @@ def run_sweep(
     for u in todo:
         i_set, i_sc, i_pt, i_ch = u
         setup = setups[i_set]
-        if study.param_names:
-            vals = {n: jnp.asarray(float(v)) for n, v in
-                    zip(study.param_names, study.points[i_pt], strict=True)}
-            setup = set_values(setup, vals)
+        setup = point_setup(study, setup, i_pt)
         part = seeds[i_ch * study.chunk_size : (i_ch + 1) * study.chunk_size]
         # Pad a short last chunk to the full size so that every unit reuses one compilation.
         padded = np.concatenate([part, np.full(study.chunk_size - part.size, part[0])])

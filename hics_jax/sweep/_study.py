@@ -31,8 +31,11 @@ c_r = [230000, 459740]
 # k_b = ["200 N/mm", "500 N/mm"]
 ```
 
-Parameter names are those of ``hics optimize`` (``k_b``, ``c_r``, ``arb_f`` …, wheel or unit
-level). Every point of the grid is applied to every setup, so the names must suit each model.
+Parameter names are those of the parameter registry (``k_b``, ``c_r``, ``arb_f`` …, wheel
+or unit level, as for ``hics optimize``). A short name is applied to every setup, so it must
+exist in each setup's model with one meaning; ``k_r`` and ``c_r`` mean the rear wheel rate
+and damping of a passive car but the roll unit of an HIS, so a sweep over both models writes
+``passive.k_r`` or ``his.k_r``, each applied to the setups of its own model only.
 """
 
 from __future__ import annotations
@@ -47,20 +50,22 @@ from typing import Any
 
 import numpy as np
 
+from .. import _registry as registry
 from .._config import BUILTIN_SETUPS, Field, load_setup, parse_table, read_toml
-from .._errors import ConfigError
+from .._errors import ConfigError, InputError
 from .._units import parse_quantity
 from ..engine import RoadSpec
 from ..inputs._scenario import ConstantSpeed, Lap
-from ..optimize._params import allowed_params
 
 TOP_KEYS = ("name", "description", "setups", "seeds", "seed_offset", "chunk_size",
             "master_seed", "road", "scenario", "grid", "lhs")
-KINDS = {"k": "stiffness", "c": "damping", "arb": "roll_stiffness", "mr": "dimensionless"}
 
 
 def _kind(name: str) -> str:
-    return KINDS.get(name.split("_")[0], "dimensionless")
+    try:
+        return registry.kind_of(name)
+    except InputError as err:
+        raise ConfigError(str(err)) from None
 
 
 @dataclass(frozen=True)
@@ -174,13 +179,19 @@ def load_study(path: str | Path) -> SweepStudy:
         ... duration = "2 s"
         ... [grid]
         ... mr_f = [1.8, 2.0]
-        ... c_r = ["1 N*s/mm", "1.5 N*s/mm", "2 N*s/mm"]
+        ... "passive.c_r" = ["1 N*s/mm", "1.5 N*s/mm", "2 N*s/mm"]
         ... ''')
         >>> s = load_study(p)
         >>> s.param_names, s.points.shape, s.points[-1].tolist()  # full factorial, SI
-        (('mr_f', 'c_r'), (6, 2), [2.0, 2000.0])
+        (('mr_f', 'passive.c_r'), (6, 2), [2.0, 2000.0])
         >>> [label for label, _ in s.scenarios], len(s.units())  # 2 setups × 6 points
         (['constant_20mps_2s'], 12)
+        >>> _ = p.write_text(p.read_text().replace('"passive.c_r"', "c_r"))
+        >>> try:  # c_r: the passive rear damping, but the HIS roll damping
+        ...     load_study(p)
+        ... except ValueError as err:
+        ...     print(err)  # doctest: +ELLIPSIS
+        study.toml: parameter 'c_r' is ambiguous: passive.c_r is the rear damping ...
         >>> _ = p.write_text('''
         ... setups = ["bs19-passive"]
         ... seeds = 0
@@ -259,16 +270,18 @@ def load_study(path: str | Path) -> SweepStudy:
             param_names)))) / n
         lo, hi = np.array(lo_hi).T
         points = lo + u * (hi - lo)
-    for s in loaded:
-        for nm in param_names:
-            if nm not in allowed_params(s.model) or nm == "area_ratios":
-                raise ConfigError(
-                    f"{where}: parameter {nm!r} does not apply to {s.name} ({s.model}); "
-                    f"allowed: {', '.join(p for p in allowed_params(s.model) if p != 'area_ratios')}"  # noqa: E501
-                )
+    models = [s.model for s in loaded]
+    for nm in param_names:
+        try:
+            applies = registry.lookup(nm, models)
+        except InputError as err:
+            raise ConfigError(f"{where}: {err}") from None
+        if any(p.name == "area_ratios" for p in applies.values()):
+            raise ConfigError(f"{where}: parameter {nm!r} is a 4x4 array and cannot be swept")
     for nm, col in zip(param_names, points.T, strict=True):
         # A free warp, no damper or no ARB is physical; a zero spring or motion ratio is not.
-        may_be_zero = nm == "k_w" or nm.startswith(("c_", "arb_"))
+        short = nm.rsplit(".", 1)[-1]
+        may_be_zero = short == "k_w" or short.startswith(("c_", "arb_"))
         if np.any(col < 0) or (not may_be_zero and np.any(col <= 0)):
             raise ConfigError(f"{where} {nm}: values must be {'>= 0' if may_be_zero else '> 0'}")
     seeds = _int(raw, "seeds", where, None, 1)

@@ -1,0 +1,253 @@
+"""The suspension parameters by name: one registry that every reader of a name consults.
+
+Each :class:`Parameter` says where its value lives in a :class:`~hics_jax.Setup`, its unit
+and physical kind (for configs with units), the range it must lie in, a plausible search
+range, and what it means. The config loader, the setup writer, the optimiser, sweeps and the
+command line all read it, so a new parameter is added here once.
+
+Names are wheel- or unit-level and SI. Two names mean different things in the two models:
+``k_r`` and ``c_r`` are the rear wheel rate and damping of the passive car but the roll
+unit's stiffness and damping of the HIS. Wherever setups of both models meet (a sweep over a
+passive and an HIS car), write the qualified name ``passive.k_r`` or ``his.k_r``; a bare
+``k_r`` there is refused as ambiguous.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import equinox as eqx
+
+from ._errors import InputError
+from ._setup import Setup
+
+MODELS = ("passive", "his")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One tunable parameter of one model.
+
+    Attributes:
+        name: the short name, e.g. ``"k_b"`` (unique within its model).
+        model: ``"passive"`` or ``"his"``.
+        kind: the physical kind its config value is converted from (see ``hics_jax._units``).
+        unit: the SI unit it is written in.
+        check: ``"positive"`` or ``"nonnegative"``: the range a config value must lie in.
+        toml_key: its key in the model's setup table (``[passive]`` or ``[his]``).
+        description: what it is, in a few words.
+        search: a plausible ``(low, high)`` range, SI, for sweeps and searches.
+    """
+
+    name: str
+    model: str
+    kind: str
+    unit: str
+    check: str
+    toml_key: str
+    description: str
+    search: tuple[float, float]
+    _get: Callable = None  # type: ignore[assignment]
+    _set: Callable = None  # type: ignore[assignment]
+
+    @property
+    def qualified(self) -> str:
+        return f"{self.model}.{self.name}"
+
+    def get(self, setup: Setup):
+        """The parameter's value in ``setup`` (differentiable)."""
+        return self._get(setup.suspension)
+
+    def set(self, setup: Setup, value) -> Setup:
+        """``setup`` with this parameter replaced (differentiable in ``value``)."""
+        return eqx.tree_at(lambda s: s.suspension, setup, self._set(setup.suspension, value))
+
+
+def _attr(name: str):
+    return (lambda s: getattr(s, name),
+            lambda s, v: eqx.tree_at(lambda x: getattr(x, name), s, v))
+
+
+def _damper_rate(damper: str):
+    """A unit damper's rate ``C_D`` (HIS: the unit's own damping)."""
+    return (lambda s: getattr(s, damper).rate,
+            lambda s, v: eqx.tree_at(lambda x: getattr(x, damper).rate, s, v))
+
+
+def _wheel_damping(axle: str):
+    """Passive wheel damping ``c = C_D / MR²``: held at the wheel, the piston rate follows."""
+
+    def set_(s, v):
+        return eqx.tree_at(lambda x: getattr(x, f"damper_{axle}").rate, s,
+                           v * getattr(s, f"mr_{axle}") ** 2)
+
+    return (lambda s: getattr(s, f"c_{axle}"), set_)
+
+
+def _motion_ratio(axle: str):
+    """Passive motion ratio; the wheel damping is held, so the piston rate is rescaled."""
+
+    def set_(s, v):
+        c = getattr(s, f"c_{axle}")
+        s = eqx.tree_at(lambda x: getattr(x, f"mr_{axle}"), s, v)
+        return eqx.tree_at(lambda x: getattr(x, f"damper_{axle}").rate, s, c * v**2)
+
+    return (lambda s: getattr(s, f"mr_{axle}"), set_)
+
+
+def _p(model, name, kind, unit, check, toml_key, description, search, access):
+    get, set_ = access
+    return Parameter(name, model, kind, unit, check, toml_key, description, search, get, set_)
+
+
+PARAMETERS: tuple[Parameter, ...] = (
+    # passive: wheel rates, wheel damping, ARBs at the wheels, motion ratios
+    _p("passive", "k_f", "stiffness", "N/m", "positive", "k_f",
+       "front spring rate at the wheel", (2e3, 1e5), _attr("k_f")),
+    _p("passive", "k_r", "stiffness", "N/m", "positive", "k_r",
+       "rear spring rate at the wheel", (2e3, 1e5), _attr("k_r")),
+    _p("passive", "c_f", "damping", "N*s/m", "nonnegative", "c_f",
+       "front damping at the wheel (low-speed)", (1e2, 1e4), _wheel_damping("f")),
+    _p("passive", "c_r", "damping", "N*s/m", "nonnegative", "c_r",
+       "rear damping at the wheel (low-speed)", (1e2, 1e4), _wheel_damping("r")),
+    _p("passive", "arb_f", "roll_stiffness", "N*m/rad", "nonnegative", "arb_f",
+       "front anti-roll bar, roll stiffness at the wheels", (0.0, 1e6), _attr("arb_f")),
+    _p("passive", "arb_r", "roll_stiffness", "N*m/rad", "nonnegative", "arb_r",
+       "rear anti-roll bar, roll stiffness at the wheels", (0.0, 1e6), _attr("arb_r")),
+    _p("passive", "mr_f", "dimensionless", "", "positive", "motion_ratio_f",
+       "front motion ratio, wheel travel per damper travel", (0.5, 3.0), _motion_ratio("f")),
+    _p("passive", "mr_r", "dimensionless", "", "positive", "motion_ratio_r",
+       "rear motion ratio, wheel travel per damper travel", (0.5, 3.0), _motion_ratio("r")),
+    # HIS: modal unit stiffnesses and dampings (at the units), motion ratios
+    _p("his", "k_b", "stiffness", "N/m", "positive", "k_b",
+       "bounce unit stiffness", (1e4, 1e7), _attr("k_b")),
+    _p("his", "k_p", "stiffness", "N/m", "positive", "k_p",
+       "pitch unit stiffness", (1e4, 1e8), _attr("k_p")),
+    _p("his", "k_r", "stiffness", "N/m", "positive", "k_r",
+       "roll unit stiffness", (1e4, 1e8), _attr("k_r")),
+    _p("his", "k_w", "stiffness", "N/m", "nonnegative", "k_w",
+       "warp unit stiffness (0: warp is free)", (0.0, 1e6), _attr("k_w")),
+    _p("his", "c_b", "damping", "N*s/m", "nonnegative", "c_b",
+       "bounce unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_b")),
+    _p("his", "c_p", "damping", "N*s/m", "nonnegative", "c_p",
+       "pitch unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_p")),
+    _p("his", "c_r", "damping", "N*s/m", "nonnegative", "c_r",
+       "roll unit damping rate C_D", (1e2, 1e7), _damper_rate("damper_r")),
+    _p("his", "c_w", "damping", "N*s/m", "nonnegative", "c_w",
+       "warp unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_w")),
+    _p("his", "mr_f", "dimensionless", "", "positive", "motion_ratio_f",
+       "front motion ratio, wheel travel per cylinder travel", (0.5, 3.0), _attr("mr_f")),
+    _p("his", "mr_r", "dimensionless", "", "positive", "motion_ratio_r",
+       "rear motion ratio, wheel travel per cylinder travel", (0.5, 3.0), _attr("mr_r")),
+    _p("his", "area_ratios", "dimensionless", "", "positive", "area_ratios",
+       "4x4 area ratios |T| of the unit chambers over the wheel cylinders", (0.25, 4.0),
+       _attr("area_ratios")),
+)
+_BY_QUALIFIED = {p.qualified: p for p in PARAMETERS}
+_SAME_IN_BOTH = {"mr_f", "mr_r"}  # short names that mean the same in both models
+
+
+def parameters(model: str) -> tuple[Parameter, ...]:
+    """The registered parameters of one model, in registry order.
+
+    Example:
+        >>> [p.name for p in parameters("passive")][:4]
+        ['k_f', 'k_r', 'c_f', 'c_r']
+    """
+    if model not in MODELS:
+        raise InputError(f"model: expected 'passive' or 'his', got {model!r}")
+    return tuple(p for p in PARAMETERS if p.model == model)
+
+
+def names(model: str) -> tuple[str, ...]:
+    """The short names of one model's parameters."""
+    return tuple(p.name for p in parameters(model))
+
+
+def lookup(name: str, models: str | Iterable[str]) -> dict[str, Parameter]:
+    """Resolve a parameter name against the model(s) it must apply to.
+
+    Args:
+        name: a short name (``"k_b"``) or a qualified one (``"his.k_r"``).
+        models: the model, or the models of every setup the name will be applied to.
+
+    Returns:
+        ``{model: Parameter}`` for each model the name applies to. A qualified name applies
+        to its own model only; a short name must exist, with one meaning, in every model
+        given.
+
+    Raises:
+        InputError: an unknown name, or a short name that means different things across the
+            models (one line, naming it and the qualified spellings).
+
+    Example:
+        >>> lookup("k_b", "his")["his"].description
+        'bounce unit stiffness'
+        >>> sorted(lookup("his.k_r", ["his", "passive"]))
+        ['his']
+        >>> lookup("k_r", ["his", "passive"])
+        Traceback (most recent call last):
+        ...
+        hics_jax._errors.InputError: parameter 'k_r' is ambiguous: passive.k_r is the rear \
+spring rate at the wheel, his.k_r the roll unit stiffness; write the qualified name
+    """
+    models = (models,) if isinstance(models, str) else tuple(dict.fromkeys(models))
+    if "." in name:
+        if name not in _BY_QUALIFIED:
+            raise InputError(
+                f"parameter {name!r}: unknown (allowed: {', '.join(_BY_QUALIFIED)})"
+            )
+        p = _BY_QUALIFIED[name]
+        if p.model not in models:
+            raise InputError(f"parameter {name!r}: no setup here is a {p.model} model")
+        return {p.model: p}
+    found = {m: _BY_QUALIFIED.get(f"{m}.{name}") for m in models}
+    missing = [m for m, p in found.items() if p is None]
+    if missing:
+        raise InputError(
+            f"parameter {name!r}: unknown for the {missing[0]} model "
+            f"(allowed: {', '.join(names(missing[0]))})"
+        )
+    if len(found) > 1 and name not in _SAME_IN_BOTH:
+        first, *rest = sorted(found.values(), key=lambda p: MODELS.index(p.model))
+        desc = ", ".join([f"{first.qualified} is the {first.description}",
+                          *(f"{p.qualified} the {p.description}" for p in rest)])
+        raise InputError(f"parameter {name!r} is ambiguous: {desc}; write the qualified name")
+    return found  # type: ignore[return-value]
+
+
+def get_value(setup: Setup, name: str):
+    """The value of a parameter (short or qualified name) in ``setup``.
+
+    Example:
+        >>> import hics_jax
+        >>> round(float(get_value(hics_jax.load_setup("bs19-passive"), "c_f")), 6)
+        794.0
+    """
+    return lookup(name, setup.model)[setup.model].get(setup)
+
+
+def set_value(setup: Setup, name: str, value) -> Setup:
+    """``setup`` with a parameter (short or qualified name) replaced.
+
+    Example:
+        >>> import hics_jax, jax.numpy as jnp
+        >>> s = set_value(hics_jax.load_setup("bs19-passive"), "c_f", jnp.asarray(1000.0))
+        >>> round(float(s.suspension.damper_f.rate), 6)  # the piston rate C_D = c MR², MR = 2
+        4000.0
+    """
+    return lookup(name, setup.model)[setup.model].set(setup, value)
+
+
+def kind_of(name: str) -> str:
+    """The physical kind of a parameter name in whichever model has it (for unit parsing).
+
+    Example:
+        >>> kind_of("arb_f"), kind_of("his.c_r")
+        ('roll_stiffness', 'damping')
+    """
+    found = [p for p in PARAMETERS if name in (p.name, p.qualified)]
+    if not found:
+        raise InputError(f"parameter {name!r}: unknown (allowed: {', '.join(_BY_QUALIFIED)})")
+    return found[0].kind  # short names shared by both models have one kind
