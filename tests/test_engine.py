@@ -57,6 +57,7 @@ def test_adaptive_solver_per_seed_independent_of_batch(his):
 def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
     code = (
         "import json, numpy as np, hics_jax as h, jax\n"
+        "h.enable_x64()\n"
         "assert len(jax.devices()) == 2\n"
         "r = h.simulate(h.load_setup('bs19-passive'), h.ConstantSpeed(duration=2.0), 5,"
         " chunk_size=4)\n"

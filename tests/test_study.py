@@ -61,6 +61,12 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     assert main(["reproduce", "--seeds", "2", "--out", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert set(summary["claims"]) == {f"C{i}" for i in range(1, 8)}
+    # the checks of reproduce()'s docstring example, which is not run twice
+    assert summary["seeds"] == 2
+    assert sorted(summary["n_failed"].items()) == [
+        ("constant_his", 0), ("constant_passive", 0), ("lap_his", 0), ("lap_passive", 0)]
+    assert [f for f in summary["files"] if f.endswith(".md")] == [
+        "claims.md", "modes.md", "report.md"]
     expected = [
         "claims.md", "claims.json", "report.md", "modes.md", "modes.csv", "summary.json",
         "metrics_constant.csv", "metrics_lap.csv",

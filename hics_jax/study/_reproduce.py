@@ -99,15 +99,16 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
 
     Example:
         The smallest study (2 seeds: a confidence interval needs two) still runs the full
-        24 s and the lap for both cars, so it takes tens of seconds:
+        24 s and the lap for both cars, so it takes tens of seconds (not run as a doctest:
+        ``tests/test_study.py`` runs this end to end once and checks the same lines):
 
         >>> import tempfile
-        >>> s = reproduce(tempfile.mkdtemp(), n_seeds=2, quiet=True)
-        >>> s["seeds"], sorted(s["claims"]) == [f"C{i}" for i in range(1, 8)]
+        >>> s = reproduce(tempfile.mkdtemp(), n_seeds=2, quiet=True)  # doctest: +SKIP
+        >>> s["seeds"], sorted(s["claims"]) == [f"C{i}" for i in range(1, 8)]  # doctest: +SKIP
         (2, True)
-        >>> sorted(s["n_failed"].items())
+        >>> sorted(s["n_failed"].items())  # doctest: +SKIP
         [('constant_his', 0), ('constant_passive', 0), ('lap_his', 0), ('lap_passive', 0)]
-        >>> [f for f in s["files"] if f.endswith(".md")]
+        >>> [f for f in s["files"] if f.endswith(".md")]  # doctest: +SKIP
         ['claims.md', 'modes.md', 'report.md']
     """
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 2:
