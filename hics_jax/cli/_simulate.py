@@ -22,25 +22,42 @@ HELP = "simulate a setup over N random ISO 8608 roads and report the SPEC §7 me
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
-    p.add_argument("--seeds", type=positive_int("--seeds"), default=20)
+    p.add_argument("--seeds", type=positive_int("--seeds"), default=None,
+                   help="road seeds (default 20; 1 with --road-file, where every seed is alike)")
     p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0)
     p.add_argument("--per-seed", action="store_true", help="also list every seed's metrics")
     p.add_argument("--out", default=None, help="write the per-seed results to a .nc file")
+    p.add_argument("--road-file", default=None, metavar="PROFILE.csv",
+                   help="drive over a measured profile (columns s, left, right in m) instead of "
+                        "random roads; its mean is removed")
+    p.add_argument("--detrend", action="store_true",
+                   help="with --road-file: also remove each track's linear trend")
     add_run_options(p)
 
 
 def run(args: argparse.Namespace) -> dict:
     from .. import load_setup, simulate
 
+    from .._errors import InputError
+
     setup = load_setup(args.setup)
     scenario = scenario_from_args(args)
+    if args.detrend and not args.road_file:
+        raise InputError("--detrend: only with --road-file")
+    if args.seeds is None:
+        args.seeds = 1 if args.road_file else 20
+    road = road_from_args(args)
+    if args.road_file:
+        from dataclasses import replace
+
+        road = replace(road, file=args.road_file, detrend=args.detrend)
     seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = simulate(
             setup, scenario, seeds,
             master_seed=args.master_seed,
-            road=road_from_args(args),
+            road=road,
             solver=solver_from_args(args),
             chunk_size=args.chunk_size,
             dtype=dtype_from_args(args),
@@ -59,6 +76,7 @@ def run(args: argparse.Namespace) -> dict:
         "seeds": int(args.seeds),
         "seed_offset": int(args.seed_offset),
         "master_seed": int(args.master_seed),
+        "road_file": args.road_file,
         "n_failed": res.n_failed,
         "failed_seeds": [int(s) for s, ok in zip(res.seeds, res.ok, strict=True) if not ok],
         "solver": res.solver,

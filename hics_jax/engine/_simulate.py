@@ -33,6 +33,8 @@ from ..inputs import (
     road_eval,
     trace_eval,
 )
+from ..inputs._events import RoadEvent, check_road_inputs, compose_road
+from ..inputs._profile import RoadProfile, load_profile
 from ..inputs._road import ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
@@ -59,6 +61,13 @@ class RoadSpec:
             front wheels run that far ahead); it is a fixed number, not the wheelbase plus a
             margin, so that the road of a seed is the same whether or not the setup is being
             differentiated (a traced wheelbase has no value to size an array with).
+        file: a measured profile CSV (columns ``s, left, right``, m) to drive over instead of
+            the random road; loaded into ``profile`` on construction (docs/inputs.md).
+        detrend: remove the profile's linear trend as well as its mean.
+        profile: a :class:`~hics_jax.inputs.RoadProfile` (hashable by content); every seed
+            drives the same profile.
+        events: discrete :class:`~hics_jax.inputs.RoadEvent` s added to the road. With
+            ``iso_class=None`` and no profile they are alone on a flat road.
 
     Example:
         >>> import hics_jax
@@ -72,12 +81,22 @@ class RoadSpec:
         True
     """
 
-    iso_class: str = "A"
+    iso_class: str | None = "A"
     level: str = "upper"
     band: tuple[float, float] = ISO_BAND
     dx: float = 0.05
     track_width: float | None = None
     margin: float = 10.0
+    file: str | None = None
+    detrend: bool = False
+    profile: RoadProfile | None = None
+    events: tuple[RoadEvent, ...] = ()
+
+    def __post_init__(self):
+        # Load outside jit, once: the spec keeps the hashable profile, never raw arrays.
+        object.__setattr__(self, "events", tuple(self.events))
+        if self.file is not None and self.profile is None:
+            object.__setattr__(self, "profile", load_profile(self.file, detrend=self.detrend))
 
 
 @dataclass(frozen=True)
@@ -114,6 +133,8 @@ def _vector_field(t, state, args):
 
 
 def _make_road(seed_index, master_seed, st: _Static, dtype):
+    if st.road.profile is not None or st.road.events or st.road.iso_class is None:
+        return compose_road(st.road, seed_index, master_seed, st.road_length, dtype)
     # Draw the phases at the default precision whatever the run's dtype, so a float32 run
     # drives over the same road as a float64 one (random bits depend on the dtype drawn).
     road = iso8608_road(
@@ -399,6 +420,8 @@ def simulate(
     wb = setup_c.vehicle.wheelbase
     if not isinstance(wb, jax.core.Tracer) and not float(wb) < road.margin:
         raise InputError(f"road margin: {road.margin} m must exceed the wheelbase {float(wb)} m")
+    check_road_inputs(road, float(man.distance),
+                      None if isinstance(wb, jax.core.Tracer) else float(wb))
     st = _Static(
         road=road,
         solver=solver,

@@ -1,9 +1,13 @@
 """Inputs that excite the models: ISO 8608 roads, tracks, the lap simulator and traces.
 
-- Roads (SPEC §6.1): :func:`iso8608_road` generates one seed of a two-track road on a
+- Roads (docs/inputs.md): :func:`iso8608_road` generates one seed of a two-track road on a
   uniform grid (jittable, vmappable over seeds); :func:`road_eval` gives height and slope at
   any distance with a C1 cubic Hermite interpolant; :func:`road_batch` and
   :func:`road_batch_eval` do the same for a batch of roads driven at one distance.
+- Measured roads: :func:`load_profile` reads a CSV of ``s, left, right`` into a
+  :class:`RoadProfile` (uniform grid, mean and optionally trend removed) that the engine
+  drives over; :func:`classify_profile` estimates its ISO 8608 class, ``Gd(n0)`` and waviness.
+- Discrete events: :class:`RoadEvent` (bump, pothole, kerb, step) added to any road.
 - Tracks (SPEC §6.2): :func:`load_track` reads a TOML ``[[segment]]`` list.
 - Lap simulation: :func:`simulate_lap` is a quasi-steady point-mass lap simulator (the open
   equivalent of OptimumLap) that returns the lap on a distance mesh and a :class:`LapTrace`
@@ -11,6 +15,17 @@
 - :func:`trace_eval` evaluates a trace at any time inside JAX.
 """
 
+from ._classify import (
+    CLASS_LIMITS,
+    Classification,
+    TrackClass,
+    classify_profile,
+    eq32_class_of,
+    iso_class_of,
+    plot_classification,
+    power_law_profile,
+)
+from ._events import EVENT_KINDS, RoadEvent, event_heights
 from ._lapsim import G, LapSimResult, PointMass, simulate_lap
 from ._plots import (
     ggv_envelope,
@@ -20,6 +35,13 @@ from ._plots import (
     plot_road,
     plot_track_map,
     welch_psd,
+)
+from ._profile import (
+    PROFILE_COLUMNS,
+    RoadProfile,
+    load_profile,
+    profile_from_arrays,
+    read_profile_csv,
 )
 from ._road import (
     ISO_BAND,
@@ -51,6 +73,22 @@ from ._trace import (
 from ._track import BUILTIN_TRACKS, Segment, Track, load_track, track_from_dict
 
 __all__ = [
+    "CLASS_LIMITS",
+    "Classification",
+    "TrackClass",
+    "classify_profile",
+    "eq32_class_of",
+    "iso_class_of",
+    "plot_classification",
+    "power_law_profile",
+    "EVENT_KINDS",
+    "PROFILE_COLUMNS",
+    "RoadEvent",
+    "RoadProfile",
+    "event_heights",
+    "load_profile",
+    "profile_from_arrays",
+    "read_profile_csv",
     "BUILTIN_TRACKS",
     "ISO_BAND",
     "ISO_CLASSES",

@@ -9,6 +9,8 @@ master_seed = 0
 
 [road]                           # optional; ISO 8608 class and level
 iso_class = "A"
+# file = "survey.csv"            # or a measured profile (s, left, right in m), relative to
+# detrend = true                 # this file; every seed then drives that one profile
 
 [[scenario]]                     # one or more; default: constant, 25 m/s for 24 s
 type = "constant"
@@ -48,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from .._config import BUILTIN_SETUPS, Field, load_setup, parse_table, read_toml
-from .._errors import ConfigError
+from .._errors import ConfigError, InputError
 from .._units import parse_quantity
 from ..engine import RoadSpec
 from ..inputs._scenario import ConstantSpeed, Lap
@@ -212,8 +214,9 @@ def load_study(path: str | Path) -> SweepStudy:
     if len({lab for lab, _ in scenarios}) != len(scenarios):
         raise ConfigError(f"{where} scenario: two scenarios are the same")
     road_raw = raw.get("road", {})
-    if not isinstance(road_raw, dict) or set(road_raw) - {"iso_class", "level"}:
-        raise ConfigError(f"{where} [road]: allowed keys are iso_class and level")
+    if not isinstance(road_raw, dict) or set(road_raw) - {"iso_class", "level", "file",
+                                                          "detrend"}:
+        raise ConfigError(f"{where} [road]: allowed keys are iso_class, level, file and detrend")
     from ..inputs import iso_class_k
 
     iso = road_raw.get("iso_class", "A")
@@ -226,6 +229,23 @@ def load_study(path: str | Path) -> SweepStudy:
     level = road_raw.get("level", "upper")
     if level not in ("upper", "geometric_mean"):
         raise ConfigError(f"{where} [road] level: expected 'upper' or 'geometric_mean'")
+    road_spec = RoadSpec(iso_class=iso.upper(), level=level)
+    profile_digest = None
+    if "file" in road_raw or "detrend" in road_raw:
+        road_file, detrend = road_raw.get("file"), road_raw.get("detrend", False)
+        if not isinstance(road_file, str):
+            raise ConfigError(f"{where} [road] file: expected a profile CSV path, got "
+                              f"{road_file!r}")
+        if not isinstance(detrend, bool):
+            raise ConfigError(f"{where} [road] detrend: expected true or false, got {detrend!r}")
+        try:
+            road_spec = RoadSpec(iso_class=iso.upper(), level=level,
+                                 file=str((path.parent / road_file).resolve()), detrend=detrend)
+        except ConfigError:
+            raise
+        except InputError as err:
+            raise ConfigError(f"{where} [road] file: {err}") from None
+        profile_digest = road_spec.profile.digest
     if "grid" in raw and "lhs" in raw:
         raise ConfigError(f"{where}: give [grid] or [lhs], not both")
     param_names: tuple[str, ...] = ()
@@ -282,10 +302,12 @@ def load_study(path: str | Path) -> SweepStudy:
             "params": param_names, "points": points.tolist(), "seeds": seeds,
             "offset": offset, "chunk": chunk, "master": master, "iso": iso.upper(),
             "level": level}
+    if profile_digest is not None:  # a changed profile must not resume old chunks
+        spec["profile"] = profile_digest
     digest = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
     return SweepStudy(
         name=name, setups=resolved, setup_names=names, scenarios=scenarios,
         param_names=param_names, points=points, seeds=seeds, seed_offset=offset,
-        chunk_size=chunk, master_seed=master, road=RoadSpec(iso_class=iso.upper(), level=level),
+        chunk_size=chunk, master_seed=master, road=road_spec,
         digest=digest,
     )

@@ -1,0 +1,64 @@
+"""``hics road-classify PROFILE.csv``: ISO 8608 class, ``Gd(n0)`` and waviness of a profile."""
+
+from __future__ import annotations
+
+import argparse
+
+NAME = "road-classify"
+HELP = "estimate the ISO 8608 class, Gd(n0) and waviness of a measured road profile CSV"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("profile", metavar="PROFILE.csv", help="CSV with columns s, left, right (m)")
+    p.add_argument("--detrend", action="store_true",
+                   help="remove each track's linear trend as well as its mean")
+    p.add_argument("--dx", type=float, default=None,
+                   help="resample onto this step, m (default: the file's own, if uniform)")
+    p.add_argument("--nperseg", type=int, default=None,
+                   help="Welch segment length in samples (default: a quarter of the profile, "
+                        "rounded down to a power of two)")
+    p.add_argument("--plot", default=None, help="PNG file: the PSDs over the ISO class bands")
+
+
+def run(args: argparse.Namespace) -> dict:
+    from ..inputs import classify_profile, load_profile, plot_classification
+
+    prof = load_profile(args.profile, dx=args.dx, detrend=args.detrend)
+    res = classify_profile(prof, nperseg=args.nperseg)
+    plot = None
+    if args.plot:
+        plot = str(plot_classification(res, args.plot))
+    ov = res.overall
+    return {
+        "file": str(args.profile),
+        "iso_class": ov.iso_class,
+        "gd_n0_m3": ov.gd_n0_m3,
+        "waviness": ov.waviness,
+        "eq32_class": ov.eq32_class,
+        "gd_n0_ci95": list(ov.gd_n0_ci95),
+        "waviness_ci95": list(ov.waviness_ci95),
+        "class_margin_octaves": ov.class_margin,
+        "tracks": {"left": res.left.as_json(), "right": res.right.as_json()},
+        "n_points": prof.n_points,
+        "dx_m": prof.dx,
+        "length_m": prof.span,
+        "resampled": prof.resampled,
+        "detrended": prof.detrended,
+        "method": res.method(),
+        "plot": plot,
+    }
+
+
+def render(payload: dict) -> str:
+    lines = [
+        f"{payload['file']}: ISO 8608 class {payload['iso_class']}, "
+        f"Gd(n0) = {payload['gd_n0_m3'] * 1e6:.4g}e-6 m³, w = {payload['waviness']:.3f} "
+        f"({payload['length_m']:.1f} m at {payload['dx_m']:.4g} m"
+        f"{', resampled' if payload['resampled'] else ''})",
+    ]
+    for name, tr in payload["tracks"].items():
+        lines.append(f"  {name:<6} class {tr['iso_class']}, Gd(n0) = {tr['gd_n0_m3'] * 1e6:.4g}e-6"
+                     f" m³, w = {tr['waviness']:.3f}")
+    if payload["plot"]:
+        lines.append(f"wrote {payload['plot']}")
+    return "\n".join(lines)
