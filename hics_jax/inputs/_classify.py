@@ -10,7 +10,8 @@ The method, stated once (docs/inputs.md):
 2. **Octave bands.** The ISO band 0.011–2.83 cycles/m is cut into octaves
    ``[n_lo 2^j, n_lo 2^(j+1))`` (eight of them). Each band's value is the mean of the Welch
    bins inside it. A band with fewer than two bins (a short profile's lowest octaves) is
-   left out, and the bands used are reported.
+   left out, and the bands used are reported; at least five must remain (down to
+   0.088–0.176 cycles/m, so that the fit brackets ``n0`` instead of extrapolating to it).
 3. **Fit.** Least squares in log10 over the octave-band means (one point per octave, equal
    weights) of the model ``Gd(n) = Gd(n0) (n / n0)^-w``, ``n0 = 0.1`` cycles/m, where the
    model's value for a band is its mean over the *same Welch bins* (not its value at the
@@ -39,6 +40,7 @@ import numpy as np
 from .._errors import InputError
 from ._road import ISO_BAND, ISO_CLASSES, N0
 
+MIN_BANDS = 5  # octaves with >= 2 Welch bins: the fit must bracket n0, not extrapolate to it
 # The class limits between A/B, B/C, ..., G/H, m³ (ISO 8608 Table 1).
 CLASS_LIMITS = tuple(2.0 ** (2 * k - 1) * 1e-6 for k in range(3, 10))
 
@@ -211,10 +213,11 @@ def fit_power_law(n, masks, means) -> TrackClass:
 
     n = np.asarray(n, float)
     m = np.asarray(means, float)
-    if len(masks) < 3 or np.any(m <= 0) or not np.all(np.isfinite(m)):
+    if len(masks) < MIN_BANDS or np.any(m <= 0) or not np.all(np.isfinite(m)):
         raise InputError(
-            f"profile: only {len(masks)} octave band(s) of the ISO band hold a usable PSD; "
-            "the profile is too short (or flat) to classify (need ~180 m for 3 octaves)"
+            f"profile: only {len(masks)} octave band(s) of the ISO band hold a usable PSD, "
+            f"need {MIN_BANDS} so that the fit reaches below n0 = 0.1 cycles/m; the profile is "
+            "too short (or flat) to classify (about 100 m is the least, 1 km is better)"
         )
     y = np.log10(m)
 

@@ -161,14 +161,14 @@ def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>
     for name, col in (("s", s), ("left", h[0]), ("right", h[1])):
         bad = np.flatnonzero(~np.isfinite(col))
         if bad.size:
-            raise InputError(f"{path}: line {lines[bad[0]]}: {name} is {col[bad[0]]!r}, "
+            raise InputError(f"{path}: line {lines[bad[0]]}: {name} is {float(col[bad[0]])!r}, "
                              "expected a finite number")
     steps = np.diff(s)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         i = bad[0] + 1
-        raise InputError(f"{path}: line {lines[i]}: s = {s[i]!r} m does not increase "
-                         f"(the row before has s = {s[i - 1]!r} m)")
+        raise InputError(f"{path}: line {lines[i]}: s = {float(s[i])!r} m does not increase "
+                         f"(the row before has s = {float(s[i - 1])!r} m)")
     if s.size < _MIN_ROWS:
         where = f"line {lines[-1]}: " if s.size else ""
         raise InputError(

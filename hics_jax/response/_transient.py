@@ -246,9 +246,9 @@ def plot_event_response(resp: EventResponse, path, seed: int = 0):
     Example:
         >>> import tempfile, pathlib, hics_jax
         >>> from hics_jax.inputs import RoadEvent
-        >>> r = event_response(hics_jax.load_setup("bs19-passive"),
-        ...                    [RoadEvent("kerb", at=4.0, height=0.03, length=0.3)],
-        ...                    speed=8.0, duration=1.0)
+        >>> r = event_response(hics_jax.load_setup("bs19-passive"),  # compiled once for both
+        ...                    [RoadEvent("bump", at=5.0, height=0.02, length=0.5)],
+        ...                    speed=10.0, duration=1.5)
         >>> p = plot_event_response(r, pathlib.Path(tempfile.mkdtemp()) / "ev.png")
         >>> p.suffix, p.stat().st_size > 0
         ('.png', True)

@@ -246,7 +246,7 @@ def assemble(study: SweepStudy, out: str | Path) -> dict:
         coords[nm] = ("param", study.points[:, j])
     ds = xr.Dataset(data, coords=coords, attrs={
         "study": study.name, "digest": study.digest, "master_seed": study.master_seed,
-        "iso_class": study.road.iso_class, "road_file": study.road.file,
+        "iso_class": study.road.iso_class, "road_file": study.road.file or "",
         "note": "failed seeds are NaN and flagged in status",
     })
     path = out / "results.nc"
