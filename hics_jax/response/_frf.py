@@ -51,7 +51,7 @@ class Transmissibility:
             >>> import hics_jax
             >>> tr = transmissibility(hics_jax.load_setup("bs19-passive"))
             >>> pk = tr.peaks()
-            >>> 1.0 < pk["bounce"]["FL"] < 3.0, 10.0 < pk["tyre_load"]["FL"] < 25.0
+            >>> 1.0 < pk["bounce"]["FL"] < 3.0, 5.5 < pk["roll"]["FL"] < 6.5  # roll mode 6.05 Hz
             (True, True)
         """
         return {

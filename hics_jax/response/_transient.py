@@ -158,9 +158,9 @@ def event_response(
     Example:
         >>> import hics_jax
         >>> from hics_jax.inputs import RoadEvent
-        >>> r = event_response(hics_jax.load_setup("bs19-passive"),
-        ...                    [RoadEvent("bump", at=5.0, height=0.02, length=0.5)],
-        ...                    speed=10.0, duration=1.5)
+        >>> r = event_response(hics_jax.load_setup("bs19-passive"),  # as tests/test_events.py
+        ...                    [RoadEvent("bump", at=3.0, height=0.01, length=0.5)],
+        ...                    speed=10.0, duration=2.0)
         >>> r.peak_tyre_load.shape, bool((r.peak_tyre_load > 0).all())
         ((1, 4), True)
     """
@@ -246,9 +246,9 @@ def plot_event_response(resp: EventResponse, path, seed: int = 0):
     Example:
         >>> import tempfile, pathlib, hics_jax
         >>> from hics_jax.inputs import RoadEvent
-        >>> r = event_response(hics_jax.load_setup("bs19-passive"),  # compiled once for both
-        ...                    [RoadEvent("bump", at=5.0, height=0.02, length=0.5)],
-        ...                    speed=10.0, duration=1.5)
+        >>> r = event_response(hics_jax.load_setup("bs19-passive"),  # the same compiled run
+        ...                    [RoadEvent("bump", at=3.0, height=0.01, length=0.5)],
+        ...                    speed=10.0, duration=2.0)
         >>> p = plot_event_response(r, pathlib.Path(tempfile.mkdtemp()) / "ev.png")
         >>> p.suffix, p.stat().st_size > 0
         ('.png', True)
