@@ -48,7 +48,7 @@ def test_waviness_other_than_two_recovered(w):
 
 
 def test_upper_level_roads_sit_on_the_limit_and_eq32_class_names_them():
-    """Eq. 32 roads (the default) are on their class's upper limit: eq32_class is the stable name."""
+    """Eq. 32 roads (the default) sit on their class's upper limit; eq32_class names them."""
     for k, cls in enumerate("ABCDEFGH"):
         res = classify_profile(iso8608_road(k, length=LENGTH, iso_class=cls))
         assert res.overall.eq32_class == cls

@@ -33,7 +33,7 @@ def test_symmetric_car_symmetric_gains(his):
 
 
 def test_lightly_damped_peaks_sit_at_their_modes(his):
-    """The HIS bounce mode (ζ = 0.07) and the passive roll mode (ζ = 0.015) show as peaks there."""
+    """The HIS bounce (ζ = 0.07) and passive roll (ζ = 0.015) modes peak at their frequency."""
     tr = transmissibility(his, f=np.geomspace(0.5, 30.0, 4000))
     bounce = next(m for m in tr.modes if m.label == "bounce")
     assert tr.peaks()["bounce"]["FL"] == pytest.approx(bounce.frequency_hz, rel=0.03)

@@ -25,7 +25,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--track", choices=("left", "right", "both"), default="both")
     p.add_argument("--speed", type=positive_float("--speed"), default=10.0, help="m/s")
     p.add_argument("--duration", type=positive_float("--duration"), default=None,
-                   help="s (default: until the rear wheels leave the event, plus 2 s)")
+                   help="s (default: until the rear wheels leave the event, plus 3 s)")
     p.add_argument("--iso-class", default=None,
                    help="add the event to a random ISO 8608 road of this class (default: flat)")
     p.add_argument("--seeds", type=positive_int("--seeds"), default=1,

@@ -14,7 +14,8 @@ HELP = ("draw the road-to-body, wheel-road and tyre-load transmissibilities (0.5
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setups", metavar="SETUP", nargs="+", help="one or two setups (name or TOML)")
-    p.add_argument("--out", required=True, help="directory for frf_body.png, frf_wheel.png, frf.csv")
+    p.add_argument("--out", required=True,
+                   help="directory for frf_body.png, frf_wheel.png and frf.csv")
     p.add_argument("--points", type=int, default=400, help="frequencies, log-spaced (default 400)")
 
 

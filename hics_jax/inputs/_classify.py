@@ -204,7 +204,8 @@ def fit_power_law(n, masks, means) -> TrackClass:
 
     Example:
         >>> n = np.linspace(0.0, 5.0, 20001)
-        >>> masks, m, _ = octave_bands(n, np.where(n > 0, 5e-4 * (np.maximum(n, 1e-9) / 0.1) ** -2.5, 0))
+        >>> gd = np.where(n > 0, 5e-4 * (np.maximum(n, 1e-9) / 0.1) ** -2.5, 0.0)
+        >>> masks, m, _ = octave_bands(n, gd)
         >>> tc = fit_power_law(n, masks, m)
         >>> round(tc.gd_n0_m3, 9), round(tc.waviness, 6), tc.iso_class
         (0.0005, 2.5, 'C')

@@ -155,8 +155,9 @@ def check_events(events, dx: float, road_span: float) -> None:
         >>> try:
         ...     check_events([RoadEvent("kerb", at=10.0, ramp=0.05)], dx=0.05, road_span=50.0)
         ... except Exception as err:
-        ...     print(err)
-        event ramp: the kerb at 10 m has an edge of 0.05 m, shorter than 2 road steps (dx = 0.05 m); use a smaller road dx
+        ...     print(err)  # doctest: +NORMALIZE_WHITESPACE
+        event ramp: the kerb at 10 m has an edge of 0.05 m, shorter than 2 road steps
+        (dx = 0.05 m); use a smaller road dx
     """
     for ev in events:
         if not isinstance(ev, RoadEvent):

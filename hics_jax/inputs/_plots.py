@@ -22,11 +22,11 @@ def _figure(*size):
     return Figure(figsize=size, layout="constrained")
 
 
-def _save(fig, path: Path) -> Path:
+def _save(fig, path: Path, dpi: int = 120) -> Path:
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=120)
+        fig.savefig(path, dpi=dpi)
     except OSError as err:
         raise InputError(f"--plot: cannot write {path} ({err})") from None
     return path

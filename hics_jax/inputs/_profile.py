@@ -122,8 +122,8 @@ class RoadProfile:
         import jax.numpy as jnp
 
         dtype = jnp.float64 if dtype is None else dtype
-        return Road(heights=jnp.asarray(self.heights, dtype), slopes=jnp.asarray(self.slopes, dtype),
-                    dx=self.dx, s0=0.0)
+        return Road(heights=jnp.asarray(self.heights, dtype),
+                    slopes=jnp.asarray(self.slopes, dtype), dx=self.dx, s0=0.0)
 
 
 def _spline_slopes(h: np.ndarray, dx: float) -> np.ndarray:
@@ -282,8 +282,10 @@ def load_profile(path, *, dx=None, detrend=False) -> RoadProfile:
         >>> np.savetxt(p, np.column_stack([s, 0.01 * np.sin(s), 0.002 * s]), delimiter=",",
         ...            header="s,left,right", comments="")
         >>> prof = load_profile(p, detrend=True)
-        >>> prof.n_points, round(float(prof.removed_slope[1]), 6), float(abs(prof.heights[1]).max()) < 1e-12
-        (1200, 0.002, True)
+        >>> prof.n_points, round(float(prof.removed_slope[1]), 6)
+        (1200, 0.002)
+        >>> float(abs(prof.heights[1]).max()) < 1e-12  # the right track was a pure grade
+        True
     """
     s, left, right, lines = read_profile_csv(path)
     return profile_from_arrays(s, left, right, dx=dx, detrend=detrend, path=str(path), lines=lines)
@@ -303,8 +305,9 @@ def check_profile_covers(profile: RoadProfile, distance: float, wheelbase: float
         >>> try:
         ...     check_profile_covers(prof, distance=25.0, wheelbase=1.53, margin=10.0)
         ... except Exception as err:
-        ...     print(err)
-        short.csv: line 401: profile too short: it is 19.95 m long, the run needs 26.53 m (25 m driven + wheelbase 1.53 m)
+        ...     print(err)  # doctest: +NORMALIZE_WHITESPACE
+        short.csv: line 401: profile too short: it is 19.95 m long, the run needs 26.53 m
+        (25 m driven + wheelbase 1.53 m)
     """
     ahead, what = (wheelbase, "wheelbase") if wheelbase is not None else (margin, "road margin")
     need = float(distance) + float(ahead)

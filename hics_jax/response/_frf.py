@@ -151,7 +151,7 @@ def plot_frf(results, path, outputs=FRF_OUTPUTS):
     fig.suptitle("Road-to-response transmissibility of the linearised model (dampers at "
                  "low-speed rates); lines: modal frequencies (solid body, dotted wheel)",
                  fontsize=10)
-    return _save(fig, path)
+    return _save(fig, path, dpi=80)
 
 
 def _mode_geometry(setup, mode):
@@ -232,7 +232,7 @@ def plot_modes(setup, path, amplitude: float = 0.12):
             ax.legend(loc="lower center", fontsize=7, ncol=2)
     fig.suptitle(f"{setup.name}: mode shapes of the linearised model (largest displacement "
                  f"drawn {1e3 * amplitude:g} mm; grey: at rest)", fontsize=10)
-    return _save(fig, path)
+    return _save(fig, path, dpi=72)
 
 
 def _circle(xy, r, colour, ls):

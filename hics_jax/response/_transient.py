@@ -11,7 +11,8 @@ engineer reads (docs/inputs.md):
   ``d_i = x_i - z_i`` (docs/conventions.md) caused by the events, m;
 - **time to settle**: from the moment the first event reaches the wheel's axle to the last
   time the event-caused travel is more than ``threshold`` (5%) of its peak away from its
-  final value; ``NaN`` if it has not settled before the run ends.
+  final value; ``NaN`` if it has not settled (stayed in the band for 0.5 s) before the run
+  ends.
 
 "Caused by the events" is the run with the events minus the same run without them (the
 same seeds); on a flat road that baseline is the static state at speed. The final value is
@@ -30,6 +31,7 @@ from .._errors import InputError
 from ..models._geometry import WHEELS
 
 BODY = ("bounce", "roll", "pitch")
+SETTLE_HOLD_S = 0.5  # a settled signal stays in its band this long before the run ends
 
 
 @dataclass(frozen=True)
@@ -104,11 +106,14 @@ class EventResponse:
         }
 
 
-def settle_time(dev: np.ndarray, t: np.ndarray, t_hit, final, threshold: float = 0.05):
+def settle_time(dev: np.ndarray, t: np.ndarray, t_hit, final, threshold: float = 0.05,
+                hold: float = SETTLE_HOLD_S):
     """Time from ``t_hit`` to the last time ``|dev - final|`` exceeds ``threshold`` × its peak.
 
-    ``dev`` has time on axis ``-2`` and channels on ``-1``; NaN where the last exceedance is
-    the run's last sample (not settled), 0 where nothing ever moved.
+    ``dev`` has time on axis ``-2`` and channels on ``-1``. A signal counts as settled only if
+    it then stays in the band for at least ``hold`` seconds before the run ends (so that a
+    slow oscillation caught between two peaks is not taken as settled); otherwise NaN. 0
+    where nothing ever moved.
 
     Example:
         >>> t = np.linspace(0.0, 5.0, 5001)
@@ -121,7 +126,7 @@ def settle_time(dev: np.ndarray, t: np.ndarray, t_hit, final, threshold: float =
     over = d > threshold * peak
     last = over.shape[-2] - 1 - np.argmax(over[..., ::-1, :], axis=-2)
     out = t[last] - t_hit
-    out = np.where(last == over.shape[-2] - 1, np.nan, np.maximum(out, 0.0))
+    out = np.where(t[last] > t[-1] - hold, np.nan, np.maximum(out, 0.0))
     return np.where(peak[..., 0, :] > 0, out, 0.0)
 
 
@@ -146,7 +151,7 @@ def event_response(
         events: a sequence of :class:`~hics_jax.inputs.RoadEvent`; each must start ahead of
             the front wheels (``at`` greater than the wheelbase).
         speed: constant speed, m/s.
-        duration: run time, s (default: until the rear wheels leave the last event, plus 2 s).
+        duration: run time, s (default: until the rear wheels leave the last event, plus 3 s).
         iso_class: None for a flat road, or an ISO class to add the events to a random road.
         seeds: random-road seeds (only with ``iso_class``).
         master_seed: the random road's master seed.
@@ -184,7 +189,7 @@ def event_response(
         raise InputError(f"event at: {first:g} m is not ahead of the front wheels (they start "
                          f"at the wheelbase, {wb:g} m)")
     if duration is None:
-        duration = max(e.end for e in events) / speed + 2.0
+        duration = max(e.end for e in events) / speed + 3.0
     if not (math.isfinite(float(duration)) and duration > 0):
         raise InputError(f"duration: must be > 0 s, got {duration!r}")
     if iso_class is None and seeds != 1:
@@ -283,4 +288,4 @@ def plot_event_response(resp: EventResponse, path, seed: int = 0):
     axes[0].set_title(f"{resp.setup} at {resp.speed:g} m/s over {kinds}\n"
                       f"dashed grey: the event reaches the front / rear axle; dotted: "
                       f"travel settled within {100 * resp.threshold:g}%", fontsize=9)
-    return _save(fig, path)
+    return _save(fig, path, dpi=90)
