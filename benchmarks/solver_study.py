@@ -19,6 +19,8 @@ import numpy as np
 import hics_jax as h
 from hics_jax.engine import METRICS
 
+h.enable_x64()  # the engine's default precision
+
 CANDIDATES = [
     ("rk4", {}),  # the default: fixed-step RK4, automatic step from the stiffness
     ("rk4", {"dt": 1e-3}),

@@ -1,14 +1,17 @@
 """The batched engine: diffrax solves over road seeds, online metrics, results, spectra."""
 
-from ._metrics import METRICS, OUTPUTS, finalize, outputs
+from ._metrics import METRICS, OUTPUTS, finalize, output_matrices, outputs
 from ._results import Results, summarize
 from ._simulate import (
     STATUS_NONFINITE,
     STATUS_OK,
     STATUS_SOLVER_FAILED,
+    BatchConfig,
+    BatchSolution,
     RoadSpec,
     prepare,
     simulate,
+    solve_batch,
 )
 from ._solver import SolverConfig
 from ._spectral import spectral_prediction
@@ -19,13 +22,17 @@ __all__ = [
     "STATUS_NONFINITE",
     "STATUS_OK",
     "STATUS_SOLVER_FAILED",
+    "BatchConfig",
+    "BatchSolution",
     "Results",
     "RoadSpec",
     "SolverConfig",
     "finalize",
+    "output_matrices",
     "outputs",
     "prepare",
     "simulate",
+    "solve_batch",
     "spectral_prediction",
     "summarize",
 ]

@@ -26,7 +26,7 @@ from ._classify import (
     power_law_profile,
 )
 from ._events import EVENT_KINDS, RoadEvent, event_heights
-from ._lapsim import G, LapSimResult, PointMass, simulate_lap
+from ._lapsim import LapSimResult, PointMass, simulate_lap
 from ._plots import (
     ggv_envelope,
     plot_ggv,
@@ -94,7 +94,6 @@ __all__ = [
     "ISO_CLASSES",
     "N0",
     "TRACE_COLUMNS",
-    "G",
     "LapSimResult",
     "LapTrace",
     "PointMass",
