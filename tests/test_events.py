@@ -111,6 +111,27 @@ def test_linear_car_response_scales_with_height(left_bumps):
 
 
 @pytest.mark.slow
+def test_event_on_a_random_road_is_the_flat_road_response(linear, left_bumps):
+    """Linear car: (random road + bump) - (random road) is the bump's response on a flat road."""
+    on_road = _run(linear, "bump", 0.01, "left", iso_class="B", seeds=2)
+    flat = left_bumps[0]
+    scale = np.abs(flat.travel).max()
+    assert np.max(np.abs(on_road.travel - flat.travel)) < 1e-9 * scale
+    assert np.max(np.abs(on_road.body - flat.body)) < 1e-9 * np.abs(flat.body).max()
+    # The peaks are those of the run with the road: larger than on the flat road.
+    assert np.all(on_road.peak_tyre_load.mean(axis=0) > flat.peak_tyre_load[0])
+    assert on_road.peak_compression == pytest.approx(
+        np.broadcast_to(flat.peak_compression, (2, 4)), rel=1e-9)
+
+
+def test_spectral_check_refuses_profiles_and_events(passive):
+    from hics_jax.engine import spectral_prediction
+
+    with pytest.raises(InputError, match="road: the spectral check"):
+        spectral_prediction(passive, road=RoadSpec(events=(RoadEvent("bump", at=5.0),)))
+
+
+@pytest.mark.slow
 def test_left_bump_rolls_the_car_left_side_up_and_front_first(left_bumps):
     r = left_bumps[0]
     # Only the left track carries the bump.

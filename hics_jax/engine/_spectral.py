@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._errors import InputError
 from .._setup import Setup
 from ..inputs import road_spectrum
 from ..inputs._scenario import ConstantSpeed
@@ -71,6 +72,9 @@ def spectral_prediction(
     road = RoadSpec() if road is None else road
     if road.track_width is not None:
         raise NotImplementedError("the spectral check assumes independent left and right tracks")
+    if road.profile is not None or road.events or road.iso_class is None:
+        raise InputError("road: the spectral check is for random ISO 8608 roads, not a measured "
+                         "profile, events or a flat road")
     model = build_model(setup)
     k = np.asarray(linear_matrices(model)[2], float)
     veh = setup.vehicle
