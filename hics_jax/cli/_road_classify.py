@@ -21,10 +21,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> dict:
+    from .._errors import InputError
     from ..inputs import classify_profile, load_profile, plot_classification
 
-    prof = load_profile(args.profile, dx=args.dx, detrend=args.detrend)
-    res = classify_profile(prof, nperseg=args.nperseg)
+    try:
+        prof = load_profile(args.profile, dx=args.dx, detrend=args.detrend)
+        res = classify_profile(prof, nperseg=args.nperseg)
+    except InputError as err:  # name the option, not the keyword argument
+        msg = str(err)
+        for key in ("dx", "nperseg"):
+            if msg.startswith(f"{key}:"):
+                msg = f"--{key}" + msg[len(key):]
+        raise InputError(msg) from None
     plot = None
     if args.plot:
         plot = str(plot_classification(res, args.plot))
