@@ -17,7 +17,10 @@ from jaxtyping import Array, Float
 
 from ._errors import InputError
 
-Scalar = Float[Array, ""]
+# Leaves are NumPy float64 as loaded (full precision whatever JAX's x64 mode), JAX arrays once
+# cast for a run, or tracers under a transformation.
+Leaf = Array | np.ndarray
+Scalar = Float[Leaf, ""]
 DamperLaw = Literal["smooth", "exact", "linear"]
 
 
@@ -280,7 +283,7 @@ class HISuspension(eqx.Module):
     damper_p: Damper
     damper_r: Damper
     damper_w: Damper
-    area_ratios: Float[Array, "4 4"]
+    area_ratios: Float[Leaf, "4 4"]
     mr_f: Scalar
     mr_r: Scalar
 

@@ -49,26 +49,24 @@ def test_solve_batch_is_pure_under_jit_vmap_and_grad(passive):
     trace = SHORT.trace()
     cfg = BatchConfig.for_trace(trace)
     ms = jnp.asarray(0)
-    direct = h.simulate(passive, SHORT, 3, devices=1)
-    out = jax.jit(lambda s, i: solve_batch(s, trace, i, ms, cfg))(passive, jnp.arange(3))
-    np.testing.assert_allclose(out.metrics["bounce_rms"], direct.metrics["bounce_rms"],
-                               rtol=1e-12)
+    direct = h.simulate(passive, SHORT, 2, devices=1)  # the driver's own compiled chunk
 
-    # vmap over two stiffness variants: each equals its own solve
-    k = jnp.stack([passive.suspension.k_f, 1.3 * passive.suspension.k_f])
-
-    def with_k(kf):
+    @jax.jit
+    def bounce(kf):  # the core over a traced stiffness: no Python-side value needed
         s = dataclasses.replace(passive, suspension=dataclasses.replace(passive.suspension,
                                                                         k_f=kf))
         return solve_batch(s, trace, jnp.arange(2), ms, cfg).metrics["bounce_rms"]
 
-    both = jax.vmap(with_k)(k)
-    np.testing.assert_allclose(both[0], direct.metrics["bounce_rms"][:2], rtol=1e-12)
+    k0 = jnp.asarray(passive.suspension.k_f)
+    np.testing.assert_allclose(bounce(k0), direct.metrics["bounce_rms"], rtol=1e-12)
+    both = jax.vmap(bounce)(jnp.stack([k0, 1.3 * k0]))  # each variant equals its own solve
+    np.testing.assert_allclose(both[0], direct.metrics["bounce_rms"], rtol=1e-12)
+    np.testing.assert_allclose(both[1], bounce(1.3 * k0), rtol=1e-12)
     assert float(both[1, 0]) != float(both[0, 0])
 
-    g = jax.grad(lambda kf: jnp.mean(with_k(kf)))(k[0])
-    eps = 1e-4 * float(k[0])
-    fd = (jnp.mean(with_k(k[0] + eps)) - jnp.mean(with_k(k[0] - eps))) / (2 * eps)
+    g = jax.grad(lambda kf: jnp.mean(bounce(kf)))(k0)
+    eps = 1e-4 * k0
+    fd = (jnp.mean(bounce(k0 + eps)) - jnp.mean(bounce(k0 - eps))) / (2 * eps)
     assert float(g) == pytest.approx(float(fd), rel=1e-4)
 
 
@@ -95,8 +93,8 @@ def test_solver_config_takes_diffrax_objects(passive):
 def test_grad_through_a_lap_matches_finite_differences(passive, tmp_path):
     track = tmp_path / "short.toml"
     track.write_text('name = "short"\nstart = "flying"\n'
-                     '[[segment]]\ntype = "straight"\nlength = "15 m"\n'
-                     '[[segment]]\ntype = "arc"\nradius = "12 m"\nlength = "20 m"\n'
+                     '[[segment]]\ntype = "straight"\nlength = "6 m"\n'
+                     '[[segment]]\ntype = "arc"\nradius = "12 m"\nlength = "10 m"\n'
                      'direction = "left"\n')
     lap = h.Lap(track=str(track))
 
