@@ -114,3 +114,15 @@ def test_grad_through_a_lap_matches_finite_differences(passive, tmp_path):
     fd = (at(arb + eps) - at(arb - eps)) / (2 * eps)
     assert float(g.suspension.arb_f) == pytest.approx(fd, rel=1e-4)
     assert fd < 0  # a stiffer front bar rolls less
+
+
+def test_cli_cache_dir_follows_the_environment(monkeypatch, tmp_path):
+    from hics_jax.cli._app import cache_dir
+
+    monkeypatch.setenv("HICS_CACHE_DIR", str(tmp_path))
+    assert cache_dir() == str(tmp_path)
+    monkeypatch.setenv("HICS_CACHE_DIR", "off")
+    assert cache_dir() is None
+    monkeypatch.delenv("HICS_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == str(tmp_path / "xdg" / "hics_jax" / "xla")

@@ -72,6 +72,41 @@ def _use_all_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+def cache_dir() -> str | None:
+    """Where the command keeps compiled solves: ``HICS_CACHE_DIR``, else the user cache.
+
+    ``HICS_CACHE_DIR=off`` switches the cache off.
+    """
+    env = os.environ.get("HICS_CACHE_DIR")
+    if env:
+        return None if env.strip().lower() == "off" else env
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "hics_jax", "xla")
+
+
+def _configure_runtime() -> None:
+    """The command's own JAX set-up; the library changes no global setting of its user's.
+
+    - one JAX device per CPU core (seeds shard over them);
+    - float64, the engine's default precision;
+    - a persistent XLA compilation cache, so that a second run of the same setup and
+      scenario loads its compiled solve from disk instead of compiling it again. Equinox's
+      runtime checks are set to return NaN (which the engine flags per seed) rather than raise
+      through a host callback, since JAX cannot cache a program that holds a callback. Both
+      take effect only where JAX and equinox are not yet loaded or configured.
+    """
+    _use_all_cores()
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
+    import jax
+
+    from .._precision import enable_x64
+
+    path = cache_dir()
+    if path and not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", path)
+    enable_x64()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the ``hics`` command line on ``argv``; return the exit status.
 
@@ -86,10 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         2
     """
     argv = sys.argv[1:] if argv is None else argv
-    _use_all_cores()
-    from .._precision import enable_x64
-
-    enable_x64()  # the command computes in float64; the library leaves that to its user
+    _configure_runtime()
     try:
         parser, handlers = build_parser()
         args = parser.parse_args(argv)
