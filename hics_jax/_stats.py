@@ -169,3 +169,33 @@ def paired_ratio(a, b, level: float = LEVEL) -> Interval:
     resid = b - r * a
     half = t_quantile(a.size - 1, level) * float(resid.std(ddof=1)) / (math.sqrt(a.size) * abs(ma))
     return Interval(r, r - half, r + half)
+
+
+VERDICTS = ("lower", "higher", "equal within the threshold", "undecided")
+
+
+def relevance_verdict(ratio: Interval, threshold: float = 0.05) -> str:
+    """Read a ratio ``b / a`` and its interval against a practical-relevance threshold.
+
+    ``"lower"`` / ``"higher"``: the whole interval lies beyond ``1 ∓ threshold``;
+    ``"equal within the threshold"``: it lies inside ``[1 - threshold, 1 + threshold]``;
+    ``"undecided"``: it straddles a threshold (more seeds could decide).
+
+    Example:
+        >>> relevance_verdict(Interval(0.80, 0.78, 0.82)), relevance_verdict(Interval(1, 1, 1))
+        ('lower', 'equal within the threshold')
+        >>> relevance_verdict(Interval(0.96, 0.93, 0.99))  # lower, but by 5% or not?
+        'undecided'
+    """
+    if not 0 < threshold < 1:
+        raise ValueError(f"threshold: must lie in (0, 1), got {threshold!r}")
+    lo, hi = ratio.lo, ratio.hi
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "undecided"
+    if hi < 1 - threshold:
+        return "lower"
+    if lo > 1 + threshold:
+        return "higher"
+    if lo >= 1 - threshold and hi <= 1 + threshold:
+        return "equal within the threshold"
+    return "undecided"

@@ -64,10 +64,10 @@ def test_bad_events_refused(kw, words):
 
 def test_event_too_sharp_for_the_grid_or_beyond_the_road(passive):
     sc = hics_jax.ConstantSpeed(duration=1.0)
-    with pytest.raises(InputError, match="event ramp: .*dx = 0.05"):
+    with pytest.raises(InputError, match=r"event ramp: .*dx = 0.05"):
         hics_jax.simulate(passive, sc, seeds=1, road=RoadSpec(
             events=(RoadEvent("kerb", at=5.0, ramp=0.05),)))
-    with pytest.raises(InputError, match="event at: .*beyond the road"):
+    with pytest.raises(InputError, match=r"event at: .*beyond the road"):
         hics_jax.simulate(passive, sc, seeds=1, road=RoadSpec(
             events=(RoadEvent("bump", at=40.0),)))
 

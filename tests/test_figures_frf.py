@@ -45,7 +45,7 @@ def test_lightly_damped_peaks_sit_at_their_modes(his):
 
 def test_mode_geometry_signs(passive):
     ms = {m.label: m for m in modes(passive)}
-    z, xw = _mode_geometry(passive, ms["roll"])
+    z, _xw = _mode_geometry(passive, ms["roll"])
     assert np.sign(z[0]) == -np.sign(z[1]) and np.sign(z[2]) == -np.sign(z[3])
     z, _ = _mode_geometry(passive, ms["pitch"])
     assert np.sign(z[0]) == np.sign(z[1]) == -np.sign(z[2])

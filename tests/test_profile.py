@@ -144,7 +144,7 @@ def test_profile_is_hashable_by_content():
 def test_read_profile_keeps_line_numbers(tmp_path):
     p = tmp_path / "c.csv"
     p.write_text("# survey 2026\n\ns, left, right\n0,0,0\n\n0.1,1e-3,0\n0.2,0,0\n0.3,0,0\n")
-    s, left, _, lines = read_profile_csv(p)
+    _s, left, _, lines = read_profile_csv(p)
     assert lines.tolist() == [4, 6, 7, 8] and left[1] == 1e-3
 
 

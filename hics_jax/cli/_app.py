@@ -20,8 +20,8 @@ from .._errors import InputError
 # Each sub-command module exposes NAME, HELP, add_arguments(parser) and run(args) -> dict,
 # plus optionally render(payload) -> str for the human-readable form.
 _COMMAND_MODULES = (
-    "_modes", "_road", "_road_classify", "_lap", "_simulate", "_event", "_frf", "_spectral",
-    "_reproduce", "_optimize", "_sweep",
+    "_modes", "_road", "_road_classify", "_lap", "_simulate", "_compare", "_event", "_frf",
+    "_spectral", "_reproduce", "_optimize", "_sweep",
 )
 
 

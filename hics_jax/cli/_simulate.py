@@ -37,7 +37,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict:
     from .. import load_setup, simulate
-
     from .._errors import InputError
 
     setup = load_setup(args.setup)

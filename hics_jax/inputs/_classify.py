@@ -109,7 +109,7 @@ def default_nperseg(n_points: int) -> int:
         >>> default_nperseg(40000), default_nperseg(100)
         (8192, 16)
     """
-    return max(16, 2 ** int(math.floor(math.log2(max(n_points // 4, 1)))))
+    return max(16, 2 ** math.floor(math.log2(max(n_points // 4, 1))))
 
 
 def octave_bands(n, gd, band=ISO_BAND, min_bins: int = 2):
@@ -125,7 +125,7 @@ def octave_bands(n, gd, band=ISO_BAND, min_bins: int = 2):
     """
     lo, hi = (float(b) for b in band)
     n = np.asarray(n, float)
-    n_oct = int(math.floor(math.log2(hi / lo) + 1e-9))
+    n_oct = math.floor(math.log2(hi / lo) + 1e-9)
     masks, means, counts = [], [], []
     for j in range(max(n_oct, 1)):
         a, b = lo * 2.0**j, min(lo * 2.0 ** (j + 1), hi)

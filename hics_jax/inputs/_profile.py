@@ -187,7 +187,7 @@ def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>
     if resample:
         from scipy.interpolate import CubicSpline
 
-        n = int(math.floor((s[-1] - s[0]) / dx + 1e-9)) + 1
+        n = math.floor((s[-1] - s[0]) / dx + 1e-9) + 1
         if n < _MIN_ROWS:
             raise InputError(f"{path}: line {lines[-1]}: profile too short: "
                              f"{s[-1] - s[0]:.4g} m holds fewer than {_MIN_ROWS} steps of {dx} m")

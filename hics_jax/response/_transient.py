@@ -195,7 +195,7 @@ def event_response(
     if iso_class is None and seeds != 1:
         raise InputError("seeds: a flat road has one seed; give iso_class for random roads")
     solver = SolverConfig(dt_max=5e-4) if solver is None else solver
-    n_save = int(round(duration * rate)) + 1
+    n_save = round(duration * rate) + 1
     sc = ConstantSpeed(speed=float(speed), duration=float(duration))
     kw = dict(master_seed=master_seed, solver=solver, n_save=n_save, progress=False)
     with_ev = simulate(setup, sc, seeds, road=RoadSpec(iso_class=iso_class, dx=dx, events=events),

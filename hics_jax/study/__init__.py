@@ -1,6 +1,16 @@
-"""The paper's study: runs, claims C1–C7 with verdicts, figures and the report."""
+"""The paper's study: runs, claims C1–C7 with verdicts, figures, the report, and paired
+comparisons of two setups on the same roads."""
 
 from ._claims import CLAIMS, compare, evaluate_claims
+from ._compare import MetricComparison, SetupComparison, compare_setups
 from ._reproduce import reproduce
 
-__all__ = ["CLAIMS", "compare", "evaluate_claims", "reproduce"]
+__all__ = [
+    "CLAIMS",
+    "MetricComparison",
+    "SetupComparison",
+    "compare",
+    "compare_setups",
+    "evaluate_claims",
+    "reproduce",
+]

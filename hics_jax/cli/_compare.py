@@ -1,0 +1,72 @@
+"""``hics compare A B``: two setups on the same road seeds, paired differences and verdicts."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from ._common import (
+    add_run_options,
+    positive_float,
+    positive_int,
+    road_from_args,
+    scenario_from_args,
+    solver_from_args,
+)
+
+NAME = "compare"
+HELP = ("compare setup B with setup A on the same road seeds: paired differences b - a, "
+        "ratios b / a with 95%% intervals, and a verdict per metric")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("a", metavar="A", help="the reference setup (built-in name or TOML path)")
+    p.add_argument("b", metavar="B", help="the setup compared with it")
+    p.add_argument("--seeds", type=positive_int("--seeds"), default=20, help="road seeds (20)")
+    p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0)
+    p.add_argument("--threshold", type=positive_float("--threshold"), default=5.0,
+                   help="practical-relevance threshold of the verdicts, %% (5)")
+    p.add_argument("--metric", action="append", default=None,
+                   help="compare only this metric (repeatable; default all)")
+    add_run_options(p)
+
+
+def run(args: argparse.Namespace) -> dict:
+    from .. import load_setup
+    from .._errors import InputError
+    from ..study import compare_setups
+
+    if not args.threshold < 100:
+        raise InputError(f"--threshold: must be < 100 %, got {args.threshold}")
+    a, b = load_setup(args.a), load_setup(args.b)
+    seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
+    try:
+        c = compare_setups(
+            a, b, scenario_from_args(args), seeds, threshold=args.threshold / 100.0,
+            master_seed=args.master_seed, road=road_from_args(args),
+            solver=solver_from_args(args),
+            metrics=tuple(args.metric) if args.metric else None,
+            progress=True if args.progress else None,
+        )
+    except InputError as err:
+        msg = str(err)
+        raise InputError(msg.replace("metrics: ", "--metric: ", 1)) from None
+    payload = c.as_json()
+    payload["scenario"] = args.scenario
+    payload["scenario_detail"] = c.a.scenario
+    return payload
+
+
+def render(payload: dict) -> str:
+    lines = [f"{payload['b']} against {payload['a']} ({payload['scenario']}, "
+             f"{payload['seeds']} paired seeds; equal within ±{100 * payload['threshold']:g}%)",
+             f"{'metric':<22}{'a mean':>12}{'b mean':>12}{'b/a':>8}{'95% CI':>18}  verdict"]
+    for k, m in payload["metrics"].items():
+        lo, hi = m["ratio_ci95"]
+        ci = "" if lo is None or np.isnan(lo) else f"[{lo:.3f}, {hi:.3f}]"
+        ratio = m["ratio_mean"]
+        r = "" if ratio is None or np.isnan(ratio) else f"{ratio:.3f}"
+        lines.append(f"{k:<22}{m['a_mean']:>12.4g}{m['b_mean']:>12.4g}{r:>8}{ci:>18}  "
+                     f"{m['verdict']}")
+    return "\n".join(lines)

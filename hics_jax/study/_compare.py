@@ -1,0 +1,143 @@
+"""Two setups on the same roads: paired differences, ratios and a verdict per metric.
+
+Both setups drive over the same seeds (the same ``(master_seed, seed)`` roads), so each seed
+gives one pair and the comparison is on the pairs: the difference ``b - a`` and the ratio of
+the means ``b / a``, each with a 95% Student-t interval from the paired samples
+(:mod:`hics_jax._stats`). Pairing removes the road-to-road spread that both cars share, so it
+resolves far smaller differences than two independent samples would.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _stats
+from .._errors import InputError
+from .._setup import Setup
+from ..engine import Results, RoadSpec, SolverConfig, simulate
+
+
+@dataclass(frozen=True)
+class MetricComparison:
+    """One metric of ``b`` against ``a`` over paired seeds."""
+
+    a_mean: float
+    b_mean: float
+    diff: _stats.Interval  # mean of b - a
+    ratio: _stats.Interval  # mean(b) / mean(a)
+    verdict: str  # b is "lower" / "higher" / "equal within the threshold" / "undecided"
+
+    def as_json(self) -> dict:
+        return {"a_mean": self.a_mean, "b_mean": self.b_mean, "diff_mean": self.diff.estimate,
+                "diff_ci95": self.diff.ci, "ratio_mean": self.ratio.estimate,
+                "ratio_ci95": self.ratio.ci, "verdict": self.verdict}
+
+
+@dataclass(frozen=True)
+class SetupComparison:
+    """The result of :func:`compare_setups`: per-metric comparisons and the runs."""
+
+    a: Results
+    b: Results
+    seeds: np.ndarray  # the seeds on which both runs succeeded
+    threshold: float
+    metrics: dict[str, MetricComparison]
+
+    def as_json(self) -> dict:
+        return {"a": self.a.setup_name, "b": self.b.setup_name, "scenario": self.a.scenario,
+                "seeds": int(self.seeds.size), "threshold": self.threshold,
+                "metrics": {k: m.as_json() for k, m in self.metrics.items()}}
+
+
+def _same_vehicle(a: Setup, b: Setup) -> None:
+    """Refuse two cars whose vehicles differ: their difference would not be the suspension's."""
+    import jax
+
+    with_paths, _ = jax.tree_util.tree_flatten_with_path(a.vehicle)
+    for (path, xa), xb in zip(with_paths, jax.tree_util.tree_leaves(b.vehicle), strict=True):
+        if not np.array_equal(np.asarray(xa), np.asarray(xb)):
+            key = jax.tree_util.keystr(path).lstrip(".")
+            raise InputError(
+                f"compare: {a.name} and {b.name} have different vehicles ({key}: "
+                f"{np.asarray(xa).tolist()} vs {np.asarray(xb).tolist()}); a paired "
+                "comparison needs one car with two suspensions"
+            )
+
+
+def compare_setups(
+    a: Setup,
+    b: Setup,
+    scenario=None,
+    seeds=20,
+    *,
+    threshold: float = 0.05,
+    master_seed: int = 0,
+    road: RoadSpec | None = None,
+    solver: SolverConfig | None = None,
+    metrics: tuple[str, ...] | None = None,
+    progress: bool | None = None,
+) -> SetupComparison:
+    """Compare setup ``b`` with setup ``a`` on the same road seeds, pair by pair.
+
+    Args:
+        a, b: the two setups (one vehicle; any suspensions).
+        scenario: the scenario both drive (default the paper's constant speed).
+        seeds: a count or seed indices, as for :func:`~hics_jax.simulate`.
+        threshold: the practical-relevance threshold of the verdicts, as a fraction (0.05:
+            ratios within ±5% count as equal).
+        master_seed, road, solver: as for :func:`~hics_jax.simulate`.
+        metrics: the metric names to compare (default all).
+        progress: show progress bars.
+
+    Returns:
+        A :class:`SetupComparison`; ``.metrics[name]`` holds the paired difference ``b - a``,
+        the ratio ``b / a`` with their 95% intervals, and the verdict on ``b``.
+
+    Raises:
+        InputError: the vehicles differ, fewer than two seeds succeed on both, or a bad
+            threshold or metric name.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.study import compare_setups
+        >>> p = hics_jax.load_setup("bs19-passive")
+        >>> c = compare_setups(p, p, hics_jax.ConstantSpeed(duration=0.5), 3,
+        ...                    metrics=("roll_rms",))
+        >>> m = c.metrics["roll_rms"]  # a setup against itself: exactly no difference
+        >>> m.diff.ci, m.ratio.ci, m.verdict
+        ([0.0, 0.0], [1.0, 1.0], 'equal within the threshold')
+    """
+    if not (isinstance(threshold, int | float) and 0 < threshold < 1):
+        raise InputError(f"threshold: must lie in (0, 1), got {threshold!r}")
+    _same_vehicle(a, b)
+    kw = dict(master_seed=master_seed, road=road, solver=solver, progress=progress)
+    ra = simulate(a, scenario, seeds, **kw)
+    rb = simulate(b, scenario, seeds, **kw)
+    names = tuple(ra.metrics) if metrics is None else tuple(metrics)
+    unknown = [n for n in names if n not in ra.metrics]
+    if unknown:
+        raise InputError(f"metrics: unknown metric {unknown[0]!r}")
+    both = ra.ok & rb.ok
+    if both.sum() < 2:
+        raise InputError(
+            f"compare: {int(both.sum())} seed(s) succeeded on both setups; need at least 2"
+        )
+    out = {}
+    for n in names:
+        xa = np.asarray(ra.metrics[n], float)[both]
+        xb = np.asarray(rb.metrics[n], float)[both]
+        diff = _stats.paired_difference(xa, xb)
+        if xa.mean() != 0:
+            ratio = _stats.paired_ratio(xa, xb)
+            verdict = _stats.relevance_verdict(ratio, threshold)
+        else:  # a metric that is zero on a (a wheel never lifted): no ratio to read
+            ratio = _stats.Interval(np.nan, np.nan, np.nan)
+            same = diff.lo == diff.hi == 0.0
+            verdict = "equal within the threshold" if same else (
+                "higher" if diff.lo > 0 else "undecided")
+        out[n] = MetricComparison(a_mean=float(xa.mean()), b_mean=float(xb.mean()), diff=diff,
+                                  ratio=ratio, verdict=verdict)
+    return SetupComparison(a=ra, b=rb, seeds=np.asarray(ra.seeds)[both], threshold=threshold,
+                           metrics=out)
