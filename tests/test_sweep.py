@@ -90,7 +90,8 @@ def test_refuses_to_overwrite_and_checks_resume_digest(reference, tmp_path, caps
     other = write(tmp_path, STUDY.format(chunk=3), "other.toml")
     assert main(["sweep", str(other), "--out", out, "--resume"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and "--resume" in err[0] and "different study" in err[1]
+    assert len(err) == 2 and "--resume" in err[0]
+    assert "study changed since the sweep started (chunk_size: 2 -> 3)" in err[1]
 
 
 def test_sigkill_then_resume_is_bitwise_identical(reference, tmp_path):
@@ -172,3 +173,126 @@ k_f = ["7138 N/m", "1e14 N/m"]
     assert means[0] is not None and np.isfinite(means[0]) and means[1] is None
     ds = load(out / "results.nc")
     assert (ds["status"].values[0, 0, 1] != 0).all() and (ds["status"].values[0, 0, 0] == 0).all()
+
+
+# --- Hardening: what the digest hashes, a full disk, a kill during assembly -----------------
+# One tiny study, run in this process so that every test below reuses one compilation.
+TINY = """
+name = "tiny"
+setups = ["car.toml"]
+seeds = 2
+chunk_size = 1
+[[scenario]]
+type = "constant"
+duration = "1 s"
+[grid]
+mr_f = [1.8, 2.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A study over a setup file of its own (so it can be edited), and its clean result."""
+    from hics_jax._config import config_dir
+
+    tmp = tmp_path_factory.mktemp("tiny")
+    (tmp / "car.toml").write_text((config_dir() / "bs19-passive.toml").read_text())
+    study = write(tmp, TINY)
+    assert main(["sweep", str(study), "--out", str(tmp / "ref"), "--json"]) == 0
+    return tmp, study, (tmp / "ref" / "results.nc").read_bytes()
+
+
+def test_resume_refuses_a_setup_edited_since_the_sweep_started(tiny, tmp_path, capsys):
+    tmp, study, _ = tiny
+    out = tmp_path / "o"
+    shutil.copytree(tmp / "ref", out)
+    car = tmp / "car.toml"
+    text = car.read_text()
+    try:
+        car.write_text(text.replace('k_f = "7138 N/m"', 'k_f = "7500 N/m"'))
+        capsys.readouterr()
+        assert main(["sweep", str(study), "--out", str(out), "--resume"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1
+        assert "setup 'car.toml' changed since the sweep started" in err[0]
+        assert "suspension.k_f: 7138.0 -> 7500.0" in err[0] and "--overwrite" in err[0]
+    finally:
+        car.write_text(text)
+    # Put back as it was, the same folder resumes (nothing left to compute).
+    assert main(["sweep", str(study), "--out", str(out), "--resume", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["units_computed"] == 0
+
+
+def test_digest_hashes_contents_not_paths(tiny, tmp_path):
+    tmp, study, _ = tiny
+    # The same car under another path is the same study ...
+    (tmp_path / "car.toml").write_text((tmp / "car.toml").read_text())
+    moved = write(tmp_path, TINY)
+    assert load_study(moved).digest == load_study(study).digest
+    # ... and a changed value of its vehicle, a scenario or the road is not.
+    for text in [TINY.replace('duration = "1 s"', 'duration = "1.5 s"'),
+                 TINY + '[road]\niso_class = "B"\n']:
+        other = write(tmp_path, text, "other.toml")
+        assert load_study(other).digest != load_study(study).digest, text
+    (tmp_path / "car.toml").write_text(
+        (tmp / "car.toml").read_text().replace('vehicle = "bs19"', 'vehicle = "veh.toml"'))
+    from hics_jax._config import config_dir
+
+    veh = (config_dir() / "vehicles" / "bs19.toml").read_text()
+    (tmp_path / "veh.toml").write_text(veh)
+    same_vehicle = load_study(moved).digest
+    (tmp_path / "veh.toml").write_text(veh.replace('m = "228 kg"', 'm = "229 kg"', 1))
+    assert load_study(moved).digest != same_vehicle
+
+
+def test_full_disk_stops_keeps_finished_chunks_and_resumes_bitwise(
+        tiny, tmp_path, monkeypatch, capsys):
+    import errno
+
+    import hics_jax._io as io_mod
+
+    _, study, ref = tiny
+    out = tmp_path / "o"
+    real_open, writes = open, []
+
+    def filling_open(file, mode="r", *a, **k):
+        if "w" in mode and Path(file).name.startswith(".u_"):
+            writes.append(file)
+            if len(writes) > 2:  # the third chunk finds the disk full
+                raise OSError(errno.ENOSPC, "No space left on device")
+        return real_open(file, mode, *a, **k)
+
+    monkeypatch.setattr(io_mod, "open", filling_open, raising=False)
+    capsys.readouterr()
+    assert main(["sweep", str(study), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0] and "u_s0_c0_p1_k0" in err[0]
+    kept = sorted(p.name for p in (out / "chunks").iterdir())
+    assert kept == ["u_s0_c0_p0_k0.npz", "u_s0_c0_p0_k1.npz"]  # whole ones, no temp file
+    assert not (out / "results.nc").exists()
+    monkeypatch.undo()  # space is back
+    assert main(["sweep", str(study), "--out", str(out), "--resume", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["units_skipped"], summary["units_computed"]) == (2, 2)
+    assert (out / "results.nc").read_bytes() == ref
+
+
+def test_killed_during_assembly_resumes(tiny, tmp_path, monkeypatch, capsys):
+    _, study, ref = tiny
+    out = tmp_path / "o"
+
+    def dies_half_way(self, path, *a, **k):
+        Path(path).write_bytes(b"\x89HDF half a file")
+        raise KeyboardInterrupt  # as a kill would: nothing after this line runs
+
+    monkeypatch.setattr(xr.Dataset, "to_netcdf", dies_half_way)
+    assert main(["sweep", str(study), "--out", str(out)]) == 130
+    assert not (out / "results.nc").exists()  # never half a results file
+    assert len(list((out / "chunks").glob("u_*.npz"))) == 4
+    monkeypatch.undo()
+    # Leave a killed run's temporary file behind too, as SIGKILL would.
+    (out / ".results.nc.999.tmp").write_bytes(b"partial")
+    assert main(["sweep", str(study), "--out", str(out), "--resume", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["units_computed"] == 0
+    assert (out / "results.nc").read_bytes() == ref
+    assert not list(out.glob(".*.tmp"))

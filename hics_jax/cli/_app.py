@@ -103,6 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         sys.stderr.write(f"hics: error: {err}\n")
         return 2
+    except OSError as err:  # a full disk, a read-only folder: not bad input, but no bug either
+        sys.stderr.write(f"hics: error: {' '.join(str(err).split())}\n")
+        return 1
     except KeyboardInterrupt:
         sys.stderr.write("hics: interrupted\n")
         return 130

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 
 from .._errors import InputError
 
@@ -86,6 +87,20 @@ def dtype_from_args(args):
     return jnp.float32 if args.dtype == "float32" else jnp.float64
 
 
-def require(cond: bool, message: str) -> None:
-    if not cond:
-        raise InputError(message)
+def as_flags(err: InputError, *names: str) -> InputError:
+    """The error with the library's parameter names spelt as this command's flags.
+
+    The library names its parameters (``out: ...``, ``pass resume=True``); a user of the
+    command line knows them as ``--out`` and ``--resume``.
+
+    Example:
+        >>> str(as_flags(InputError("out: x is full; pass resume=True"), "out", "resume"))
+        '--out: x is full; pass --resume'
+    """
+    msg = str(err)
+    for n in names:
+        flag = "--" + n.replace("_", "-")
+        msg = re.sub(rf"^{n}:", f"{flag}:", msg)
+        msg = re.sub(rf"\b{n}=True\b", flag, msg)
+        msg = re.sub(rf"\(use {n}\)", f"(use {flag})", msg)
+    return type(err)(msg)

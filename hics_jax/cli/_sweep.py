@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from ._common import positive_int
+from ._common import as_flags, positive_int
 
 NAME = "sweep"
 HELP = "run a sweep study (setups × scenarios × parameter grid × seeds), resumable"
@@ -49,6 +49,9 @@ def run(args: argparse.Namespace) -> dict:
     if pid >= nproc:
         raise InputError(f"--process-id: {pid} is not below --num-processes {nproc}")
     study = load_study(args.study)
-    return run_sweep(study, args.out, resume=args.resume, overwrite=args.overwrite,
-                     process_id=pid, num_processes=nproc,
-                     progress=True if args.progress else None)
+    try:
+        return run_sweep(study, args.out, resume=args.resume, overwrite=args.overwrite,
+                         process_id=pid, num_processes=nproc,
+                         progress=True if args.progress else None)
+    except InputError as err:
+        raise as_flags(err, "out", "resume", "overwrite") from None

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
+from .._io import atomic_path
 
 
 def _t_quantile_975(dof: int) -> float:
@@ -136,9 +137,8 @@ class Results:
         if path.suffix != ".nc":
             raise InputError(f"results path: expected a .nc file, got {path.name!r}")
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".nc.tmp")
-        self.to_dataset().to_netcdf(tmp, engine="h5netcdf")
-        tmp.replace(path)  # atomic: a reader never sees half a file
+        with atomic_path(path) as tmp:  # a reader never sees half a file
+            self.to_dataset().to_netcdf(tmp, engine="h5netcdf")
         return path
 
     @classmethod

@@ -26,6 +26,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .._errors import InputError
+from .._io import atomic_write
 
 TRACE_COLUMNS = ("t", "v", "a_long", "a_lat")
 
@@ -276,7 +277,7 @@ def write_trace_csv(trace: LapTrace, path: str | Path) -> Path:
     cols = np.stack([np.asarray(x, dtype=float) for x in arrays], axis=1)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as fh:
+        with atomic_write(path, newline="") as fh:
             fh.write("t,s,v,a_long,a_lat\n")
             for row in cols:
                 fh.write(",".join(repr(float(x)) for x in row) + "\n")

@@ -8,11 +8,11 @@ exact to about 1e-16.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
+from .._io import atomic_write_text
 from .._setup import Damper, HISuspension, Setup, Vehicle
 
 
@@ -100,7 +100,7 @@ def setup_toml(setup: Setup, description: str | None = None) -> str:
 def write_setup_toml(setup: Setup, path: str | Path, description: str | None = None) -> Path:
     """Write ``setup`` as a complete setup TOML that :func:`hics_jax.load_setup` loads.
 
-    The file is written atomically (a temporary file, then ``os.replace``).
+    The file is written atomically (see :mod:`hics_jax._io`).
 
     Example:
         >>> import tempfile, hics_jax
@@ -111,7 +111,5 @@ def write_setup_toml(setup: Setup, path: str | Path, description: str | None = N
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(setup_toml(setup, description))
-    os.replace(tmp, path)
+    atomic_write_text(path, setup_toml(setup, description))
     return path

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -31,6 +30,7 @@ import numpy as np
 import optax
 
 from .._errors import InputError
+from .._io import atomic_write_text
 from .._setup import Setup
 from ._constraints import Limits, constraint_report, penalty
 from ._objective import Problem, Weights, combine, evaluate_terms, summarize_terms
@@ -201,15 +201,10 @@ def _from_list(template, leaves: list):
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
-    """Write JSON to ``path`` through a temporary file and ``os.replace`` (never half a file)."""
+    """Write JSON to ``path`` atomically (never half a file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as fh:
-        json.dump(obj, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj))
 
 
 def _fingerprint(setup, free, problem, weights, limits, cfg) -> dict:

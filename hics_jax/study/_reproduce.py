@@ -11,6 +11,7 @@ import numpy as np
 
 from .._config import load_setup
 from .._errors import InputError
+from .._io import atomic_write, atomic_write_text
 from ..engine import METRICS, Results, simulate
 from ..engine._metrics import UNITS
 from ..inputs import PointMass, iso8608_road, simulate_lap
@@ -56,7 +57,7 @@ def _metrics_table(per_seed: dict, scen: str) -> list[dict]:
 
 
 def _write_csv(rows: list[dict], path: Path) -> Path:
-    with open(path, "w", newline="") as fh:
+    with atomic_write(path, newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
@@ -139,9 +140,9 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     if n_seeds > 20:
         first20 = {k: {m: v[:20] for m, v in d.items()} for k, d in per_seed.items()}
         subset = evaluate_claims(first20)
-    (out / "claims.md").write_text(claims_markdown(claims, n_seeds, subset))
+    atomic_write_text(out / "claims.md", claims_markdown(claims, n_seeds, subset))
     files.append(out / "claims.md")
-    (out / "claims.json").write_text(json.dumps(claims, indent=1))
+    atomic_write_text(out / "claims.json", json.dumps(claims, indent=1))
     files.append(out / "claims.json")
 
     md = ["# Reproduction of the paper's Section 3 study", "",
@@ -162,7 +163,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
                              "damping_ratio", "paper_hz"],
                      {c: "{:.3f}" for c in ("frequency_hz", "damped_frequency_hz",
                                             "damping_ratio")}), ""]
-    (out / "modes.md").write_text(md[-3] + "\n")
+    atomic_write_text(out / "modes.md", md[-3] + "\n")
     files.append(out / "modes.md")
 
     # Figures.
@@ -187,7 +188,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     md += ["## Figures", ""] + [f"![{p.stem}](figures/{p.relative_to(fig_dir)})"
                                  for p in files if p.suffix == ".png"]
     md += ["", "## Claims", "", (out / "claims.md").read_text().split("\n", 2)[2]]
-    (out / "report.md").write_text("\n".join(md) + "\n")
+    atomic_write_text(out / "report.md", "\n".join(md) + "\n")
     files.append(out / "report.md")
     summary = {
         "out": str(out),
@@ -199,7 +200,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
         "lap_time_s": lap.lap_time,
         "files": sorted(str(p.relative_to(out)) for p in files),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
     return summary
 
 

@@ -7,8 +7,10 @@ Layout of an output folder::
     OUT/results.nc         the assembled dataset (written last, atomically)
 
 A unit's file appears only once it is complete (written to a temporary name, then renamed),
-so a run killed at any moment, even by SIGKILL, leaves only whole units behind; ``--resume``
-recomputes exactly the missing ones. Per-seed numbers depend only on ``(master_seed,
+so a run killed at any moment, even by SIGKILL, or stopped by a full disk, leaves only whole
+units behind; a resumed run recomputes exactly the missing ones. The manifest also holds the
+resolved inputs (every setup value, the scenarios, the road and the solver): a resume whose
+inputs differ, say after a setup file was edited, is refused with the change named. Per-seed numbers depend only on ``(master_seed,
 seed_index, setup, scenario)``, so the assembled file is bitwise the same whether the run was
 interrupted, chunked differently across processes, or run on more devices.
 """
@@ -17,7 +19,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import shutil
 import sys
 import time
@@ -29,8 +30,10 @@ import numpy as np
 
 from .._config import load_setup
 from .._errors import InputError
+from .._io import atomic_path, atomic_write_bytes, atomic_write_text
 from ..engine import METRICS, simulate
 from ..optimize._params import set_values
+from ._digest import describe_change
 from ._study import SweepStudy
 
 
@@ -38,36 +41,46 @@ def _unit_name(u: tuple[int, int, int, int]) -> str:
     return "u_s{}_c{}_p{}_k{}.npz".format(*u)
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)  # atomic on POSIX: the unit is either whole or absent
+def _read_manifest(manifest: Path) -> dict:
+    try:
+        return json.loads(manifest.read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"out: cannot read {manifest} ({err})") from None
 
 
-def _prepare_out(study: SweepStudy, out: Path, resume: bool, overwrite: bool, primary: bool):
+def _check_same_study(study: SweepStudy, out: Path, manifest: Path, what: str) -> None:
+    """Refuse a folder whose chunks were computed from other inputs, naming what changed."""
+    have = _read_manifest(manifest)
+    if have.get("digest") == study.digest:
+        return
+    change = describe_change(have["parts"], study.parts) if "parts" in have else None
+    if change is None:
+        change = f"it belongs to a different study (digest {have.get('digest')}, " \
+                 f"this study {study.digest})"
+    raise InputError(f"{what}: {out}: {change}; its chunks would mix two computations "
+                     "(start again with overwrite=True, or use another out folder)")
+
+
+def _prepare_out(study: SweepStudy, out: Path, resume: bool, overwrite: bool,
+                 num_processes: int) -> None:
     manifest = out / "manifest.json"
     if out.exists() and any(out.iterdir()):
-        if overwrite and primary:
+        if overwrite:
             shutil.rmtree(out)
-        elif not resume and not overwrite:
+        elif not resume:
             raise InputError(
-                f"--out: {out} already holds results; pass --resume to continue it or "
-                "--overwrite to start again"
+                f"out: {out} already holds results; pass resume=True to continue it or "
+                "overwrite=True to start again"
             )
         elif manifest.exists():
-            have = json.loads(manifest.read_text()).get("digest")
-            if have != study.digest:
-                raise InputError(
-                    f"--resume: {out} belongs to a different study (digest {have}, "
-                    f"this study {study.digest})"
-                )
+            _check_same_study(study, out, manifest, "resume")
+            if num_processes == 1:  # nobody else is writing: drop a killed run's temp files
+                for tmp in [*out.glob(".*.tmp"), *out.glob("chunks/.*.tmp")]:
+                    tmp.unlink(missing_ok=True)
     (out / "chunks").mkdir(parents=True, exist_ok=True)
-    if primary and not manifest.exists():
-        _atomic_write_bytes(manifest, json.dumps(
-            {"digest": study.digest, "name": study.name}, indent=1).encode())
+    if not manifest.exists():
+        atomic_write_text(manifest, json.dumps(
+            {"digest": study.digest, "name": study.name, "parts": study.parts}, indent=1))
 
 
 def _wait_for_manifest(study: SweepStudy, out: Path, timeout: float) -> None:
@@ -77,10 +90,40 @@ def _wait_for_manifest(study: SweepStudy, out: Path, timeout: float) -> None:
         if time.monotonic() > deadline:
             raise InputError(f"sweep: process 0 did not prepare {out} within {timeout} s")
         time.sleep(0.2)
-    have = json.loads(manifest.read_text()).get("digest")
-    if have != study.digest:
-        raise InputError(f"--out: {out} belongs to a different study (digest {have})")
+    _check_same_study(study, out, manifest, "out")
     (out / "chunks").mkdir(parents=True, exist_ok=True)
+
+
+def _compute_unit(study: SweepStudy, setups: list, u: tuple[int, int, int, int]) -> bytes:
+    """One unit's per-seed metrics and status, as the bytes of an ``.npz`` file."""
+    i_set, i_sc, i_pt, i_ch = u
+    setup = setups[i_set]
+    if study.param_names:
+        vals = {n: jnp.asarray(float(v)) for n, v in
+                zip(study.param_names, study.points[i_pt], strict=True)}
+        setup = set_values(setup, vals)
+    part = study.seed_indices[i_ch * study.chunk_size : (i_ch + 1) * study.chunk_size]
+    # Pad a short last chunk to the full size so that every unit reuses one compilation.
+    padded = np.concatenate([part, np.full(study.chunk_size - part.size, part[0])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # failures are counted in assemble
+        res = simulate(setup, study.scenarios[i_sc][1], padded, master_seed=study.master_seed,
+                       road=study.road, solver=study.solver,
+                       chunk_size=min(study.chunk_size, 256), progress=False)
+    n = part.size
+    buf = io.BytesIO()
+    np.savez(buf, metrics=np.stack([np.asarray(res.metrics[k], np.float64)[:n]
+                                    for k in METRICS]),
+             status=np.asarray(res.status, np.int32)[:n], seeds=part)
+    return buf.getvalue()
+
+
+def _wait_for_units(units: list, chunks: Path, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while not all((chunks / _unit_name(u)).exists() for u in units):
+        if time.monotonic() > deadline:
+            raise InputError(f"sweep: other processes did not finish within {timeout} s")
+        time.sleep(0.5)
 
 
 def run_sweep(
@@ -136,7 +179,7 @@ def run_sweep(
     out = Path(out)
     primary = process_id == 0
     if primary:
-        _prepare_out(study, out, resume, overwrite, primary)
+        _prepare_out(study, out, resume, overwrite, num_processes)
     else:
         # Let process 0 inspect the folder first (and refuse it if need be); then join.
         _wait_for_manifest(study, out, wait_timeout)
@@ -145,7 +188,6 @@ def run_sweep(
     mine = [u for i, u in enumerate(units) if i % num_processes == process_id]
     todo = [u for u in mine if not (chunks / _unit_name(u)).exists()]
     setups = [load_setup(s) for s in study.setups]
-    seeds = study.seed_indices
     show = sys.stderr.isatty() if progress is None else progress
     bar = None
     if show:
@@ -153,42 +195,20 @@ def run_sweep(
 
         bar = tqdm(total=len(mine), initial=len(mine) - len(todo), unit="chunk",
                    desc=f"sweep {study.name}", file=sys.stderr)
-    computed = 0
-    for u in todo:
-        i_set, i_sc, i_pt, i_ch = u
-        setup = setups[i_set]
-        if study.param_names:
-            vals = {n: jnp.asarray(float(v)) for n, v in
-                    zip(study.param_names, study.points[i_pt], strict=True)}
-            setup = set_values(setup, vals)
-        part = seeds[i_ch * study.chunk_size : (i_ch + 1) * study.chunk_size]
-        # Pad a short last chunk to the full size so that every unit reuses one compilation.
-        padded = np.concatenate([part, np.full(study.chunk_size - part.size, part[0])])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # failures are counted below
-            res = simulate(setup, study.scenarios[i_sc][1], padded,
-                           master_seed=study.master_seed, road=study.road,
-                           chunk_size=min(study.chunk_size, 256), progress=False)
-        n = part.size
-        buf = io.BytesIO()
-        np.savez(buf, metrics=np.stack([np.asarray(res.metrics[k], np.float64)[:n]
-                                        for k in METRICS]),
-                 status=np.asarray(res.status, np.int32)[:n], seeds=part)
-        _atomic_write_bytes(chunks / _unit_name(u), buf.getvalue())
-        computed += 1
+    try:
+        for u in todo:
+            # Whole or absent: a run killed here, or a full disk, leaves only finished units.
+            atomic_write_bytes(chunks / _unit_name(u), _compute_unit(study, setups, u))
+            if bar is not None:
+                bar.update(1)
+    finally:
         if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+            bar.close()
     summary = {"out": str(out), "units_total": len(units), "units_mine": len(mine),
-               "units_computed": computed, "units_skipped": len(mine) - len(todo),
+               "units_computed": len(todo), "units_skipped": len(mine) - len(todo),
                "process_id": process_id, "num_processes": num_processes}
     if primary:
-        deadline = time.monotonic() + wait_timeout
-        while not all((chunks / _unit_name(u)).exists() for u in units):
-            if time.monotonic() > deadline:
-                raise InputError(f"sweep: other processes did not finish within {wait_timeout} s")
-            time.sleep(0.5)
+        _wait_for_units(units, chunks, wait_timeout)
         summary.update(assemble(study, out))
     summary["wall_time_s"] = time.perf_counter() - t0
     return summary
@@ -249,9 +269,8 @@ def assemble(study: SweepStudy, out: str | Path) -> dict:
         "iso_class": study.road.iso_class, "note": "failed seeds are NaN and flagged in status",
     })
     path = out / "results.nc"
-    tmp = out / ".results.nc.tmp"
-    ds.to_netcdf(tmp, engine="h5netcdf")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
     failed_points = int(np.sum(np.any(~ok, axis=-1)))
     # NaN-free aggregates: means over each point's successful seeds (None if none succeeded).
     n_ok = ok.sum(-1)

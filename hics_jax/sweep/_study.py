@@ -37,22 +37,22 @@ level). Every point of the grid is applied to every setup, so the names must sui
 
 from __future__ import annotations
 
-import hashlib
 import itertools
-import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .._config import BUILTIN_SETUPS, Field, load_setup, parse_table, read_toml
+from .._config import BUILTIN_SETUPS, Field, config_dir, load_setup, parse_table, read_toml
 from .._errors import ConfigError
 from .._units import parse_quantity
-from ..engine import RoadSpec
+from ..engine import RoadSpec, SolverConfig
 from ..inputs._scenario import ConstantSpeed, Lap
+from ..inputs._track import BUILTIN_TRACKS
 from ..optimize._params import allowed_params
+from ._digest import digest_of, file_sha256, flat_fields
 
 TOP_KEYS = ("name", "description", "setups", "seeds", "seed_offset", "chunk_size",
             "master_seed", "road", "scenario", "grid", "lhs")
@@ -98,6 +98,9 @@ class SweepStudy:
     master_seed: int
     road: RoadSpec
     digest: str
+    solver: SolverConfig = field(default_factory=SolverConfig)
+    # The resolved contents the digest hashes, by part ("setup 'x.toml'", "road" ...).
+    parts: dict[str, Any] = field(default_factory=dict, compare=False)
 
     @property
     def seed_indices(self) -> np.ndarray:
@@ -197,6 +200,39 @@ def load_study(path: str | Path) -> SweepStudy:
     unknown = sorted(set(raw) - set(TOP_KEYS))
     if unknown:
         raise ConfigError(f"{where}: unknown key {unknown[0]!r} (allowed: {', '.join(TOP_KEYS)})")
+    given, resolved, loaded = _setups(raw, path, where)
+    scenarios = _scenarios(raw, where)
+    road = _road(raw, where)
+    param_names, points = _points(raw, where)
+    _check_points(param_names, points, loaded, where)
+    seeds = _int(raw, "seeds", where, None, 1)
+    chunk = _int(raw, "chunk_size", where, 256, 1)
+    offset = _int(raw, "seed_offset", where, 0, 0)
+    master = _int(raw, "master_seed", where, 0, 0)
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str):
+        raise ConfigError(f"{where} name: expected a string")
+    solver = SolverConfig()
+    # What is computed, not what named it: a setup file edited between a run and its resume
+    # changes the digest (and the manifest can say which setup and which values).
+    parts: dict[str, Any] = {
+        "study": {"setups": list(given), "scenarios": [lab for lab, _ in scenarios],
+                  "params": list(param_names), "points": points.tolist(), "seeds": seeds,
+                  "seed_offset": offset, "chunk_size": chunk, "master_seed": master},
+        **{f"setup {g!r}": flat_fields(s) for g, s in zip(given, loaded, strict=True)},
+        **{f"scenario {lab!r}": _scenario_content(sc) for lab, sc in scenarios},
+        "road": flat_fields(road),
+        "solver": flat_fields(solver),
+    }
+    return SweepStudy(
+        name=name, setups=resolved, setup_names=tuple(s.name for s in loaded),
+        scenarios=scenarios, param_names=param_names, points=points, seeds=seeds,
+        seed_offset=offset, chunk_size=chunk, master_seed=master, road=road,
+        digest=digest_of(parts), solver=solver, parts=parts,
+    )
+
+
+def _setups(raw: dict, path: Path, where: str):
     setups = raw.get("setups")
     if not isinstance(setups, list) or not setups or not all(isinstance(s, str) for s in setups):
         raise ConfigError(f"{where} setups: expected a non-empty list of setup names or paths")
@@ -205,12 +241,29 @@ def load_study(path: str | Path) -> SweepStudy:
     names = tuple(s.name for s in loaded)
     if len(set(names)) != len(names):
         raise ConfigError(f"{where} setups: two setups share the name {names!r}")
+    return tuple(setups), resolved, loaded
+
+
+def _scenarios(raw: dict, where: str) -> tuple[tuple[str, Any], ...]:
     scen_raw = raw.get("scenario", [{"type": "constant"}])
     if not isinstance(scen_raw, list) or not scen_raw:
         raise ConfigError(f"{where} scenario: expected one or more [[scenario]] tables")
     scenarios = tuple(_scenario(s, i, where) for i, s in enumerate(scen_raw))
     if len({lab for lab, _ in scenarios}) != len(scenarios):
         raise ConfigError(f"{where} scenario: two scenarios are the same")
+    return scenarios
+
+
+def _scenario_content(sc) -> dict[str, Any]:
+    content = flat_fields(sc)
+    if isinstance(sc, Lap):  # the track file's contents, wherever it lives
+        track = str(sc.track)
+        p = config_dir() / "tracks" / f"{track}.toml" if track in BUILTIN_TRACKS else Path(track)
+        content["track_sha256"] = file_sha256(p) if p.is_file() else None
+    return content
+
+
+def _road(raw: dict, where: str) -> RoadSpec:
     road_raw = raw.get("road", {})
     if not isinstance(road_raw, dict) or set(road_raw) - {"iso_class", "level"}:
         raise ConfigError(f"{where} [road]: allowed keys are iso_class and level")
@@ -226,66 +279,54 @@ def load_study(path: str | Path) -> SweepStudy:
     level = road_raw.get("level", "upper")
     if level not in ("upper", "geometric_mean"):
         raise ConfigError(f"{where} [road] level: expected 'upper' or 'geometric_mean'")
+    return RoadSpec(iso_class=iso.upper(), level=level)
+
+
+def _points(raw: dict, where: str) -> tuple[tuple[str, ...], np.ndarray]:
+    """The parameter names and the points (n_points, n_params), SI, of [grid] or [lhs]."""
     if "grid" in raw and "lhs" in raw:
         raise ConfigError(f"{where}: give [grid] or [lhs], not both")
-    param_names: tuple[str, ...] = ()
-    points = np.zeros((1, 0))
     if "grid" in raw:
         grid = raw["grid"]
         if not isinstance(grid, dict) or not grid:
             raise ConfigError(f"{where} [grid]: expected named lists of values")
         param_names = tuple(grid)
         axes = [_values(grid[n], n, f"{where} [grid]") for n in param_names]
-        points = np.array(list(itertools.product(*axes)), float)
-    elif "lhs" in raw:
-        lhs = raw["lhs"]
-        if not isinstance(lhs, dict) or set(lhs) - {"samples", "seed", "ranges"}:
-            raise ConfigError(f"{where} [lhs]: allowed keys are samples, seed and ranges")
-        n = _int(lhs, "samples", f"{where} [lhs]", None, 1)
-        rng_seed = _int(lhs, "seed", f"{where} [lhs]", 0, 0)
-        ranges = lhs.get("ranges")
-        if not isinstance(ranges, dict) or not ranges:
-            raise ConfigError(f"{where} [lhs.ranges]: expected named [lo, hi] pairs")
-        param_names = tuple(ranges)
-        lo_hi = []
-        for nm in param_names:
-            v = _values(ranges[nm], nm, f"{where} [lhs.ranges]")
-            if len(v) != 2 or not v[0] < v[1]:
-                raise ConfigError(f"{where} [lhs.ranges] {nm}: expected [lo, hi] with lo < hi")
-            lo_hi.append(v)
-        rng = np.random.default_rng(rng_seed)
-        # One stratum per sample and dimension, shuffled independently (McKay et al. 1979).
-        u = (np.stack([rng.permutation(n) for _ in param_names], 1) + rng.random((n, len(
-            param_names)))) / n
-        lo, hi = np.array(lo_hi).T
-        points = lo + u * (hi - lo)
+        return param_names, np.array(list(itertools.product(*axes)), float)
+    if "lhs" not in raw:
+        return (), np.zeros((1, 0))
+    lhs = raw["lhs"]
+    if not isinstance(lhs, dict) or set(lhs) - {"samples", "seed", "ranges"}:
+        raise ConfigError(f"{where} [lhs]: allowed keys are samples, seed and ranges")
+    n = _int(lhs, "samples", f"{where} [lhs]", None, 1)
+    rng_seed = _int(lhs, "seed", f"{where} [lhs]", 0, 0)
+    ranges = lhs.get("ranges")
+    if not isinstance(ranges, dict) or not ranges:
+        raise ConfigError(f"{where} [lhs.ranges]: expected named [lo, hi] pairs")
+    param_names = tuple(ranges)
+    lo_hi = []
+    for nm in param_names:
+        v = _values(ranges[nm], nm, f"{where} [lhs.ranges]")
+        if len(v) != 2 or not v[0] < v[1]:
+            raise ConfigError(f"{where} [lhs.ranges] {nm}: expected [lo, hi] with lo < hi")
+        lo_hi.append(v)
+    from scipy.stats import qmc
+
+    # One stratum per sample and dimension, shuffled independently (McKay et al. 1979).
+    u = qmc.LatinHypercube(len(param_names), rng=np.random.default_rng(rng_seed)).random(n)
+    lo, hi = np.array(lo_hi).T
+    return param_names, qmc.scale(u, lo, hi)
+
+
+def _check_points(param_names, points: np.ndarray, loaded, where: str) -> None:
     for s in loaded:
+        allowed = [p for p in allowed_params(s.model) if p != "area_ratios"]
         for nm in param_names:
-            if nm not in allowed_params(s.model) or nm == "area_ratios":
-                raise ConfigError(
-                    f"{where}: parameter {nm!r} does not apply to {s.name} ({s.model}); "
-                    f"allowed: {', '.join(p for p in allowed_params(s.model) if p != 'area_ratios')}"  # noqa: E501
-                )
+            if nm not in allowed:
+                raise ConfigError(f"{where}: parameter {nm!r} does not apply to {s.name} "
+                                  f"({s.model}); allowed: {', '.join(allowed)}")
     for nm, col in zip(param_names, points.T, strict=True):
         # A free warp, no damper or no ARB is physical; a zero spring or motion ratio is not.
         may_be_zero = nm == "k_w" or nm.startswith(("c_", "arb_"))
         if np.any(col < 0) or (not may_be_zero and np.any(col <= 0)):
             raise ConfigError(f"{where} {nm}: values must be {'>= 0' if may_be_zero else '> 0'}")
-    seeds = _int(raw, "seeds", where, None, 1)
-    chunk = _int(raw, "chunk_size", where, 256, 1)
-    offset = _int(raw, "seed_offset", where, 0, 0)
-    master = _int(raw, "master_seed", where, 0, 0)
-    name = raw.get("name", path.stem)
-    if not isinstance(name, str):
-        raise ConfigError(f"{where} name: expected a string")
-    spec = {"setups": resolved, "scenarios": [lab for lab, _ in scenarios],
-            "params": param_names, "points": points.tolist(), "seeds": seeds,
-            "offset": offset, "chunk": chunk, "master": master, "iso": iso.upper(),
-            "level": level}
-    digest = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:16]
-    return SweepStudy(
-        name=name, setups=resolved, setup_names=names, scenarios=scenarios,
-        param_names=param_names, points=points, seeds=seeds, seed_offset=offset,
-        chunk_size=chunk, master_seed=master, road=RoadSpec(iso_class=iso.upper(), level=level),
-        digest=digest,
-    )
