@@ -176,6 +176,9 @@ def read_toml(path: Path, what: str = "config") -> dict[str, Any]:
         raise ConfigError(f"{what} path is a folder, not a file: {path}") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path.name}: invalid TOML ({err})") from None
+    except RecursionError:  # tomllib recurses once per level of [ or {
+        raise ConfigError(f"{path.name}: invalid {what} (arrays or tables nested too deeply)"
+                          ) from None
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: cannot read {what} ({err})") from None
 

@@ -163,3 +163,26 @@ def test_setup_is_immutable_pytree_that_grad_reaches(passive):
     assert float(g.vehicle.m) == 0.0
     s32 = passive.astype(jnp.float32)
     assert all(x.dtype == jnp.float32 for x in jax.tree_util.tree_leaves(s32))
+
+
+DEEP = {
+    "arrays": "a = " + "[" * 5000 + "]" * 5000 + "\n",
+    "inline tables": "a = " + "{b = " * 3000 + "1" + "}" * 3000 + "\n",
+}
+
+
+@pytest.mark.parametrize("kind", sorted(DEEP))
+@pytest.mark.parametrize("command", [
+    ["modes", "{f}"],                               # a setup
+    ["lap", "bs19", "--track", "{f}"],              # a track
+    ["sweep", "{f}", "--out", "{d}/o"],             # a sweep study
+    ["optimize", "bs19-passive", "--config", "{f}"],  # an optimize config
+])
+def test_deeply_nested_toml_is_bad_input_not_a_crash(tmp_path, capsys, kind, command):
+    f = tmp_path / "deep.toml"
+    f.write_text(DEEP[kind])
+    argv = [a.format(f=f, d=tmp_path) for a in command]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hics: error: deep.toml: invalid ")
+    assert err[0].endswith("(arrays or tables nested too deeply)")
