@@ -1,10 +1,14 @@
 """Hostile input: random edits of setup, vehicle, study and track files. Every case either
-loads or ends in a one-line error (exit status 2), never a traceback or a silent NaN."""
+loads, into finite and physically signed values, or ends in a one-line error (exit status 2)
+that names a key the edit touched; never a traceback or a silent NaN."""
 
+import json
 import math
 import tomllib
 from pathlib import Path
 
+import jax
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -30,17 +34,17 @@ def toml_value(v) -> str:
         if math.isinf(v):
             return "inf" if v > 0 else "-inf"
         return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, str):  # a JSON string is a TOML basic string, but for DEL
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(v, list):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f'"{k}" = {toml_value(x)}' for k, x in v.items()) + "}"
+        return "{" + ", ".join(f"{toml_value(k)} = {toml_value(x)}" for k, x in v.items()) + "}"
     raise TypeError(type(v))
 
 
-def dump(d: dict, prefix: str = "") -> str:
-    """A small TOML writer for the tests (tables, arrays of tables, scalars)."""
+def dump(d: dict, prefix: tuple[str, ...] = ()) -> str:
+    """A small TOML writer for the tests (tables, arrays of tables, scalars; any key)."""
     lines, tables = [], []
     for k, v in d.items():
         if isinstance(v, dict):
@@ -49,12 +53,13 @@ def dump(d: dict, prefix: str = "") -> str:
             for x in v:
                 tables.append((k, x, "array"))
         else:
-            lines.append(f'"{k}" = {toml_value(v)}')
+            lines.append(f"{toml_value(k)} = {toml_value(v)}")
     out = "\n".join(lines) + "\n"
     for t in tables:
-        name = f"{prefix}{t[0]}"
+        path = (*prefix, t[0])
+        name = ".".join(toml_value(c) for c in path)
         head = f"[[{name}]]" if len(t) == 3 else f"[{name}]"
-        out += f"\n{head}\n" + dump(t[1], prefix=f"{name}.")
+        out += f"\n{head}\n" + dump(t[1], prefix=path)
     return out
 
 
@@ -79,39 +84,109 @@ def paths(d: dict, prefix=()):
 
 @st.composite
 def mutated(draw, base: dict):
+    """A random edit of ``base``, and every key name on the paths it touched."""
     d = tomllib.loads(dump(base))  # a deep copy
+    touched: set[str] = set()
     for _ in range(draw(st.integers(1, 3))):
         keys = list(paths(d))
         path = draw(st.sampled_from(keys))
         parent = d
         for p in path[:-1]:
             parent = parent[p]
+        touched.update(path)
         action = draw(st.sampled_from(["delete", "replace", "add"]))
         if action == "delete":
             parent.pop(path[-1], None)
         elif action == "replace":
             parent[path[-1]] = draw(values)
         else:
-            parent[draw(st.text(min_size=1, max_size=6))] = draw(values)
-    return d
+            new = draw(st.text(min_size=1, max_size=6))
+            touched.add(new)
+            parent[new] = draw(values)
+    return d, touched
 
 
-SETTINGS = settings(max_examples=40, deadline=None,
+SETTINGS = settings(max_examples=30, deadline=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture,
                                            HealthCheck.too_slow])
 
 
-def check_refusal(tmp_path, capsys, load, argv_for, text: str):
+def names_a_key(message: str, keys: set[str]) -> bool:
+    """Whether the message names one of ``keys`` (as written, or as Python quotes it)."""
+    for k in keys:
+        forms = {" ".join(k.split()), repr(k)[1:-1], " ".join(repr(k)[1:-1].split())}
+        if any(f and f in message for f in forms):
+            return True
+    return False
+
+
+def check(tmp_path, capsys, load, argv_for, text: str, touched: set[str] | None, physical):
+    """Load ``text``: accepted, ``physical`` must hold of the result; refused, the message is
+    one line naming a touched key (when the edit is known), and the CLI exits 2 with it."""
     p = tmp_path / "fuzz.toml"
     p.write_text(text)
     try:
-        load(p)
+        loaded = load(p)
     except InputError as err:
-        assert "\n" not in str(err) and str(err)
+        msg = str(err)
+        assert msg and "\n" not in msg
+        if touched is not None:
+            assert names_a_key(msg, touched), (msg, touched)
         capsys.readouterr()
         assert main(argv_for(p)) == 2
         err_lines = capsys.readouterr().err.strip().splitlines()
-        assert len(err_lines) == 1 and err_lines[0].startswith("hics: error:"), err_lines
+        assert err_lines == [f"hics: error: {msg}"] or (
+            len(err_lines) == 1 and err_lines[0].startswith("hics: error:")), err_lines
+    else:
+        physical(loaded)
+
+
+def fields(obj):
+    """(dotted name, float value) of every array element of an eqx.Module tree."""
+    for path, leaf in jax.tree_util.tree_flatten_with_path(obj)[0]:
+        name = ".".join(str(getattr(k, "name", k)) for k in path)
+        for x in np.asarray(leaf, float).ravel():
+            yield name, float(x)
+
+
+# Physical signs, stated independently of the loader: masses, inertias, tyre and main spring
+# rates, lengths and motion ratios are > 0; damping (tyre or damper), ARB and HIS warp
+# stiffness may be 0 (none fitted) but never negative. A roll centre may lie below the ground,
+# a roll or pitch axis above the CG, and the damper shape parameters are signed: those need
+# only be finite.
+SIGNED = ("h_rc_", "dz_", "asymmetry", "progressivity")
+MAY_BE_ZERO = ("c_", "rate", "arb_", "k_w", "load_sensitivity", "rolling_resistance", "C_L",
+               "drag_coefficient", "smoothing", "h_nsm_", "aero_front_share")
+
+
+def physical_setup(setup) -> None:
+    for name, x in fields(setup):
+        leaf = name.rsplit(".", 1)[-1]
+        assert math.isfinite(x), (name, x)
+        if leaf.startswith(SIGNED):
+            continue
+        if leaf.startswith(MAY_BE_ZERO):
+            assert x >= 0, (name, x)
+        else:  # m, m_f, I_xx, k_tf, k_f, a1, h_cg, mr_f, rate, knee, mu, power, rho ...
+            assert x > 0, (name, x)
+    v = setup.vehicle
+    assert float(v.aero_front_share) <= 1 and float(v.lapsim.driven_share) <= 1
+
+
+def physical_track(track) -> None:
+    assert track.segments
+    for seg in track.segments:
+        assert math.isfinite(seg.length) and seg.length > 0, seg
+        assert seg.radius > 0 and (seg.kind == "straight" or math.isfinite(seg.radius)), seg
+    assert math.isfinite(track.length) and track.length > 0
+
+
+def physical_study(study) -> None:
+    assert study.seeds >= 1 and study.chunk_size >= 1 and study.seed_offset >= 0
+    assert np.isfinite(study.points).all() and (study.points >= 0).all()
+    for _, sc in study.scenarios:
+        if hasattr(sc, "speed"):
+            assert 0 < sc.speed < math.inf and 0 < sc.duration < math.inf
 
 
 def passive_base() -> dict:
@@ -123,17 +198,18 @@ def passive_base() -> dict:
 @SETTINGS
 @given(data=st.data())
 def test_setup_and_vehicle_files(tmp_path, capsys, data):
-    d = data.draw(mutated(passive_base()))
-    check_refusal(tmp_path, capsys, hics_jax.load_setup, lambda p: ["modes", str(p)], dump(d))
+    d, touched = data.draw(mutated(passive_base()))
+    check(tmp_path, capsys, hics_jax.load_setup, lambda p: ["modes", str(p)], dump(d), touched,
+          physical_setup)
 
 
 @SETTINGS
 @given(data=st.data())
 def test_track_files(tmp_path, capsys, data):
     base = tomllib.loads((CFG / "tracks" / "fs-paper.toml").read_text())
-    d = data.draw(mutated(base))
-    check_refusal(tmp_path, capsys, load_track,
-                  lambda p: ["lap", "bs19", "--track", str(p)], dump(d))
+    d, touched = data.draw(mutated(base))
+    check(tmp_path, capsys, load_track, lambda p: ["lap", "bs19", "--track", str(p)], dump(d),
+          touched, physical_track)
 
 
 STUDY = {"name": "f", "setups": ["bs19-his"], "seeds": 3, "chunk_size": 2,
@@ -144,21 +220,24 @@ STUDY = {"name": "f", "setups": ["bs19-his"], "seeds": 3, "chunk_size": 2,
 @SETTINGS
 @given(data=st.data())
 def test_study_files(tmp_path, capsys, data):
-    d = data.draw(mutated(STUDY))
+    d, touched = data.draw(mutated(STUDY))
     # Only the refusals go through the CLI: a valid study would start a real sweep.
-    check_refusal(tmp_path, capsys, load_study,
-                  lambda p: ["sweep", str(p), "--out", str(tmp_path / "o")], dump(d))
+    check(tmp_path, capsys, load_study,
+          lambda p: ["sweep", str(p), "--out", str(tmp_path / "o")], dump(d), touched,
+          physical_study)
 
 
-@settings(max_examples=40, deadline=None,
+@settings(max_examples=30, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=st.text(max_size=200))
 def test_random_text_is_refused_cleanly(tmp_path, capsys, text):
-    for load, argv in ((hics_jax.load_setup, lambda p: ["modes", str(p)]),
-                       (load_track, lambda p: ["lap", "bs19", "--track", str(p)]),
-                       (load_study, lambda p: ["sweep", str(p), "--out", str(tmp_path / "o")])):
+    for load, argv, physical in (
+            (hics_jax.load_setup, lambda p: ["modes", str(p)], physical_setup),
+            (load_track, lambda p: ["lap", "bs19", "--track", str(p)], physical_track),
+            (load_study, lambda p: ["sweep", str(p), "--out", str(tmp_path / "o")],
+             physical_study)):
         try:
-            check_refusal(tmp_path, capsys, load, argv, text)
+            check(tmp_path, capsys, load, argv, text, None, physical)
         except TypeError as err:  # pragma: no cover - would be a loader bug
             pytest.fail(f"loader raised {err!r}")
 
@@ -166,3 +245,16 @@ def test_random_text_is_refused_cleanly(tmp_path, capsys, text):
 def test_dump_round_trips():
     assert tomllib.loads(dump(passive_base())) == passive_base()
     assert Path(CFG / "bs19-his.toml").exists()
+
+
+def test_the_checks_can_fail(tmp_path, capsys, passive):
+    """The properties above are not vacuous: a negative mass, an unnamed refusal fail them."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    physical_setup(passive)
+    bad = eqx.tree_at(lambda s: s.vehicle.m, passive, jnp.asarray(-1.0))
+    with pytest.raises(AssertionError):
+        physical_setup(bad)
+    assert names_a_key("vehicle m: must be > 0", {"m"})
+    assert not names_a_key("fuzz.toml: invalid TOML", {"k_f"})
