@@ -300,3 +300,14 @@ def test_cli_road(tmp_path, capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and opt in err, err
+
+
+def test_coherence_is_x_k1_of_x():
+    """γ = x K1(x), x = 2π n B, against tabulated K1 (Abramowitz & Stegun, Table 9.8)."""
+    b = 1.1
+    x = np.array([0.0, 1.0, 2.0, 5.0])
+    k1 = np.array([np.nan, 0.6019072302, 0.1398658818, 0.004044613445])
+    g = isotropic_coherence(x / (2 * math.pi * b), b)
+    assert g[0] == 1.0  # x K1(x) -> 1 as x -> 0: the tracks coincide at long wavelengths
+    np.testing.assert_allclose(g[1:], x[1:] * k1[1:], rtol=1e-9)
+    assert np.all(np.diff(isotropic_coherence(np.linspace(0, 3, 50), b)) < 0)

@@ -296,3 +296,26 @@ def test_killed_during_assembly_resumes(tiny, tmp_path, monkeypatch, capsys):
     assert json.loads(capsys.readouterr().out)["units_computed"] == 0
     assert (out / "results.nc").read_bytes() == ref
     assert not list(out.glob(".*.tmp"))
+
+
+def test_latin_hypercube_has_one_sample_per_stratum(tmp_path):
+    text = """
+setups = ["bs19-his"]
+seeds = 1
+[lhs]
+samples = 8
+seed = 3
+[lhs.ranges]
+k_b = ["200 N/mm", "500 N/mm"]
+c_r = [1000, 3000]
+"""
+    s = load_study(write(tmp_path, text))
+    assert s.param_names == ("k_b", "c_r") and s.points.shape == (8, 2)
+    lo, hi = np.array([200e3, 1000.0]), np.array([500e3, 3000.0])
+    strata = np.floor((s.points - lo) / (hi - lo) * 8).astype(int)
+    for j in range(2):  # each of the 8 equal strata of each range holds exactly one sample
+        assert sorted(strata[:, j]) == list(range(8))
+    again = load_study(write(tmp_path, text, "again.toml"))
+    np.testing.assert_array_equal(again.points, s.points)  # the seed fixes the design
+    other = load_study(write(tmp_path, text.replace("seed = 3", "seed = 4"), "o.toml"))
+    assert not np.array_equal(other.points, s.points)

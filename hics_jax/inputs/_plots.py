@@ -35,6 +35,9 @@ def _save(fig, path: Path) -> Path:
 def welch_psd(x: np.ndarray, dx: float, segment: int = 4096) -> tuple[np.ndarray, np.ndarray]:
     """One-sided Welch PSD (Hann window, 50% overlap) of a uniformly sampled signal.
 
+    A thin front to :func:`scipy.signal.welch` in the road's units (``dx`` instead of a
+    sampling rate).
+
     Returns ``(n, psd)`` with ``n`` in cycles per unit of ``dx`` and ``psd`` in units² per
     cycle, normalised so that ``Σ psd Δn`` is the signal's variance.
 
@@ -45,20 +48,13 @@ def welch_psd(x: np.ndarray, dx: float, segment: int = 4096) -> tuple[np.ndarray
         >>> n.shape, round(float(np.sum(p) * (n[1] - n[0])), 1)  # Σ psd Δn is the variance
         ((513,), 1.0)
     """
+    from scipy.signal import welch
+
     x = np.asarray(x, float)
     nseg = int(min(segment, x.size))
-    step = nseg // 2
-    w = np.hanning(nseg + 1)[:-1]  # periodic Hann
-    starts = range(0, x.size - nseg + 1, step)
-    spec = np.mean(
-        [np.abs(np.fft.rfft(w * (x[a : a + nseg] - x[a : a + nseg].mean()))) ** 2 for a in starts],
-        axis=0,
-    )
-    psd = 2.0 * spec * dx / np.sum(w * w)
-    psd[0] /= 2.0
-    if nseg % 2 == 0:
-        psd[-1] /= 2.0
-    return np.fft.rfftfreq(nseg, dx), psd
+    # Segments start every nseg // 2 samples; each has its mean removed.
+    return welch(x, fs=1.0 / dx, window="hann", nperseg=nseg, noverlap=nseg - nseg // 2,
+                 detrend="constant", scaling="density")
 
 
 def _lap_arrays(lap: LapSimResult | LapTrace):

@@ -102,29 +102,21 @@ def isotropic_coherence(n: ArrayLike, track_width: float) -> np.ndarray:
     For a homogeneous isotropic surface whose track PSD is ``c n^-2`` the 2-D spectrum is
     ``(c/2) |κ|^-3``; integrating it across the track with the phase ``exp(2πi m B)`` gives the
     cross-spectrum ``c n^-2 x K1(x)``, ``x = 2π n B``, so ``γ(n) = x K1(x)`` (real, 1 at n → 0,
-    0.74 at 0.1 cycles/m for B = 1.1 m). ``K1`` is computed from its integral
-    ``K1(x) = ∫_0^∞ exp(-x cosh t) cosh t dt`` (no scipy at run time).
+    0.74 at 0.1 cycles/m for B = 1.1 m), with ``K1`` the modified Bessel function of the
+    second kind (:func:`scipy.special.k1`).
 
     Example:
         >>> g = isotropic_coherence([1e-4, 0.1, 1.0], track_width=1.1)
         >>> [round(float(x), 3) for x in g]
         [1.0, 0.739, 0.003]
     """
+    from scipy.special import k1
+
     n = np.atleast_1d(np.asarray(n, dtype=float))
     x = 2.0 * math.pi * n * float(track_width)
-    out = np.ones_like(x)
+    out = np.ones_like(x)  # the limit of x K1(x) at x -> 0
     pos = x > 0
-    xp = x[pos]
-    # The integrand falls below e^-60 once x cosh t > 60; map t to [0, t_max(x)].
-    t_max = np.arccosh(np.maximum(60.0 / xp, 1.0)) + 1.0
-    u = np.linspace(0.0, 1.0, 401)
-    res = np.empty_like(xp)
-    for a in range(0, xp.size, 2048):  # chunks keep the (n, 401) temporaries small
-        xs, tm = xp[a : a + 2048, None], t_max[a : a + 2048, None]
-        t = u[None, :] * tm
-        f = np.exp(-xs * np.cosh(t)) * np.cosh(t)
-        res[a : a + 2048] = xs[:, 0] * np.trapezoid(f, t, axis=1)
-    out[pos] = res
+    out[pos] = x[pos] * k1(x[pos])
     return np.clip(out, 0.0, 1.0)  # x K1(x) <= 1; keep rounding from going past it
 
 
