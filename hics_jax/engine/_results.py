@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -86,7 +86,6 @@ class Results:
     history_times: Any = None
     dtype: str = "float64"
     solver: str = "tsit5"
-    extra: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> np.ndarray:

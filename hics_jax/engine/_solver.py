@@ -21,7 +21,7 @@ ADAPTIVE = {
     "kvaerno3": diffrax.Kvaerno3,
 }
 FIXED = {
-    "rk4": None,  # classic RK4 as an explicit Butcher tableau, below
+    "rk4": None,  # classic RK4, its stages written out in _RK4 below
     "heun": diffrax.Heun,
     "midpoint": diffrax.Midpoint,
     "ralston": diffrax.Ralston,

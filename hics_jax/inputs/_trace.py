@@ -258,7 +258,6 @@ def read_trace_csv(path: str | Path, *, dt: float | None = None) -> LapTrace:
     )
 
 
-load_trace = read_trace_csv  # the name the scenarios use
 
 
 def write_trace_csv(trace: LapTrace, path: str | Path) -> Path:

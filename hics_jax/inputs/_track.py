@@ -115,13 +115,6 @@ class Track:
             s_start += seg.length
         return np.concatenate(s_parts), np.concatenate(k_parts)
 
-    def curvature_at(self, s: np.ndarray) -> np.ndarray:
-        """Signed curvature at distances ``s`` (a boundary belongs to the next segment)."""
-        ends = np.cumsum([seg.length for seg in self.segments])
-        kappa = np.array([seg.curvature for seg in self.segments])
-        idx = np.clip(np.searchsorted(ends, np.asarray(s, float), side="right"), 0, len(ends) - 1)
-        return kappa[idx]
-
     def centre_line(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position and heading of the centre line at distances ``s`` (exact arcs).
 
