@@ -1,6 +1,6 @@
 """hics_jax: batched Monte Carlo ride dynamics of a Formula Student car, passive vs HIS.
 
-The public API. Float64 is switched on at import, since the models' accuracy bars (SPEC §10)
+The public API. Float64 is switched on at import, since the models' accuracy bars (docs/solver.md)
 are set in float64; pass ``Setup.astype(jnp.float32)`` for single precision.
 """
 

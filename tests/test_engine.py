@@ -35,7 +35,7 @@ def test_default_solver_matches_tight_reference(model, default_runs, passive, hi
     setup = passive if model == "passive" else his
     ref = h.simulate(setup, SHORT, 3, solver=REFERENCE)
     err = np.abs(stack(default_runs[model]) / stack(ref) - 1)
-    assert err.max() < 1e-3, f"worst metric error {err.max():.2e} (SPEC §10: 0.1%)"
+    assert err.max() < 1e-3, f"worst metric error {err.max():.2e} (bar: 0.1%, docs/solver.md)"
     assert default_runs[model].ok.all()
 
 

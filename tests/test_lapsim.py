@@ -1,4 +1,4 @@
-"""Quasi-steady lap simulator, tracks and CSV traces (SPEC §6.2)."""
+"""Quasi-steady lap simulator, tracks and CSV traces (docs/inputs.md)."""
 
 import dataclasses
 import json

@@ -1,4 +1,4 @@
-"""Signs and balances of aero and weight transfer (SPEC §5.4), at steady state, both models."""
+"""Signs and balances of aero and weight transfer (docs/models.md), at steady state, both models."""
 
 import jax.numpy as jnp
 import numpy as np
@@ -53,7 +53,7 @@ def test_total_lateral_and_longitudinal_transfer(name, request):
     exact = a * (m * (float(v.dz_roll) + h_rc)
                  + 2 * float(v.m_f) * float(v.h_nsm_f) + 2 * float(v.m_r) * float(v.h_nsm_r))
     assert moment == pytest.approx(exact, rel=1e-9)
-    # SPEC §5.4: (SM h_SMCG + m_u h_NSM) a_lat / track, up to the per-axle split; BS19's roll
+    # docs/models.md: (SM h_SMCG + m_u h_NSM) a_lat / track, up to the per-axle split; BS19's roll
     # axis data agree with h_SMCG to 0.2 %.
     spec = a * (m * float(v.h_smcg) + mu * float(v.h_nsm_t))
     assert moment == pytest.approx(spec, rel=5e-3)

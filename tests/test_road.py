@@ -1,4 +1,4 @@
-"""ISO 8608 road generator (SPEC §6.1): spectrum, level, RMS, independence, seeds, interpolant."""
+"""ISO 8608 road generator (docs/inputs.md): spectrum, level, RMS, independence, seeds, interpolant."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Monte Carlo against the exact spectral expectation (SPEC §8), both linear built-ins."""
+"""Monte Carlo against the exact spectral expectation (docs/models.md), both linear built-ins."""
 
 import numpy as np
 import pytest

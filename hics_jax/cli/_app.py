@@ -1,6 +1,6 @@
 """``hics`` entry point: argument parsing, dispatch, JSON output and exit codes.
 
-Exit status (SPEC §9): 0 success, 2 bad input (one line naming the key or option), 1 internal
+Exit status (docs/conventions.md): 0 success, 2 bad input (one line naming the key or option), 1 internal
 error. ``--json`` prints exactly one JSON object on stdout; progress and messages go to
 stderr. Set ``HICS_DEBUG=1`` to see tracebacks of internal errors.
 """

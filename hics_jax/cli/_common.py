@@ -87,19 +87,22 @@ def dtype_from_args(args):
     return jnp.float32 if args.dtype == "float32" else jnp.float64
 
 
-def as_flags(err: InputError, *names: str) -> InputError:
+def as_flags(err: InputError, *names: str, **flags: str) -> InputError:
     """The error with the library's parameter names spelt as this command's flags.
 
     The library names its parameters (``out: ...``, ``pass resume=True``); a user of the
-    command line knows them as ``--out`` and ``--resume``.
+    command line knows them as ``--out`` and ``--resume``. ``names`` become ``--name``;
+    ``flags`` maps a parameter to a flag of another name (``path="--plot"``).
 
     Example:
         >>> str(as_flags(InputError("out: x is full; pass resume=True"), "out", "resume"))
         '--out: x is full; pass --resume'
+        >>> str(as_flags(InputError("path: cannot write x"), path="--plot"))
+        '--plot: cannot write x'
     """
     msg = str(err)
-    for n in names:
-        flag = "--" + n.replace("_", "-")
+    pairs = [(n, "--" + n.replace("_", "-")) for n in names] + list(flags.items())
+    for n, flag in pairs:
         msg = re.sub(rf"^{n}:", f"{flag}:", msg)
         msg = re.sub(rf"\b{n}=True\b", flag, msg)
         msg = re.sub(rf"\(use {n}\)", f"(use {flag})", msg)

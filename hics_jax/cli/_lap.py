@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from .._errors import InputError
+from ._common import as_flags
 
 NAME = "lap"
 HELP = "quasi-steady point-mass lap simulation (the open equivalent of OptimumLap)"
@@ -67,10 +68,16 @@ def run(args: argparse.Namespace) -> dict:
         lap = simulate_lap(car, track, ds=args.ds, dt=args.dt)
         trace = lap.trace
         source, start = "lapsim", lap.track.start
-    out = None if args.out is None else str(write_trace_csv(trace, args.out))
+    try:
+        out = None if args.out is None else str(write_trace_csv(trace, args.out))
+    except InputError as err:
+        raise as_flags(err, path="--out") from None
     plots = None
     if args.plot is not None:
-        plots = [str(p) for p in plot_lap(lap if lap is not None else trace, args.plot, car)]
+        try:
+            plots = [str(p) for p in plot_lap(lap if lap is not None else trace, args.plot, car)]
+        except InputError as err:
+            raise as_flags(err, out="--plot", path="--plot") from None
     v = np.asarray(trace.v)
     a_long, a_lat = np.asarray(trace.a_long), np.asarray(trace.a_lat)
     src = lap if lap is not None else trace  # the distance mesh, where there is one

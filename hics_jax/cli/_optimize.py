@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import InputError
-from ._common import positive_float, positive_int
+from ._common import as_flags, positive_float, positive_int
 
 NAME = "optimize"
 HELP = "tune the suspension for grip and pitch with optax, under roll and ride-height limits"
@@ -233,11 +233,14 @@ def run(args: argparse.Namespace) -> dict:
     progress = False if args.no_progress else True
     common = dict(problem=problem, weights=weights, limits=limits,
                   bounds=cfg.get("bounds", {}), config=train, progress=progress)
-    if cfg["method"] == "adam":
-        res = optimize(setup, free, checkpoint=args.checkpoint, resume=args.resume, **common)
-    else:
-        res = random_search(setup, free, samples=int(cfg["samples"]),
-                            seed=int(cfg["search_seed"]), **common)
+    try:
+        if cfg["method"] == "adam":
+            res = optimize(setup, free, checkpoint=args.checkpoint, resume=args.resume, **common)
+        else:
+            res = random_search(setup, free, samples=int(cfg["samples"]),
+                                seed=int(cfg["search_seed"]), **common)
+    except InputError as err:
+        raise as_flags(err, "resume", "checkpoint", "samples", "free") from None
     body = res.as_json()
     payload = {
         "setup": setup.name,

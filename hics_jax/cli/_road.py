@@ -6,6 +6,8 @@ import argparse
 from pathlib import Path
 
 from .._errors import InputError
+from .._io import atomic_write
+from ._common import as_flags
 
 NAME = "road"
 HELP = "generate an ISO 8608 road profile (left and right tracks) and write it as CSV"
@@ -80,12 +82,17 @@ def run(args: argparse.Namespace) -> dict:
         table = np.column_stack([road.s, h[0], h[1]])
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
-            np.savetxt(out, table, delimiter=",", header="s,left,right", comments="", fmt="%.17g")
+            with atomic_write(out) as fh:
+                np.savetxt(fh, table, delimiter=",", header="s,left,right", comments="",
+                           fmt="%.17g")
         except OSError as err:
             raise InputError(f"--out: cannot write {out} ({err})") from None
     plot = None
     if args.plot is not None:
-        plot = str(plot_road(road, args.plot, iso_class, args.level, band))
+        try:
+            plot = str(plot_road(road, args.plot, iso_class, args.level, band))
+        except InputError as err:
+            raise as_flags(err, path="--plot") from None
     return {
         "iso_class": iso_class,
         "level": args.level,

@@ -17,7 +17,7 @@ from ._common import (
 )
 
 NAME = "simulate"
-HELP = "simulate a setup over N random ISO 8608 roads and report the SPEC §7 metrics"
+HELP = "simulate a setup over N random ISO 8608 roads and report its metrics (docs/conventions.md)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

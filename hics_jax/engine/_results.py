@@ -53,7 +53,7 @@ class Results:
     """Per-seed metrics of one setup on one scenario.
 
     Attributes:
-        metrics: name → array of shape ``(n_seeds,)`` (SPEC §7 names, SI units).
+        metrics: name → array of shape ``(n_seeds,)`` (names and SI units: docs/conventions.md).
         status: per-seed code: 0 ok, 1 solver failed (step budget or step size), 2
             non-finite metrics. Failed seeds are left out of :meth:`aggregate`.
         seeds: the seed indices; ``master_seed`` the study's master seed.

@@ -1,10 +1,10 @@
 """Inputs that excite the models: ISO 8608 roads, tracks, the lap simulator and traces.
 
-- Roads (SPEC §6.1): :func:`iso8608_road` generates one seed of a two-track road on a
+- Roads (docs/inputs.md): :func:`iso8608_road` generates one seed of a two-track road on a
   uniform grid (jittable, vmappable over seeds); :func:`road_eval` gives height and slope at
   any distance with a C1 cubic Hermite interpolant; :func:`road_batch` and
   :func:`road_batch_eval` do the same for a batch of roads driven at one distance.
-- Tracks (SPEC §6.2): :func:`load_track` reads a TOML ``[[segment]]`` list.
+- Tracks (docs/inputs.md): :func:`load_track` reads a TOML ``[[segment]]`` list.
 - Lap simulation: :func:`simulate_lap` is a quasi-steady point-mass lap simulator (the open
   equivalent of OptimumLap) that returns the lap on a distance mesh and a :class:`LapTrace`
   on a uniform time grid; :func:`read_trace_csv` reads the same structure from a CSV.

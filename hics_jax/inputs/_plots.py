@@ -28,7 +28,7 @@ def _save(fig, path: Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=120)
     except OSError as err:
-        raise InputError(f"--plot: cannot write {path} ({err})") from None
+        raise InputError(f"path: cannot write {path} ({err})") from None
     return path
 
 
@@ -216,7 +216,7 @@ def plot_lap(lap: LapSimResult | LapTrace, out, car: PointMass | None = None) ->
             plot_ggv(car, lap, ax=fig.add_subplot(grid[2, 0]))
         return [_save(fig, out)]
     if out.suffix:
-        raise InputError(f"--plot: expected a .png file or a folder, got {str(out)!r}")
+        raise InputError(f"out: expected a .png file or a folder, got {str(out)!r}")
     paths = [plot_lap_traces(lap, out / "lap_traces.png")]
     if has_map:
         paths.append(plot_track_map(lap, out / "track_map.png"))

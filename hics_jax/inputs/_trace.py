@@ -281,5 +281,5 @@ def write_trace_csv(trace: LapTrace, path: str | Path) -> Path:
             for row in cols:
                 fh.write(",".join(repr(float(x)) for x in row) + "\n")
     except OSError as err:
-        raise InputError(f"--out: cannot write {path} ({err})") from None
+        raise InputError(f"path: cannot write {path} ({err})") from None
     return path

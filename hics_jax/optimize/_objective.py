@@ -97,7 +97,7 @@ def make_scenarios(
         ['constant', 'lap']
     """
     if kind not in SCENARIOS:
-        raise InputError(f"--scenario: expected one of {', '.join(SCENARIOS)}, got {kind!r}")
+        raise InputError(f"scenario: expected one of {', '.join(SCENARIOS)}, got {kind!r}")
     out = []
     if kind in ("constant", "both"):
         out.append(ConstantSpeed(speed=float(speed), duration=float(duration)))

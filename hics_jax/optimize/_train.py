@@ -194,7 +194,7 @@ def _to_list(tree) -> list:
 def _from_list(template, leaves: list):
     ref = jax.tree_util.tree_leaves(template)
     if len(ref) != len(leaves):
-        raise InputError("--resume: checkpoint does not match this optimiser state")
+        raise InputError("resume: checkpoint does not match this optimiser state")
     arrs = [jnp.asarray(np.asarray(v, dtype=np.asarray(r).dtype)) for v, r in zip(leaves, ref,
                                                                                  strict=True)]
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), arrs)
@@ -363,14 +363,14 @@ def optimize(
     best = None  # (feasible, score, step, theta as lists)
     ckpt = Path(checkpoint) if checkpoint else None
     if resume and ckpt is None:
-        raise InputError("--resume: needs --checkpoint PATH")
+        raise InputError("resume: needs a checkpoint to resume from (use checkpoint)")
     if resume and ckpt.exists():
         try:
             saved = json.loads(ckpt.read_text())
         except (OSError, json.JSONDecodeError) as err:
-            raise InputError(f"--resume: cannot read checkpoint {ckpt} ({err})") from None
+            raise InputError(f"resume: cannot read checkpoint {ckpt} ({err})") from None
         if saved.get("fingerprint") != json.loads(json.dumps(fp)):
-            raise InputError(f"--resume: checkpoint {ckpt} was written by a different run "
+            raise InputError(f"resume: checkpoint {ckpt} was written by a different run "
                              "(setup, free parameters, problem or settings differ)")
         theta = {n: jnp.asarray(np.asarray(v, float)) for n, v in saved["theta"].items()}
         opt_state = _from_list(opt_state, saved["opt_state"])
@@ -487,7 +487,7 @@ def random_search(
     limits = limits or Limits()
     cfg = config or TrainConfig()
     if not (isinstance(samples, int) and samples >= 1):
-        raise InputError(f"--samples: must be a positive integer, got {samples!r}")
+        raise InputError(f"samples: must be a positive integer, got {samples!r}")
     free = parse_free(free if free is None or isinstance(free, str) else list(free),
                       setup.model)
     ev = _Evaluator(setup, free, problem, weights, limits, cfg)

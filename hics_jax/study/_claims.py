@@ -1,4 +1,4 @@
-"""The paper's claims C1–C7 (SPEC §7) as tests with numbers, over seeds.
+"""The paper's claims C1–C7 (docs/reproduction.md) as tests with numbers, over seeds.
 
 Decision rules, stated once so that every verdict can be checked by hand:
 

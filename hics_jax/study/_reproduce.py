@@ -22,7 +22,7 @@ from ._claims import claims_markdown, evaluate_claims
 from ._figures import plot_dampers, plot_delay, plot_rms_over_seeds, plot_time_responses
 
 SETUPS = {"passive": "bs19-passive", "his": "bs19-his"}
-# Paper's Tables A2/A3, with SPEC §4's reading of the swapped roll/pitch of Table A2.
+# Paper's Tables A2/A3, with docs/parameters.md's reading of the swapped roll/pitch of Table A2.
 PAPER_MODES = {
     "passive": {"bounce": 1.76, "roll": 5.9, "pitch": 1.9, "warp": 1.9},
     "his": {"bounce": 2.5, "roll": 5.9, "pitch": 3.63, "warp": 14.44},
@@ -89,7 +89,7 @@ def _modal_rows(setups) -> list[dict]:
 
 
 def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool = False) -> dict:
-    """Run the study of SPEC §7 and write figures, tables, claims and results to ``out``.
+    """Run the paper's study (docs/reproduction.md) and write figures, tables, claims and results to ``out``.
 
     Both built-ins (``bs19-passive``, ``bs19-his``, smooth dampers) on both scenarios
     (25 m/s for 24 s; the ``fs-paper`` lap), class A roads, seeds ``0 … n_seeds-1``.
