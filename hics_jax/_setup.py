@@ -116,7 +116,7 @@ class Vehicle(eqx.Module):
 
     @property
     def h_pc(self) -> Scalar:
-        """Pitch-centre height ``h_smcg - dz_pitch`` (SPEC §4)."""
+        """Pitch-centre height ``h_smcg - dz_pitch`` (docs/parameters.md)."""
         return self.h_smcg - self.dz_pitch
 
     @property

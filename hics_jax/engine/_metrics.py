@@ -1,4 +1,4 @@
-"""Per-seed metrics accumulated during the solve (SPEC §7), never from stored histories.
+"""Per-seed metrics accumulated during the solve (docs/conventions.md), never from stored histories.
 
 Each output ``o(t)`` adds two integrals to the ODE state: ``∫ (o - o_ref) dt`` and
 ``∫ (o - o_ref)² dt``, with ``o_ref`` its value at the initial equilibrium (which keeps the

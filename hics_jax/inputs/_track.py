@@ -1,6 +1,6 @@
 """Tracks: TOML lists of straights and constant-radius arcs, their mesh and their map.
 
-A track file (SPEC §6.2) holds a few top-level keys and a list of ``[[segment]]`` tables::
+A track file (docs/inputs.md) holds a few top-level keys and a list of ``[[segment]]`` tables::
 
     name = "fs-paper"            # optional, defaults to the file name
     description = "..."          # optional
@@ -68,7 +68,7 @@ class Segment:
 
     @property
     def curvature(self) -> float:
-        """Signed curvature ``1/R``, 1/m: positive for a left turn (SPEC: left is +)."""
+        """Signed curvature ``1/R``, 1/m: positive for a left turn (docs/conventions.md: left is +)."""
         if self.kind == "straight":
             return 0.0
         return (1.0 if self.direction == "left" else -1.0) / self.radius

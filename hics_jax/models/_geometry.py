@@ -1,6 +1,6 @@
 """Kinematics of the 7-DOF car: corner heights, suspension deflections and the mass matrix.
 
-Coordinates (SPEC §3): ``q = [x, phi, theta, x_FL, x_FR, x_RL, x_RR]``, bounce up, roll
+Coordinates (docs/conventions.md): ``q = [x, phi, theta, x_FL, x_FR, x_RL, x_RR]``, bounce up, roll
 positive right side down, pitch positive nose down, wheel heights up, all from static
 equilibrium. Wheel order is FL, FR, RL, RR everywhere.
 """
@@ -45,8 +45,8 @@ def corner_matrix(vehicle: Vehicle) -> Float[Array, "4 3"]:
 def deflection_matrix(vehicle: Vehicle) -> Float[Array, "4 7"]:
     """``D`` with ``d = D q``: suspension deflection at each wheel station, compression positive.
 
-    Compression is the wheel rising towards the body, so ``d_i = x_i - z_i``. (SPEC §3 writes
-    ``z_i - x_i``, which is extension-positive; see docs/models.md. The sign only matters for
+    Compression is the wheel rising towards the body, so ``d_i = x_i - z_i``. (``z_i - x_i``,
+    as an earlier statement had it, is extension-positive; see docs/models.md. The sign only matters for
     the damper's compression/rebound asymmetry.)
 
     Example:

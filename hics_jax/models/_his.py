@@ -1,4 +1,4 @@
-"""The Smith–Walker modal hydraulic suspension (SPEC §5.2, paper Eqs. 25–28, 31).
+"""The Smith–Walker modal hydraulic suspension (docs/models.md, paper Eqs. 25–28, 31).
 
 Four units: bounce, pitch, roll, warp. Cylinder strokes are ``d / MR``; unit displacements
 are ``u = T^{-1} (d / MR)``; cylinder forces ``F_cyl = T^{-T} (k ∘ u + c(u'))``; wheel-station

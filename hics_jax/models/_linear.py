@@ -70,7 +70,7 @@ def frequency_response(
 
 @dataclass(frozen=True)
 class Mode:
-    """One mode of the linearised model (SPEC §9 ``hics modes``).
+    """One mode of the linearised model (``hics modes``, docs/conventions.md).
 
     Example:
         >>> import hics_jax

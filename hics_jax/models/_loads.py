@@ -39,7 +39,7 @@ def aero_downforce(vehicle: Vehicle, v: Float[ArrayLike, ""]) -> Float[Array, ""
 def weight_transfer_terms(
     vehicle: Vehicle, a_lat: Float[ArrayLike, ""], a_long: Float[ArrayLike, ""]
 ) -> dict[str, Array]:
-    """The individual transfer terms of Eqs. (2)–(9), with the signs of SPEC §3.
+    """The individual transfer terms of Eqs. (2)–(9), with the signs of docs/conventions.md.
 
     Returns a dict with ``R_lat`` and ``P_long`` (moments, N m) and ``WT_geo_f``,
     ``WT_geo_r``, ``WT_nsm_f``, ``WT_nsm_r``, ``WT_geo_long``, ``WT_nsm_long`` (forces, N).
