@@ -43,6 +43,7 @@ import re
 import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import jax
@@ -421,7 +422,22 @@ def plot(results, path: Path):
 # ----------------------------------------------------------------------------- main
 
 
-def main():
+CONFIGS = {
+    "full": dict(batches=[1, 16, 256, 4096], dur={1: 24.0, 16: 24.0, 256: 24.0, 4096: 6.0},
+                 repeats=3, ref_seeds=[0, 1], scipy_dur=24.0, scipy_seeds=2, ladder=True,
+                 grad_seeds=64, grad_dur=24.0, mem=(10_000, 24.0), var_batches=[256],
+                 var_dur=24.0, acc_seeds=16),
+    "quick": dict(batches=[1, 16, 256], dur={1: 2.0, 16: 2.0, 256: 2.0}, repeats=2,
+                  ref_seeds=[0], scipy_dur=1.0, scipy_seeds=1, ladder=False,
+                  grad_seeds=64, grad_dur=1.0, mem=(2_000, 2.0), var_batches=[256],
+                  var_dur=2.0, acc_seeds=4),
+    "smoke": dict(batches=[1, 4], dur={1: 0.5, 4: 0.5}, repeats=1, ref_seeds=None,
+                  scipy_dur=0.2, scipy_seeds=1, ladder=False, grad_seeds=4, grad_dur=0.2,
+                  mem=(64, 0.2), var_batches=[4], var_dur=0.5, acc_seeds=2),
+}
+
+
+def _parse_args():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="shorter timing runs (< 5 min)")
     ap.add_argument("--smoke", action="store_true", help="tiny run that exercises every part")
@@ -439,37 +455,225 @@ def main():
     args = ap.parse_args()
     if "variants" in args.skip:  # the old name of the ladder
         args.skip.append("ladder")
-    t_start = time.perf_counter()
+    return args
+
+
+def _run_config(args) -> tuple[str, dict, int]:
+    """The mode, its sizes and the repeat count. Timing durations: engine and Numba cost is
+    exactly linear in the number of fixed steps, scipy's in the number of RK45 steps (checked
+    on one seed at 24 s); all figures are reported per seed of the 24 s case."""
     mode = "smoke" if args.smoke else "quick" if args.quick else "full"
-    # Timing durations: engine and Numba cost is exactly linear in the number of fixed steps,
-    # scipy's in the number of RK45 steps (checked on one seed at 24 s below); all figures
-    # are reported per seed of the 24 s case.
-    cfg = {
-        "full": dict(batches=[1, 16, 256, 4096], dur={1: 24.0, 16: 24.0, 256: 24.0, 4096: 6.0},
-                     repeats=3, ref_seeds=[0, 1], scipy_dur=24.0, scipy_seeds=2, ladder=True,
-                     grad_seeds=64, grad_dur=24.0, mem=(10_000, 24.0), var_batches=[256],
-                     var_dur=24.0, acc_seeds=16),
-        "quick": dict(batches=[1, 16, 256], dur={1: 2.0, 16: 2.0, 256: 2.0}, repeats=2,
-                      ref_seeds=[0], scipy_dur=1.0, scipy_seeds=1, ladder=False,
-                      grad_seeds=64, grad_dur=1.0, mem=(2_000, 2.0), var_batches=[256],
-                      var_dur=2.0, acc_seeds=4),
-        "smoke": dict(batches=[1, 4], dur={1: 0.5, 4: 0.5}, repeats=1, ref_seeds=None,
-                      scipy_dur=0.2, scipy_seeds=1, ladder=False, grad_seeds=4, grad_dur=0.2,
-                      mem=(64, 0.2), var_batches=[4], var_dur=0.5, acc_seeds=2),
-    }[mode]
+    cfg = {k: (dict(v) if isinstance(v, dict) else v) for k, v in CONFIGS[mode].items()}
     repeats = args.repeats or cfg["repeats"]
     if args.batches:
         cfg["batches"] = args.batches
         cfg["dur"] = {b: cfg["dur"].get(b, 6.0 if b >= 4096 else 24.0) for b in args.batches}
     if args.scipy_seeds:
         cfg["scipy_seeds"] = args.scipy_seeds
+    return mode, cfg, repeats
+
+
+def _numba_compile_time(args) -> float | None:
+    if "numba" in args.skip:
+        return None
+    t0 = time.perf_counter()
+    P.numba_kernel()
+    pr = P.export_model(args.models[0], duration=0.01)
+    P.numba_run(pr, P.export_roads(pr, [0]))
+    t = time.perf_counter() - t0
+    log(f"numba compile {t:.1f} s")
+    return t
+
+
+def _accuracy(name, prob, r, ctx) -> None:
+    """Engine, Numba and scipy against the reference on the same seeds; scipy's rtol."""
+    args, cfg, mode = ctx.args, ctx.cfg, ctx.mode
+    acc = r["accuracy"] = {}
+    nacc = cfg["acc_seeds"]
+    acc_dur = 24.0 if mode != "smoke" else 0.5
+    prob_acc = P.export_model(name, duration=acc_dur)
+    road_acc = P.export_roads(prob_acc, range(nacc))
+    _, e_res = engine_run(name, nacc, acc_dur, 1)
+    e_m = P.engine_metrics(e_res)
+    r["engine_steps"] = int(np.asarray(e_res.num_steps)[0])
+    if "numba" not in args.skip:
+        n_m = P.numba_run(prob_acc, road_acc)
+        acc["numba_vs_engine"] = rel_err(n_m, e_m)
+    if cfg["ref_seeds"] is None:
+        r["scipy_rtol"] = 1e-4
+        log("accuracy", name, acc)
+        return
+    rs = cfg["ref_seeds"]
+    ref = reference(name, rs, ctx.ref_cache, args.fresh_reference, prob["road_length"])
+    acc["ref_seeds"] = rs
+    acc["engine_vs_ref"] = rel_err(e_m[rs], ref)
+    if "numba" not in args.skip:
+        acc["numba_vs_ref"] = rel_err(n_m[rs], ref)
+    if "scipy" not in args.skip:
+        ladder = RTOL_LADDER if cfg["ladder"] else [
+            ctx.prev.get("models", {}).get(name, {}).get("scipy", {}).get("rtol", 1e-4)]
+        tries = []
+        chosen = None
+        for rtol in ladder:
+            ms, nf = zip(*[P.scipy_seed(prob_acc, road_acc, j, rtol) for j in rs], strict=True)
+            err = rel_err(np.array(ms), ref)
+            tries.append({"rtol": rtol, **err, "nfev": list(nf)})
+            log(f"scipy {name} rtol {rtol:g}: {err}")
+            if err["max_rms"] <= BAR:
+                chosen = rtol
+                break
+        acc["scipy_ladder"] = tries
+        if chosen is None:
+            chosen = ladder[-1]
+            acc["scipy_note"] = "no rtol on the ladder met the bar; the last is timed"
+        r["scipy_rtol"] = chosen
+    log("accuracy", name, acc)
+
+
+def _linearity(name, prob, road1, r, ctx) -> None:
+    """Full runs: scipy's nfev and time at 24 s against 3 s (one seed), and the engine's
+    time at 24 s against 6 s (which the B = 4096 runs at 6 s rely on)."""
+    if ctx.mode != "full":
+        return
+    if "scipy" not in ctx.args.skip:
+        rtol = r["scipy_rtol"]
+        t0 = time.perf_counter()
+        _, nf24 = P.scipy_seed(prob, road1, 0, rtol)
+        t24 = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        _, nfs = P.scipy_seed(prob, road1, 0, rtol, duration=3.0)
+        ts = time.perf_counter() - t0
+        r["scipy_linearity"] = {
+            "t_24s": t24, "nfev_24s": nf24, "t_3s": ts, "nfev_3s": nfs,
+            "time_ratio_over_duration_ratio": (t24 / ts) / 8.0,
+            "nfev_ratio_over_duration_ratio": (nf24 / nfs) / 8.0,
+        }
+        log("scipy linearity", r["scipy_linearity"])
+    engine_run(name, 256, 6.0, 1)
+    t6 = min(engine_run(name, 256, 6.0, 1)[0] for _ in range(2))
+    t24 = min(engine_run(name, 256, 24.0, 1)[0] for _ in range(2))
+    r["engine_linearity_B256"] = {"t_6s": t6, "t_24s": t24, "ratio_over_4": t24 / t6 / 4}
+
+
+def _timings(name, prob, road1, r, ctx) -> None:
+    """Compile times and per-configuration peak RSS, then the interleaved timed repeats."""
+    args, cfg = ctx.args, ctx.cfg
+    rows = {k: {} for k in ("engine_1dev", "engine_2dev", "numba")}
+    comp = r["compile_s"] = {"engine_1dev": {}, "engine_2dev": {}, "numba": ctx.numba_compile}
+    roads = {}
+    for B in cfg["batches"]:
+        d = cfg["dur"][B]
+        for nd, key in ((1, "engine_1dev"), (2, "engine_2dev")):
+            reset_hwm()
+            t_first, _ = engine_run(name, B, d, nd)
+            t_second, _ = engine_run(name, B, d, nd)
+            comp[key][str(B)] = t_first - t_second
+            rows[key][str(B)] = {"t": [], "peak_rss_mib": hwm_mib(), "duration": d}
+        if "numba" not in args.skip:
+            pr = P.export_model(name, duration=d)
+            roads[B] = (pr, P.export_roads(pr, range(B)))
+            rows["numba"][str(B)] = {"t": [], "duration": d}
+    sp_t = []
+    for rep in range(ctx.repeats):
+        for B in cfg["batches"]:
+            d = cfg["dur"][B]
+            for nd, key in ((1, "engine_1dev"), (2, "engine_2dev")):
+                rows[key][str(B)]["t"].append(engine_run(name, B, d, nd)[0])
+            if "numba" not in args.skip:
+                pr, rd = roads[B]
+                t0 = time.perf_counter()
+                P.numba_run(pr, rd)
+                rows["numba"][str(B)]["t"].append(time.perf_counter() - t0)
+        if "scipy" not in args.skip:
+            t0 = time.perf_counter()
+            for j in range(cfg["scipy_seeds"]):
+                P.scipy_seed(prob, road1, j, r["scipy_rtol"], duration=cfg["scipy_dur"])
+            sp_t.append((time.perf_counter() - t0) / cfg["scipy_seeds"] * 24.0
+                        / cfg["scipy_dur"])
+        log(f"{name} repeat {rep + 1}/{ctx.repeats} done "
+            f"({time.perf_counter() - ctx.t_start:.0f} s)")
+    for key, rr in rows.items():
+        for B, row in rr.items():
+            scale = 24.0 / row["duration"]
+            row["seeds_per_s"] = spread([int(B) / (t * scale) for t in row["t"]])
+        r[key] = rr
+    if "scipy" not in args.skip:
+        r["scipy"] = {"rtol": r["scipy_rtol"], "s_per_seed": spread(sp_t),
+                      "seeds_per_s": spread([1.0 / t for t in sp_t]),
+                      "timed_duration_s": cfg["scipy_dur"], "seeds": cfg["scipy_seeds"]}
+
+
+def _ratios(r, ctx) -> None:
+    """Throughput ratios (peer time / engine time per seed), per repeat."""
+    rat = r["ratios"] = {}
+    for B in ctx.cfg["batches"]:
+        for key in ("engine_1dev", "engine_2dev"):
+            e = np.array(r[key][str(B)]["seeds_per_s"]["all"])
+            if "numba" not in ctx.args.skip:
+                n = np.array(r["numba"][str(B)]["seeds_per_s"]["all"])
+                rat[f"{key}/numba@B={B}"] = spread(e / n)
+            if "scipy" not in ctx.args.skip:
+                s_ = np.array(r["scipy"]["seeds_per_s"]["all"])
+                rat[f"{key}/scipy@B={B}"] = spread(e / s_)
+    best = max(ctx.cfg["batches"],
+               key=lambda b: r["engine_2dev"][str(b)]["seeds_per_s"]["median"])
+    r["best_batch_2dev"] = best
+
+
+def _flops(name, steps, r, ctx) -> None:
+    """FLOPs per step and per seed, and the fraction of the CPU's peak achieved."""
+    ff = field_flops(name)
+    an = analytic_field_flops(name)
+    per_step = 4 * ff["xla_flops"] + RK4_COMBINE
+    per_seed = per_step * steps
+    fl = r["flops"] = {"field_xla": ff, "field_xla_before": field_flops(name, "aos"),
+                       "field_analytic": an,
+                       "rk4_combine_per_step": RK4_COMBINE, "per_step": per_step,
+                       "per_seed": per_seed}
+    for key in ("engine_1dev", "engine_2dev", "numba"):
+        if key not in r or not r[key]:
+            continue
+        sps = max(r[key][b]["seeds_per_s"]["median"] for b in r[key])
+        fl[f"achieved_{key}_gflops"] = sps * per_seed / 1e9
+        fl[f"fraction_of_peak_{key}"] = sps * per_seed / ctx.mach["peak_flops"]
+    log("flops", name, fl)
+
+
+def _bench_model(name, ctx) -> dict:
+    """Every measurement of one model, in the order the module docstring lists them."""
+    log(f"===== {name}")
+    args = ctx.args
+    r = {}
+    prob = P.export_model(name)
+    steps = int(np.ceil(24.0 / prob["dt_auto"] - 1e-9))
+    r["dt_auto_s"] = prob["dt_auto"]
+    r["steps_per_seed"] = steps
+    _accuracy(name, prob, r, ctx)
+    road1 = (P.export_roads(prob, range(ctx.cfg["scipy_seeds"]))
+             if "scipy" not in args.skip else None)
+    _linearity(name, prob, road1, r, ctx)
+    _timings(name, prob, road1, r, ctx)
+    _ratios(r, ctx)
+    if "flops" not in args.skip:
+        _flops(name, steps, r, ctx)
+    if "ladder" not in args.skip:  # the old engine, one change per rung, the engine
+        r["ladder"] = ladder_run(name, ctx.cfg["var_batches"], ctx.cfg["var_dur"], ctx.repeats)
+    if "gradient" not in args.skip and (name == args.models[0] or ctx.mode == "full"):
+        # value_and_grad compiles in ~1 min per adjoint; the alternative on the first
+        # model only.
+        r["gradient"] = gradient_cost(name, ctx.cfg["grad_seeds"], ctx.cfg["grad_dur"],
+                                      max(2, ctx.repeats), alt=(name == args.models[0]))
+    return r
+
+
+def main():
+    args = _parse_args()
+    t_start = time.perf_counter()
+    mode, cfg, repeats = _run_config(args)
     results_dir = HERE / "results"
     results_dir.mkdir(exist_ok=True)
-    ref_cache = results_dir / "reference_cache.json"
-    prev = {}
     prev_path = results_dir / "throughput-full.json"
-    if prev_path.exists():
-        prev = json.loads(prev_path.read_text())
+    prev = json.loads(prev_path.read_text()) if prev_path.exists() else {}
     mach = machine()
     log("machine:", mach["model"], mach["peak_formula"], "=",
         f"{mach['peak_flops'] / 1e9:.1f} GFLOP/s")
@@ -477,184 +681,16 @@ def main():
            "machine": mach, "bar_rel": BAR, "config": {k: v for k, v in cfg.items()},
            "repeats": repeats, "models": {}}
     out["config"]["dur"] = {str(k): v for k, v in cfg["dur"].items()}
-
-    numba_compile = None
-    if "numba" not in args.skip:
-        t0 = time.perf_counter()
-        P.numba_kernel()
-        pr = P.export_model(args.models[0], duration=0.01)
-        P.numba_run(pr, P.export_roads(pr, [0]))
-        numba_compile = time.perf_counter() - t0
-        log(f"numba compile {numba_compile:.1f} s")
-
+    ctx = types.SimpleNamespace(
+        args=args, cfg=cfg, mode=mode, repeats=repeats, prev=prev, mach=mach, t_start=t_start,
+        ref_cache=results_dir / "reference_cache.json", numba_compile=_numba_compile_time(args))
     for name in args.models:
-        log(f"===== {name}")
-        r = out["models"][name] = {}
-        prob = P.export_model(name)
-        steps = int(np.ceil(24.0 / prob["dt_auto"] - 1e-9))
-        r["dt_auto_s"] = prob["dt_auto"]
-        r["steps_per_seed"] = steps
-
-        # --- accuracy: engine, Numba, scipy against the reference, on the same seeds
-        acc = r["accuracy"] = {}
-        nacc = cfg["acc_seeds"]
-        acc_dur = 24.0 if mode != "smoke" else 0.5
-        prob_acc = P.export_model(name, duration=acc_dur)
-        road_acc = P.export_roads(prob_acc, range(nacc))
-        _, e_res = engine_run(name, nacc, acc_dur, 1)
-        e_m = P.engine_metrics(e_res)
-        r["engine_steps"] = int(np.asarray(e_res.num_steps)[0])
-        if "numba" not in args.skip:
-            n_m = P.numba_run(prob_acc, road_acc)
-            acc["numba_vs_engine"] = rel_err(n_m, e_m)
-        if cfg["ref_seeds"] is not None:
-            rs = cfg["ref_seeds"]
-            ref = reference(name, rs, ref_cache, args.fresh_reference, prob["road_length"])
-            acc["ref_seeds"] = rs
-            acc["engine_vs_ref"] = rel_err(e_m[rs], ref)
-            if "numba" not in args.skip:
-                acc["numba_vs_ref"] = rel_err(n_m[rs], ref)
-            if "scipy" not in args.skip:
-                ladder = RTOL_LADDER if cfg["ladder"] else [
-                    prev.get("models", {}).get(name, {}).get("scipy", {}).get("rtol", 1e-4)]
-                tries = []
-                chosen = None
-                for rtol in ladder:
-                    ms, nf = zip(*[P.scipy_seed(prob_acc, road_acc, j, rtol) for j in rs],
-                                 strict=True)
-                    err = rel_err(np.array(ms), ref)
-                    tries.append({"rtol": rtol, **err, "nfev": list(nf)})
-                    log(f"scipy {name} rtol {rtol:g}: {err}")
-                    if err["max_rms"] <= BAR:
-                        chosen = rtol
-                        break
-                acc["scipy_ladder"] = tries
-                if chosen is None:
-                    chosen = ladder[-1]
-                    acc["scipy_note"] = "no rtol on the ladder met the bar; the last is timed"
-                r["scipy_rtol"] = chosen
-        else:
-            r["scipy_rtol"] = 1e-4
-        log("accuracy", name, acc)
-
-        # --- scipy linearity in duration (one seed): nfev and time at 24 s vs short runs
-        if "scipy" not in args.skip:
-            rtol = r["scipy_rtol"]
-            road1 = P.export_roads(prob, range(cfg["scipy_seeds"]))
-            if mode == "full":
-                t0 = time.perf_counter()
-                _, nf24 = P.scipy_seed(prob, road1, 0, rtol)
-                t24 = time.perf_counter() - t0
-                t0 = time.perf_counter()
-                _, nfs = P.scipy_seed(prob, road1, 0, rtol, duration=3.0)
-                ts = time.perf_counter() - t0
-                r["scipy_linearity"] = {
-                    "t_24s": t24, "nfev_24s": nf24, "t_3s": ts, "nfev_3s": nfs,
-                    "time_ratio_over_duration_ratio": (t24 / ts) / 8.0,
-                    "nfev_ratio_over_duration_ratio": (nf24 / nfs) / 8.0,
-                }
-                log("scipy linearity", r["scipy_linearity"])
-
-        # --- engine linearity in duration (for the B = 4096 runs at 6 s)
-        if mode == "full":
-            engine_run(name, 256, 6.0, 1)
-            t6 = min(engine_run(name, 256, 6.0, 1)[0] for _ in range(2))
-            t24 = min(engine_run(name, 256, 24.0, 1)[0] for _ in range(2))
-            r["engine_linearity_B256"] = {"t_6s": t6, "t_24s": t24, "ratio_over_4": t24 / t6 / 4}
-
-        # --- compile times and per-config peak RSS, then interleaved repeats
-        rows = {k: {} for k in ("engine_1dev", "engine_2dev", "numba")}
-        comp = r["compile_s"] = {"engine_1dev": {}, "engine_2dev": {}, "numba": numba_compile}
-        roads = {}
-        for B in cfg["batches"]:
-            d = cfg["dur"][B]
-            for nd, key in ((1, "engine_1dev"), (2, "engine_2dev")):
-                reset_hwm()
-                t_first, _ = engine_run(name, B, d, nd)
-                t_second, _ = engine_run(name, B, d, nd)
-                comp[key][str(B)] = t_first - t_second
-                rows[key][str(B)] = {"t": [], "peak_rss_mib": hwm_mib(), "duration": d}
-            if "numba" not in args.skip:
-                pr = P.export_model(name, duration=d)
-                roads[B] = (pr, P.export_roads(pr, range(B)))
-                rows["numba"][str(B)] = {"t": [], "duration": d}
-        sp_t = []
-        for rep in range(repeats):
-            for B in cfg["batches"]:
-                d = cfg["dur"][B]
-                for nd, key in ((1, "engine_1dev"), (2, "engine_2dev")):
-                    rows[key][str(B)]["t"].append(engine_run(name, B, d, nd)[0])
-                if "numba" not in args.skip:
-                    pr, rd = roads[B]
-                    t0 = time.perf_counter()
-                    P.numba_run(pr, rd)
-                    rows["numba"][str(B)]["t"].append(time.perf_counter() - t0)
-            if "scipy" not in args.skip:
-                t0 = time.perf_counter()
-                for j in range(cfg["scipy_seeds"]):
-                    P.scipy_seed(prob, road1, j, r["scipy_rtol"], duration=cfg["scipy_dur"])
-                sp_t.append((time.perf_counter() - t0) / cfg["scipy_seeds"] * 24.0
-                            / cfg["scipy_dur"])
-            log(f"{name} repeat {rep + 1}/{repeats} done ({time.perf_counter() - t_start:.0f} s)")
-        for key, rr in rows.items():
-            for B, row in rr.items():
-                scale = 24.0 / row["duration"]
-                row["seeds_per_s"] = spread([int(B) / (t * scale) for t in row["t"]])
-            r[key] = rr
-        if "scipy" not in args.skip:
-            r["scipy"] = {"rtol": r["scipy_rtol"], "s_per_seed": spread(sp_t),
-                          "seeds_per_s": spread([1.0 / t for t in sp_t]),
-                          "timed_duration_s": cfg["scipy_dur"], "seeds": cfg["scipy_seeds"]}
-
-        # --- ratios (throughput ratios = peer time / engine time per seed), per repeat
-        rat = r["ratios"] = {}
-        for B in cfg["batches"]:
-            for key in ("engine_1dev", "engine_2dev"):
-                e = np.array(r[key][str(B)]["seeds_per_s"]["all"])
-                if "numba" not in args.skip:
-                    n = np.array(r["numba"][str(B)]["seeds_per_s"]["all"])
-                    rat[f"{key}/numba@B={B}"] = spread(e / n)
-                if "scipy" not in args.skip:
-                    s_ = np.array(r["scipy"]["seeds_per_s"]["all"])
-                    rat[f"{key}/scipy@B={B}"] = spread(e / s_)
-        best = max(cfg["batches"], key=lambda b: r["engine_2dev"][str(b)]["seeds_per_s"]["median"])
-        r["best_batch_2dev"] = best
-
-        # --- FLOPs and the fraction of the peak
-        if "flops" not in args.skip:
-            ff = field_flops(name)
-            an = analytic_field_flops(name)
-            per_step = 4 * ff["xla_flops"] + RK4_COMBINE
-            per_seed = per_step * steps
-            fl = r["flops"] = {"field_xla": ff, "field_xla_before": field_flops(name, "aos"),
-                               "field_analytic": an,
-                               "rk4_combine_per_step": RK4_COMBINE, "per_step": per_step,
-                               "per_seed": per_seed}
-            for key in ("engine_1dev", "engine_2dev", "numba"):
-                if key not in r or not r[key]:
-                    continue
-                sps = max(r[key][b]["seeds_per_s"]["median"] for b in r[key])
-                fl[f"achieved_{key}_gflops"] = sps * per_seed / 1e9
-                fl[f"fraction_of_peak_{key}"] = sps * per_seed / mach["peak_flops"]
-            log("flops", name, fl)
-
-        # --- before/after ladder: the old engine, one change per rung, the engine
-        if "ladder" not in args.skip:
-            r["ladder"] = ladder_run(name, cfg["var_batches"], cfg["var_dur"], repeats)
-
-        # --- gradient cost
-        if "gradient" not in args.skip and (name == args.models[0] or mode == "full"):
-            # value_and_grad compiles in ~1 min per adjoint; the alternative on the first
-            # model only.
-            r["gradient"] = gradient_cost(name, cfg["grad_seeds"], cfg["grad_dur"],
-                                          max(2, repeats), alt=(name == args.models[0]))
-
+        out["models"][name] = _bench_model(name, ctx)
     # --- memory of a large run, in a subprocess (passive: the state sizes are the same)
     if "memory" not in args.skip:
         n, d = cfg["mem"]
         out["memory"] = memory_run(args.models[0], n, d, 256)
         log("memory", out["memory"])
-
     out["wall_s"] = time.perf_counter() - t_start
     out["machine"]["load_avg_end"] = os.getloadavg()
     out["summary"] = summary(out)

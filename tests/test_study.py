@@ -76,3 +76,5 @@ def test_reproduce_end_to_end(tmp_path, capsys):
         assert f"| {cid} |" in text
     modes = (out / "modes.csv").read_text().splitlines()
     assert len(modes) == 1 + 14
+    table = (out / "modes.md").read_text()  # the modal table, not an empty line
+    assert "frequency_hz" in table and table.count("| his |") == 7

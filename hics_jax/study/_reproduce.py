@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ import numpy as np
 from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_text
-from ..engine import METRICS, Results, simulate
+from ..engine import METRICS, simulate
 from ..engine._metrics import UNITS
 from ..inputs import PointMass, iso8608_road, simulate_lap
 from ..inputs._plots import plot_ggv, plot_lap, plot_road
@@ -89,9 +90,9 @@ def _modal_rows(setups) -> list[dict]:
 
 
 def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool = False) -> dict:
-    """Run the paper's study (docs/reproduction.md) and write figures, tables, claims and results to ``out``.
+    """Run the paper's study and write figures, tables, claims and results to ``out``.
 
-    Both built-ins (``bs19-passive``, ``bs19-his``, smooth dampers) on both scenarios
+    The study is described in docs/reproduction.md. Both built-ins (``bs19-passive``, ``bs19-his``, smooth dampers) on both scenarios
     (25 m/s for 24 s; the ``fs-paper`` lap), class A roads, seeds ``0 … n_seeds-1``.
 
     Returns:
@@ -117,37 +118,79 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     setups = {m: load_setup(n) for m, n in SETUPS.items()}
-    files: list[Path] = []
-    per_seed: dict = {}
-    results: dict = {}
-    histories: dict = {}
-    times: dict = {}
+    runs = _run_study(setups, n_seeds, quiet)
+    # Results file: one netCDF per run, plus a JSON summary of all of them.
+    files = [res.save(out / f"results_{scen}_{model}.nc")
+             for (scen, model), res in runs.results.items()]
+    claims, claims_md = _write_claims(out, runs.per_seed, n_seeds, files)
+    md = ["# Reproduction of the paper's Section 3 study", "",
+          f"Seeds per run: {n_seeds}; dampers: smooth form of Eq. (29) (ε = 0.005 m/s); "
+          "solver: fixed-step RK4 with automatic step (docs/solver.md).", ""]
+    md += _write_tables(out, runs.per_seed, setups, files)
+    _log("figures", quiet)
+    lap = _write_figures(fig_dir, runs, setups, n_seeds, files)
+    md += ["## Figures", ""] + [f"![{p.stem}](figures/{p.relative_to(fig_dir)})"
+                                 for p in files if p.suffix == ".png"]
+    md += ["", "## Claims", "", claims_md.split("\n", 2)[2]]
+    atomic_write_text(out / "report.md", "\n".join(md) + "\n")
+    files.append(out / "report.md")
+    summary = {
+        "out": str(out),
+        "seeds": n_seeds,
+        "wall_time_s": time.perf_counter() - t_start,
+        "claims": {cid: {"holds": c["holds"], "scenario": c["scenario"], "claim": c["claim"]}
+                   for cid, c in claims.items()},
+        "n_failed": {f"{s}_{m}": r.n_failed for (s, m), r in runs.results.items()},
+        "lap_time_s": lap.lap_time,
+        "files": sorted(str(p.relative_to(out)) for p in files),
+    }
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
+    return summary
+
+
+@dataclass
+class _Runs:
+    """The study's simulations: results, per-seed metrics of the successful seeds, and one
+    seed's time histories per scenario and model."""
+
+    results: dict = field(default_factory=dict)  # (scenario, model) -> Results
+    per_seed: dict = field(default_factory=dict)  # (scenario, model) -> {metric: array}
+    histories: dict = field(default_factory=dict)  # scenario -> {model: (n_save, k) array}
+    times: dict = field(default_factory=dict)  # scenario -> (n_save,) array
+
+
+def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
+    runs = _Runs()
     for scen_name, scen in _scenarios().items():
         for model, setup in setups.items():
             _log(f"{setup.name} on {scen_name}: {n_seeds} seeds", quiet)
             res = simulate(setup, scen, n_seeds, progress=not quiet and n_seeds > 64)
-            results[(scen_name, model)] = res
-            ok = res.ok
-            per_seed[(scen_name, model)] = {k: np.asarray(v)[ok] for k, v in res.metrics.items()}
+            runs.results[(scen_name, model)] = res
+            runs.per_seed[(scen_name, model)] = {k: np.asarray(v)[res.ok]
+                                                 for k, v in res.metrics.items()}
             h = simulate(setup, scen, np.array([0]), n_save=2401)
-            histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
-            times[scen_name] = h.history_times
-    # Results file: one netCDF per run, plus a JSON summary of all of them.
-    for (scen_name, model), res in results.items():
-        files.append(res.save(out / f"results_{scen_name}_{model}.nc"))
+            runs.histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
+            runs.times[scen_name] = h.history_times
+    return runs
+
+
+def _write_claims(out: Path, per_seed: dict, n_seeds: int, files: list) -> tuple[dict, str]:
+    """Evaluate the claims and write ``claims.md`` and ``claims.json``."""
     claims = evaluate_claims(per_seed)
     subset = None
     if n_seeds > 20:
         first20 = {k: {m: v[:20] for m, v in d.items()} for k, d in per_seed.items()}
         subset = evaluate_claims(first20)
-    atomic_write_text(out / "claims.md", claims_markdown(claims, n_seeds, subset))
-    files.append(out / "claims.md")
+    text = claims_markdown(claims, n_seeds, subset)
+    atomic_write_text(out / "claims.md", text)
     atomic_write_text(out / "claims.json", json.dumps(claims, indent=1))
-    files.append(out / "claims.json")
+    files += [out / "claims.md", out / "claims.json"]
+    return claims, text
 
-    md = ["# Reproduction of the paper's Section 3 study", "",
-          f"Seeds per run: {n_seeds}; dampers: smooth form of Eq. (29) (ε = 0.005 m/s); "
-          "solver: fixed-step RK4 with automatic step (docs/solver.md).", ""]
+
+def _write_tables(out: Path, per_seed: dict, setups: dict, files: list) -> list[str]:
+    """The metric and modal tables as CSV (and ``modes.md``); their Markdown for the report."""
+    md: list[str] = []
     for scen_name in ("constant", "lap"):
         rows = _metrics_table(per_seed, scen_name)
         files.append(_write_csv(rows, out / f"metrics_{scen_name}.csv"))
@@ -163,20 +206,24 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
                              "damping_ratio", "paper_hz"],
                      {c: "{:.3f}" for c in ("frequency_hz", "damped_frequency_hz",
                                             "damping_ratio")}), ""]
-    atomic_write_text(out / "modes.md", md[-3] + "\n")
+    # The modal section alone (its heading, blank, table, blank: the last four entries).
+    atomic_write_text(out / "modes.md", "\n".join(md[-4:]))
     files.append(out / "modes.md")
+    return md
 
-    # Figures.
-    _log("figures", quiet)
-    files.append(plot_time_responses(histories["constant"], times["constant"],
-                                     fig_dir / "time_constant.png", "one seed, 25 m/s, class A"))
-    files.append(plot_time_responses(histories["lap"], times["lap"], fig_dir / "time_lap.png",
+
+def _write_figures(fig_dir: Path, runs: _Runs, setups: dict, n_seeds: int, files: list):
+    """Every figure of the study; returns the lap of the passive car (for its lap time)."""
+    h, t = runs.histories, runs.times
+    files.append(plot_time_responses(h["constant"], t["constant"], fig_dir / "time_constant.png",
+                                     "one seed, 25 m/s, class A"))
+    files.append(plot_time_responses(h["lap"], t["lap"], fig_dir / "time_lap.png",
                                      "one seed, fs-paper lap, class A"))
     for scen_name in ("constant", "lap"):
         files.append(plot_rms_over_seeds(
-            {m: per_seed[(scen_name, m)] for m in ("passive", "his")},
+            {m: runs.per_seed[(scen_name, m)] for m in ("passive", "his")},
             fig_dir / f"rms_{scen_name}.png", f"RMS over {n_seeds} seeds, {scen_name}"))
-    files.append(plot_delay(times["lap"], histories["lap"]["passive"], fig_dir / "delay_lap.png"))
+    files.append(plot_delay(t["lap"], h["lap"]["passive"], fig_dir / "delay_lap.png"))
     road = iso8608_road(0, length=24 * 25.0 + 10.0)  # the engine's road for seed 0
     files.append(plot_road(road, fig_dir / "road_psd.png"))
     lap = simulate_lap(setups["passive"].vehicle, "fs-paper")
@@ -184,24 +231,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     files += plot_lap(lap, fig_dir / "lap")
     files.append(plot_ggv(car, lap, fig_dir / "ggv.png"))
     files.append(plot_dampers(setups, fig_dir / "dampers.png"))
-
-    md += ["## Figures", ""] + [f"![{p.stem}](figures/{p.relative_to(fig_dir)})"
-                                 for p in files if p.suffix == ".png"]
-    md += ["", "## Claims", "", (out / "claims.md").read_text().split("\n", 2)[2]]
-    atomic_write_text(out / "report.md", "\n".join(md) + "\n")
-    files.append(out / "report.md")
-    summary = {
-        "out": str(out),
-        "seeds": n_seeds,
-        "wall_time_s": time.perf_counter() - t_start,
-        "claims": {cid: {"holds": c["holds"], "scenario": c["scenario"], "claim": c["claim"]}
-                   for cid, c in claims.items()},
-        "n_failed": {f"{s}_{m}": r.n_failed for (s, m), r in results.items()},
-        "lap_time_s": lap.lap_time,
-        "files": sorted(str(p.relative_to(out)) for p in files),
-    }
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
-    return summary
+    return lap
 
 
-__all__ = ["Results", "reproduce"]
+__all__ = ["reproduce"]
