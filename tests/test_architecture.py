@@ -152,3 +152,18 @@ def test_nothing_cites_the_spec():
     hits = [f"{p.relative_to(ROOT)}:{i}" for p in _cited_files()
             for i, line in enumerate(p.read_text().splitlines(), 1) if "SPEC" in line]
     assert hits == []
+
+
+def test_oldest_pins_are_the_lower_bounds():
+    """tests/constraints-oldest.txt (the versions the lower bounds were tested with) and
+    pyproject.toml's lower bounds must say the same thing."""
+    import tomllib
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    bounds = dict(re.fullmatch(r"([\w-]+)>=([\w.]+)", d).groups() for d in deps)
+    pins = dict(line.split("==") for line in
+                (ROOT / "tests" / "constraints-oldest.txt").read_text().splitlines()
+                if line and not line.startswith("#"))
+    assert set(pins) == set(bounds)
+    for name, low in bounds.items():
+        assert pins[name].startswith(low), (name, low, pins[name])
