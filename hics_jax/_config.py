@@ -17,10 +17,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import jax.numpy as jnp
 import numpy as np
 
 from ._errors import ConfigError
+from ._registry import parameters
 from ._setup import Damper, HISuspension, LapSimParams, PassiveSuspension, Setup, Vehicle
 from ._units import parse_quantity
 
@@ -133,31 +133,27 @@ DAMPER_SCHEMA: dict[str, Field] = {
     "smoothing": _POS("velocity", "positive"),
 }
 DAMPER_LAWS = ("smooth", "exact", "linear")
+
+
+def _registry_schema(model: str) -> dict[str, Field]:
+    """A suspension table's scalar keys, from the parameter registry."""
+    return {p.toml_key: Field(p.kind, p.check) for p in parameters(model)
+            if p.name != "area_ratios"}  # a 4x4 array, validated on its own
+
+
+# Damping of the passive car may also be given as a ratio (Eq. 30): config-only keys.
 PASSIVE_SCHEMA: dict[str, Field] = {
-    "k_f": _POS("stiffness", "positive"),
-    "k_r": _POS("stiffness", "positive"),
-    "c_f": _POS("damping", "nonnegative"),
-    "c_r": _POS("damping", "nonnegative"),
+    **_registry_schema("passive"),
     "zeta_f": _POS("dimensionless", "nonnegative"),
     "zeta_r": _POS("dimensionless", "nonnegative"),
-    "arb_f": _POS("roll_stiffness", "nonnegative"),
-    "arb_r": _POS("roll_stiffness", "nonnegative"),
-    "motion_ratio_f": _POS("dimensionless", "positive"),
-    "motion_ratio_r": _POS("dimensionless", "positive"),
 }
-HIS_SCHEMA: dict[str, Field] = {
-    "k_b": _POS("stiffness", "positive"),
-    "k_p": _POS("stiffness", "positive"),
-    "k_r": _POS("stiffness", "positive"),
-    "k_w": _POS("stiffness", "nonnegative"),  # the paper's k_w = 0: warp is free
-    "c_b": _POS("damping", "nonnegative"),
-    "c_p": _POS("damping", "nonnegative"),
-    "c_r": _POS("damping", "nonnegative"),
-    "c_w": _POS("damping", "nonnegative"),
-    "motion_ratio_f": _POS("dimensionless", "positive"),
-    "motion_ratio_r": _POS("dimensionless", "positive"),
-}
+HIS_SCHEMA: dict[str, Field] = _registry_schema("his")
 TOP_KEYS = ("name", "description", "model", "vehicle", "extends", "passive", "his")
+
+
+def _leaf(value) -> np.ndarray:
+    """A float64 parameter leaf, whatever JAX's x64 mode (the setup is cast per run)."""
+    return np.asarray(value, dtype=np.float64)
 
 
 def config_dir() -> Path:
@@ -258,7 +254,7 @@ def vehicle_from_dict(raw: dict[str, Any], where: str) -> Vehicle:
     name = raw.get("name", "vehicle")
     if not isinstance(name, str):
         raise ConfigError(f"{where} name: expected a string, got {name!r}")
-    f = jnp.asarray
+    f = _leaf
     front_share = vals.pop("front_share")
     return Vehicle(
         **{k: f(v) for k, v in vals.items()},
@@ -289,7 +285,7 @@ def _damper(table: Any, rate: float, where: str) -> Damper:
     if law not in DAMPER_LAWS:
         raise ConfigError(f"{where} law: expected one of {', '.join(DAMPER_LAWS)}, got {law!r}")
     v = parse_table(table, DAMPER_SCHEMA, where)
-    f = jnp.asarray
+    f = _leaf
     return Damper(
         rate=f(rate),
         asymmetry=f(1.0 - 1.0 / math.sqrt(v["rebound_ratio"])),
@@ -331,7 +327,7 @@ def _passive(table: Any, vehicle: Vehicle, where: str) -> PassiveSuspension:
             c = damping_from_ratio(v[f"zeta_{ax}"], v[f"k_{ax}"], m_corner[ax])
         # C_D at the piston gives the wheel rate c after the motion ratio squared.
         rate[ax] = c * v[f"motion_ratio_{ax}"] ** 2
-    f = jnp.asarray
+    f = _leaf
     return PassiveSuspension(
         k_f=f(v["k_f"]),
         k_r=f(v["k_r"]),
@@ -369,7 +365,7 @@ def _his(table: Any, where: str) -> HISuspension:
     t = modal_signs() * a
     if abs(np.linalg.det(t)) < 1e-9 * np.abs(t).max() ** 4:
         raise ConfigError(f"{where} area_ratios: the T matrix is singular")
-    f = jnp.asarray
+    f = _leaf
     dampers = {
         u: _damper(subs[u], v[f"c_{u[-1]}"], f"{where[:-1]}.{u}]") for u in units
     }

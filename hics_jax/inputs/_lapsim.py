@@ -32,12 +32,13 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from .._concrete import concrete_float
+from .._constants import GRAVITY
 from .._errors import InputError
 from .._setup import Vehicle
 from ._trace import LapTrace
 from ._track import Track, load_track
 
-G = 9.80665  # standard gravity, m/s²
 _V_CAP = 150.0  # m/s: "no cornering limit" (a corner that downforce alone can take)
 _V_EPS = 1e-3  # m/s: the power limit P/v is taken at v >= this
 
@@ -52,7 +53,7 @@ class PointMass:
     Example:
         >>> from hics_jax import load_vehicle
         >>> car = PointMass.from_vehicle(load_vehicle("bs19"))
-        >>> round(car.mass, 1), round(float(car.lateral_limit(0.0)) / G, 3)
+        >>> round(car.mass, 1), round(float(car.lateral_limit(0.0)) / GRAVITY, 3)
         (270.0, 1.116)
     """
 
@@ -69,18 +70,25 @@ class PointMass:
 
     @classmethod
     def from_vehicle(cls, vehicle: Vehicle) -> PointMass:
+        """The point mass of a vehicle. Its values are held fixed under ``jax.grad``: the lap
+        is the manoeuvre the ride model is driven through, not a function being differentiated.
+        """
         lap = vehicle.lapsim
+
+        def val(x, key):
+            return concrete_float(x, f"lap simulator {key}")
+
         return cls(
-            mass=float(vehicle.total_mass),
-            mu=float(lap.mu),
-            load_sensitivity=float(lap.load_sensitivity),
-            power=float(lap.power),
-            rho=float(vehicle.rho),
-            area=float(vehicle.A_f),
-            lift_coefficient=float(vehicle.C_L),
-            drag_coefficient=float(lap.drag_coefficient),
-            rolling_resistance=float(lap.rolling_resistance),
-            driven_share=float(lap.driven_share),
+            mass=val(vehicle.total_mass, "mass"),
+            mu=val(lap.mu, "mu"),
+            load_sensitivity=val(lap.load_sensitivity, "load_sensitivity"),
+            power=val(lap.power, "power"),
+            rho=val(vehicle.rho, "rho"),
+            area=val(vehicle.A_f, "A_f"),
+            lift_coefficient=val(vehicle.C_L, "C_L"),
+            drag_coefficient=val(lap.drag_coefficient, "drag_coefficient"),
+            rolling_resistance=val(lap.rolling_resistance, "rolling_resistance"),
+            driven_share=val(lap.driven_share, "driven_share"),
         )
 
     def downforce(self, v):
@@ -90,7 +98,7 @@ class PointMass:
         return 0.5 * self.rho * self.area * self.drag_coefficient * np.square(v)
 
     def normal_load(self, v):
-        return self.mass * G + self.downforce(v)
+        return self.mass * GRAVITY + self.downforce(v)
 
     def rolling(self, v):
         return self.rolling_resistance * self.normal_load(v)
@@ -102,7 +110,7 @@ class PointMass:
         load is held at ``N*`` so that more downforce never costs grip.
         """
         n = self.normal_load(v)
-        n0 = self.mass * G
+        n0 = self.mass * GRAVITY
         ls = self.load_sensitivity
         if ls > 0:
             n = np.minimum(n, n0 * (1.0 + ls) / (2.0 * ls))
