@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import jax
 import numpy as np
-from jax.extend.core import concrete_or_error
 
 from ._errors import InputError
+
+try:  # jax >= 0.10 exports it here
+    from jax.extend.core import concrete_or_error
+except ImportError:  # older jax (the supported 0.6.1 on): the same function in jax.core
+    from jax.core import concrete_or_error
 
 
 def concrete_float(x, what: str) -> float:

@@ -283,3 +283,37 @@ def test_cli_config_table_is_checked(tmp_path, capsys):
     assert main(["optimize", "bs19-passive", "--config", str(cfg), "--steps", "0",
                  "--seeds", "2", "--val-seeds", "2", "--duration", "1", "--json"]) == 2
     assert "k_f" in capsys.readouterr().err
+
+
+def test_optimize_config_defaults_come_from_the_dataclasses(monkeypatch):
+    from hics_jax.optimize import Limits, Weights, optimize_defaults
+    from hics_jax.optimize import _train
+
+    d = optimize_defaults()
+    t, w, lim = TrainConfig(), Weights(), Limits()
+    assert (d["seeds"], d["val_seeds"], d["steps"], d["lr"]) == (t.n_train, t.n_val, t.steps, t.lr)
+    assert (d["w_grip"], d["limit_ride_height"]) == (w.grip, lim.ride_height)
+    # One place to change a default: the dataclass's.
+    monkeypatch.setattr(_train.TrainConfig.__dataclass_fields__["n_train"], "default", 7)
+    assert optimize_defaults()["seeds"] == 7
+
+
+def test_optimize_config_is_parsed_with_units_and_the_registry_kinds(tmp_path):
+    from hics_jax import ConfigError
+    from hics_jax.optimize import read_optimize_config
+
+    p = tmp_path / "opt.toml"
+    p.write_text('[optimize]\nduration = "1500 ms"\nlr = 0.1\nmethod = "random"\n'
+                 '[optimize.weights]\ngrip = 1\n'
+                 '[optimize.bounds]\narb_f = ["100 N*m/deg", "200 N*m/deg"]\n')
+    c = read_optimize_config(p)
+    assert c["duration"] == 1.5 and c["lr"] == 0.1 and c["method"] == "random"
+    assert c["w_grip"] == 1.0 and "w_pitch" not in c  # only what the file gives
+    lo, hi = c["bounds"]["arb_f"]
+    assert lo == pytest.approx(100 * 180 / np.pi) and hi == pytest.approx(200 * 180 / np.pi)
+    for bad, key in [('speed = "3 kg"', "speed"), ("seeds = -1", "seeds"),
+                     ('[optimize.limits]\nroll = 1', "roll"),
+                     ('[optimize.bounds]\nk_zz = [1, 2]', "k_zz")]:
+        p.write_text(f"[optimize]\n{bad}\n")
+        with pytest.raises(ConfigError, match=key):
+            read_optimize_config(p)

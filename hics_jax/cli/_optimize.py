@@ -1,7 +1,9 @@
 """``hics optimize SETUP``: tune suspension parameters for grip and pitch (docs/optimisation.md).
 
 Settings come from, in increasing priority: the defaults, an ``[optimize]`` table in the
-``--config`` TOML, and the command-line flags. Example config::
+``--config`` TOML, and the command-line flags. The library parses the table and owns the
+defaults (:func:`hics_jax.optimize.read_optimize_config`, :func:`optimize_defaults`). Example
+config::
 
     [optimize]
     free = ["k_b", "c_b", "c_p"]
@@ -23,28 +25,14 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
 from .._errors import InputError
-from .._registry import kind_of, names
+from .._registry import names
 from ._common import as_flags, positive_float, positive_int
 
 NAME = "optimize"
 HELP = "tune the suspension for grip and pitch with optax, under roll and ride-height limits"
-
-# Defaults of the settings that the config may also give: key -> (default, kind).
-_DEFAULTS: dict[str, Any] = {
-    "free": None, "scenario": "constant", "speed": 25.0, "duration": 8.0, "track": "fs-paper",
-    "seeds": 12, "val_seeds": 12, "val_offset": 10_000, "steps": 40, "lr": 0.05,
-    "clip_norm": 1.0, "val_every": 5, "patience": 3, "bound_factor": 4.0, "master_seed": 0,
-    "method": "adam", "samples": 100, "search_seed": 0,
-}
-_INT_KEYS = ("seeds", "val_seeds", "val_offset", "steps", "val_every", "patience",
-             "master_seed", "samples", "search_seed")
-_FLOAT_KIND = {"speed": "velocity", "duration": "time", "lr": "dimensionless",
-               "clip_norm": "dimensionless", "bound_factor": "dimensionless"}
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
@@ -95,83 +83,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-history", action="store_true", help="leave the history out of JSON")
 
 
-def _read_config(path: str | None) -> dict[str, Any]:
-    """The [optimize] table of ``path``, validated, values in SI."""
-    if path is None:
-        return {}
-    from .._config import read_toml
-    from .._units import parse_quantity
-
-    raw = read_toml(Path(path), "optimize config")
-    table = raw.get("optimize")
-    if not isinstance(table, dict):
-        raise InputError(f"{Path(path).name}: missing table [optimize]")
-    where = f"{Path(path).name} [optimize]"
-    allowed = set(_DEFAULTS) | {"weights", "limits", "bounds"}
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise InputError(f"{where}: unknown key {unknown[0]!r} (allowed: "
-                         f"{', '.join(sorted(allowed))})")
-    out: dict[str, Any] = {}
-    for k, v in table.items():
-        w = f"{where} {k}"
-        if k in ("weights", "limits", "bounds"):
-            if not isinstance(v, dict):
-                raise InputError(f"{w}: expected a table")
-            continue
-        if k == "free":
-            if isinstance(v, list) and all(isinstance(x, str) for x in v):
-                out[k] = ",".join(v)
-            elif isinstance(v, str):
-                out[k] = v
-            else:
-                raise InputError(f"{w}: expected a list of names")
-        elif k in ("scenario", "track", "method"):
-            if not isinstance(v, str):
-                raise InputError(f"{w}: expected a string, got {v!r}")
-            out[k] = v
-        elif k in _INT_KEYS:
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InputError(f"{w}: expected an integer >= 0, got {v!r}")
-            out[k] = v
-        else:
-            x = parse_quantity(v, _FLOAT_KIND[k], w)
-            if not x > 0:
-                raise InputError(f"{w}: must be > 0, got {v!r}")
-            out[k] = x
-    wt = table.get("weights", {})
-    for k in wt:
-        if k not in ("grip", "pitch"):
-            raise InputError(f"{where}.weights: unknown key {k!r} (allowed: grip, pitch)")
-        out[f"w_{k}"] = parse_quantity(wt[k], "dimensionless", f"{where}.weights {k}")
-    lim = table.get("limits", {})
-    kinds = {"roll_gradient": "dimensionless", "ride_height": "length",
-             "aero_speed": "velocity", "penalty": "dimensionless"}
-    for k, v in lim.items():
-        if k not in kinds:
-            raise InputError(f"{where}.limits: unknown key {k!r} (allowed: "
-                             f"{', '.join(kinds)})")
-        x = parse_quantity(v, kinds[k], f"{where}.limits {k}")
-        if not x > 0:
-            raise InputError(f"{where}.limits {k}: must be > 0, got {v!r}")
-        out[f"limit_{k}"] = x
-    bounds = {}
-    for k, v in table.get("bounds", {}).items():
-        try:
-            kind = kind_of(k)
-        except InputError:
-            raise InputError(f"{where}.bounds: unknown parameter {k!r}") from None
-        if not (isinstance(v, list) and len(v) == 2):
-            raise InputError(f"{where}.bounds {k}: expected [lower, upper]")
-        bounds[k] = tuple(parse_quantity(x, kind, f"{where}.bounds {k}") for x in v)
-    out["bounds"] = bounds
-    return out
-
-
 def _settings(args: argparse.Namespace) -> dict[str, Any]:
-    cfg = dict(_DEFAULTS)
-    cfg.update(_read_config(args.config))
-    for k in _DEFAULTS:
+    """Defaults (from the library's dataclasses), then the config file, then the flags."""
+    from ..optimize._settings import optimize_defaults, read_optimize_config
+
+    cfg = optimize_defaults()
+    if args.config is not None:
+        cfg.update(read_optimize_config(args.config))
+    for k in cfg:
         v = getattr(args, k, None)
         if v is not None:
             cfg[k] = v
@@ -190,10 +109,7 @@ def run(args: argparse.Namespace) -> dict:
 
     from .. import load_setup
     from ..optimize import (
-        Limits,
         Problem,
-        TrainConfig,
-        Weights,
         make_scenarios,
         optimize,
         parse_free,
@@ -201,6 +117,7 @@ def run(args: argparse.Namespace) -> dict:
         write_setup_toml,
     )
     from ..optimize._report import write_report
+    from ..optimize._settings import train_config, weights_and_limits
 
     t0 = time.perf_counter()
     cfg = _settings(args)
@@ -208,7 +125,8 @@ def run(args: argparse.Namespace) -> dict:
     try:  # exit 2 on a bad name, before any solve
         free = parse_free(cfg["free"], setup.model)
     except InputError as err:
-        raise InputError(f"--free: {err}") from None
+        err = as_flags(err, **{"free parameters": "--free"})
+        raise err if str(err).startswith("--free:") else InputError(f"--free: {err}") from None
     for k in ("seeds", "val_seeds", "val_every", "patience", "samples"):
         if cfg[k] < 1:
             raise InputError(f"{k}: must be >= 1, got {cfg[k]}")
@@ -219,23 +137,11 @@ def run(args: argparse.Namespace) -> dict:
     scenarios = make_scenarios(cfg["scenario"], speed=cfg["speed"], duration=cfg["duration"],
                                track=cfg["track"])
     problem = Problem(scenarios=scenarios, master_seed=int(cfg["master_seed"]))
-    weights = Weights(grip=float(cfg.get("w_grip", 0.5)), pitch=float(cfg.get("w_pitch", 0.5)))
-    d = Limits()
-    limits = Limits(
-        roll_gradient=float(cfg.get("limit_roll_gradient", d.roll_gradient)),
-        ride_height=float(cfg.get("limit_ride_height", d.ride_height)),
-        aero_speed=float(cfg.get("limit_aero_speed", d.aero_speed)),
-        penalty=float(cfg.get("limit_penalty", d.penalty)),
-    )
-    train = TrainConfig(
-        steps=int(cfg["steps"]), lr=float(cfg["lr"]), clip_norm=float(cfg["clip_norm"]),
-        n_train=int(cfg["seeds"]), n_val=int(cfg["val_seeds"]),
-        val_offset=int(cfg["val_offset"]), val_every=int(cfg["val_every"]),
-        patience=int(cfg["patience"]), bound_factor=float(cfg["bound_factor"]),
-    )
+    weights, limits = weights_and_limits(cfg)
+    train = train_config(cfg)
     progress = False if args.no_progress else True
     common = dict(problem=problem, weights=weights, limits=limits,
-                  bounds=cfg.get("bounds", {}), config=train, progress=progress)
+                  bounds=cfg["bounds"], config=train, progress=progress)
     try:
         if cfg["method"] == "adam":
             res = optimize(setup, free, checkpoint=args.checkpoint, resume=args.resume, **common)

@@ -36,6 +36,7 @@ from ._params import (
     parse_free,
     set_values,
 )
+from ._settings import optimize_defaults, read_optimize_config
 from ._train import OptimizeResult, TrainConfig, make_optimizer, optimize, random_search
 
 __all__ = [
@@ -59,9 +60,11 @@ __all__ = [
     "make_optimizer",
     "make_scenarios",
     "optimize",
+    "optimize_defaults",
     "parse_free",
     "penalty",
     "random_search",
+    "read_optimize_config",
     "roll_gradient",
     "set_values",
     "setup_toml",
