@@ -351,5 +351,10 @@ def test_cli_lap(tmp_path, capsys, fs_lap):
 def test_plot_lap_single_png(tmp_path, car, fs_lap):
     (path,) = plot_lap(fs_lap, tmp_path / "lap.png", car)
     assert path.stat().st_size > 20_000
-    with pytest.raises(InputError, match="--plot"):
+    with pytest.raises(InputError, match="^out: expected a .png"):  # the parameter's name
         plot_lap(fs_lap, tmp_path / "lap.pdf", car)
+
+
+def test_cli_names_the_plot_flag(tmp_path, capsys):
+    assert main(["lap", "bs19", "--plot", str(tmp_path / "lap.pdf")]) == 2
+    assert capsys.readouterr().err.startswith("hics: error: --plot: expected a .png")

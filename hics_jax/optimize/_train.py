@@ -355,96 +355,122 @@ def optimize(
     lo, hi = log_bounds(ev.base, bounds or {}, cfg.bound_factor)
     opt = make_optimizer(cfg.lr, cfg.clip_norm)
     theta = zero_params(ev.base)
-    opt_state = opt.init(theta)
     fp = _fingerprint(setup, free, problem, weights, limits, cfg)
-
-    start, history, patience_left = 0, [], cfg.patience
-    stopped_early = False
-    best = None  # (feasible, score, step, theta as lists)
     ckpt = Path(checkpoint) if checkpoint else None
     if resume and ckpt is None:
         raise InputError("resume: needs a checkpoint to resume from (use checkpoint)")
     if resume and ckpt.exists():
-        try:
-            saved = json.loads(ckpt.read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise InputError(f"resume: cannot read checkpoint {ckpt} ({err})") from None
-        if saved.get("fingerprint") != json.loads(json.dumps(fp)):
-            raise InputError(f"resume: checkpoint {ckpt} was written by a different run "
-                             "(setup, free parameters, problem or settings differ)")
-        theta = {n: jnp.asarray(np.asarray(v, float)) for n, v in saved["theta"].items()}
-        opt_state = _from_list(opt_state, saved["opt_state"])
-        start, history = int(saved["step"]), saved["history"]
-        patience_left, stopped_early = int(saved["patience_left"]), bool(saved["stopped_early"])
-        best = tuple(saved["best"])
-        best = (best[0], best[1], best[2], {n: jnp.asarray(np.asarray(v, float))
-                                            for n, v in best[3].items()})
-
-    def validate(step: int, th: Params) -> dict:
-        nonlocal best, patience_left
-        summ, pen, _ = ev.evaluate(th, "val")
-        cand = (pen == 0.0, summ["objective"] + pen)
-        improved = best is None or _better(cand, best[:2], cfg.min_delta)
-        if improved:
-            best = (cand[0], cand[1], step, th)
-            patience_left = cfg.patience
-        else:
-            patience_left -= 1
-        return {"val_objective": summ["objective"], "val_penalty": pen}
-
-    if best is None:
-        history.append({"step": 0, **validate(0, theta)})
+        st = _load_checkpoint(ckpt, fp, opt.init(theta))
+    else:
+        st = _TrainState(theta=theta, opt_state=opt.init(theta), patience_left=cfg.patience)
+        st.history.append({"step": 0, **_validate(ev, st, 0, theta, cfg)})
 
     show = sys.stderr.isatty() if progress is None else progress
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=cfg.steps, initial=min(start, cfg.steps), desc=f"optimize {setup.name}",
+    bar = tqdm(total=cfg.steps, initial=min(st.step, cfg.steps), desc=f"optimize {setup.name}",
                unit="step", file=sys.stderr, disable=not show, leave=False)
-    n_failed = 0
-    step = start
     try:
-        while step < cfg.steps and not stopped_early:
-            loss, j, pen, _, nf, g = ev.value_and_grad(theta)
-            n_failed += nf
-            gnorm = float(optax.tree.norm(g))
-            rec = {"step": step + 1, "loss": loss, "objective": j, "penalty": pen,
-                   "grad_norm": gnorm}
-            if math.isfinite(loss) and math.isfinite(gnorm):
-                # optax mixes its int32 step count with floats: allow that under the
-                # strict promotion the tests (and careful users) switch on.
-                with jax.numpy_dtype_promotion("standard"):
-                    updates, opt_state = opt.update(g, opt_state, theta)
-                    theta = _project(optax.apply_updates(theta, updates), lo, hi)
-            else:
-                rec["skipped"] = True  # a non-finite loss or gradient: keep θ, say so
-            step += 1
-            if step % cfg.val_every == 0 or step == cfg.steps:
-                rec.update(validate(step, theta))
-                stopped_early = patience_left <= 0 and step < cfg.steps
-            history.append(rec)
+        while st.step < cfg.steps and not st.stopped_early:
+            rec = _adam_step(ev, opt, st, lo, hi)
+            if st.step % cfg.val_every == 0 or st.step == cfg.steps:
+                rec.update(_validate(ev, st, st.step, st.theta, cfg))
+                st.stopped_early = st.patience_left <= 0 and st.step < cfg.steps
+            st.history.append(rec)
             bar.update(1)
-            bar.set_postfix(J=f"{j:.4f}", val=f"{best[1]:.4f}" if best else "-")
+            bar.set_postfix(J=f"{rec['objective']:.4f}",
+                            val=f"{st.best[1]:.4f}" if st.best else "-")
             if ckpt is not None:
-                write_json_atomic(ckpt, {
-                    "fingerprint": fp, "step": step,
-                    "theta": {n: np.asarray(v).tolist() for n, v in theta.items()},
-                    "opt_state": _to_list(opt_state), "history": history,
-                    "patience_left": patience_left, "stopped_early": stopped_early,
-                    "best": [bool(best[0]), float(best[1]), int(best[2]),
-                             {n: np.asarray(v).tolist() for n, v in best[3].items()}],
-                })
+                write_json_atomic(ckpt, _checkpoint(st, fp))
     finally:
         bar.close()
 
     zero = zero_params(ev.base)
-    best_setup, initial, final, params = _before_after(ev, free, zero, best[3])
+    best_setup, initial, final, params = _before_after(ev, free, zero, st.best[3])
     timing = {"wall_time_s": time.perf_counter() - t_start, **ev.timing()}
     return OptimizeResult(
         setup=best_setup, baseline=setup, free=free, initial=initial, final=final,
         constraints={"initial": constraint_report(setup, limits),
                      "final": constraint_report(best_setup, limits)},
-        parameters=params, history=history, best_step=int(best[2]),
-        stopped_early=stopped_early, steps_run=step, n_failed_seeds=n_failed, timing=timing,
+        parameters=params, history=st.history, best_step=int(st.best[2]),
+        stopped_early=st.stopped_early, steps_run=st.step, n_failed_seeds=st.n_failed,
+        timing=timing,
+    )
+
+
+@dataclass
+class _TrainState:
+    """Everything a training run carries from step to step (and through a checkpoint)."""
+
+    theta: Params
+    opt_state: Any
+    patience_left: int
+    step: int = 0
+    history: list = field(default_factory=list)
+    stopped_early: bool = False
+    best: tuple | None = None  # (feasible, score, step, theta)
+    n_failed: int = 0  # failed seeds in this process's steps (not saved)
+
+
+def _validate(ev: _Evaluator, st: _TrainState, step: int, th: Params, cfg: TrainConfig) -> dict:
+    """Score ``th`` on the held-out seeds; keep it if it is the best so far."""
+    summ, pen, _ = ev.evaluate(th, "val")
+    cand = (pen == 0.0, summ["objective"] + pen)
+    if st.best is None or _better(cand, st.best[:2], cfg.min_delta):
+        st.best = (cand[0], cand[1], step, th)
+        st.patience_left = cfg.patience
+    else:
+        st.patience_left -= 1
+    return {"val_objective": summ["objective"], "val_penalty": pen}
+
+
+def _adam_step(ev: _Evaluator, opt, st: _TrainState, lo: Params, hi: Params) -> dict:
+    """One gradient step on the training seeds (skipped if the loss or gradient is not
+    finite); the history record of it."""
+    loss, j, pen, _, nf, g = ev.value_and_grad(st.theta)
+    st.n_failed += nf
+    gnorm = float(optax.tree.norm(g))
+    rec = {"step": st.step + 1, "loss": loss, "objective": j, "penalty": pen, "grad_norm": gnorm}
+    if math.isfinite(loss) and math.isfinite(gnorm):
+        # optax mixes its int32 step count with floats: allow that under the strict
+        # promotion the tests (and careful users) switch on.
+        with jax.numpy_dtype_promotion("standard"):
+            updates, st.opt_state = opt.update(g, st.opt_state, st.theta)
+            st.theta = _project(optax.apply_updates(st.theta, updates), lo, hi)
+    else:
+        rec["skipped"] = True  # a non-finite loss or gradient: keep θ, say so
+    st.step += 1
+    return rec
+
+
+def _checkpoint(st: _TrainState, fp: dict) -> dict:
+    return {
+        "fingerprint": fp, "step": st.step,
+        "theta": {n: np.asarray(v).tolist() for n, v in st.theta.items()},
+        "opt_state": _to_list(st.opt_state), "history": st.history,
+        "patience_left": st.patience_left, "stopped_early": st.stopped_early,
+        "best": [bool(st.best[0]), float(st.best[1]), int(st.best[2]),
+                 {n: np.asarray(v).tolist() for n, v in st.best[3].items()}],
+    }
+
+
+def _load_checkpoint(ckpt: Path, fp: dict, opt_state) -> _TrainState:
+    """The state saved in ``ckpt``, which must come from the run ``fp`` describes."""
+    try:
+        saved = json.loads(ckpt.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise InputError(f"resume: cannot read checkpoint {ckpt} ({err})") from None
+    if saved.get("fingerprint") != json.loads(json.dumps(fp)):
+        raise InputError(f"resume: checkpoint {ckpt} was written by a different run "
+                         "(setup, free parameters, problem or settings differ)")
+    best = tuple(saved["best"])
+    return _TrainState(
+        theta={n: jnp.asarray(np.asarray(v, float)) for n, v in saved["theta"].items()},
+        opt_state=_from_list(opt_state, saved["opt_state"]),
+        patience_left=int(saved["patience_left"]), step=int(saved["step"]),
+        history=saved["history"], stopped_early=bool(saved["stopped_early"]),
+        best=(best[0], best[1], best[2], {n: jnp.asarray(np.asarray(v, float))
+                                          for n, v in best[3].items()}),
     )
 
 
