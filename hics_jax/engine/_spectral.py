@@ -1,4 +1,4 @@
-"""Spectral cross-check (docs/models.md): the expected metrics of a linear setup, without Monte Carlo.
+"""Spectral cross-check: the expected metrics of a linear setup, without Monte Carlo.
 
 At constant speed ``V`` each road component ``a_i cos(2π n_i s + φ_i)`` of either track is a
 sinusoid of ``ω_i = 2π n_i V`` at the wheels, reaching the front wheels ``wheelbase`` earlier

@@ -68,7 +68,7 @@ class Segment:
 
     @property
     def curvature(self) -> float:
-        """Signed curvature ``1/R``, 1/m: positive for a left turn (docs/conventions.md: left is +)."""
+        """Signed curvature ``1/R``, 1/m: positive for a left turn (docs/conventions.md)."""
         if self.kind == "straight":
             return 0.0
         return (1.0 if self.direction == "left" else -1.0) / self.radius

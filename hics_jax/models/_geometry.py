@@ -46,8 +46,8 @@ def deflection_matrix(vehicle: Vehicle) -> Float[Array, "4 7"]:
     """``D`` with ``d = D q``: suspension deflection at each wheel station, compression positive.
 
     Compression is the wheel rising towards the body, so ``d_i = x_i - z_i``. (``z_i - x_i``,
-    as an earlier statement had it, is extension-positive; see docs/models.md. The sign only matters for
-    the damper's compression/rebound asymmetry.)
+    as an earlier statement had it, is extension-positive; see docs/models.md. The sign only
+    matters for the damper's compression/rebound asymmetry.)
 
     Example:
         >>> import jax.numpy as jnp, hics_jax
