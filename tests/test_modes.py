@@ -52,7 +52,7 @@ def _quarter_car_poly(ms, mu, k, kt, c):
 
 def test_passive_modes_near_paper_table_a2(passive):
     by = {m.label: m.frequency_hz for m in models.modes(passive)}
-    # Table A2: bounce 1.76 Hz; roll/pitch read as 5.9 / 1.9 Hz (docs/parameters.md); hop near 15 Hz.
+    # Table A2: bounce 1.76 Hz; roll/pitch read as 5.9 / 1.9 Hz (docs/parameters.md); hop ~15 Hz.
     assert by["bounce"] == pytest.approx(1.76, rel=0.1)
     assert by["pitch"] == pytest.approx(1.9, rel=0.15)
     assert by["roll"] == pytest.approx(5.9, rel=0.1)

@@ -1,4 +1,5 @@
-"""ISO 8608 road generator (docs/inputs.md): spectrum, level, RMS, independence, seeds, interpolant."""
+"""ISO 8608 road generator (docs/inputs.md): spectrum, level, RMS, independence, seeds,
+interpolant."""
 
 import math
 

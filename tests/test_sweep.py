@@ -123,7 +123,7 @@ def test_chunk_size_does_not_change_per_seed_results(reference, tmp_path):
     study = write(tmp_path, STUDY.format(chunk=5))
     assert main(["sweep", str(study), "--out", str(tmp_path / "o")]) == 0
     a, b = load(ref_path), load(tmp_path / "o" / "results.nc")
-    for k in a.data_vars:  # another batch shape may round differently: the 1e-12 bar of docs/solver.md
+    for k in a.data_vars:  # another batch shape may round differently (docs/solver.md: 1e-12)
         np.testing.assert_allclose(a[k].values, b[k].values, rtol=1e-12, atol=0)
 
 

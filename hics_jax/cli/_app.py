@@ -1,8 +1,9 @@
 """``hics`` entry point: argument parsing, dispatch, JSON output and exit codes.
 
-Exit status (docs/conventions.md): 0 success, 2 bad input (one line naming the key or option), 1 internal
-error. ``--json`` prints exactly one JSON object on stdout; progress and messages go to
-stderr. Set ``HICS_DEBUG=1`` to see tracebacks of internal errors.
+Exit status (docs/conventions.md): 0 success, 2 bad input (one line naming the key or
+option), 1 an internal error or a file that cannot be written. ``--json`` prints exactly one
+JSON object on stdout; progress and messages go to stderr. Set ``HICS_DEBUG=1`` to see
+tracebacks of internal errors.
 """
 
 from __future__ import annotations

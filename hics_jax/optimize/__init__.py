@@ -1,4 +1,4 @@
-"""Gradient-based setup optimisation (docs/optimisation.md): optax on log-parameters through the solve.
+"""Gradient-based setup optimisation: optax on log-parameters through the solve.
 
 ``optimize(setup, free)`` tunes named suspension parameters for a grip-and-pitch objective
 on fixed training seeds, under a roll-gradient and an aero ride-height limit, validating on

@@ -93,8 +93,9 @@ def _modal_rows(setups) -> list[dict]:
 def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool = False) -> dict:
     """Run the paper's study and write figures, tables, claims and results to ``out``.
 
-    The study is described in docs/reproduction.md. Both built-ins (``bs19-passive``, ``bs19-his``, smooth dampers) on both scenarios
-    (25 m/s for 24 s; the ``fs-paper`` lap), class A roads, seeds ``0 … n_seeds-1``.
+    The study is described in docs/reproduction.md. Both built-ins (``bs19-passive``,
+    ``bs19-his``, smooth dampers) on both scenarios (25 m/s for 24 s; the ``fs-paper`` lap),
+    class A roads, seeds ``0 … n_seeds-1``.
 
     Returns:
         A summary dict: the output folder, seed count, verdicts and the files written.

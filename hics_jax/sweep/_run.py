@@ -10,9 +10,10 @@ A unit's file appears only once it is complete (written to a temporary name, the
 so a run killed at any moment, even by SIGKILL, or stopped by a full disk, leaves only whole
 units behind; a resumed run recomputes exactly the missing ones. The manifest also holds the
 resolved inputs (every setup value, the scenarios, the road and the solver): a resume whose
-inputs differ, say after a setup file was edited, is refused with the change named. Per-seed numbers depend only on ``(master_seed,
-seed_index, setup, scenario)``, so the assembled file is bitwise the same whether the run was
-interrupted, chunked differently across processes, or run on more devices.
+inputs differ, say after a setup file was edited, is refused with the change named. Per-seed
+numbers depend only on ``(master_seed, seed_index, setup, scenario)``, so the assembled file
+is bitwise the same whether the run was interrupted, chunked differently across processes, or
+run on more devices.
 """
 
 from __future__ import annotations
