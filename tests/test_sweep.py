@@ -281,11 +281,18 @@ def test_killed_during_assembly_resumes(tiny, tmp_path, monkeypatch, capsys):
     _, study, ref = tiny
     out = tmp_path / "o"
 
-    def dies_half_way(self, path, *a, **k):
-        Path(path).write_bytes(b"\x89HDF half a file")
-        raise KeyboardInterrupt  # as a kill would: nothing after this line runs
+    import hics_jax._io as io_mod
 
-    monkeypatch.setattr(xr.Dataset, "to_netcdf", dies_half_way)
+    real_open = open
+
+    def dies_half_way(file, mode="r", *a, **k):
+        if "w" in mode and Path(file).name.startswith(".results.nc"):
+            with real_open(file, mode, *a, **k) as fh:
+                fh.write(b"\x89HDF half a file")
+            raise KeyboardInterrupt  # as a kill would: nothing after this line runs
+        return real_open(file, mode, *a, **k)
+
+    monkeypatch.setattr(io_mod, "open", dies_half_way, raising=False)
     assert main(["sweep", str(study), "--out", str(out)]) == 130
     assert not (out / "results.nc").exists()  # never half a results file
     assert len(list((out / "chunks").glob("u_*.npz"))) == 4
@@ -319,3 +326,30 @@ c_r = [1000, 3000]
     np.testing.assert_array_equal(again.points, s.points)  # the seed fixes the design
     other = load_study(write(tmp_path, text.replace("seed = 3", "seed = 4"), "o.toml"))
     assert not np.array_equal(other.points, s.points)
+
+
+def test_full_disk_during_assembly_stops_cleanly_and_resumes(tiny, tmp_path, monkeypatch, capsys):
+    import errno
+
+    import hics_jax._io as io_mod
+
+    _, study, ref = tiny
+    out = tmp_path / "o"
+    real_open = open
+
+    def no_room_for_results(file, mode="r", *a, **k):
+        if "w" in mode and Path(file).name.startswith(".results.nc"):
+            raise OSError(errno.EFBIG, "File too large")  # as under `ulimit -f`
+        return real_open(file, mode, *a, **k)
+
+    monkeypatch.setattr(io_mod, "open", no_room_for_results, raising=False)
+    capsys.readouterr()
+    assert main(["sweep", str(study), "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"hics: error: cannot write {out / 'results.nc'}: File too large "
+                   "(free some space and run again; finished files are kept)"]
+    assert len(list((out / "chunks").glob("u_*.npz"))) == 4
+    assert not (out / "results.nc").exists() and not list(out.glob(".*.tmp"))
+    monkeypatch.undo()
+    assert main(["sweep", str(study), "--out", str(out), "--resume"]) == 0
+    assert (out / "results.nc").read_bytes() == ref

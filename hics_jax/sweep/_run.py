@@ -233,6 +233,19 @@ def run_sweep(
     return summary
 
 
+def _netcdf_bytes(ds) -> bytes | None:
+    """The dataset as netCDF-4 bytes, or None where this xarray cannot write them in memory.
+
+    Writing to memory first keeps HDF5 away from a full disk: a failed HDF5 write can crash
+    the process (h5py segfaults in its clean-up), whereas a failed write of plain bytes is an
+    ``OSError`` that stops the sweep with one line, keeping every chunk.
+    """
+    try:
+        return bytes(ds.to_netcdf(engine="h5netcdf"))
+    except ValueError:  # older xarray writes bytes with the scipy (netCDF-3) engine only
+        return None
+
+
 def assemble(study: SweepStudy, out: str | Path) -> dict:
     """Gather every unit file into ``OUT/results.nc`` (dims setup, scenario, param, seed).
 
@@ -288,8 +301,12 @@ def assemble(study: SweepStudy, out: str | Path) -> dict:
         "iso_class": study.road.iso_class, "note": "failed seeds are NaN and flagged in status",
     })
     path = out / "results.nc"
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf")
+    data = _netcdf_bytes(ds)
+    if data is not None:
+        atomic_write_bytes(path, data)
+    else:  # this xarray cannot write to memory: through a temporary file beside the target
+        with atomic_path(path) as tmp:
+            ds.to_netcdf(tmp, engine="h5netcdf")
     failed_points = int(np.sum(np.any(~ok, axis=-1)))
     # NaN-free aggregates: means over each point's successful seeds (None if none succeeded).
     n_ok = ok.sum(-1)
