@@ -8,7 +8,7 @@
   :class:`RoadProfile` (uniform grid, mean and optionally trend removed) that the engine
   drives over; :func:`classify_profile` estimates its ISO 8608 class, ``Gd(n0)`` and waviness.
 - Discrete events: :class:`RoadEvent` (bump, pothole, kerb, step) added to any road.
-- Tracks (SPEC §6.2): :func:`load_track` reads a TOML ``[[segment]]`` list.
+- Tracks (docs/inputs.md): :func:`load_track` reads a TOML ``[[segment]]`` list.
 - Lap simulation: :func:`simulate_lap` is a quasi-steady point-mass lap simulator (the open
   equivalent of OptimumLap) that returns the lap on a distance mesh and a :class:`LapTrace`
   on a uniform time grid; :func:`read_trace_csv` reads the same structure from a CSV.
@@ -64,7 +64,6 @@ from ._trace import (
     TRACE_COLUMNS,
     LapTrace,
     TraceSample,
-    load_trace,
     read_trace_csv,
     trace_eval,
     trace_from_arrays,
@@ -105,7 +104,6 @@ __all__ = [
     "iso_rms",
     "isotropic_coherence",
     "load_profile",
-    "load_trace",
     "load_track",
     "plot_classification",
     "plot_ggv",

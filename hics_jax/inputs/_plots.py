@@ -29,12 +29,15 @@ def _save(fig, path: Path, dpi: int = 120) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=dpi)
     except OSError as err:
-        raise InputError(f"--plot: cannot write {path} ({err})") from None
+        raise InputError(f"path: cannot write {path} ({err})") from None
     return path
 
 
 def welch_psd(x: np.ndarray, dx: float, segment: int = 4096) -> tuple[np.ndarray, np.ndarray]:
     """One-sided Welch PSD (Hann window, 50% overlap) of a uniformly sampled signal.
+
+    A thin front to :func:`scipy.signal.welch` in the road's units (``dx`` instead of a
+    sampling rate).
 
     Returns ``(n, psd)`` with ``n`` in cycles per unit of ``dx`` and ``psd`` in units² per
     cycle, normalised so that ``Σ psd Δn`` is the signal's variance.
@@ -46,20 +49,13 @@ def welch_psd(x: np.ndarray, dx: float, segment: int = 4096) -> tuple[np.ndarray
         >>> n.shape, round(float(np.sum(p) * (n[1] - n[0])), 1)  # Σ psd Δn is the variance
         ((513,), 1.0)
     """
+    from scipy.signal import welch
+
     x = np.asarray(x, float)
     nseg = int(min(segment, x.size))
-    step = nseg // 2
-    w = np.hanning(nseg + 1)[:-1]  # periodic Hann
-    starts = range(0, x.size - nseg + 1, step)
-    spec = np.mean(
-        [np.abs(np.fft.rfft(w * (x[a : a + nseg] - x[a : a + nseg].mean()))) ** 2 for a in starts],
-        axis=0,
-    )
-    psd = 2.0 * spec * dx / np.sum(w * w)
-    psd[0] /= 2.0
-    if nseg % 2 == 0:
-        psd[-1] /= 2.0
-    return np.fft.rfftfreq(nseg, dx), psd
+    # Segments start every nseg // 2 samples; each has its mean removed.
+    return welch(x, fs=1.0 / dx, window="hann", nperseg=nseg, noverlap=nseg - nseg // 2,
+                 detrend="constant", scaling="density")
 
 
 def _lap_arrays(lap: LapSimResult | LapTrace):
@@ -221,7 +217,7 @@ def plot_lap(lap: LapSimResult | LapTrace, out, car: PointMass | None = None) ->
             plot_ggv(car, lap, ax=fig.add_subplot(grid[2, 0]))
         return [_save(fig, out)]
     if out.suffix:
-        raise InputError(f"--plot: expected a .png file or a folder, got {str(out)!r}")
+        raise InputError(f"out: expected a .png file or a folder, got {str(out)!r}")
     paths = [plot_lap_traces(lap, out / "lap_traces.png")]
     if has_map:
         paths.append(plot_track_map(lap, out / "track_map.png"))

@@ -26,6 +26,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .._errors import InputError
+from .._io import atomic_write
 
 TRACE_COLUMNS = ("t", "v", "a_long", "a_lat")
 
@@ -257,7 +258,6 @@ def read_trace_csv(path: str | Path, *, dt: float | None = None) -> LapTrace:
     )
 
 
-load_trace = read_trace_csv  # the name the scenarios use
 
 
 def write_trace_csv(trace: LapTrace, path: str | Path) -> Path:
@@ -276,10 +276,10 @@ def write_trace_csv(trace: LapTrace, path: str | Path) -> Path:
     cols = np.stack([np.asarray(x, dtype=float) for x in arrays], axis=1)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as fh:
+        with atomic_write(path, newline="") as fh:
             fh.write("t,s,v,a_long,a_lat\n")
             for row in cols:
                 fh.write(",".join(repr(float(x)) for x in row) + "\n")
     except OSError as err:
-        raise InputError(f"--out: cannot write {path} ({err})") from None
+        raise InputError(f"path: cannot write {path} ({err})") from None
     return path
