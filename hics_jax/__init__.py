@@ -23,6 +23,8 @@ from ._setup import (  # noqa: E402
     LapSimParams,
     PassiveSuspension,
     Setup,
+    TravelStops,
+    Tyre,
     Vehicle,
 )
 from .engine import Results, RoadSpec, SolverConfig, simulate  # noqa: E402
@@ -44,6 +46,8 @@ __all__ = [
     "RoadSpec",
     "Setup",
     "SolverConfig",
+    "TravelStops",
+    "Tyre",
     "Vehicle",
     "damping_from_ratio",
     "load_setup",

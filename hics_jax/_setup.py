@@ -15,6 +15,8 @@ from jaxtyping import Array, Float
 
 Scalar = Float[Array, ""]
 DamperLaw = Literal["smooth", "exact", "linear"]
+ContactModel = Literal["linear", "unilateral"]
+ContactLaw = Literal["exact", "smooth"]
 
 
 class LapSimParams(eqx.Module):
@@ -135,6 +137,96 @@ class Vehicle(eqx.Module):
         return jnp.stack([self.c_tf, self.c_tf, self.c_tr, self.c_tr])
 
 
+class Tyre(eqx.Module):
+    """How the tyre meets the road: its contact model and, for a unilateral tyre, its law.
+
+    The tyre's rates and damping are the vehicle's (``k_tf``/``k_tr``, ``c_tf``/``c_tr``);
+    this module only says how the total load ``F = F0 + k_t (y - x) + c_t (y' - x')`` becomes
+    the force on the wheel (docs/models.md, "Tyre contact"):
+
+    - ``contact="linear"`` (the paper's reading): the force is ``F``, tension included;
+    - ``contact="unilateral"``: it pushes and never pulls, ``max(0, F)`` with
+      ``law="exact"``, or the C-infinity ``½ (F + sqrt(F² + w²))`` with ``law="smooth"``,
+      which is at most ``w / 2`` above ``max(0, F)`` (at ``F = 0``) and never below it.
+
+    Attributes:
+        width: ``w`` of the smooth law, N.
+        contact: ``"linear"`` or ``"unilateral"``.
+        law: ``"exact"`` or ``"smooth"`` (read only when unilateral).
+
+    Example:
+        >>> import hics_jax
+        >>> t = hics_jax.Tyre(contact="unilateral", law="smooth")
+        >>> t.contact, t.law, float(t.width)
+        ('unilateral', 'smooth', 10.0)
+    """
+
+    width: Scalar = eqx.field(default_factory=lambda: jnp.asarray(10.0))
+    contact: ContactModel = eqx.field(static=True, default="linear")
+    law: ContactLaw = eqx.field(static=True, default="smooth")
+
+
+class TravelStops(eqx.Module):
+    """Optional progressive bump and droop stops per axle, at the wheel station.
+
+    A stop engages when the wheel-station compression ``d`` (from the static ride height at
+    rest) passes its gap: bump at ``d > gap_bump``, droop at ``-d > gap_droop``. With the
+    stop's own compression ``δ`` its force is
+
+        F(δ) = rate δ² / (δ + ramp),   δ >= 0,
+
+    zero with zero slope at contact, stiffening to ``rate`` over a few ``ramp``: the
+    progressive rise of a rubber or foam bump stop, and C¹ so the fixed-step solver meets
+    no kink. It is elastic (a potential force), so it stores and returns energy.
+
+    Attributes:
+        gap_bump_f, gap_bump_r: free bump travel before the stop, m (> 0).
+        rate_bump_f, rate_bump_r: the bump stop's asymptotic rate at the wheel, N/m.
+        gap_droop_f, gap_droop_r: free droop travel, m (> 0).
+        rate_droop_f, rate_droop_r: the droop stop's (top-out) rate, N/m.
+        ramp: the progressive length, m.
+
+    Example:
+        >>> import hics_jax
+        >>> stops = hics_jax.TravelStops.symmetric(gap_bump=0.025, rate_bump=1e5)
+        >>> float(stops.gap_bump_f), float(stops.rate_droop_r)  # no droop stop unless given
+        (0.025, 0.0)
+    """
+
+    gap_bump_f: Scalar
+    gap_bump_r: Scalar
+    rate_bump_f: Scalar
+    rate_bump_r: Scalar
+    gap_droop_f: Scalar
+    gap_droop_r: Scalar
+    rate_droop_f: Scalar
+    rate_droop_r: Scalar
+    ramp: Scalar
+
+    @classmethod
+    def symmetric(
+        cls,
+        gap_bump: float = 0.025,
+        rate_bump: float = 0.0,
+        gap_droop: float = 0.025,
+        rate_droop: float = 0.0,
+        ramp: float = 0.005,
+    ) -> TravelStops:
+        """The same stops on both axles."""
+        f = jnp.asarray
+        return cls(f(gap_bump), f(gap_bump), f(rate_bump), f(rate_bump), f(gap_droop),
+                   f(gap_droop), f(rate_droop), f(rate_droop), f(ramp))
+
+    def per_wheel(self) -> tuple[Array, Array, Array, Array]:
+        """``(gap_bump, rate_bump, gap_droop, rate_droop)``, each (4,) in FL FR RL RR order."""
+        def four(f, r):
+            return jnp.stack([f, f, r, r])
+
+        return (four(self.gap_bump_f, self.gap_bump_r), four(self.rate_bump_f, self.rate_bump_r),
+                four(self.gap_droop_f, self.gap_droop_r),
+                four(self.rate_droop_f, self.rate_droop_r))
+
+
 class Damper(eqx.Module):
     """One damper of Eq. (29), acting on its own piston (stroke) velocity.
 
@@ -245,7 +337,11 @@ Suspension = PassiveSuspension | HISuspension
 
 
 class Setup(eqx.Module):
-    """A complete car: the vehicle and one suspension. The top-level parameter pytree.
+    """A complete car: the vehicle, one suspension, the tyre contact and optional stops.
+
+    The top-level parameter pytree. ``tyre`` defaults to the paper's linear (bilateral)
+    tyre, ``stops`` to none, and ``body_gravity`` to True: the sprung weight's destabilising
+    moment in roll and pitch (docs/models.md, "Gravity in roll and pitch").
 
     Example:
         >>> import hics_jax
@@ -257,6 +353,11 @@ class Setup(eqx.Module):
     vehicle: Vehicle
     suspension: PassiveSuspension | HISuspension
     name: str = eqx.field(static=True, default="setup")
+    tyre: Tyre = eqx.field(default_factory=Tyre)
+    stops: TravelStops | None = None
+    # The weight's moment through the CG height above the roll and pitch axes
+    # (``-m g dz φ``, ``-m g dz θ`` in the stiffness); False is the paper's reading.
+    body_gravity: bool = eqx.field(static=True, default=True)
 
     @property
     def model(self) -> Literal["passive", "his"]:

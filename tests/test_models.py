@@ -1,6 +1,8 @@
 """Physical invariants of both 7-DOF models: symmetry, independent K, HIS mode decoupling,
 energy conservation and dissipation, linearisation, equilibrium."""
 
+import dataclasses
+
 import diffrax
 import equinox as eqx
 import jax
@@ -10,6 +12,7 @@ import pytest
 from helpers import undamped, with_damper_law
 
 from hics_jax import models
+from hics_jax._constants import GRAVITY
 
 
 def test_passive_stiffness_matches_hand_derivation(passive):
@@ -34,6 +37,9 @@ def test_passive_stiffness_matches_hand_derivation(passive):
         K[w, w] = k + (ktf if i < 2 else ktr) + A / (4 * b**2)
     K[3, 4] = K[4, 3] = -Af / (4 * b1**2)
     K[5, 6] = K[6, 5] = -Ar / (4 * b2**2)
+    # the body weight's moment through the CG height above the roll and pitch axes
+    K[1, 1] -= float(v.m) * GRAVITY * float(v.dz_roll)
+    K[2, 2] -= float(v.m) * GRAVITY * float(v.dz_pitch)
     np.testing.assert_allclose(np.asarray(models.build_model(passive).K), K, rtol=1e-12)
 
 
@@ -151,7 +157,9 @@ def test_damped_energy_dissipates(name, law, request):
 
 @pytest.mark.parametrize("name", ["passive", "his"])
 def test_static_equilibrium_under_aero_and_road(name, request):
-    setup = request.getfixturevalue(name)
+    # The paper's reading (no weight moment in pitch): then the downforce, which makes no
+    # pitch moment, splits between the axles exactly as its front share says.
+    setup = dataclasses.replace(request.getfixturevalue(name), body_gravity=False)
     model = models.build_model(setup)
     veh = setup.vehicle
     loads = models.generalized_loads(veh, 25.0, 0.0, 0.0)

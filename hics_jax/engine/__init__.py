@@ -1,6 +1,6 @@
 """The batched engine: diffrax solves over road seeds, online metrics, results, spectra."""
 
-from ._metrics import METRICS, OUTPUTS, finalize, outputs
+from ._metrics import METRICS, OUTPUTS, finalize, lifted_time, outputs
 from ._results import Results, summarize
 from ._simulate import (
     STATUS_NONFINITE,
@@ -23,6 +23,7 @@ __all__ = [
     "RoadSpec",
     "SolverConfig",
     "finalize",
+    "lifted_time",
     "outputs",
     "prepare",
     "simulate",

@@ -85,3 +85,29 @@ def finalize(
         out[f"{name}_rms"] = rms[..., i] if rms.ndim > 1 else rms[i]
         out[f"{name}_std"] = std[..., i] if std.ndim > 1 else std[i]
     return out
+
+
+def lifted_time(
+    margin0: Float[Array, "..."], margin1: Float[Array, "..."], dt: Float[Array, ""] | float
+) -> Float[Array, "..."]:
+    """Time a wheel spends lifted within one step, from its contact margin at the step ends.
+
+    The margin is ``F0 + k_t (y - x)`` (the wheel is lifted while it is negative). Within a
+    step it is taken as linear between its two end values, so a step wholly lifted counts
+    ``dt``, one wholly in contact 0, and one that crosses counts the lifted share of ``dt``
+    up to the interpolated crossing: exact for a margin linear over the step, and
+    second-order accurate in ``dt`` otherwise (the indicator's own RK4 quadrature would
+    misplace each crossing by up to ``dt / 2``).
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> from hics_jax.engine import lifted_time
+        >>> m0, m1 = jnp.array([-1.0, 1.0, -1.0, 3.0]), jnp.array([-2.0, 2.0, 3.0, -1.0])
+        >>> [float(x) for x in lifted_time(m0, m1, 0.01)]  # lifted, in contact, lands, lifts off
+        [0.01, 0.0, 0.0025, 0.0025]
+    """
+    neg = jnp.maximum(-margin0, 0.0) + jnp.maximum(-margin1, 0.0)
+    span = jnp.abs(margin0) + jnp.abs(margin1)
+    both = (margin0 < 0) & (margin1 < 0)
+    share = jnp.where(both, 1.0, neg / jnp.where(span > 0, span, 1.0))
+    return dt * share

@@ -11,7 +11,11 @@ equations of motion are
 
     M q'' = -K q - D^T P^T f_D(P D q') - E^T c_t (E q' - y') + E^T k_t y + Q(v, a_lat, a_long)
 
-with ``f_D`` the damper law at each element. ``build_model`` is differentiable in the setup,
+with ``f_D`` the damper law at each element. A unilateral tyre replaces the tyre terms by
+``E^T (g(F0 + k_t (y - E q) + c_t (y' - E q')) - F0)`` with ``g`` its contact law, and
+travel stops add ``-D^T f_S(D q)`` (models/_contact.py). ``K`` carries the body weight's
+moment in roll and pitch, ``-m g dz_roll`` and ``-m g dz_pitch`` on the diagonal, unless the
+setup turns ``body_gravity`` off (the paper's reading). ``build_model`` is differentiable in the setup,
 and ``acceleration`` is pure, so the engine may vmap, jit and grad through both.
 """
 
@@ -20,10 +24,13 @@ from __future__ import annotations
 from typing import Literal
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._setup import Damper, HISuspension, PassiveSuspension, Setup
+from .._constants import GRAVITY
+from .._setup import Damper, HISuspension, PassiveSuspension, Setup, TravelStops, Tyre
+from ._contact import contact_force, static_wheel_loads, stop_force
 from ._damper import damper_force, low_speed_rate
 from ._geometry import deflection_matrix, mass_diagonal, wheel_selector
 from ._his import his_unit_map
@@ -38,7 +45,10 @@ class CarModel(eqx.Module):
         mass: diagonal of ``M`` (7,).
         K: full stiffness matrix (7×7), springs, ARBs and tyres.
         k_tyre, c_tyre: per-wheel tyre rate and damping (4,).
+        static_load: ``F0``, each tyre's load at rest, N (4,).
         dampers: the four element dampers (passive: FL FR RL RR; HIS: b p r w).
+        tyre: the contact model and law.
+        stops: travel stops, or None.
         kind: ``"passive"`` or ``"his"``.
 
     Example:
@@ -55,7 +65,10 @@ class CarModel(eqx.Module):
     K: Float[Array, "7 7"]
     k_tyre: Float[Array, "4"]
     c_tyre: Float[Array, "4"]
+    static_load: Float[Array, "4"]
     dampers: tuple[Damper, Damper, Damper, Damper]
+    tyre: Tyre
+    stops: TravelStops | None
     kind: Literal["passive", "his"] = eqx.field(static=True)
 
     @property
@@ -112,6 +125,7 @@ def build_model(setup: Setup) -> CarModel:
     e = wheel_selector(dmat.dtype)
     kt = v.tyre_rates()
     k = dmat.T @ suspension_stiffness(setup) @ dmat + e.T @ (kt[:, None] * e)
+    k = k - jnp.diag(gravity_stiffness(setup))
     if isinstance(s, PassiveSuspension):
         dampers = (s.damper_f, s.damper_f, s.damper_r, s.damper_r)
     else:
@@ -123,9 +137,35 @@ def build_model(setup: Setup) -> CarModel:
         K=0.5 * (k + k.T),
         k_tyre=kt,
         c_tyre=v.tyre_damping(),
+        static_load=static_wheel_loads(v),
         dampers=dampers,
+        tyre=setup.tyre,
+        stops=setup.stops,
         kind=setup.model,
     )
+
+
+def gravity_stiffness(setup: Setup) -> Float[Array, "7"]:
+    """The body weight's destabilising rates, ``m g dz_roll`` and ``m g dz_pitch``, N m/rad.
+
+    Rolled by ``φ`` about the roll axis, the sprung CG moves ``dz_roll φ`` sideways and its
+    weight adds the moment ``m g dz_roll φ`` in the direction of the roll: a negative roll
+    stiffness (and the same in pitch). Returned as the 7 diagonal entries subtracted from
+    ``K``; zeros when ``setup.body_gravity`` is off (the paper's reading).
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import gravity_stiffness
+        >>> g = gravity_stiffness(hics_jax.load_setup("bs19-passive"))
+        >>> round(float(g[1]), 1), round(float(g[2]), 1), float(g[0])  # roll, pitch, bounce
+        (659.6, 887.7, 0.0)
+    """
+    v = setup.vehicle
+    zero = jnp.zeros_like(v.m)
+    if not setup.body_gravity:
+        return jnp.stack([zero] * 7)
+    w = v.m * GRAVITY
+    return jnp.stack([zero, w * v.dz_roll, w * v.dz_pitch, zero, zero, zero, zero])
 
 
 def _lift(v: Array, like: Array) -> Array:
@@ -182,9 +222,20 @@ def acceleration(
     e_dot = model.P @ (model.D @ qd)
     f_damp = model.D.T @ (model.P.T @ element_forces(model, e_dot))
     wheel_v = qd[3:]
-    f_tyre = _lift(model.k_tyre, road) * road + _lift(model.c_tyre, road) * (road_rate - wheel_v)
+    if model.tyre.contact == "linear":
+        f_tyre = _lift(model.k_tyre, road) * road + _lift(model.c_tyre, road) * (
+            road_rate - wheel_v
+        )
+    else:
+        # K q holds k_t x on the wheel rows; add it back and apply the contact law to the
+        # total load, minus the static share that gravity's balance already holds.
+        f0 = _lift(model.static_load, road)
+        total = f0 + tyre_loads_linear(model, q, qd, road, road_rate)
+        f_tyre = contact_force(model.tyre, total) - f0 + _lift(model.k_tyre, road) * q[3:]
     body = jnp.zeros((3, *q.shape[1:]), q.dtype)
     force = -model.K @ q - f_damp + _lift(loads, q) + jnp.concatenate([body, f_tyre])
+    if model.stops is not None:
+        force = force - model.D.T @ stop_force(model.stops, model.D @ q)
     return force / _lift(model.mass, q)
 
 
@@ -206,6 +257,10 @@ def dissipated_power(model: CarModel, qd: Float[Array, "7"]) -> Float[Array, ""]
 def mechanical_energy(model: CarModel, q: Float[Array, "7"], qd: Float[Array, "7"]) -> Array:
     """``½ q'ᵀ M q' + ½ qᵀ K q``, the energy about equilibrium with the road flat.
 
+    With a unilateral tyre the tyres' part is the potential of the contact law, and travel
+    stops add theirs, so that ``d/dt`` of this energy along the motion is minus the power
+    the dampers and the tyre damping take out (tests/test_contact.py checks it).
+
     Example:
         >>> import jax.numpy as jnp, hics_jax
         >>> from hics_jax.models import build_model, mechanical_energy
@@ -216,7 +271,41 @@ def mechanical_energy(model: CarModel, q: Float[Array, "7"], qd: Float[Array, "7
         >>> e_pot > 0, round(e_kin, 6) == round(0.5 * float(model.mass[0]), 6)
         (True, True)
     """
-    return 0.5 * qd @ (model.mass * qd) + 0.5 * q @ (model.K @ q)
+    energy = 0.5 * qd @ (model.mass * qd) + 0.5 * q @ (model.K @ q)
+    if model.tyre.contact != "linear":
+        # Swap the tyres' quadratic potential for that of the contact law g:
+        # U(x) = F0 x + (G(F0 - k x) - G(F0)) / k with G' = g, so that -U'(x) = g(..) - F0.
+        x, k, f0 = q[3:], model.k_tyre, model.static_load
+        big_g = _contact_potential(model.tyre)
+        u = f0 * x + (big_g(f0 - k * x) - big_g(f0)) / k
+        energy = energy - 0.5 * x @ (k * x) + jnp.sum(u)
+    if model.stops is not None:
+        energy = energy + jnp.sum(_stop_potential(model.stops, model.D @ q))
+    return energy
+
+
+def _contact_potential(tyre: Tyre):
+    """``G`` with ``G' = g``, the contact law's antiderivative in the load."""
+    if tyre.law == "exact":
+        return lambda f: 0.5 * jnp.maximum(f, 0.0) ** 2
+
+    def smooth(f):
+        w = tyre.width.astype(f.dtype)
+        r = jnp.sqrt(f * f + w * w)
+        return 0.25 * f * f + 0.25 * (f * r + w * w * jnp.arcsinh(f / w))
+
+    return smooth
+
+
+def _stop_potential(stops: TravelStops, d: Array) -> Array:
+    """``∫ rate δ²/(δ + ramp) dδ = rate (δ²/2 - ramp δ + ramp² ln(1 + δ/ramp))`` per stop."""
+    gb, kb, gd, kd = (x.astype(d.dtype) for x in stops.per_wheel())
+    r = stops.ramp.astype(d.dtype)
+
+    def v(delta, rate):
+        return rate * (0.5 * delta**2 - r * delta + r * r * jnp.log1p(delta / r))
+
+    return v(jnp.maximum(d - gb, 0.0), kb) + v(jnp.maximum(-d - gd, 0.0), kd)
 
 
 def tyre_loads(
@@ -228,6 +317,9 @@ def tyre_loads(
 ) -> Float[Array, "4 ..."]:
     """Dynamic tyre force at each wheel (positive = more load than static), N.
 
+    The force the tyre's contact law puts on the wheel minus its static share ``F0``: for a
+    linear tyre ``k_t (y - x) + c_t (y' - x')``; a unilateral tyre never goes below ``-F0``.
+
     Example:
         >>> import jax.numpy as jnp, hics_jax
         >>> from hics_jax.models import build_model, tyre_loads
@@ -237,9 +329,47 @@ def tyre_loads(
         >>> bool(f[0] > 0), [float(x) for x in f[1:]]
         (True, [0.0, 0.0, 0.0])
     """
+    dyn = tyre_loads_linear(model, q, qd, road, road_rate)
+    if model.tyre.contact == "linear":
+        return dyn
+    f0 = _lift(model.static_load, road)
+    return contact_force(model.tyre, f0 + dyn) - f0
+
+
+def tyre_loads_linear(
+    model: CarModel,
+    q: Float[Array, "7 ..."],
+    qd: Float[Array, "7 ..."],
+    road: Float[Array, "4 ..."],
+    road_rate: Float[Array, "4 ..."],
+) -> Float[Array, "4 ..."]:
+    """``k_t (y - x) + c_t (y' - x')``: the tyre's dynamic load before any contact law, N."""
     return _lift(model.k_tyre, road) * (road - q[3:]) + _lift(model.c_tyre, road) * (
         road_rate - qd[3:]
     )
+
+
+def total_tyre_loads(
+    model: CarModel,
+    q: Float[Array, "7 ..."],
+    qd: Float[Array, "7 ..."],
+    road: Float[Array, "4 ..."],
+    road_rate: Float[Array, "4 ..."],
+) -> Float[Array, "4 ..."]:
+    """The total vertical load on each tyre, ``F0 + dynamic``, N: what the road carries.
+
+    Negative only for a linear tyre (tension, where that model is invalid).
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.models import build_model, total_tyre_loads
+        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> q = jnp.zeros(7).at[3].set(0.02)  # FL wheel 20 mm up into the air, road flat
+        >>> f = total_tyre_loads(model, q, jnp.zeros(7), jnp.zeros(4), jnp.zeros(4))
+        >>> round(float(f[0]), 1), round(float(f[1]), 1)  # 1700 N of tension on a linear tyre
+        (-1065.3, 634.7)
+    """
+    return _lift(model.static_load, road) + tyre_loads(model, q, qd, road, road_rate)
 
 
 def static_equilibrium(
@@ -258,4 +388,16 @@ def static_equilibrium(
         True
     """
     rhs = loads + jnp.concatenate([jnp.zeros(3, road.dtype), model.k_tyre * road])
-    return jnp.linalg.solve(model.K, rhs)
+    q = jnp.linalg.solve(model.K, rhs)
+    if model.stops is None:
+        return q
+    # With travel stops the rest position may sit on a stop (the squat under downforce):
+    # Newton on K q + Dᵀ f_S(D q) = rhs from the linear solution. f_S is C¹ and monotone,
+    # so a few steps reach machine precision.
+    ones = jnp.ones(4, q.dtype)
+    for _ in range(12):
+        d = model.D @ q
+        f_s, slope = jax.jvp(lambda x: stop_force(model.stops, x), (d,), (ones,))
+        jac = model.K + model.D.T @ (slope[:, None] * model.D)
+        q = q - jnp.linalg.solve(jac, model.K @ q + model.D.T @ f_s - rhs)
+    return q
