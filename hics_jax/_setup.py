@@ -36,7 +36,7 @@ class LapSimParams(eqx.Module):
         >>> import hics_jax
         >>> p = hics_jax.load_vehicle("bs19").lapsim
         >>> round(float(p.mu), 3), 0 < float(p.driven_share) <= 1  # mu: calibrated to the lap
-        (1.116, True)
+        (1.209, True)
     """
 
     mu: Scalar

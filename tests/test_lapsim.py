@@ -88,7 +88,9 @@ def test_load_sensitivity_lowers_cornering_speed(car):
 
 
 def test_straight_power_limit_and_kinematics(vehicle, car):
-    lap = simulate_lap(car, Track((Segment("straight", 2000.0),)), ds=0.5, dt=0.01)
+    # the raw quasi-steady solution (no pedal filter): its intervals are exact
+    lap = simulate_lap(car, Track((Segment("straight", 2000.0),)), ds=0.5, dt=0.01,
+                       jerk_time=0.0)
     v, a, t = lap.v, lap.a_long, lap.t
     # Each interval has the constant acceleration that links its end speeds and times.
     np.testing.assert_allclose(np.diff(v) / np.diff(t), a[:-1], rtol=1e-9, atol=1e-12)
@@ -125,7 +127,7 @@ def test_braking_point_no_aero_analytic():
                     driven_share=0.5)
     r = 15.0
     track = Track((Segment("straight", 100.0), Segment("arc", 30.0, r, "right")))
-    lap = simulate_lap(car, track, ds=0.05)
+    lap = simulate_lap(car, track, ds=0.05, transition_length=0.0, jerk_time=0.0)
     v2 = math.sqrt(1.2 * G * r)
     a_acc, a_brk = 0.5 * 1.2 * G, 1.2 * G
     # Accelerating from rest and braking to v2 meet where 2 a_acc s = v2² + 2 a_brk (100 - s).
@@ -140,8 +142,9 @@ def test_braking_point_no_aero_analytic():
     assert lap.lap_time == pytest.approx(t_analytic, rel=1e-3)
 
 
-def test_braking_within_envelope_and_speed_continuous(car, fs_lap):
-    lap = fs_lap
+def test_braking_within_envelope_and_speed_continuous(vehicle, car):
+    # the raw quasi-steady speed on the raw track (corners start at their full curvature)
+    lap = simulate_lap(vehicle, "fs-paper", transition_length=0.0, jerk_time=0.0)
     v, a = lap.v, lap.a_long[:-1]
     assert np.all(v <= lap.v_limit * (1 + 1e-12))
     # Heun's stages use the envelope at the interval's two end speeds; the limit there is
@@ -167,6 +170,50 @@ def test_braking_within_envelope_and_speed_continuous(car, fs_lap):
         if seg.kind == "arc":
             i = np.searchsorted(lap.s, seg_start)
             assert v[i] <= car.corner_speed(seg.curvature) * (1 + 1e-12)
+
+
+def test_smooth_lap_has_bounded_jerk_and_stays_in_its_envelope(vehicle, car, fs_lap):
+    """The default lap: clothoid transitions and a jerk-limited speed (docs/inputs.md).
+
+    The raw trace of arcs and straights jumps by ±12 m/s² in a_lat and from -16.5 m/s² to 0
+    in a_long within one 0.01 s sample (thousands of m/s³); the default one changes no faster
+    than a few hundred m/s³, never drives faster than the raw quasi-steady speed at the same
+    place, and keeps the calibrated lap time."""
+    from hics_jax.inputs import largest_jerk
+
+    raw = simulate_lap(vehicle, "fs-paper", transition_length=0.0, jerk_time=0.0)
+    j_raw, j = largest_jerk(raw.trace), largest_jerk(fs_lap.trace)
+    assert j_raw["a_lat"][0] > 2000 and j_raw["a_long"][0] > 1000
+    assert j["a_lat"][0] < 150 and j["a_long"][0] < 250  # 2 Δa / jerk_time ≈ 220
+    tr = fs_lap.trace
+    v, a_lat, a_long = (np.asarray(x) for x in (tr.v, tr.a_lat, tr.a_long))
+    # never beyond the grip: |a_lat| within the lateral limit at every sample
+    assert np.all(np.abs(a_lat) <= car.lateral_limit(v) * (1 + 1e-9))
+    assert a_long.min() >= -float(car.brake_limit(v.max())) * (1 + 1e-3)
+    # below the same car's raw speed at the same place (the pedal filter brakes earlier)
+    same_track = simulate_lap(vehicle, "fs-paper", jerk_time=0.0)
+    assert np.all(fs_lap.v <= same_track.v * (1 + 1e-12))
+    # and the trace is consistent: v' = a_long, s' = v
+    tv = np.asarray(tr.t)
+    np.testing.assert_allclose(np.gradient(v, tv), a_long, atol=1e-9)
+    assert tr.distance == pytest.approx(259.5, abs=1e-3)
+
+
+def test_csv_trace_with_steps_is_taken_as_it_is_and_warned(tmp_path):
+    from hics_jax.inputs import largest_jerk
+
+    t = np.linspace(0.0, 2.0, 201)
+    a_lat = np.where(t < 1.0, 0.0, 12.0)  # a 12 m/s² step in one sample: 1200 m/s³
+    rows = "\n".join(f"{a},{b},0,{c}" for a, b, c in zip(t, np.full(t.size, 15.0), a_lat,
+                                                          strict=True))
+    p = tmp_path / "steps.csv"
+    p.write_text("t,v,a_long,a_lat\n" + rows + "\n")
+    with pytest.warns(UserWarning, match="column 'a_lat' steps at t = 0.99"):
+        tr = read_trace_csv(p)
+    np.testing.assert_array_equal(np.asarray(tr.a_lat), a_lat)  # untouched
+    smooth = read_trace_csv(p, smoothing=0.2)
+    assert largest_jerk(smooth)["a_lat"][0] == pytest.approx(120.0, rel=1e-9)  # 2 Δa / 0.2
+    assert float(smooth.a_lat[0]) == 0.0 and float(smooth.a_lat[-1]) == 12.0
 
 
 def test_flying_lap_is_periodic(vehicle):

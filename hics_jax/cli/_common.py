@@ -21,6 +21,19 @@ def positive_float(name: str):
     return parse
 
 
+def nonnegative_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            x = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
+        if not (math.isfinite(x) and x >= 0):
+            raise argparse.ArgumentTypeError(f"{name}: must be a finite number >= 0, got {text!r}")
+        return x
+
+    return parse
+
+
 def positive_int(name: str, minimum: int = 1):
     def parse(text: str) -> int:
         try:
@@ -38,6 +51,8 @@ def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     if scenario:
         p.add_argument("--scenario", choices=("constant", "lap"), default="constant")
         p.add_argument("--track", default="fs-paper", help="lap: fs-paper, a TOML track or a CSV")
+        p.add_argument("--trace-smoothing", type=nonnegative_float("--trace-smoothing"),
+                       default=0.0, help="s: smooth a CSV trace's steps over this time")
         p.add_argument("--speed", type=positive_float("--speed"), default=25.0, help="m/s")
         p.add_argument("--duration", type=positive_float("--duration"), default=24.0, help="s")
     p.add_argument("--iso-class", default="A", help="ISO 8608 road class A-H (default A)")
@@ -55,7 +70,7 @@ def scenario_from_args(args):
     from ..inputs._scenario import ConstantSpeed, Lap
 
     if getattr(args, "scenario", "constant") == "lap":
-        return Lap(track=args.track)
+        return Lap(track=args.track, smoothing=args.trace_smoothing)
     return ConstantSpeed(speed=args.speed, duration=args.duration)
 
 

@@ -21,6 +21,23 @@ pass brakes as late as it allows, and the speed is the smaller of the two. Both 
 integrate ``d(v²)/ds = 2 a_x`` with Heun's method; each interval then has a constant
 acceleration ``(v²_{i+1} - v²_i) / (2 Δs)``, which gives its time ``2 Δs / (v_i + v_{i+1})``
 exactly and lets the lap be resampled exactly on a uniform time grid.
+
+Two smoothings keep the manoeuvre physical (docs/inputs.md, "Smooth manoeuvres"): a track of
+straights and arcs has curvature steps, and the quasi-steady speed profile switches from full
+throttle to full braking and from braking to cornering in no time, so the raw trace has
+steps in ``a_lat`` and ``a_long`` (jerk in the thousands of m/s³) that ring the car's modes.
+
+- **Clothoid transitions.** The curvature is averaged over ``transition_length`` centred on
+  each junction, which turns every curvature step into a linear ramp in distance: a clothoid
+  (Euler spiral), as road and track designers use. The cornering limit is taken on this
+  curvature, so the car's speed follows the transition.
+- **A jerk-limited speed profile.** The longitudinal acceleration on the time grid is
+  averaged twice over ``jerk_time`` (a triangular kernel): a driver's finite pedal rate. A
+  step ``Δa`` becomes an S-curve whose jerk is at most ``Δa / jerk_time``; the speed is its
+  integral and the distance that of the speed, so ``v' = a_long`` and ``s' = v`` still hold.
+
+``a_lat`` is then ``v² κ(s)`` of the smoothed speed on the clothoid curvature. With both
+lengths 0 the raw quasi-steady lap is returned.
 """
 
 from __future__ import annotations
@@ -53,7 +70,7 @@ class PointMass:
         >>> from hics_jax import load_vehicle
         >>> car = PointMass.from_vehicle(load_vehicle("bs19"))
         >>> round(car.mass, 1), round(float(car.lateral_limit(0.0)) / G, 3)
-        (270.0, 1.116)
+        (270.0, 1.209)
     """
 
     mass: float
@@ -139,7 +156,7 @@ class PointMass:
             >>> from hics_jax import load_vehicle
             >>> car = PointMass.from_vehicle(load_vehicle("bs19"))
             >>> round(float(car.corner_speed(1 / 20.0)), 3)  # m/s on a 20 m radius
-            15.882
+            16.634
         """
         k = np.abs(np.asarray(curvature, dtype=float))
         lo = np.zeros_like(k)
@@ -230,6 +247,8 @@ def simulate_lap(
     *,
     ds: float = 0.25,
     dt: float = 0.01,
+    transition_length: float = 4.0,
+    jerk_time: float = 0.2,
 ) -> LapSimResult:
     """Run the quasi-steady-state lap simulation of ``vehicle`` on ``track``.
 
@@ -244,6 +263,9 @@ def simulate_lap(
         ds: mesh step, m (each segment is split into equal intervals no longer than this).
         dt: step of the uniform time grid, s; it is shrunk slightly so that the grid ends
             exactly at the lap time.
+        transition_length: length of the clothoid between segments, m (0: curvature steps).
+        jerk_time: the driver's pedal time, s: the time over which ``a_long`` may change by
+            its full step (0: the raw quasi-steady profile).
 
     Returns:
         A :class:`LapSimResult`.
@@ -260,7 +282,11 @@ def simulate_lap(
         track = load_track(track)
     if not (math.isfinite(dt) and dt > 0):
         raise InputError(f"dt: time step must be > 0 s, got {dt!r}")
+    for key, val in (("transition_length", transition_length), ("jerk_time", jerk_time)):
+        if not (math.isfinite(val) and val >= 0):
+            raise InputError(f"{key}: must be >= 0, got {val!r}")
     s, kappa = track.mesh(ds)
+    kappa = clothoid_curvature(s, kappa, transition_length, periodic=track.start == "flying")
     n_laps = 3 if track.start == "flying" else 1
     # A flying lap is the middle one of three in a row: it starts at the speed the previous
     # lap ends with, and it ends braking for the next lap's first corner, so that the lap is
@@ -281,7 +307,16 @@ def simulate_lap(
     dt_int = 2.0 * np.diff(s) / (v[:-1] + v[1:])
     t = np.concatenate([[0.0], np.cumsum(dt_int)])
     k_node = np.append(kappa, kappa[-1])
-    trace = _resample(s, t, v, a_int, kappa, dt, name=f"{track.name} ({name})")
+    label = f"{track.name} ({name})"
+    if jerk_time > 0:
+        sg, tg, vg = _smooth_lap(s, t, v, a_int, jerk_time, periodic=track.start == "flying")
+        t = np.interp(s, sg, tg)
+        v = np.minimum(np.interp(s, sg, vg), v)  # the min only removes interpolation error
+        u = v * v
+        a_int = np.diff(u) / (2.0 * np.diff(s))
+        trace = _resample_smooth(sg, tg, vg, s, kappa, dt, name=label)
+    else:
+        trace = _resample(s, t, v, a_int, kappa, dt, name=label)
     return LapSimResult(
         s=s,
         t=t,
@@ -296,6 +331,135 @@ def simulate_lap(
     )
 
 
+def clothoid_curvature(
+    s: np.ndarray, kappa: np.ndarray, length: float, periodic: bool = False
+) -> np.ndarray:
+    """Curvature per mesh interval with a clothoid of ``length`` m centred on each step.
+
+    A moving average over ``length`` of a piecewise-constant curvature is piecewise linear
+    in distance: each step becomes a ramp, i.e. an Euler spiral between the two arcs. The
+    arcs keep their curvature where they are longer than ``length``, and the total turning
+    angle ``∫ κ ds`` is unchanged. ``periodic`` wraps the average around a closed circuit;
+    otherwise the ends hold their curvature.
+
+    Example:
+        >>> import numpy as np
+        >>> s = np.arange(0.0, 10.5, 1.0)
+        >>> k = np.where(s[:-1] < 5, 0.0, 0.1)  # straight, then a 10 m radius
+        >>> [round(float(x), 3) for x in clothoid_curvature(s, k, 4.0)]
+        [0.0, 0.0, 0.0, 0.013, 0.038, 0.062, 0.088, 0.1, 0.1, 0.1]
+    """
+    h = np.diff(s)
+    n = int(round(length / float(np.median(h)))) if length > 0 else 0
+    if n < 2:
+        return kappa
+    # a box of n intervals, its two end intervals at half weight (trapezoid: exact ramps)
+    w = np.ones(n + 1)
+    w[0] = w[-1] = 0.5
+    w /= w.sum()
+    half = n // 2
+    pad = np.concatenate([kappa[-half:], kappa, kappa[:half]]) if periodic else np.pad(
+        kappa, half, mode="edge")
+    return np.convolve(pad, w, mode="valid")[: kappa.size]
+
+
+def jerk_limited_speed(
+    v: np.ndarray, step: float, jerk_time: float, periodic: bool = False
+) -> np.ndarray:
+    """A speed sampled every ``step`` seconds, made jerk-limited without exceeding it.
+
+    With ``n = jerk_time / step`` samples:
+
+    1. ``e(t) = min v over [t, t + jerk_time]``: brake for what lies ahead, a little
+       earlier;
+    2. the result is ``e`` averaged twice over ``jerk_time / 2`` behind: a triangular
+       weight on ``[t - jerk_time, t]``.
+
+    Every ``e`` averaged into the result at ``t`` is a minimum over a window that holds
+    ``t``, so the result never exceeds ``v``: the car stays inside its g-g-v envelope and
+    gives up a little time instead of overshooting a corner. A raw step ``Δa`` (full
+    throttle to full braking, braking to cornering) becomes an S-curve ``jerk_time`` long
+    whose jerk is at most ``2 Δa / jerk_time``. Windows wrap when ``periodic`` (the first and
+    last samples are the same instant) and are cut at the ends otherwise.
+
+    Example:
+        >>> import numpy as np
+        >>> t = np.linspace(0.0, 2.0, 401)
+        >>> v = np.where(t < 1.0, 20.0, 20.0 - 15.0 * (t - 1.0))  # a sudden 15 m/s² brake
+        >>> vf = jerk_limited_speed(v, 0.005, 0.2)
+        >>> a = np.gradient(vf, 0.005)
+        >>> jerk = np.abs(np.diff(a)).max() / 0.005
+        >>> bool(np.all(vf <= v)), round(float(a.min()), 3), bool(jerk <= 2 * 15 / 0.2 + 1e-6)
+        (True, -15.0, True)
+    """
+    n = max(int(round(jerk_time / step)), 2)
+    if jerk_time <= 0:
+        return v
+    half = n // 2  # two boxes of half the window: a triangle as long as the erosion window
+    window = np.lib.stride_tricks.sliding_window_view
+    box = np.ones(half) / half
+    if periodic:
+        core = v[:-1]
+        e = window(np.concatenate([core, np.resize(core, n)]), n + 1).min(axis=1)
+        for _ in range(2):
+            behind = np.concatenate([np.resize(e[::-1], half - 1)[::-1], e]) if half > 1 else e
+            e = np.convolve(behind, box, mode="valid")[: core.size]
+        return np.minimum(np.append(e, e[0]), v)
+    e = window(np.pad(v, (0, n), mode="edge"), n + 1).min(axis=1)
+    k = np.arange(e.size)
+    lo = np.maximum(k - half + 1, 0)
+    for _ in range(2):  # causal box means, renormalised where they meet the start
+        c = np.concatenate([[0.0], np.cumsum(e)])
+        e = (c[k + 1] - c[lo]) / (k + 1 - lo)
+    return np.minimum(e, v)  # removes rounding only
+
+
+def _sample_lap(s, t, v, a_int, tg):
+    """The raw (piecewise-constant-acceleration) lap at times ``tg``: exact ``s`` and ``v``."""
+    i = np.clip(np.searchsorted(t, tg, side="right") - 1, 0, a_int.size - 1)
+    tau = tg - t[i]
+    vg = np.maximum(v[i] + a_int[i] * tau, 0.0)
+    sg = np.minimum(s[i] + v[i] * tau + 0.5 * a_int[i] * tau * tau, s[-1])
+    return sg, vg
+
+
+def _smooth_lap(s, t, v, a_int, jerk_time, periodic):
+    """The jerk-limited lap on a fine grid of the raw lap's time: ``(s, t_new, v_new)``.
+
+    The smoothed speed is a function of the distance (each fine sample keeps its raw
+    position), so the car still drives the whole track; its own time follows from
+    ``dt = ds / v``. At a standing start both speeds vanish together (the smoothed one as a
+    quarter of the raw one), so that integral is finite and does not depend on the mesh.
+    """
+    step = min(0.005, jerk_time / 8)
+    n = max(int(math.ceil(t[-1] / step)), 2)
+    tg = np.linspace(0.0, t[-1], n + 1)
+    sg, vg = _sample_lap(s, t, v, a_int, tg)
+    vf = jerk_limited_speed(vg, float(tg[1] - tg[0]), jerk_time, periodic)
+    dt_new = 2.0 * np.diff(sg) / np.maximum(vf[:-1] + vf[1:], 1e-300)
+    return sg, np.concatenate([[0.0], np.cumsum(dt_new)]), vf
+
+
+def _resample_smooth(sg, tg, vg, s, kappa, dt, name) -> LapTrace:
+    """The smoothed lap (fine samples ``sg, tg, vg``) on a uniform grid of its own time.
+
+    ``v`` is interpolated, ``s`` is its trapezoid integral (as :func:`trace_eval` reads it),
+    ``a_long = dv/dt`` (central differences) and ``a_lat = v² κ(s)``.
+    """
+    n_steps = max(math.ceil(tg[-1] / dt - 1e-9), 1)
+    t_u = np.linspace(0.0, tg[-1], n_steps + 1)
+    v_u = np.interp(t_u, tg, vg)
+    s_u = np.concatenate([[0.0], np.cumsum(0.5 * (v_u[1:] + v_u[:-1]) * np.diff(t_u))])
+    a_long = np.gradient(v_u, t_u)
+    # κ linear between interval midpoints: the clothoid's ramps without per-interval steps
+    mid = 0.5 * (s[1:] + s[:-1])
+    k_u = np.interp(np.interp(t_u, tg, sg), mid, kappa)
+    return LapTrace(
+        t=jnp.asarray(t_u), s=jnp.asarray(s_u), v=jnp.asarray(v_u), a_long=jnp.asarray(a_long),
+        a_lat=jnp.asarray(v_u * v_u * k_u), dt=float(t_u[1] - t_u[0]), name=name,
+    )
+
+
 def _resample(s, t, v, a_int, kappa, dt, name) -> LapTrace:
     """Sample the piecewise-constant-acceleration lap exactly on a uniform time grid."""
     n_steps = max(math.ceil(t[-1] / dt - 1e-9), 1)
@@ -304,17 +468,17 @@ def _resample(s, t, v, a_int, kappa, dt, name) -> LapTrace:
     tau = tg - t[i]
     vg = np.maximum(v[i] + a_int[i] * tau, 0.0)
     ag = a_int[i]
-    a_lat = vg * vg * kappa[i]
+    step = float(tg[1] - tg[0])
     # s on the time grid is the trapezoid integral of v there, so that trace_eval's s(t) is
     # exactly ∫ v dt of the interpolated speed; it differs from the exact s by < 1 mm a lap.
     sg = np.concatenate([[0.0], np.cumsum(0.5 * (vg[1:] + vg[:-1]) * np.diff(tg))])
-    del s  # the exact distance is kept on the distance grid
+    a_lat = vg * vg * kappa[i]
     return LapTrace(
         t=jnp.asarray(tg),
         s=jnp.asarray(sg),
         v=jnp.asarray(vg),
         a_long=jnp.asarray(ag),
         a_lat=jnp.asarray(a_lat),
-        dt=float(tg[1] - tg[0]),
+        dt=step,
         name=name,
     )

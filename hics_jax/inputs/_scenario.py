@@ -67,6 +67,8 @@ class Lap(eqx.Module):
         track: ``"fs-paper"``, a track TOML path, or a CSV trace path (``t, v, a_long,
             a_lat``).
         dt: time step of the trace table, s.
+        smoothing: for a CSV trace only: 0 (the default) takes it as it is; a time in
+            seconds smooths its accelerations over that window (:func:`smooth_trace`).
 
     Example:
         >>> import hics_jax
@@ -78,6 +80,7 @@ class Lap(eqx.Module):
 
     track: str = "fs-paper"
     dt: float = 0.01
+    smoothing: float = 0.0
 
     @property
     def name(self) -> str:
@@ -88,8 +91,11 @@ class Lap(eqx.Module):
         from ._lapsim import simulate_lap
 
         if str(self.track).lower().endswith(".csv"):
-            return read_trace_csv(Path(self.track))
+            return read_trace_csv(Path(self.track), smoothing=self.smoothing)
         return simulate_lap(vehicle, self.track, dt=self.dt).trace
 
     def describe(self) -> dict:
-        return {"type": "lap", "track": str(self.track)}
+        out = {"type": "lap", "track": str(self.track)}
+        if self.smoothing:
+            out["trace_smoothing_s"] = float(self.smoothing)
+        return out

@@ -11,12 +11,18 @@ trace (an OptimumLap export, logged data) has a header line and at least the col
 
 in any order; other columns (``s`` among them) are ignored, and ``s`` is recomputed as the
 trapezoid integral of ``v``. A trace sampled unevenly is resampled linearly on a uniform grid.
+
+A trace is taken as it is. One whose accelerations jump (``|da/dt|`` above
+:data:`STEP_JERK`, far beyond what a car's tyres and driver produce) gets a warning that
+names the column and the time: such steps ring the suspension's modes. Smoothing is opt-in:
+:func:`smooth_trace`, or ``smoothing=`` on :func:`read_trace_csv`.
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import warnings
 from pathlib import Path
 from typing import NamedTuple
 
@@ -28,6 +34,7 @@ from jaxtyping import Array, ArrayLike, Float
 from .._errors import InputError
 
 TRACE_COLUMNS = ("t", "v", "a_long", "a_lat")
+STEP_JERK = 1000.0  # m/s³: a faster change of a_long or a_lat is taken as a step
 
 
 class LapTrace(eqx.Module):
@@ -207,8 +214,14 @@ def trace_from_arrays(
     )
 
 
-def read_trace_csv(path: str | Path, *, dt: float | None = None) -> LapTrace:
+def read_trace_csv(
+    path: str | Path, *, dt: float | None = None, smoothing: float = 0.0
+) -> LapTrace:
     """Read a CSV trace with a header and the columns ``t, v, a_long, a_lat``.
+
+    The trace is taken as it is (``smoothing=0``) and a warning names the column and time
+    of its largest acceleration step if it holds one (:data:`STEP_JERK`); ``smoothing > 0``
+    smooths it over that many seconds first (:func:`smooth_trace`).
 
     Raises:
         InputError: a missing file or column, a non-number, NaN, time not strictly
@@ -252,12 +265,81 @@ def read_trace_csv(path: str | Path, *, dt: float | None = None) -> LapTrace:
                 raise InputError(
                     f"{where}: column {c!r} row {r}: expected a number, got {cell!r}"
                 ) from None
-    return trace_from_arrays(
+    trace = trace_from_arrays(
         data["t"], data["v"], data["a_long"], data["a_lat"], dt=dt, name=path.stem, where=where
     )
+    if smoothing:
+        trace = smooth_trace(trace, smoothing)
+    for key, (jerk, at) in largest_jerk(trace).items():
+        if jerk > STEP_JERK:
+            warnings.warn(
+                f"{where}: column {key!r} steps at t = {at:.3f} s (|da/dt| = {jerk:.0f} m/s³); "
+                "it is taken as it is: steps ring the suspension (smoothing is opt-in)",
+                UserWarning,
+                stacklevel=2,
+            )
+            break
+    return trace
 
 
 load_trace = read_trace_csv  # the name the scenarios use
+
+
+def largest_jerk(trace: LapTrace) -> dict[str, tuple[float, float]]:
+    """``{column: (largest |da/dt| in m/s³, the time it happens in s)}`` for both accelerations.
+
+    Example:
+        >>> import numpy as np
+        >>> tr = trace_from_arrays(np.linspace(0, 1, 101), np.full(101, 10.0), np.zeros(101),
+        ...                        np.where(np.arange(101) < 50, 0.0, 10.0))
+        >>> {k: (round(j), round(t, 2)) for k, (j, t) in largest_jerk(tr).items()}
+        {'a_long': (0, 0.0), 'a_lat': (1000, 0.49)}
+    """
+    out = {}
+    for key in ("a_long", "a_lat"):
+        j = np.abs(np.diff(np.asarray(getattr(trace, key)))) / trace.dt
+        i = int(np.argmax(j))
+        out[key] = (float(j[i]), float(np.asarray(trace.t)[i]))
+    return out
+
+
+def smooth_trace(trace: LapTrace, window: float) -> LapTrace:
+    """The trace with ``v``, ``a_long`` and ``a_lat`` averaged twice over ``window / 2``.
+
+    A triangular kernel ``window`` seconds long (ends held): a step ``Δa`` becomes a ramp
+    whose jerk is at most ``2 Δa / window``. ``v`` is smoothed by the same kernel, so
+    ``v' = a_long`` still holds where the trace held it, and ``s`` is re-integrated.
+
+    Raises:
+        InputError: ``window`` negative or not finite.
+
+    Example:
+        >>> import numpy as np
+        >>> tr = trace_from_arrays(np.linspace(0, 1, 101), np.full(101, 10.0), np.zeros(101),
+        ...                        np.where(np.arange(101) < 50, 0.0, 10.0))
+        >>> round(largest_jerk(smooth_trace(tr, 0.2))["a_lat"][0])  # 2 * 10 / 0.2
+        100
+    """
+    if not (math.isfinite(window) and window >= 0):
+        raise InputError(f"trace smoothing: window must be >= 0 s, got {window!r}")
+    half = int(round(0.5 * window / trace.dt))
+    if half < 2:
+        return trace
+    box = np.ones(half) / half
+
+    def smooth(x):
+        x = np.asarray(x, dtype=float)
+        for _ in range(2):
+            x = np.convolve(np.pad(x, (half // 2, half - 1 - half // 2), mode="edge"), box,
+                            mode="valid")
+        return x
+
+    t = np.asarray(trace.t)
+    v = np.maximum(smooth(trace.v), 0.0)
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    f = jnp.asarray
+    return LapTrace(t=trace.t, s=f(s), v=f(v), a_long=f(smooth(trace.a_long)),
+                    a_lat=f(smooth(trace.a_lat)), dt=trace.dt, name=trace.name)
 
 
 def write_trace_csv(trace: LapTrace, path: str | Path) -> Path:
