@@ -11,7 +11,7 @@
 - :func:`trace_eval` evaluates a trace at any time inside JAX.
 """
 
-from ._lapsim import G, LapSimResult, PointMass, simulate_lap
+from ._lapsim import LapSimResult, PointMass, simulate_lap
 from ._plots import (
     ggv_envelope,
     plot_ggv,
@@ -60,7 +60,6 @@ __all__ = [
     "N0",
     "STEP_JERK",
     "TRACE_COLUMNS",
-    "G",
     "LapSimResult",
     "LapTrace",
     "PointMass",
