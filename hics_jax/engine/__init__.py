@@ -1,6 +1,18 @@
 """The batched engine: diffrax solves over road seeds, online metrics, results, spectra."""
 
-from ._metrics import METRICS, OUTPUTS, finalize, lifted_time, output_matrices, outputs
+from ._metrics import (
+    CONTACT_METRICS,
+    METRICS,
+    OUTPUTS,
+    contact_observation,
+    finalize,
+    finalize_tracking,
+    lifted_time,
+    output_matrices,
+    outputs,
+    track_start,
+    track_step,
+)
 from ._results import Results, summarize
 from ._simulate import (
     STATUS_NONFINITE,
@@ -17,6 +29,7 @@ from ._solver import SolverConfig
 from ._spectral import spectral_prediction
 
 __all__ = [
+    "CONTACT_METRICS",
     "METRICS",
     "OUTPUTS",
     "STATUS_NONFINITE",
@@ -27,10 +40,14 @@ __all__ = [
     "Results",
     "RoadSpec",
     "SolverConfig",
+    "contact_observation",
     "finalize",
+    "finalize_tracking",
     "lifted_time",
     "output_matrices",
     "outputs",
+    "track_start",
+    "track_step",
     "prepare",
     "simulate",
     "solve_batch",

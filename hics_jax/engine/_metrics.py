@@ -7,6 +7,23 @@ cancellation in ``std² = E[o²] - E[o]²`` small). At the end
     rms = sqrt(E[(o - r)²] + 2 r E[o - r] + r²),   std = sqrt(E[(o - r)²] - E[o - r]²),
 
 with ``E[.] = (1/T) ∫ . dt``: the continuous-time RMS over the run and the RMS about its mean.
+
+Contact and travel metrics (:data:`CONTACT_METRICS`, every run, whatever the contact law) are
+not integrals: a running minimum or maximum has no derivative to integrate. The solver keeps
+them instead, at the end of every accepted step (engine/_simulate.py wraps the method so that
+each step updates them from its end state), together with the time each wheel spends lifted
+and on its bump stop, counted step by step from the two end values with the crossing
+interpolated (:func:`lifted_time`):
+
+- ``contact_loss_<i>``: fraction of the run with wheel i lifted, ``k_t (y - x) < -F0``;
+- ``tyre_load_<i>_min``: the smallest total tyre load ``F0 + dynamic``, N (negative only
+  on a linear tyre);
+- ``travel_<i>_max``: the largest suspension compression from the static ride height at
+  rest, m;
+- ``bump_stop_<i>``: fraction of the run with wheel i on its bump stop (0 without stops).
+
+The extrema are exact on the step grid (a peak between two step ends is missed by at most
+the step's curvature, ``O(dt²)``); the times are exact for margins linear over a step.
 """
 
 from __future__ import annotations
@@ -15,7 +32,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ..models import CarModel, tyre_loads
+from ..models import CarModel, total_tyre_loads, tyre_loads, tyre_loads_linear
 from ..models._geometry import WHEELS
 
 OUTPUTS: tuple[str, ...] = (
@@ -26,7 +43,16 @@ OUTPUTS: tuple[str, ...] = (
     *(f"wheel_abs_{w}" for w in WHEELS),
     *(f"tyre_load_{w}" for w in WHEELS),
 )
-METRICS: tuple[str, ...] = tuple(f"{o}_{k}" for o in OUTPUTS for k in ("rms", "std"))
+CONTACT_METRICS: tuple[str, ...] = (
+    *(f"contact_loss_{w}" for w in WHEELS),
+    *(f"tyre_load_{w}_min" for w in WHEELS),
+    *(f"travel_{w}_max" for w in WHEELS),
+    *(f"bump_stop_{w}" for w in WHEELS),
+)
+METRICS: tuple[str, ...] = (
+    *(f"{o}_{k}" for o in OUTPUTS for k in ("rms", "std")),
+    *CONTACT_METRICS,
+)
 UNITS: dict[str, str] = {
     "bounce": "m",
     "roll": "rad",
@@ -129,8 +155,91 @@ def lifted_time(
         >>> [float(x) for x in lifted_time(m0, m1, 0.01)]  # lifted, in contact, lands, lifts off
         [0.01, 0.0, 0.0025, 0.0025]
     """
-    neg = jnp.maximum(-margin0, 0.0) + jnp.maximum(-margin1, 0.0)
-    span = jnp.abs(margin0) + jnp.abs(margin1)
-    both = (margin0 < 0) & (margin1 < 0)
+    m0, m1 = margin0, margin1
+    neg = jnp.maximum(-m0, 0.0) + jnp.maximum(-m1, 0.0)
+    span = jnp.abs(m0) + jnp.abs(m1)
+    both = (m0 < 0) & (m1 < 0)
     share = jnp.where(both, 1.0, neg / jnp.where(span > 0, span, 1.0))
     return dt * share
+
+
+N_TRACK = 24  # rows of the per-step tracking state, see :func:`track_start`
+
+
+def contact_observation(
+    model: CarModel,
+    q: Float[Array, "7 ..."],
+    qd: Float[Array, "7 ..."],
+    road: Float[Array, "4 ..."],
+    road_rate: Float[Array, "4 ..."],
+) -> Float[Array, "16 ..."]:
+    """What the contact metrics watch at one instant, rows of 4 (FL FR RL RR):
+
+    total tyre load, suspension compression ``d``, lift margin ``F0 + k_t (y - x)`` (< 0:
+    lifted) and bump-stop margin ``gap - d`` (< 0: on the stop; 1 without stops).
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.engine import contact_observation
+        >>> from hics_jax.models import build_model
+        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> q = jnp.zeros(7).at[3].set(0.01)  # FL wheel 10 mm up, road flat
+        >>> o = contact_observation(model, q, jnp.zeros(7), jnp.zeros(4), jnp.zeros(4))
+        >>> round(float(o[0]), 1), float(o[4]), round(float(o[8]), 1), float(o[12])
+        (-215.3, 0.01, -215.3, 1.0)
+    """
+    d = model.D @ q
+    lift = model.static_load.reshape((4,) + (1,) * (q.ndim - 1)) + tyre_loads_linear(
+        model, q, jnp.zeros_like(qd), road, jnp.zeros_like(road_rate)
+    )
+    if model.stops is None:
+        bump = jnp.ones_like(d)  # never on a stop
+    else:
+        gap = model.stops.per_wheel()[0].astype(d.dtype)
+        bump = gap.reshape((4,) + (1,) * (d.ndim - 1)) - d
+    return jnp.concatenate([total_tyre_loads(model, q, qd, road, road_rate), d, lift, bump])
+
+
+def track_start(obs: Float[Array, "16 ..."]) -> Float[Array, "24 ..."]:
+    """The tracking state at ``t = 0``: minimum load, maximum compression, the two times
+    (zero), and the last lift and bump margins (rows of 4)."""
+    zero = jnp.zeros_like(obs[:4])
+    return jnp.concatenate([obs[:4], obs[4:8], zero, zero, obs[8:12], obs[12:16]])
+
+
+def track_step(
+    track: Float[Array, "24 ..."], obs: Float[Array, "16 ..."], dt: Float[Array, ""]
+) -> Float[Array, "24 ..."]:
+    """Fold one step's end observation into the tracking state.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> from hics_jax.engine import track_start, track_step
+        >>> obs0 = jnp.concatenate([jnp.full(4, 600.0), jnp.zeros(4), jnp.full(4, 600.0),
+        ...                         jnp.ones(4)])
+        >>> obs1 = obs0.at[0].set(-100.0).at[8].set(-100.0)  # FL lifts within the step
+        >>> tr = track_step(track_start(obs0), obs1, 0.007)
+        >>> float(tr[0]), round(float(tr[8]), 6)  # min load; lifted 100/700 of the step
+        (-100.0, 0.001)
+    """
+    up = lifted_time(track[16:20], obs[8:12], dt)
+    stop = lifted_time(track[20:24], obs[12:16], dt)
+    return jnp.concatenate([
+        jnp.minimum(track[:4], obs[:4]),
+        jnp.maximum(track[4:8], obs[4:8]),
+        track[8:12] + up,
+        track[12:16] + stop,
+        obs[8:12],
+        obs[12:16],
+    ])
+
+
+def finalize_tracking(track: Float[Array, "24 ..."], duration: float) -> dict[str, Array]:
+    """The :data:`CONTACT_METRICS` from the tracking state at the end of the run."""
+    out = {}
+    for i, w in enumerate(WHEELS):
+        out[f"contact_loss_{w}"] = track[8 + i] / duration
+        out[f"tyre_load_{w}_min"] = track[i]
+        out[f"travel_{w}_max"] = track[4 + i]
+        out[f"bump_stop_{w}"] = track[12 + i] / duration
+    return out

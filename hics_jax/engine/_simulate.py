@@ -39,7 +39,16 @@ from ..inputs import (
 from ..inputs._road import ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
-from ._metrics import METRICS, OUTPUTS, finalize, outputs
+from ._metrics import (
+    METRICS,
+    OUTPUTS,
+    contact_observation,
+    finalize,
+    finalize_tracking,
+    outputs,
+    track_start,
+    track_step,
+)
 from ._results import Results
 from ._solver import SolverConfig
 
@@ -148,14 +157,71 @@ def _excitation(vehicle, man: LapTrace, road: Road | RoadBatch, t):
 
 
 def _vector_field(t, state, args):
-    """The 14 states and the metric integrands; one seed, or a batch (batch-last axes)."""
+    """The 14 states and the metric integrands; one seed, or a batch (batch-last axes).
+
+    The third part of the state, the contact tracking (engine/_metrics.py), is no integral:
+    its rate is zero and :class:`_Tracked` updates it at the end of every step.
+    """
     model, vehicle, man, road, ref = args
-    x, _ = state
+    x, _, track = state
     q, qd = x[:7], x[7:]
     y, y_rate, loads = _excitation(vehicle, man, road, t)
     qdd = acceleration(model, q, qd, y, y_rate, loads)
     dev = outputs(model, q, qd, y, y_rate) - ref
-    return jnp.concatenate([qd, qdd]), jnp.stack([dev, dev * dev])
+    return jnp.concatenate([qd, qdd]), jnp.stack([dev, dev * dev]), jnp.zeros_like(track)
+
+
+def _observe(t, x, args):
+    """The contact observation of :func:`~hics_jax.engine.contact_observation` at ``t``."""
+    model, vehicle, man, road, _ = args
+    y, y_rate, _ = _excitation(vehicle, man, road, t)
+    return contact_observation(model, x[:7], x[7:], y, y_rate)
+
+
+class _Tracked(diffrax.AbstractWrappedSolver):
+    """Any diffrax solver, plus the contact tracking folded in at the end of each step.
+
+    Running minima and maxima, and times counted from a margin's two end values, are not
+    integrals of the state, so they cannot ride in the vector field; they are updated from
+    each step's end state instead (exact on the step grid, cheap: one road and load
+    evaluation per step). A rejected adaptive step is discarded with its update.
+    """
+
+    solver: diffrax.AbstractSolver
+
+    @property
+    def term_structure(self):
+        return self.solver.term_structure
+
+    @property
+    def interpolation_cls(self):  # pyright: ignore
+        return self.solver.interpolation_cls
+
+    @property
+    def term_compatible_contr_kwargs(self):
+        return self.solver.term_compatible_contr_kwargs
+
+    def order(self, terms):
+        return self.solver.order(terms)
+
+    def strong_order(self, terms):
+        return self.solver.strong_order(terms)
+
+    def error_order(self, terms):
+        return self.solver.error_order(terms)
+
+    def init(self, terms, t0, t1, y0, args):
+        return self.solver.init(terms, t0, t1, y0, args)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        y1, err, dense, state, result = self.solver.step(
+            terms, t0, t1, y0, args, solver_state, made_jump
+        )
+        track = track_step(y0[2], _observe(t1, y1[0], args), t1 - t0)
+        return (y1[0], y1[1], track), err, dense, state, result
+
+    def func(self, terms, t0, y0, args):
+        return self.solver.func(terms, t0, y0, args)
 
 
 def _make_road(seed_index, master_seed, st: BatchConfig, dtype):
@@ -188,8 +254,8 @@ def _record(t, x, model, vehicle, man, road):
     return jnp.concatenate([outputs(model, x[:7], x[7:], y, y_rate), y])
 
 
-def _finish(acc, ref, st: BatchConfig, solved):
-    metrics = finalize(acc, ref, st.duration)
+def _finish(acc, ref, track, st: BatchConfig, solved):
+    metrics = finalize(acc, ref, st.duration) | finalize_tracking(track, st.duration)
     vals = jnp.stack([metrics[k] for k in sorted(metrics)])
     finite = jnp.all(jnp.isfinite(vals))
     status = jnp.where(
@@ -251,7 +317,7 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
         subs.append(diffrax.SubSaveAt(ts=ts, fn=record))
     return diffrax.diffeqsolve(
         term,
-        cfg.solver(),
+        _Tracked(cfg.solver()),
         t0=jnp.zeros((), dtype),
         t1=jnp.asarray(st.duration, dtype),
         dt0=jnp.asarray(cfg.first_step if dt0 is None else dt0, dtype),
@@ -270,15 +336,17 @@ def _solve_one(setup: Setup, man: LapTrace, seed_index, master_seed, st: BatchCo
     road = _make_road(seed_index, master_seed, st, man.v.dtype)
     model = build_model(setup)
     x0, ref = _initial(model, setup.vehicle, man, road)
-    state0 = (x0, jnp.zeros((2, len(OUTPUTS)), x0.dtype))
     args = (model, setup.vehicle, man, road, ref)
+    track0 = track_start(_observe(jnp.zeros((), x0.dtype), x0, args))
+    state0 = (x0, jnp.zeros((2, len(OUTPUTS)), x0.dtype), track0)
 
     def record(t, state, args):
         model, vehicle, man, road, _ = args
         return _record(t, state[0], model, vehicle, man, road)
 
     sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, record)
-    metrics, status = _finish(sol.ys[0][1][-1], ref, st, sol.result == diffrax.RESULTS.successful)
+    metrics, status = _finish(sol.ys[0][1][-1], ref, sol.ys[0][2][-1], st,
+                              sol.result == diffrax.RESULTS.successful)
     hist = sol.ys[1] if st.n_save else None
     return metrics, status, sol.stats["num_steps"], hist
 
@@ -298,8 +366,9 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: B
     model = build_model(setup)
     vehicle = setup.vehicle
     x0, ref = jax.vmap(lambda road: _initial(model, vehicle, man, road))(roads)
-    state0 = (x0.T, jnp.zeros((2, len(OUTPUTS), x0.shape[0]), dtype))
     args = (model, vehicle, man, road_batch(roads), ref.T)
+    track0 = track_start(_observe(jnp.zeros((), dtype), x0.T, args))
+    state0 = (x0.T, jnp.zeros((2, len(OUTPUTS), x0.shape[0]), dtype), track0)
 
     def record(t, state, args):
         model, vehicle, man, table, _ = args
@@ -322,7 +391,9 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: B
     ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff
     solved = jnp.broadcast_to(ok, seed_idx.shape)
     acc = jnp.transpose(sol.ys[0][1][-1], (2, 0, 1))  # (B, 2, 15)
-    metrics, status = jax.vmap(lambda a, r, ok: _finish(a, r, st, ok))(acc, ref, solved)
+    track = sol.ys[0][2][-1].T  # (B, 24)
+    metrics, status = jax.vmap(lambda a, r, tr, ok: _finish(a, r, tr, st, ok))(
+        acc, ref, track, solved)
     steps = jnp.broadcast_to(sol.stats["num_steps"], seed_idx.shape)
     hist = jnp.transpose(sol.ys[1], (2, 0, 1)) if st.n_save else None  # (B, n_save, 19)
     return metrics, status, steps, hist
