@@ -11,6 +11,7 @@ import pytest
 
 import hics_jax
 from hics_jax import ConfigError, InputError
+from hics_jax._constants import GRAVITY as G
 from hics_jax.cli import main
 from hics_jax._constants import GRAVITY as G
 from hics_jax.inputs import (
