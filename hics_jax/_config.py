@@ -17,11 +17,21 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import equinox as eqx
 import numpy as np
 
 from ._errors import ConfigError
 from ._registry import parameters
-from ._setup import Damper, HISuspension, LapSimParams, PassiveSuspension, Setup, Vehicle
+from ._setup import (
+    Damper,
+    HISuspension,
+    LapSimParams,
+    PassiveSuspension,
+    Setup,
+    TravelStops,
+    Tyre,
+    Vehicle,
+)
 from ._units import parse_quantity
 
 BUILTIN_SETUPS = ("bs19-passive", "bs19-his", "bs19-passive-linear", "bs19-his-linear")
@@ -137,8 +147,9 @@ DAMPER_LAWS = ("smooth", "exact", "linear")
 
 def _registry_schema(model: str) -> dict[str, Field]:
     """A suspension table's scalar keys, from the parameter registry."""
+    # area_ratios is a 4x4 array, validated on its own; c_t lives in [tyre]
     return {p.toml_key: Field(p.kind, p.check) for p in parameters(model)
-            if p.name != "area_ratios"}  # a 4x4 array, validated on its own
+            if p.name != "area_ratios" and p.scope == "suspension"}
 
 
 # Damping of the passive car may also be given as a ratio (Eq. 30): config-only keys.
@@ -148,7 +159,22 @@ PASSIVE_SCHEMA: dict[str, Field] = {
     "zeta_r": _POS("dimensionless", "nonnegative"),
 }
 HIS_SCHEMA: dict[str, Field] = _registry_schema("his")
-TOP_KEYS = ("name", "description", "model", "vehicle", "extends", "passive", "his")
+TOP_KEYS = ("name", "description", "model", "vehicle", "extends", "passive", "his", "tyre",
+            "stops", "body_gravity")
+CONTACT_MODELS = ("linear", "unilateral")
+CONTACT_LAWS = ("exact", "smooth")
+TYRE_SCHEMA: dict[str, Field] = {
+    "damping": _POS("damping", "nonnegative"),
+    "width": _POS("force", "positive"),
+}
+# Travel stops at the wheel station: per axle (``_f``/``_r``) or for both axles at once.
+STOP_KEYS = ("gap_bump", "rate_bump", "gap_droop", "rate_droop")
+STOP_SCHEMA: dict[str, Field] = {
+    # gaps are checked against the static compression in _stops, with their own message
+    **{f"{k}{ax}": _POS("length", "any") if k.startswith("gap") else
+       _POS("stiffness", "nonnegative") for k in STOP_KEYS for ax in ("", "_f", "_r")},
+    "ramp": _POS("length", "positive"),
+}
 
 
 def _leaf(value) -> np.ndarray:
@@ -440,7 +466,73 @@ def setup_from_dict(raw: dict[str, Any], where: str = "setup", name: str | None 
     nm = raw.get("name", name or "setup")
     if not isinstance(nm, str):
         raise ConfigError(f"{where} name: expected a string, got {nm!r}")
-    return Setup(vehicle=vehicle, suspension=susp, name=nm)
+    tyre, vehicle = _tyre(raw.get("tyre"), vehicle, f"{where} [tyre]")
+    stops = _stops(raw.get("stops"), f"{where} [stops]")
+    gravity = raw.get("body_gravity", True)
+    if not isinstance(gravity, bool):
+        raise ConfigError(f"{where} body_gravity: expected true or false, got {gravity!r}")
+    return Setup(vehicle=vehicle, suspension=susp, name=nm, tyre=tyre, stops=stops,
+                 body_gravity=gravity)
+
+
+def _tyre(table: Any, vehicle: Vehicle, where: str) -> tuple[Tyre, Vehicle]:
+    """The ``[tyre]`` table: contact model and law, smooth width, and tyre damping.
+
+    ``damping`` (both axles) replaces the vehicle's ``c_tf``/``c_tr`` when given.
+    """
+    if table is None:
+        return Tyre(), vehicle
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: expected a table")
+    allowed = ("contact", "law", *TYRE_SCHEMA)
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key {unknown[0]!r} (allowed: {', '.join(allowed)})")
+    table = dict(table)
+    contact = table.pop("contact", "linear")
+    if contact not in CONTACT_MODELS:
+        raise ConfigError(
+            f"{where} contact: expected one of {', '.join(CONTACT_MODELS)}, got {contact!r}")
+    law = table.pop("law", "smooth")
+    if law not in CONTACT_LAWS:
+        raise ConfigError(f"{where} law: expected one of {', '.join(CONTACT_LAWS)}, got {law!r}")
+    v = parse_table(table, TYRE_SCHEMA, where, optional={"damping": None, "width": 10.0})
+    if v["damping"] is not None:
+        c = _leaf(v["damping"])
+        vehicle = eqx.tree_at(lambda x: (x.c_tf, x.c_tr), vehicle, (c, _leaf(v["damping"])))
+    return Tyre(width=_leaf(v["width"]), contact=contact, law=law), vehicle
+
+
+def _stops(table: Any, where: str) -> TravelStops | None:
+    """The optional ``[stops]`` table (travel limits at the wheel station, see TravelStops).
+
+    ``gap_bump``, ``rate_bump``, ``gap_droop`` and ``rate_droop`` apply to both axles; the
+    ``_f``/``_r`` forms to one. Gaps are free travel from the static ride height at rest and
+    must be > 0 (a stop touching at rest would change the static equilibrium the model is
+    measured from); a rate of 0, the default, means no stop on that side.
+    """
+    if table is None:
+        return None
+    defaults = {k: None for k in STOP_SCHEMA}
+    defaults["ramp"] = 0.005
+    v = parse_table(table, STOP_SCHEMA, where, optional=defaults)
+    out = {}
+    for k in STOP_KEYS:
+        for ax in ("f", "r"):
+            both, own = v[k], v[f"{k}_{ax}"]
+            if both is not None and own is not None:
+                raise ConfigError(f"{where}: give {k} or {k}_{ax}, not both")
+            val = own if own is not None else both
+            if k.startswith("gap") and val is not None and not val > 0:
+                key = f"{k}_{ax}" if own is not None else k
+                raise ConfigError(
+                    f"{where} {key}: the gap must exceed the static compression at rest "
+                    f"(gaps are measured from the static ride height, so > 0), got {val!r} m")
+            if val is None:
+                val = 0.025 if k.startswith("gap") else 0.0
+            side, kind = k.split("_")[1], k.split("_")[0]
+            out[f"{kind}_{side}_{ax}"] = _leaf(val)
+    return TravelStops(**out, ramp=_leaf(v["ramp"]))
 
 
 def load_setup(name_or_path: str | Path) -> Setup:

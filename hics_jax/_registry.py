@@ -38,6 +38,9 @@ class Parameter:
         toml_key: its key in the model's setup table (``[passive]`` or ``[his]``).
         description: what it is, in a few words.
         search: a plausible ``(low, high)`` range, SI, for sweeps and searches.
+        scope: ``"suspension"`` (a key of the model's table, read from
+            ``setup.suspension``) or ``"setup"`` (read from the whole setup, e.g. the tyre
+            damping, set by the ``[tyre]`` table).
     """
 
     name: str
@@ -50,6 +53,7 @@ class Parameter:
     search: tuple[float, float]
     _get: Callable = None  # type: ignore[assignment]
     _set: Callable = None  # type: ignore[assignment]
+    scope: str = "suspension"
 
     @property
     def qualified(self) -> str:
@@ -57,10 +61,12 @@ class Parameter:
 
     def get(self, setup: Setup):
         """The parameter's value in ``setup`` (differentiable)."""
-        return self._get(setup.suspension)
+        return self._get(setup if self.scope == "setup" else setup.suspension)
 
     def set(self, setup: Setup, value) -> Setup:
         """``setup`` with this parameter replaced (differentiable in ``value``)."""
+        if self.scope == "setup":
+            return self._set(setup, value)
         return eqx.tree_at(lambda s: s.suspension, setup, self._set(setup.suspension, value))
 
 
@@ -96,9 +102,20 @@ def _motion_ratio(axle: str):
     return (lambda s: getattr(s, f"mr_{axle}"), set_)
 
 
-def _p(model, name, kind, unit, check, toml_key, description, search, access):
+def _p(model, name, kind, unit, check, toml_key, description, search, access,
+       scope="suspension"):
     get, set_ = access
-    return Parameter(name, model, kind, unit, check, toml_key, description, search, get, set_)
+    return Parameter(name, model, kind, unit, check, toml_key, description, search, get, set_,
+                     scope)
+
+
+def _tyre_damping():
+    """The tyre damping ``c_t`` of all four tyres (``[tyre] damping``; vehicle c_tf = c_tr)."""
+
+    def set_(setup, v):
+        return eqx.tree_at(lambda s: (s.vehicle.c_tf, s.vehicle.c_tr), setup, (v, v))
+
+    return (lambda setup: setup.vehicle.c_tf, set_)
 
 
 PARAMETERS: tuple[Parameter, ...] = (
@@ -143,9 +160,13 @@ PARAMETERS: tuple[Parameter, ...] = (
     _p("his", "area_ratios", "dimensionless", "", "positive", "area_ratios",
        "4x4 area ratios |T| of the unit chambers over the wheel cylinders", (0.25, 4.0),
        _attr("area_ratios")),
+    # both models: the tyre's damping (docs/models.md, "Tyre damping")
+    *(_p(m, "c_t", "damping", "N*s/m", "nonnegative", "damping",
+         "tyre damping, all four tyres ([tyre] damping)", (0.0, 1e3), _tyre_damping(),
+         scope="setup") for m in MODELS),
 )
 _BY_QUALIFIED = {p.qualified: p for p in PARAMETERS}
-_SAME_IN_BOTH = {"mr_f", "mr_r"}  # short names that mean the same in both models
+_SAME_IN_BOTH = {"mr_f", "mr_r", "c_t"}  # short names that mean the same in both models
 
 
 def parameters(model: str) -> tuple[Parameter, ...]:

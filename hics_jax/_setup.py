@@ -197,9 +197,17 @@ class Tyre(eqx.Module):
         ('unilateral', 'smooth', 10.0)
     """
 
-    width: Scalar = eqx.field(default_factory=lambda: jnp.asarray(10.0))
+    width: Scalar = eqx.field(default_factory=lambda: np.asarray(10.0, dtype=np.float64))
     contact: ContactModel = eqx.field(static=True, default="linear")
     law: ContactLaw = eqx.field(static=True, default="smooth")
+
+    def __check_init__(self):
+        if self.contact not in ("linear", "unilateral"):
+            raise InputError(
+                f"Tyre contact: expected 'linear' or 'unilateral', got {self.contact!r}")
+        if self.law not in ("exact", "smooth"):
+            raise InputError(f"Tyre law: expected 'exact' or 'smooth', got {self.law!r}")
+        _check(self, positive=("width",))
 
 
 class TravelStops(eqx.Module):
@@ -249,9 +257,16 @@ class TravelStops(eqx.Module):
         ramp: float = 0.005,
     ) -> TravelStops:
         """The same stops on both axles."""
-        f = jnp.asarray
+        def f(x):
+            return np.asarray(x, dtype=np.float64)
+
         return cls(f(gap_bump), f(gap_bump), f(rate_bump), f(rate_bump), f(gap_droop),
                    f(gap_droop), f(rate_droop), f(rate_droop), f(ramp))
+
+    def __check_init__(self):
+        _check(self, positive=("gap_bump_f", "gap_bump_r", "gap_droop_f", "gap_droop_r",
+                               "ramp"),
+               nonnegative=("rate_bump_f", "rate_bump_r", "rate_droop_f", "rate_droop_r"))
 
     def per_wheel(self) -> tuple[Array, Array, Array, Array]:
         """``(gap_bump, rate_bump, gap_droop, rate_droop)``, each (4,) in FL FR RL RR order."""

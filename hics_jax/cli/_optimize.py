@@ -259,11 +259,11 @@ def run(args: argparse.Namespace) -> dict:
         "wall_time_s": time.perf_counter() - t0,
     }
     if args.out:
-        from .._setup import Setup
+        import dataclasses
 
-        # The name is a static field: rebuild the Setup rather than tree_at it.
-        best = Setup(vehicle=res.setup.vehicle, suspension=res.setup.suspension,
-                     name=f"{setup.name}-optimized")
+        # The name is a static field: replace it rather than tree_at it (which keeps the
+        # tyre contact, stops and gravity flag of the setup).
+        best = dataclasses.replace(res.setup, name=f"{setup.name}-optimized")
         desc = (f"hics optimize {setup.name} ({cfg['method']}, {cfg['scenario']}): "
                 f"held-out objective {body['final']['val']['objective']:.4f}")
         payload["out"] = str(write_setup_toml(best, args.out, description=desc))

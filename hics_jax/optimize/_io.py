@@ -66,6 +66,8 @@ def setup_dict(setup: Setup, description: str | None = None) -> dict:
     out["model"] = setup.model
     table: dict = {}
     for p in parameters(setup.model):
+        if p.scope != "suspension":
+            continue  # c_t is written with the vehicle's tyres
         value = p.get(setup)
         if p.name == "area_ratios":
             table[p.toml_key] = np.asarray(value, float).tolist()
@@ -79,6 +81,17 @@ def setup_dict(setup: Setup, description: str | None = None) -> dict:
         for ax in "fr":
             table[f"damper_{ax}"] = _damper_table(getattr(s, f"damper_{ax}"))
     out[setup.model] = table
+    out["body_gravity"] = bool(setup.body_gravity)
+    # The vehicle table holds the tyre damping; [tyre] holds how the tyre meets the road.
+    out["tyre"] = {"contact": setup.tyre.contact, "law": setup.tyre.law,
+                   "width": _q(setup.tyre.width, "force")}
+    if setup.stops is not None:
+        st = setup.stops
+        out["stops"] = {k: _q(getattr(st, k), "length" if k.startswith("gap") or k == "ramp"
+                              else "stiffness")
+                        for k in ("gap_bump_f", "gap_bump_r", "rate_bump_f", "rate_bump_r",
+                                  "gap_droop_f", "gap_droop_r", "rate_droop_f", "rate_droop_r",
+                                  "ramp")}
     out["vehicle"] = _vehicle_table(setup.vehicle)
     return out
 
