@@ -293,6 +293,12 @@ def stability_bound(model, cfg: SolverConfig) -> Array:
     from ..models import linear_matrices, state_space
 
     model = jax.lax.stop_gradient(model)
+    if model.stops is not None:
+        # a travel stop stiffens its station up to its asymptotic rate
+        _, kb, _, kd = model.stops.per_wheel()
+        k_stop = jnp.maximum(kb, kd).astype(model.K.dtype)
+        model = eqx.tree_at(lambda m: m.K, model,
+                            model.K + model.D.T @ (k_stop[:, None] * model.D))
     _, c, _ = linear_matrices(model)
     pd = model.P @ model.D
     c_steep = c + pd.T @ (((_steepest_slopes(model) - 1.0) * model.element_rates)[:, None] * pd)

@@ -73,6 +73,19 @@ def _md_table(rows: list[dict], cols: list[str], fmt: dict | None = None) -> str
     return "\n".join(out)
 
 
+def _contact_text(setup) -> str:
+    """How the setup's tyres meet the road, in words, for the report."""
+    t = setup.tyre
+    damping = float(setup.vehicle.c_tf)
+    if t.contact == "linear":
+        law = "linear (bilateral, the paper's reading: a tyre may pull)"
+    elif t.law == "smooth":
+        law = f"unilateral, smooth law (w = {float(t.width):g} N)"
+    else:
+        law = "unilateral, exact max(0, F)"
+    return f"{law}, tyre damping {damping:g} N s/m"
+
+
 def _modal_rows(setups) -> list[dict]:
     rows = []
     for model, setup in setups.items():
@@ -145,9 +158,13 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     (out / "claims.json").write_text(json.dumps(claims, indent=1))
     files.append(out / "claims.json")
 
+    contact = {m: _contact_text(s) for m, s in setups.items()}
     md = ["# Reproduction of the paper's Section 3 study", "",
           f"Seeds per run: {n_seeds}; dampers: smooth form of Eq. (29) (ε = 0.005 m/s); "
-          "solver: fixed-step RK4 with automatic step (docs/solver.md).", ""]
+          "solver: fixed-step RK4 with automatic step (docs/solver.md).", "",
+          f"Tyre contact: passive {contact['passive']}; HIS {contact['his']} "
+          "(docs/models.md, \"Tyre contact\"). Gravity in roll and pitch: "
+          f"{'on' if setups['passive'].body_gravity else 'off'}.", ""]
     for scen_name in ("constant", "lap"):
         rows = _metrics_table(per_seed, scen_name)
         files.append(_write_csv(rows, out / f"metrics_{scen_name}.csv"))
@@ -198,6 +215,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
                    for cid, c in claims.items()},
         "n_failed": {f"{s}_{m}": r.n_failed for (s, m), r in results.items()},
         "lap_time_s": lap.lap_time,
+        "tyre_contact": contact,
         "files": sorted(str(p.relative_to(out)) for p in files),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
