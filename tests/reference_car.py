@@ -7,6 +7,8 @@ and the setup's numbers come from hics_jax. Linear dampers (the ``-linear`` setu
 tyre damping, constant speed; ``contact="linear"`` or ``"unilateral"`` (exact max(0, .)).
 """
 
+import itertools
+
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicHermiteSpline
@@ -30,7 +32,8 @@ def matrices(setup, body_gravity=True):
     if body_gravity:
         k[1, 1] -= m * GRAVITY * f(v.dz_roll)
         k[2, 2] -= m * GRAVITY * f(v.dz_pitch)
-    cw = np.array([f(s.damper_f.rate) / f(s.mr_f) ** 2] * 2 + [f(s.damper_r.rate) / f(s.mr_r) ** 2] * 2)
+    cw = np.array([f(s.damper_f.rate) / f(s.mr_f) ** 2] * 2
+                  + [f(s.damper_r.rate) / f(s.mr_r) ** 2] * 2)
     c = d.T @ np.diag(cw) @ d
     mass = np.array([m, f(v.I_xx) + m * f(v.dz_roll) ** 2, f(v.I_yy) + m * f(v.dz_pitch) ** 2,
                      f(v.m_f), f(v.m_f), f(v.m_r), f(v.m_r)])
@@ -42,7 +45,7 @@ def matrices(setup, body_gravity=True):
 
 def run(setup, road, speed, duration, contact, rtol=1e-10):
     """Integrate; return (lifted fraction per wheel, min total tyre load per wheel)."""
-    mass, k, c, d, f0, kt = matrices(setup, setup.body_gravity)
+    mass, k, c, _, f0, kt = matrices(setup, setup.body_gravity)
     v = setup.vehicle
     wb = float(v.a1 + v.a2)
     fz = 0.5 * float(v.rho * v.A_f * v.C_L) * speed**2
@@ -85,13 +88,10 @@ def run(setup, road, speed, duration, contact, rtol=1e-10):
     for i in range(4):
         cross = np.sort(sol.t_events[i])
         bounds = np.concatenate([[0.0], cross, [duration]])
-        m0 = events[i](0.0, x0)
-        up = m0 < 0
-        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        for a, b in itertools.pairwise(bounds):
             mid = 0.5 * (a + b)
             if events[i](mid, sol.sol(mid)) < 0:
                 lifted[i] += b - a
-        del up
     # minimum total load on a fine grid of the dense output
     tt = np.linspace(0.0, duration, int(duration / 2e-4) + 1)
     xx = sol.sol(tt)

@@ -2,6 +2,7 @@
 independent reference (tests/reference_car.py: numpy equations, scipy DOP853, events)."""
 
 import dataclasses
+
 import numpy as np
 import pytest
 

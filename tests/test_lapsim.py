@@ -13,7 +13,6 @@ import hics_jax
 from hics_jax import ConfigError, InputError
 from hics_jax._constants import GRAVITY as G
 from hics_jax.cli import main
-from hics_jax._constants import GRAVITY as G
 from hics_jax.inputs import (
     PointMass,
     Segment,

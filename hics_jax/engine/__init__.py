@@ -46,11 +46,11 @@ __all__ = [
     "lifted_time",
     "output_matrices",
     "outputs",
-    "track_start",
-    "track_step",
     "prepare",
     "simulate",
     "solve_batch",
     "spectral_prediction",
     "summarize",
+    "track_start",
+    "track_step",
 ]

@@ -60,6 +60,10 @@ UNITS: dict[str, str] = {
     **{f"wheel_road_{w}": "m" for w in WHEELS},
     **{f"wheel_abs_{w}": "m" for w in WHEELS},
     **{f"tyre_load_{w}": "N" for w in WHEELS},
+    # the contact metrics, keyed as every reader finds a unit: the name less its last part
+    "contact_loss": "1",
+    **{f"travel_{w}": "m" for w in WHEELS},
+    "bump_stop": "1",
 }
 
 

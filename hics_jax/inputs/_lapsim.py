@@ -358,7 +358,7 @@ def clothoid_curvature(
         [0.0, 0.0, 0.0, 0.013, 0.038, 0.062, 0.088, 0.1, 0.1, 0.1]
     """
     h = np.diff(s)
-    n = int(round(length / float(np.median(h)))) if length > 0 else 0
+    n = round(length / float(np.median(h))) if length > 0 else 0
     if n < 2:
         return kappa
     # a box of n intervals, its two end intervals at half weight (trapezoid: exact ramps)
@@ -400,7 +400,7 @@ def jerk_limited_speed(
         >>> bool(np.all(vf <= v)), round(float(a.min()), 3), bool(jerk <= 2 * 15 / 0.2 + 1e-6)
         (True, -15.0, True)
     """
-    n = max(int(round(jerk_time / step)), 2)
+    n = max(round(jerk_time / step), 2)
     if jerk_time <= 0:
         return v
     half = n // 2  # two boxes of half the window: a triangle as long as the erosion window
@@ -440,7 +440,7 @@ def _smooth_lap(s, t, v, a_int, jerk_time, periodic):
     quarter of the raw one), so that integral is finite and does not depend on the mesh.
     """
     step = min(0.005, jerk_time / 8)
-    n = max(int(math.ceil(t[-1] / step)), 2)
+    n = max(math.ceil(t[-1] / step), 2)
     tg = np.linspace(0.0, t[-1], n + 1)
     sg, vg = _sample_lap(s, t, v, a_int, tg)
     vf = jerk_limited_speed(vg, float(tg[1] - tg[0]), jerk_time, periodic)

@@ -322,7 +322,7 @@ def smooth_trace(trace: LapTrace, window: float) -> LapTrace:
     """
     if not (math.isfinite(window) and window >= 0):
         raise InputError(f"trace smoothing: window must be >= 0 s, got {window!r}")
-    half = int(round(0.5 * window / trace.dt))
+    half = round(0.5 * window / trace.dt)
     if half < 2:
         return trace
     box = np.ones(half) / half

@@ -15,8 +15,8 @@ with ``f_D`` the damper law at each element. A unilateral tyre replaces the tyre
 ``E^T (g(F0 + k_t (y - E q) + c_t (y' - E q')) - F0)`` with ``g`` its contact law, and
 travel stops add ``-D^T f_S(D q)`` (models/_contact.py). ``K`` carries the body weight's
 moment in roll and pitch, ``-m g dz_roll`` and ``-m g dz_pitch`` on the diagonal, unless the
-setup turns ``body_gravity`` off (the paper's reading). ``build_model`` is differentiable in the setup,
-and ``acceleration`` is pure, so the engine may vmap, jit and grad through both.
+setup turns ``body_gravity`` off (the paper's reading). ``build_model`` is differentiable in
+the setup, and ``acceleration`` is pure, so the engine may vmap, jit and grad through both.
 """
 
 from __future__ import annotations

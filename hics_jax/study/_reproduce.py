@@ -51,7 +51,9 @@ def _metrics_table(per_seed: dict, scen: str) -> list[dict]:
             row[f"{model}_ci95_lo"] = m.lo
             row[f"{model}_ci95_hi"] = m.hi
             row[f"{model}_seed_std"] = float(x.std(ddof=1)) if x.size > 1 else float("nan")
-        row["his_over_passive"] = row["his_mean"] / row["passive_mean"]
+        # a metric that is 0 on the passive car (no bump stop, never lifted) has no ratio
+        row["his_over_passive"] = (row["his_mean"] / row["passive_mean"]
+                                   if row["passive_mean"] != 0 else float("nan"))
         rows.append(row)
     return rows
 
