@@ -389,15 +389,17 @@ def static_equilibrium(
     """
     rhs = loads + jnp.concatenate([jnp.zeros(3, road.dtype), model.k_tyre * road])
     q = jnp.linalg.solve(model.K, rhs)
-    if model.stops is None:
+    if model.stops is None and model.tyre.contact == "linear":
         return q
-    # With travel stops the rest position may sit on a stop (the squat under downforce):
-    # Newton on K q + Dᵀ f_S(D q) = rhs from the linear solution. f_S is C¹ and monotone,
-    # so a few steps reach machine precision.
-    ones = jnp.ones(4, q.dtype)
-    for _ in range(12):
-        d = model.D @ q
-        f_s, slope = jax.jvp(lambda x: stop_force(model.stops, x), (d,), (ones,))
-        jac = model.K + model.D.T @ (slope[:, None] * model.D)
-        q = q - jnp.linalg.solve(jac, model.K @ q + model.D.T @ f_s - rhs)
+    # With travel stops the rest position may sit on a stop (the squat under downforce), and
+    # the smooth contact law sits w²/(4F) off the linear tyre: Newton on the static force
+    # balance from the linear solution. Both are C¹ and monotone, so a few steps reach
+    # machine precision.
+    zero_q, zero_y = jnp.zeros_like(q), jnp.zeros_like(road)
+
+    def force(x):
+        return acceleration(model, x, zero_q, road, zero_y, loads) * model.mass
+
+    for _ in range(8):
+        q = q + jnp.linalg.solve(-jax.jacfwd(force)(q), force(q))
     return q
