@@ -14,15 +14,27 @@ import pytest
 
 import hics_jax as h
 from hics_jax.cli import main
-from hics_jax.engine import METRICS
+from hics_jax.engine import CONTACT_METRICS, METRICS
 
 SHORT = h.ConstantSpeed(duration=2.0)
 REFERENCE = h.SolverConfig(method="dopri8", rtol=1e-11, atol=1e-13, dt=1e-4,
                            max_steps_per_second=400_000)
 
 
-def stack(res):
-    return np.stack([np.asarray(res.metrics[k]) for k in METRICS])
+def stack(res, keys=METRICS):
+    return np.stack([np.asarray(res.metrics[k]) for k in keys])
+
+
+INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)  # the *_rms, *_std
+
+
+def check_contact_metrics(got, want):
+    """The contact metrics are kept on each run's own step grid (docs/models.md §9.7), so
+    two solvers agree on them to the grid's resolution, not to the integrals' 0.1%."""
+    for k in CONTACT_METRICS:
+        a, b = np.asarray(got.metrics[k], float), np.asarray(want.metrics[k], float)
+        tol = {"contact": 2e-3, "bump_st": 2e-3, "tyre_lo": 6.0, "travel_": 1e-4}[k[:7]]
+        np.testing.assert_allclose(a, b, rtol=0, atol=tol, err_msg=k)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +46,8 @@ def default_runs(passive, his):
 def test_default_solver_matches_tight_reference(model, default_runs, passive, his):
     setup = passive if model == "passive" else his
     ref = h.simulate(setup, SHORT, 3, solver=REFERENCE)
-    err = np.abs(stack(default_runs[model]) / stack(ref) - 1)
+    err = np.abs(stack(default_runs[model], INTEGRALS) / stack(ref, INTEGRALS) - 1)
+    check_contact_metrics(default_runs[model], ref)
     assert err.max() < 1e-3, f"worst metric error {err.max():.2e} (SPEC §10: 0.1%)"
     assert default_runs[model].ok.all()
 
@@ -51,12 +64,17 @@ def test_adaptive_solver_per_seed_independent_of_batch(his):
     cfg = h.SolverConfig(method="tsit5", rtol=1e-5, atol=1e-8)
     a = h.simulate(his, h.ConstantSpeed(duration=1.0), 4, solver=cfg, chunk_size=4)
     b = h.simulate(his, h.ConstantSpeed(duration=1.0), np.array([2]), solver=cfg)
-    np.testing.assert_allclose(stack(a)[:, 2], stack(b)[:, 0], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(stack(a, INTEGRALS)[:, 2], stack(b, INTEGRALS)[:, 0], rtol=1e-12,
+                               atol=0)
+    # the step-grid extrema see the batch's roundoff in the step sizes: 1e-9, not 1e-12
+    np.testing.assert_allclose(stack(a, CONTACT_METRICS)[:, 2], stack(b, CONTACT_METRICS)[:, 0],
+                               rtol=1e-9, atol=1e-12)
 
 
 def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
     code = (
         "import json, numpy as np, hics_jax as h, jax\n"
+        "h.enable_x64()\n"
         "assert len(jax.devices()) == 2\n"
         "r = h.simulate(h.load_setup('bs19-passive'), h.ConstantSpeed(duration=2.0), 5,"
         " chunk_size=4)\n"
@@ -75,8 +93,9 @@ def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
 def test_float32_matches_float64(default_runs, his):
     r32 = h.simulate(his, SHORT, 3, dtype=jnp.float32)
     assert r32.metrics["bounce_rms"].dtype == jnp.float32
-    err = np.abs(stack(r32).astype(float) / stack(default_runs["his"]) - 1)
+    err = np.abs(stack(r32, INTEGRALS).astype(float) / stack(default_runs["his"], INTEGRALS) - 1)
     assert err.max() < 1e-3
+    check_contact_metrics(r32, default_runs["his"])
 
 
 def test_diverging_setup_is_flagged_not_nan(passive):
