@@ -24,6 +24,8 @@ if TYPE_CHECKING:  # the names, for readers and type checkers; at run time they 
         LapSimParams,
         PassiveSuspension,
         Setup,
+        TravelStops,
+        Tyre,
         Vehicle,
     )
     from .engine import (
@@ -46,7 +48,7 @@ _EXPORTS = {
     **dict.fromkeys(("ConfigError", "InputError"), "._errors"),
     "enable_x64": "._precision",
     **dict.fromkeys(("Damper", "HISuspension", "LapSimParams", "PassiveSuspension", "Setup",
-                     "Vehicle"), "._setup"),
+                     "TravelStops", "Tyre", "Vehicle"), "._setup"),
     **dict.fromkeys(("BatchConfig", "BatchSolution", "Results", "RoadSpec", "SolverConfig",
                      "simulate", "solve_batch"), ".engine"),
     **dict.fromkeys(("ConstantSpeed", "Lap"), ".inputs._scenario"),
@@ -91,6 +93,8 @@ __all__ = [
     "RoadSpec",
     "Setup",
     "SolverConfig",
+    "TravelStops",
+    "Tyre",
     "Vehicle",
     "damping_from_ratio",
     "enable_x64",

@@ -142,9 +142,8 @@ def test_library_messages_name_parameters_not_flags(path):
 
 
 def _cited_files():
-    for p in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md")),
-              *sorted(PKG.rglob("*.py")), *sorted(PKG.rglob("*.toml"))]:
-        yield p
+    yield from [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md")),
+              *sorted(PKG.rglob("*.py")), *sorted(PKG.rglob("*.toml"))]
 
 
 def test_nothing_cites_the_spec():

@@ -286,8 +286,7 @@ def test_cli_config_table_is_checked(tmp_path, capsys):
 
 
 def test_optimize_config_defaults_come_from_the_dataclasses(monkeypatch):
-    from hics_jax.optimize import Limits, Weights, optimize_defaults
-    from hics_jax.optimize import _train
+    from hics_jax.optimize import Limits, Weights, _train, optimize_defaults
 
     d = optimize_defaults()
     t, w, lim = TrainConfig(), Weights(), Limits()

@@ -53,7 +53,9 @@ def _metrics_table(per_seed: dict, scen: str) -> list[dict]:
             row[f"{model}_ci95_lo"] = m.lo
             row[f"{model}_ci95_hi"] = m.hi
             row[f"{model}_seed_std"] = float(x.std(ddof=1)) if x.size > 1 else float("nan")
-        row["his_over_passive"] = row["his_mean"] / row["passive_mean"]
+        # a metric that is 0 on the passive car (no bump stop, never lifted) has no ratio
+        row["his_over_passive"] = (row["his_mean"] / row["passive_mean"]
+                                   if row["passive_mean"] != 0 else float("nan"))
         rows.append(row)
     return rows
 
@@ -73,6 +75,19 @@ def _md_table(rows: list[dict], cols: list[str], fmt: dict | None = None) -> str
         out.append("| " + " | ".join(fmt.get(c, "{}").format(r[c]) if not isinstance(r[c], str)
                                      else r[c] for c in cols) + " |")
     return "\n".join(out)
+
+
+def _contact_text(setup) -> str:
+    """How the setup's tyres meet the road, in words, for the report."""
+    t = setup.tyre
+    damping = float(setup.vehicle.c_tf)
+    if t.contact == "linear":
+        law = "linear (bilateral, the paper's reading: a tyre may pull)"
+    elif t.law == "smooth":
+        law = f"unilateral, smooth law (w = {float(t.width):g} N)"
+    else:
+        law = "unilateral, exact max(0, F)"
+    return f"{law}, tyre damping {damping:g} N s/m"
 
 
 def _modal_rows(setups) -> list[dict]:
@@ -126,9 +141,13 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     files = [res.save(out / f"results_{scen}_{model}.nc")
              for (scen, model), res in runs.results.items()]
     claims, claims_md = _write_claims(out, runs.per_seed, n_seeds, files)
+    contact = {m: _contact_text(s) for m, s in setups.items()}
     md = ["# Reproduction of the paper's Section 3 study", "",
           f"Seeds per run: {n_seeds}; dampers: smooth form of Eq. (29) (ε = 0.005 m/s); "
-          "solver: fixed-step RK4 with automatic step (docs/solver.md).", ""]
+          "solver: fixed-step RK4 with automatic step (docs/solver.md).", "",
+          f"Tyre contact: passive {contact['passive']}; HIS {contact['his']} "
+          "(docs/models.md, \"Tyre contact\"). Gravity in roll and pitch: "
+          f"{'on' if setups['passive'].body_gravity else 'off'}.", ""]
     md += _write_tables(out, runs.per_seed, setups, files)
     _log("figures", quiet)
     lap = _write_figures(fig_dir, runs, setups, n_seeds, files)
@@ -145,6 +164,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
                    for cid, c in claims.items()},
         "n_failed": {f"{s}_{m}": r.n_failed for (s, m), r in runs.results.items()},
         "lap_time_s": lap.lap_time,
+        "tyre_contact": contact,
         "files": sorted(str(p.relative_to(out)) for p in files),
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
