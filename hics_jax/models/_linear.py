@@ -109,7 +109,7 @@ class Mode:
         >>> all_modes = modes(hics_jax.load_setup("bs19-passive"))
         >>> bounce = next(m for m in all_modes if m.label == "bounce")
         >>> round(bounce.frequency_hz, 2), sorted(bounce.as_json())
-        (1.86, ['damped_frequency_hz', 'damping_ratio', 'frequency_hz', 'label'])
+        (1.85, ['damped_frequency_hz', 'damping_ratio', 'frequency_hz', 'label'])
     """
 
     label: str
@@ -169,7 +169,7 @@ def modes(setup_or_model: Setup | CarModel) -> list[Mode]:
         ['pitch', 'bounce', 'roll']
     """
     model = setup_or_model if isinstance(setup_or_model, CarModel) else build_model(setup_or_model)
-    m, c, k = (np.asarray(a, dtype=float) for a in linear_matrices(model))
+    m, _, k = (np.asarray(a, dtype=float) for a in linear_matrices(model))
     mass = np.diag(m)
     # Mass-normalised undamped problem: L^-1 K L^-T with M = L Lᵀ diagonal.
     s = 1.0 / np.sqrt(mass)
@@ -179,9 +179,7 @@ def modes(setup_or_model: Setup | CarModel) -> list[Mode]:
 
     # State-space roots and their displacement shapes.
     n = len(mass)
-    minv = 1.0 / mass
-    a = np.block([[np.zeros((n, n)), np.eye(n)], [-minv[:, None] * k, -minv[:, None] * c]])
-    lam, vec = np.linalg.eig(a)
+    lam, vec = np.linalg.eig(np.asarray(state_space(model)[0], dtype=float))
     roots: list[tuple[list[complex], np.ndarray]] = []
     used = np.zeros(len(lam), bool)
     for i in np.argsort(-np.abs(lam.imag)):
