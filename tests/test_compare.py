@@ -20,7 +20,10 @@ def test_a_setup_against_itself_differs_by_exactly_nothing(capsys):
     assert out["seeds"] == 3 and out["scenario"] == "constant"
     for name, m in out["metrics"].items():
         assert m["diff_mean"] == 0.0 and m["diff_ci95"] == [0.0, 0.0], name
-        assert m["ratio_mean"] == 1.0 and m["ratio_ci95"] == [1.0, 1.0], name
+        if m["a_mean"] == 0:  # never on the bump stop, never lifted: no ratio to take
+            assert m["ratio_mean"] is None and m["ratio_ci95"] == [None, None], name
+        else:
+            assert m["ratio_mean"] == 1.0 and m["ratio_ci95"] == [1.0, 1.0], name
         assert m["verdict"] == "equal within the threshold", name
 
 

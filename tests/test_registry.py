@@ -29,13 +29,15 @@ def test_every_registered_parameter_reads_and_writes_its_setup(model, passive, h
 
 
 def test_config_schema_and_toml_writer_follow_the_registry(passive, his):
-    toml_keys = {m: {p.toml_key for p in registry.parameters(m)} for m in registry.MODELS}
+    toml_keys = {m: {p.toml_key for p in registry.parameters(m) if p.scope == "suspension"}
+                 for m in registry.MODELS}
     assert set(PASSIVE_SCHEMA) == toml_keys["passive"] | {"zeta_f", "zeta_r"}
     assert set(HIS_SCHEMA) == toml_keys["his"] - {"area_ratios"}
     for setup in (passive, his):
         table = tomllib.loads(setup_toml(setup))[setup.model]
         for p in registry.parameters(setup.model):
-            assert p.toml_key in table, p.qualified
+            if p.scope == "suspension":  # c_t lives on the vehicle's tyres (round trip below)
+                assert p.toml_key in table, p.qualified
 
 
 def test_written_setup_loads_back_bit_for_bit(his, tmp_path):
