@@ -88,7 +88,7 @@ def test_unilateral_load_never_negative_and_lifted_wheel_carries_nothing(passive
     up = np.asarray(models.lifted(model.k_tyre, model.static_load, q[3:], z)) > 0
     assert up.any() and (~up).any()
     # A lifted wheel with the road beneath at rest: the tyre's force is exactly zero unless
-    # its damping part pushes while the wheel moves down towards the road (max(0, .), docs/conventions.md).
+    # its damping part pushes while the wheel moves down towards the road (max(0, .).
     moving_up = np.asarray(qd[3:]) > 0
     assert np.all(np.asarray(total)[up & moving_up] == 0.0)
 
