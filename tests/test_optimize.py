@@ -159,7 +159,8 @@ def test_static_wheel_loads_sum_to_the_weight(passive):
 
 def test_constraint_values_respond_the_right_way(passive, his):
     rg0 = float(roll_gradient(passive))
-    assert rg0 == pytest.approx(0.595, abs=1e-3)
+    # 0.595 deg/g without the body weight's roll moment; with it (docs/models.md §9.4) 0.600
+    assert rg0 == pytest.approx(0.600, abs=1e-3)
     assert float(roll_gradient(_replace(passive, arb_f=2 * passive.suspension.arb_f))) < rg0
     assert float(roll_gradient(_replace(passive, arb_r=0.5 * passive.suspension.arb_r))) > rg0
     assert float(roll_gradient(_replace(his, k_r=2 * his.suspension.k_r))) < float(

@@ -2,6 +2,7 @@
 """Metric effect of tyre damping, gravity and travel stops on the paper's case (§9.5)."""
 
 import dataclasses
+import sys
 
 import equinox as eqx
 import numpy as np
@@ -9,7 +10,7 @@ import numpy as np
 import hics_jax
 
 hics_jax.enable_x64()
-seeds = 16
+seeds = int(sys.argv[1]) if len(sys.argv) > 1 else 16
 cases = [("25 m/s A", hics_jax.ConstantSpeed()), ("lap A", hics_jax.Lap(track="fs-paper"))]
 keys = ("bounce_rms", "roll_rms", "pitch_rms", "wheel_road_FL_rms", "tyre_load_FL_std", "contact_loss_FL", "tyre_load_FL_min", "travel_FL_max", "bump_stop_FL")
 def row(tag, r):
