@@ -186,7 +186,7 @@ def contact_observation(
         >>> import jax.numpy as jnp, hics_jax
         >>> from hics_jax.engine import contact_observation
         >>> from hics_jax.models import build_model
-        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> model = build_model(hics_jax.load_setup("bs19-passive-linear"))  # linear tyres
         >>> q = jnp.zeros(7).at[3].set(0.01)  # FL wheel 10 mm up, road flat
         >>> o = contact_observation(model, q, jnp.zeros(7), jnp.zeros(4), jnp.zeros(4))
         >>> round(float(o[0]), 1), float(o[4]), round(float(o[8]), 1), float(o[12])

@@ -323,7 +323,7 @@ def tyre_loads(
     Example:
         >>> import jax.numpy as jnp, hics_jax
         >>> from hics_jax.models import build_model, tyre_loads
-        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> model = build_model(hics_jax.load_setup("bs19-passive-linear"))
         >>> bump = jnp.array([0.01, 0.0, 0.0, 0.0])  # 10 mm under the front-left tyre
         >>> f = tyre_loads(model, jnp.zeros(7), jnp.zeros(7), bump, jnp.zeros(4))
         >>> bool(f[0] > 0), [float(x) for x in f[1:]]
@@ -363,11 +363,14 @@ def total_tyre_loads(
     Example:
         >>> import jax.numpy as jnp, hics_jax
         >>> from hics_jax.models import build_model, total_tyre_loads
-        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> model = build_model(hics_jax.load_setup("bs19-passive-linear"))  # linear tyres
         >>> q = jnp.zeros(7).at[3].set(0.02)  # FL wheel 20 mm up into the air, road flat
         >>> f = total_tyre_loads(model, q, jnp.zeros(7), jnp.zeros(4), jnp.zeros(4))
         >>> round(float(f[0]), 1), round(float(f[1]), 1)  # 1700 N of tension on a linear tyre
         (-1065.3, 634.7)
+        >>> uni = build_model(hics_jax.load_setup("bs19-passive"))  # unilateral, smooth
+        >>> round(float(total_tyre_loads(uni, q, jnp.zeros(7), jnp.zeros(4), jnp.zeros(4))[0]), 3)
+        0.023
     """
     return _lift(model.static_load, road) + tyre_loads(model, q, qd, road, road_rate)
 
@@ -382,7 +385,7 @@ def static_equilibrium(
     Example:
         >>> import jax.numpy as jnp, hics_jax
         >>> from hics_jax.models import build_model, static_equilibrium
-        >>> model = build_model(hics_jax.load_setup("bs19-passive"))
+        >>> model = build_model(hics_jax.load_setup("bs19-passive-linear"))
         >>> q = static_equilibrium(model, jnp.full(4, 0.02), jnp.zeros(7))  # road 20 mm higher
         >>> bool(jnp.allclose(q, jnp.array([0.02, 0, 0, 0.02, 0.02, 0.02, 0.02]), atol=1e-12))
         True

@@ -109,7 +109,7 @@ class Mode:
         >>> all_modes = modes(hics_jax.load_setup("bs19-passive"))
         >>> bounce = next(m for m in all_modes if m.label == "bounce")
         >>> round(bounce.frequency_hz, 2), sorted(bounce.as_json())
-        (1.86, ['damped_frequency_hz', 'damping_ratio', 'frequency_hz', 'label'])
+        (1.85, ['damped_frequency_hz', 'damping_ratio', 'frequency_hz', 'label'])
     """
 
     label: str
