@@ -17,7 +17,10 @@ from jaxtyping import Array, Float
 
 from ._errors import InputError
 
-Scalar = Float[Array, ""]
+# Leaves are NumPy float64 as loaded (full precision whatever JAX's x64 mode), JAX arrays once
+# cast for a run, or tracers under a transformation.
+Leaf = Array | np.ndarray
+Scalar = Float[Leaf, ""]
 DamperLaw = Literal["smooth", "exact", "linear"]
 ContactModel = Literal["linear", "unilateral"]
 ContactLaw = Literal["exact", "smooth"]
@@ -154,7 +157,7 @@ class Vehicle(eqx.Module):
 
     @property
     def h_pc(self) -> Scalar:
-        """Pitch-centre height ``h_smcg - dz_pitch`` (SPEC §4)."""
+        """Pitch-centre height ``h_smcg - dz_pitch`` (docs/parameters.md)."""
         return self.h_smcg - self.dz_pitch
 
     @property
@@ -387,7 +390,7 @@ class HISuspension(eqx.Module):
     damper_p: Damper
     damper_r: Damper
     damper_w: Damper
-    area_ratios: Float[Array, "4 4"]
+    area_ratios: Float[Leaf, "4 4"]
     mr_f: Scalar
     mr_r: Scalar
 

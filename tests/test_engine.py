@@ -48,7 +48,7 @@ def test_default_solver_matches_tight_reference(model, default_runs, passive, hi
     ref = h.simulate(setup, SHORT, 3, solver=REFERENCE)
     err = np.abs(stack(default_runs[model], INTEGRALS) / stack(ref, INTEGRALS) - 1)
     check_contact_metrics(default_runs[model], ref)
-    assert err.max() < 1e-3, f"worst metric error {err.max():.2e} (SPEC §10: 0.1%)"
+    assert err.max() < 1e-3, f"worst metric error {err.max():.2e} (bar: 0.1%, docs/solver.md)"
     assert default_runs[model].ok.all()
 
 

@@ -1,4 +1,4 @@
-"""Quasi-steady lap simulator, tracks and CSV traces (SPEC §6.2)."""
+"""Quasi-steady lap simulator, tracks and CSV traces (docs/inputs.md)."""
 
 import dataclasses
 import json
@@ -398,5 +398,10 @@ def test_cli_lap(tmp_path, capsys, fs_lap):
 def test_plot_lap_single_png(tmp_path, car, fs_lap):
     (path,) = plot_lap(fs_lap, tmp_path / "lap.png", car)
     assert path.stat().st_size > 20_000
-    with pytest.raises(InputError, match="--plot"):
+    with pytest.raises(InputError, match=r"^out: expected a \.png"):  # the parameter's name
         plot_lap(fs_lap, tmp_path / "lap.pdf", car)
+
+
+def test_cli_names_the_plot_flag(tmp_path, capsys):
+    assert main(["lap", "bs19", "--plot", str(tmp_path / "lap.pdf")]) == 2
+    assert capsys.readouterr().err.startswith("hics: error: --plot: expected a .png")

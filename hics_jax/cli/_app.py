@@ -1,8 +1,9 @@
 """``hics`` entry point: argument parsing, dispatch, JSON output and exit codes.
 
-Exit status (SPEC §9): 0 success, 2 bad input (one line naming the key or option), 1 internal
-error. ``--json`` prints exactly one JSON object on stdout; progress and messages go to
-stderr. Set ``HICS_DEBUG=1`` to see tracebacks of internal errors.
+Exit status (docs/conventions.md): 0 success, 2 bad input (one line naming the key or
+option), 1 an internal error or a file that cannot be written. ``--json`` prints exactly one
+JSON object on stdout; progress and messages go to stderr. Set ``HICS_DEBUG=1`` to see
+tracebacks of internal errors.
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from .._errors import InputError
 # Each sub-command module exposes NAME, HELP, add_arguments(parser) and run(args) -> dict,
 # plus optionally render(payload) -> str for the human-readable form.
 _COMMAND_MODULES = (
-    "_modes", "_road", "_lap", "_simulate", "_spectral", "_reproduce", "_optimize", "_sweep",
+    "_modes", "_road", "_road_classify", "_lap", "_simulate", "_compare", "_event", "_frf",
+    "_spectral", "_reproduce", "_optimize", "_sweep",
 )
 
 
@@ -71,6 +73,41 @@ def _use_all_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+def cache_dir() -> str | None:
+    """Where the command keeps compiled solves: ``HICS_CACHE_DIR``, else the user cache.
+
+    ``HICS_CACHE_DIR=off`` switches the cache off.
+    """
+    env = os.environ.get("HICS_CACHE_DIR")
+    if env:
+        return None if env.strip().lower() == "off" else env
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "hics_jax", "xla")
+
+
+def _configure_runtime() -> None:
+    """The command's own JAX set-up; the library changes no global setting of its user's.
+
+    - one JAX device per CPU core (seeds shard over them);
+    - float64, the engine's default precision;
+    - a persistent XLA compilation cache, so that a second run of the same setup and
+      scenario loads its compiled solve from disk instead of compiling it again. Equinox's
+      runtime checks are set to return NaN (which the engine flags per seed) rather than raise
+      through a host callback, since JAX cannot cache a program that holds a callback. Both
+      take effect only where JAX and equinox are not yet loaded or configured.
+    """
+    _use_all_cores()
+    os.environ.setdefault("EQX_ON_ERROR", "nan")
+    import jax
+
+    from .._precision import enable_x64
+
+    path = cache_dir()
+    if path and not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", path)
+    enable_x64()
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the ``hics`` command line on ``argv``; return the exit status.
 
@@ -85,10 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         2
     """
     argv = sys.argv[1:] if argv is None else argv
-    _use_all_cores()
-    from .._precision import enable_x64
-
-    enable_x64()  # the command computes in float64; the library leaves that to its user
+    _configure_runtime()
     try:
         parser, handlers = build_parser()
         args = parser.parse_args(argv)
@@ -106,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as err:
         sys.stderr.write(f"hics: error: {err}\n")
         return 2
+    except OSError as err:  # a full disk, a read-only folder: not bad input, but no bug either
+        sys.stderr.write(f"hics: error: {' '.join(str(err).split())}\n")
+        return 1
     except KeyboardInterrupt:
         sys.stderr.write("hics: interrupted\n")
         return 130

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .._errors import InputError
+from .._io import atomic_path
 from .._stats import summarize
 
 
@@ -18,7 +19,7 @@ class Results:
     """Per-seed metrics of one setup on one scenario.
 
     Attributes:
-        metrics: name → array of shape ``(n_seeds,)`` (SPEC §7 names, SI units).
+        metrics: name → array of shape ``(n_seeds,)`` (names and SI units: docs/conventions.md).
         status: per-seed code: 0 ok, 1 solver failed (step budget or step size), 2
             non-finite metrics. Failed seeds are left out of :meth:`aggregate`.
         seeds: the seed indices; ``master_seed`` the study's master seed.
@@ -51,7 +52,6 @@ class Results:
     history_times: Any = None
     dtype: str = "float64"
     solver: str = "tsit5"
-    extra: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> np.ndarray:
@@ -102,9 +102,8 @@ class Results:
         if path.suffix != ".nc":
             raise InputError(f"results path: expected a .nc file, got {path.name!r}")
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".nc.tmp")
-        self.to_dataset().to_netcdf(tmp, engine="h5netcdf")
-        tmp.replace(path)  # atomic: a reader never sees half a file
+        with atomic_path(path) as tmp:  # a reader never sees half a file
+            self.to_dataset().to_netcdf(tmp, engine="h5netcdf")
         return path
 
     @classmethod

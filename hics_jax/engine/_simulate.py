@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import diffrax
@@ -36,6 +36,8 @@ from ..inputs import (
     road_eval,
     trace_eval,
 )
+from ..inputs._events import RoadEvent, check_road_inputs, compose_road
+from ..inputs._profile import RoadProfile, load_profile
 from ..inputs._road import ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
@@ -70,6 +72,13 @@ class RoadSpec:
             front wheels run that far ahead); it is a fixed number, not the wheelbase plus a
             margin, so that the road of a seed is the same whether or not the setup is being
             differentiated (a traced wheelbase has no value to size an array with).
+        file: a measured profile CSV (columns ``s, left, right``, m) to drive over instead of
+            the random road; loaded into ``profile`` on construction (docs/inputs.md).
+        detrend: remove the profile's linear trend as well as its mean.
+        profile: a :class:`~hics_jax.inputs.RoadProfile` (hashable by content); every seed
+            drives the same profile.
+        events: discrete :class:`~hics_jax.inputs.RoadEvent` s added to the road. With
+            ``iso_class=None`` and no profile they are alone on a flat road.
 
     Example:
         >>> import hics_jax
@@ -83,12 +92,23 @@ class RoadSpec:
         True
     """
 
-    iso_class: str = "A"
+    iso_class: str | None = "A"
     level: str = "upper"
     band: tuple[float, float] = ISO_BAND
     dx: float = 0.05
     track_width: float | None = None
     margin: float = 10.0
+    # The path is not part of the key: the profile's content digest is.
+    file: str | None = field(default=None, compare=False)
+    detrend: bool = False
+    profile: RoadProfile | None = None
+    events: tuple[RoadEvent, ...] = ()
+
+    def __post_init__(self):
+        # Load outside jit, once: the spec keeps the hashable profile, never raw arrays.
+        object.__setattr__(self, "events", tuple(self.events))
+        if self.file is not None and self.profile is None:
+            object.__setattr__(self, "profile", load_profile(self.file, detrend=self.detrend))
 
 
 @dataclass(frozen=True)
@@ -146,8 +166,8 @@ def _excitation(vehicle, man: LapTrace, road: Road | RoadBatch, t):
     """Road under the four wheels, its rate, and the loads: ``(4,)`` per road, batch last."""
     s, v, a_long, a_lat = trace_eval(man, t)
     at = road_batch_eval if isinstance(road, RoadBatch) else road_eval
-    # Rear wheels at s, front wheels one wheelbase ahead (SPEC §3): the rear sees the same
-    # road wheelbase/v later, and the right delay in a lap with varying v.
+    # Rear wheels at s, front wheels one wheelbase ahead (docs/conventions.md): the rear sees
+    # the same road wheelbase/v later, and the right delay in a lap with varying v.
     hf, sf = at(road, s + vehicle.wheelbase)
     hr, sr = at(road, s)
     y = jnp.concatenate([hf, hr])
@@ -224,6 +244,8 @@ class _Tracked(diffrax.AbstractWrappedSolver):
 
 
 def _make_road(seed_index, master_seed, st: BatchConfig, dtype):
+    if st.road.profile is not None or st.road.events or st.road.iso_class is None:
+        return compose_road(st.road, seed_index, master_seed, st.road_length, dtype)
     # Draw the phases at the default precision whatever the run's dtype, so a float32 run
     # drives over the same road as a float64 one (random bits depend on the dtype drawn).
     road = iso8608_road(
@@ -583,6 +605,7 @@ def simulate(
     wheelbase = concrete_float(setup_c.vehicle.wheelbase, "road margin (vehicle wheelbase)")
     if not wheelbase < road.margin:
         raise InputError(f"road margin: {road.margin} m must exceed the wheelbase {wheelbase} m")
+    check_road_inputs(road, float(man.distance), wheelbase)
     traced = _is_traced(setup_c)
     n_dev = _device_count(devices, traced)
     cfg = BatchConfig.for_trace(man, road, solver, n_save)

@@ -1,4 +1,4 @@
-"""Spectral cross-check (SPEC §8): the expected metrics of a linear setup, without Monte Carlo.
+"""Spectral cross-check: the expected metrics of a linear setup, without Monte Carlo.
 
 At constant speed ``V`` each road component ``a_i cos(2π n_i s + φ_i)`` of either track is a
 sinusoid of ``ω_i = 2π n_i V`` at the wheels, reaching the front wheels ``wheelbase`` earlier
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._errors import InputError
 from .._setup import Setup
 from ..inputs import road_spectrum
 from ..inputs._scenario import ConstantSpeed
@@ -71,6 +72,9 @@ def spectral_prediction(
     road = RoadSpec() if road is None else road
     if road.track_width is not None:
         raise NotImplementedError("the spectral check assumes independent left and right tracks")
+    if road.profile is not None or road.events or road.iso_class is None:
+        raise InputError("road: the spectral check is for random ISO 8608 roads, not a measured "
+                         "profile, events or a flat road")
     model = build_model(setup)
     k = np.asarray(linear_matrices(model)[2], float)
     veh = setup.vehicle

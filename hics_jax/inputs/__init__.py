@@ -1,16 +1,31 @@
 """Inputs that excite the models: ISO 8608 roads, tracks, the lap simulator and traces.
 
-- Roads (SPEC §6.1): :func:`iso8608_road` generates one seed of a two-track road on a
+- Roads (docs/inputs.md): :func:`iso8608_road` generates one seed of a two-track road on a
   uniform grid (jittable, vmappable over seeds); :func:`road_eval` gives height and slope at
   any distance with a C1 cubic Hermite interpolant; :func:`road_batch` and
   :func:`road_batch_eval` do the same for a batch of roads driven at one distance.
-- Tracks (SPEC §6.2): :func:`load_track` reads a TOML ``[[segment]]`` list.
+- Measured roads: :func:`load_profile` reads a CSV of ``s, left, right`` into a
+  :class:`RoadProfile` (uniform grid, mean and optionally trend removed) that the engine
+  drives over; :func:`classify_profile` estimates its ISO 8608 class, ``Gd(n0)`` and waviness.
+- Discrete events: :class:`RoadEvent` (bump, pothole, kerb, step) added to any road.
+- Tracks (docs/inputs.md): :func:`load_track` reads a TOML ``[[segment]]`` list.
 - Lap simulation: :func:`simulate_lap` is a quasi-steady point-mass lap simulator (the open
   equivalent of OptimumLap) that returns the lap on a distance mesh and a :class:`LapTrace`
   on a uniform time grid; :func:`read_trace_csv` reads the same structure from a CSV.
 - :func:`trace_eval` evaluates a trace at any time inside JAX.
 """
 
+from ._classify import (
+    CLASS_LIMITS,
+    Classification,
+    TrackClass,
+    classify_profile,
+    eq32_class_of,
+    iso_class_of,
+    plot_classification,
+    power_law_profile,
+)
+from ._events import EVENT_KINDS, RoadEvent, event_heights
 from ._lapsim import LapSimResult, PointMass, simulate_lap
 from ._plots import (
     ggv_envelope,
@@ -20,6 +35,13 @@ from ._plots import (
     plot_road,
     plot_track_map,
     welch_psd,
+)
+from ._profile import (
+    PROFILE_COLUMNS,
+    RoadProfile,
+    load_profile,
+    profile_from_arrays,
+    read_profile_csv,
 )
 from ._road import (
     ISO_BAND,
@@ -44,7 +66,6 @@ from ._trace import (
     LapTrace,
     TraceSample,
     largest_jerk,
-    load_trace,
     read_trace_csv,
     smooth_trace,
     trace_eval,
@@ -55,34 +76,49 @@ from ._track import BUILTIN_TRACKS, Segment, Track, load_track, track_from_dict
 
 __all__ = [
     "BUILTIN_TRACKS",
+    "CLASS_LIMITS",
+    "EVENT_KINDS",
     "ISO_BAND",
     "ISO_CLASSES",
     "N0",
+    "PROFILE_COLUMNS",
     "STEP_JERK",
     "TRACE_COLUMNS",
+    "Classification",
     "LapSimResult",
     "LapTrace",
     "PointMass",
     "Road",
     "RoadBatch",
+    "RoadEvent",
+    "RoadProfile",
     "Segment",
     "TraceSample",
     "Track",
+    "TrackClass",
+    "classify_profile",
+    "eq32_class_of",
+    "event_heights",
     "ggv_envelope",
     "iso8608_road",
     "iso_class_k",
+    "iso_class_of",
     "iso_level",
     "iso_psd",
     "iso_rms",
     "isotropic_coherence",
     "largest_jerk",
-    "load_trace",
+    "load_profile",
     "load_track",
+    "plot_classification",
     "plot_ggv",
     "plot_lap",
     "plot_lap_traces",
     "plot_road",
     "plot_track_map",
+    "power_law_profile",
+    "profile_from_arrays",
+    "read_profile_csv",
     "read_trace_csv",
     "road_batch",
     "road_batch_eval",

@@ -32,6 +32,7 @@ import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
 from .._errors import InputError
+from .._io import atomic_write
 
 TRACE_COLUMNS = ("t", "v", "a_long", "a_lat")
 STEP_JERK = 1000.0  # m/s³: a faster change of a_long or a_lat is taken as a step
@@ -282,7 +283,6 @@ def read_trace_csv(
     return trace
 
 
-load_trace = read_trace_csv  # the name the scenarios use
 
 
 def largest_jerk(trace: LapTrace) -> dict[str, tuple[float, float]]:
@@ -358,10 +358,10 @@ def write_trace_csv(trace: LapTrace, path: str | Path) -> Path:
     cols = np.stack([np.asarray(x, dtype=float) for x in arrays], axis=1)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "w", newline="") as fh:
+        with atomic_write(path, newline="") as fh:
             fh.write("t,s,v,a_long,a_lat\n")
             for row in cols:
                 fh.write(",".join(repr(float(x)) for x in row) + "\n")
     except OSError as err:
-        raise InputError(f"--out: cannot write {path} ({err})") from None
+        raise InputError(f"path: cannot write {path} ({err})") from None
     return path

@@ -1,6 +1,6 @@
 """Tracks: TOML lists of straights and constant-radius arcs, their mesh and their map.
 
-A track file (SPEC §6.2) holds a few top-level keys and a list of ``[[segment]]`` tables::
+A track file (docs/inputs.md) holds a few top-level keys and a list of ``[[segment]]`` tables::
 
     name = "fs-paper"            # optional, defaults to the file name
     description = "..."          # optional
@@ -68,7 +68,7 @@ class Segment:
 
     @property
     def curvature(self) -> float:
-        """Signed curvature ``1/R``, 1/m: positive for a left turn (SPEC: left is +)."""
+        """Signed curvature ``1/R``, 1/m: positive for a left turn (docs/conventions.md)."""
         if self.kind == "straight":
             return 0.0
         return (1.0 if self.direction == "left" else -1.0) / self.radius
@@ -114,13 +114,6 @@ class Track:
             k_parts.append(np.full(m, seg.curvature))
             s_start += seg.length
         return np.concatenate(s_parts), np.concatenate(k_parts)
-
-    def curvature_at(self, s: np.ndarray) -> np.ndarray:
-        """Signed curvature at distances ``s`` (a boundary belongs to the next segment)."""
-        ends = np.cumsum([seg.length for seg in self.segments])
-        kappa = np.array([seg.curvature for seg in self.segments])
-        idx = np.clip(np.searchsorted(ends, np.asarray(s, float), side="right"), 0, len(ends) - 1)
-        return kappa[idx]
 
     def centre_line(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position and heading of the centre line at distances ``s`` (exact arcs).
