@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import hics_jax as h
-from hics_jax.engine import METRICS, OUTPUTS
+from hics_jax.engine import OUTPUTS
 from hics_jax.engine import _simulate as S
 from hics_jax.inputs import iso8608_road
 from hics_jax.models import build_model, generalized_loads
@@ -63,9 +63,22 @@ def static_config(setup_c, man, **kw):
                      **extra, **kw)
 
 
+# The metrics every contender computes: the RMS and std integrals of the 15 outputs (the
+# engine's contact and travel extrema come on top and are not raced).
+METRICS = tuple(f"{o}_{k}" for o in OUTPUTS for k in ("rms", "std"))
+
+
+def bench_setup(setup_name: str):
+    """A built-in on the paper's bilateral linear tyres: the model every peer implements (the
+    default unilateral tyre's C-infinity law is not in the NumPy/Numba/scipy peers)."""
+    import dataclasses
+
+    return dataclasses.replace(h.load_setup(setup_name), tyre=h.Tyre(contact="linear"))
+
+
 def export_model(setup_name: str, speed: float = 25.0, duration: float = 24.0) -> dict:
     """Model matrices, damper parameters, loads, and the engine's automatic RK4 step."""
-    setup = h.load_setup(setup_name)
+    setup = bench_setup(setup_name)
     setup_c, man = S.prepare(setup, h.ConstantSpeed(speed=speed, duration=duration))
     model = build_model(setup_c)
     veh = setup_c.vehicle

@@ -85,7 +85,7 @@ def main():
 def measure(name, B, solve_duration=2.0, n=30, road_duration=None):
     """The parts of one model's field and solve, engine and before, ns per seed."""
     sc = h.ConstantSpeed() if road_duration is None else h.ConstantSpeed(duration=road_duration)
-    setup_c, man = S.prepare(h.load_setup(name), sc)
+    setup_c, man = S.prepare(P.bench_setup(name), sc)
     st = P.static_config(setup_c, man)
     make = jax.jit(jax.vmap(lambda i: S._make_road(i, 0, st, jnp.float64)))
     idx = jnp.arange(B)

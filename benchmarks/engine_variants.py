@@ -35,8 +35,9 @@ import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _problem import METRICS
 
-from hics_jax.engine import METRICS, OUTPUTS
+from hics_jax.engine import OUTPUTS, finalize
 from hics_jax.engine import _simulate as S
 from hics_jax.engine._solver import _RK4
 from hics_jax.inputs import RoadBatch, road_batch
@@ -79,6 +80,16 @@ class RK4Tableau(diffrax.AbstractERK):
 SOLVERS = {"tableau": RK4Tableau, "unrolled": _RK4}
 
 
+def _field(t, state, args):
+    """The engine's ``_vector_field`` on the two integrated parts only (14 states, metric
+    integrals): the rungs race the RMS/std integrals, without the engine's per-step contact
+    tracking (a third state part whose rate is zero)."""
+    x, a = state
+    no_track = jnp.zeros((1, *x.shape[1:]), x.dtype)
+    dx, da, _ = S._vector_field(t, (x, a, no_track), args)
+    return dx, da
+
+
 def _aos_field(t, state, args):
     """The old engine's field: the per-seed ``_vector_field`` vmapped over a ``(B, 14)`` state.
 
@@ -91,7 +102,7 @@ def _aos_field(t, state, args):
     road_axes = jax.tree_util.tree_map(lambda _: axis, roads)
 
     def one(x, a, road, r):
-        return S._vector_field(t, (x, a), (model, vehicle, man, road, r))
+        return _field(t, (x, a), (model, vehicle, man, road, r))
 
     return jax.vmap(one, in_axes=(0, 0, road_axes, 0))(state[0], state[1], roads, ref)
 
@@ -114,7 +125,7 @@ def solve_fixed_batch_variant(setup, man, seed_idx, master_seed, st, *, road="pe
     n_out = len(OUTPUTS)
     table = road_batch(roads) if road == "shared" else roads
     if layout == "soa":  # the engine's field, on the whole batch
-        field = S._vector_field
+        field = _field
         state0 = (x0.T, jnp.zeros((2, n_out, x0.shape[0]), dtype))
         args = (model, vehicle, man, table, ref.T)
     else:
@@ -142,7 +153,10 @@ def solve_fixed_batch_variant(setup, man, seed_idx, master_seed, st, *, road="pe
     acc = sol.ys[0][1][-1]
     if layout == "soa":
         acc = jnp.transpose(acc, (2, 0, 1))  # (B, 2, 15)
-    metrics, status = jax.vmap(lambda a, r, ok: S._finish(a, r, st, ok))(acc, ref, solved)
+    metrics = jax.vmap(lambda a, r: finalize(a, r, st.duration))(acc, ref)
+    finite = jnp.all(jnp.stack([jnp.isfinite(m) for m in metrics.values()]), axis=0)
+    status = jnp.where(solved, jnp.where(finite, S.STATUS_OK, S.STATUS_NONFINITE),
+                       S.STATUS_SOLVER_FAILED).astype(jnp.int32)
     return metrics, status, jnp.broadcast_to(sol.stats["num_steps"], seed_idx.shape)
 
 
@@ -164,7 +178,7 @@ def variant_fn(setup_name: str, duration: float, devices: int = 1, rung: str | N
     harness, so all rungs are timed alike (no ``simulate`` bookkeeping in any of them).
     With ``devices > 1`` the seeds are sharded with ``shard_map`` exactly as the engine does.
     """
-    from _problem import static_config
+    from _problem import bench_setup, static_config
     from jax.sharding import Mesh, PartitionSpec
 
     import hics_jax as h
@@ -173,7 +187,7 @@ def variant_fn(setup_name: str, duration: float, devices: int = 1, rung: str | N
         if opts:
             raise TypeError("give a rung or options, not both")
         opts = rung_options(rung)
-    setup_c, man = S.prepare(h.load_setup(setup_name), h.ConstantSpeed(duration=duration))
+    setup_c, man = S.prepare(bench_setup(setup_name), h.ConstantSpeed(duration=duration))
     st = static_config(setup_c, man)
 
     def per_device(setup_c, man, idx):

@@ -28,6 +28,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
+import _problem as P  # noqa: E402
+
 import hics_jax as h  # noqa: E402
 
 h.enable_x64()
@@ -39,7 +41,7 @@ def log(*a):
 
 def run(name, n, chunk, dtype, duration=24.0):
     t0 = time.perf_counter()
-    res = h.simulate(h.load_setup(name), h.ConstantSpeed(duration=duration), seeds=n,
+    res = h.simulate(P.bench_setup(name), h.ConstantSpeed(duration=duration), seeds=n,
                      chunk_size=chunk, dtype=dtype, devices=1, progress=False)
     jax.block_until_ready(res.metrics)
     return time.perf_counter() - t0, res

@@ -13,11 +13,12 @@ import argparse
 import json
 import time
 
+import _problem as P
 import jax
 import numpy as np
+from _problem import METRICS
 
 import hics_jax as h
-from hics_jax.engine import METRICS
 
 h.enable_x64()  # the engine's default precision
 
@@ -77,7 +78,7 @@ def main():
     out = {"device": str(jax.devices()[0]), "duration_s": args.duration, "models": {}}
     keep = None if args.methods is None else set(args.methods.split(","))
     for name in args.models.split(","):
-        setup = h.load_setup(name)
+        setup = P.bench_setup(name)
         ref_cfg = h.SolverConfig(method="dopri8", rtol=1e-11, atol=1e-13, dt=1e-4,
                                  max_steps_per_second=200_000)
         ref = metrics_of(h.simulate(setup, sc, args.seeds, solver=ref_cfg))

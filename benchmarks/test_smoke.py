@@ -73,7 +73,7 @@ def test_ladder_rungs_match_engine_short():
     import hics_jax as h
 
     for name in ("bs19-passive", "bs19-his"):
-        e = P.engine_metrics(h.simulate(h.load_setup(name), h.ConstantSpeed(duration=0.2),
+        e = P.engine_metrics(h.simulate(P.bench_setup(name), h.ConstantSpeed(duration=0.2),
                                         seeds=3, devices=1, progress=False))
         for rung in (*EV.RUNGS, *EV.CHECK):
             m = np.asarray(EV.variant_fn(name, 0.2, devices=1, rung=rung)(np.arange(3)))
@@ -93,7 +93,7 @@ def test_peers_match_engine_short():
     for name in ("bs19-passive", "bs19-his"):
         prob = P.export_model(name, duration=1.0)
         road = P.export_roads(prob, [0, 1])
-        e = P.engine_metrics(h.simulate(h.load_setup(name), h.ConstantSpeed(duration=1.0),
+        e = P.engine_metrics(h.simulate(P.bench_setup(name), h.ConstantSpeed(duration=1.0),
                                         seeds=2, devices=1))
         # Same RK4 on the same uniform steps: rounding only (3e-12 worst, a std metric). The
         # HIS step does not divide 1 s, so this also checks the step rule matches diffrax's.

@@ -137,7 +137,7 @@ def spread(xs) -> dict:
 
 
 def engine_run(name, B, duration, devices, seeds=None):
-    setup = h.load_setup(name)
+    setup = P.bench_setup(name)
     idx = np.arange(B) if seeds is None else np.asarray(seeds)
     t0 = time.perf_counter()
     res = h.simulate(setup, h.ConstantSpeed(duration=duration), seeds=idx, chunk_size=len(idx),
@@ -154,7 +154,7 @@ def reference(name, seeds, cache_path: Path, fresh: bool, road_len: float) -> np
     if key in cache and not fresh:
         return np.asarray(cache[key])
     log(f"reference {name} seeds {list(seeds)} (dopri8 rtol 1e-11) ...")
-    res = h.simulate(h.load_setup(name), h.ConstantSpeed(), seeds=np.asarray(seeds),
+    res = h.simulate(P.bench_setup(name), h.ConstantSpeed(), seeds=np.asarray(seeds),
                      solver=h.SolverConfig(**REF_CFG), devices=1, progress=False)
     assert bool(res.ok.all()), "reference solve failed"
     m = P.engine_metrics(res)
@@ -179,7 +179,7 @@ def field_flops(name, layout="soa") -> dict:
     """
     from hics_jax.inputs import road_batch
 
-    setup_c, man = S.prepare(h.load_setup(name), h.ConstantSpeed())
+    setup_c, man = S.prepare(P.bench_setup(name), h.ConstantSpeed())
     st = P.static_config(setup_c, man)
     B = 256
     roads = jax.jit(jax.vmap(lambda i: S._make_road(i, 0, st, jnp.float64)))(jnp.arange(B))
@@ -229,7 +229,7 @@ def gradient_cost(name, seeds, duration, repeats, alt=True) -> dict:
 
     orig = S.diffrax
     out = {}
-    setup = h.load_setup(name)
+    setup = P.bench_setup(name)
     sc = h.ConstantSpeed(duration=duration)
 
     def loss(s):
@@ -310,7 +310,9 @@ def hwm():
             return int(line.split()[1]) / 1024
 base = hwm()
 t0 = time.perf_counter()
-res = h.simulate(h.load_setup(name), h.ConstantSpeed(duration=dur), seeds=n, chunk_size=chunk,
+import dataclasses
+setup = dataclasses.replace(h.load_setup(name), tyre=h.Tyre(contact="linear"))  # P.bench_setup
+res = h.simulate(setup, h.ConstantSpeed(duration=dur), seeds=n, chunk_size=chunk,
                  progress=False)
 jax.block_until_ready(res.metrics)
 el = time.perf_counter() - t0

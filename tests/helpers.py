@@ -32,3 +32,17 @@ def replace(obj, **kw):
     for k, v in kw.items():
         obj = eqx.tree_at(lambda x, k=k: getattr(x, k), obj, jnp.asarray(v, jnp.float64))
     return obj
+
+
+def paper_reading(setup: Setup, gravity: bool = True) -> Setup:
+    """The setup on the paper's bilateral linear tyres (and, with ``gravity=False``, without
+    the body weight's roll and pitch moment): where the model is exactly linear in the tyre
+    deflection, so closed forms hold to rounding."""
+    import dataclasses
+
+    from hics_jax import Tyre
+
+    kw = {"tyre": Tyre(contact="linear")}
+    if not gravity:
+        kw["body_gravity"] = False
+    return dataclasses.replace(setup, **kw)

@@ -3,6 +3,7 @@
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import paper_reading
 
 from hics_jax import models
 from hics_jax._constants import GRAVITY as G
@@ -33,13 +34,17 @@ def test_braking_dives_and_loads_front(name, request):
 
 @pytest.mark.parametrize("name", ["passive", "his"])
 def test_transfer_keeps_total_load(name, request):
-    _, fz = steady(request.getfixturevalue(name), a_lat=0.9 * G, a_long=-1.1 * G)
+    # On bilateral tyres: at 1.4 g combined the HIS's inside rear wheel lifts, and a
+    # unilateral tyre then carries less than the transfer asks of it.
+    _, fz = steady(paper_reading(request.getfixturevalue(name)), a_lat=0.9 * G, a_long=-1.1 * G)
     assert abs(fz.sum()) < 1e-9
 
 
 @pytest.mark.parametrize("name", ["passive", "his"])
 def test_total_lateral_and_longitudinal_transfer(name, request):
-    setup = request.getfixturevalue(name)
+    # Eqs. (2)-(9) are the rigid-body transfer: the paper's reading (linear tyres, no moment
+    # of the rolled body's weight, which adds m g dz_roll phi to the roll moment).
+    setup = paper_reading(request.getfixturevalue(name), gravity=False)
     v = setup.vehicle
     a = 1.3 * G
     _, fz = steady(setup, a_lat=-a)

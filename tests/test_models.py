@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import undamped, with_damper_law
+from helpers import paper_reading, undamped, with_damper_law
 
 from hics_jax import models
 from hics_jax._constants import GRAVITY
@@ -97,7 +97,9 @@ def test_his_free_warp_and_passive_warp_stiffness(his, passive):
 
 @pytest.mark.parametrize("name", ["passive", "his"])
 def test_linearisation_matches_jacobian_of_dynamics(name, request):
-    setup = with_damper_law(request.getfixturevalue(name), "linear")
+    # Bilateral tyres: the smooth unilateral law's slope at the static load is 1 - O(w²/F0²),
+    # not 1, so only the paper's tyre is exactly linear (tests/test_contact.py covers the law).
+    setup = with_damper_law(paper_reading(request.getfixturevalue(name)), "linear")
     model = models.build_model(setup)
     m, c, k = models.linear_matrices(model)
     z4, z7 = jnp.zeros(4), jnp.zeros(7)
@@ -139,7 +141,9 @@ def test_undamped_energy_is_conserved(name, request):
 @pytest.mark.parametrize("name", ["passive", "his"])
 @pytest.mark.parametrize("law", ["smooth", "exact"])
 def test_damped_energy_dissipates(name, law, request):
-    setup = with_damper_law(request.getfixturevalue(name), law)
+    # The dampers' power balance on linear tyres (whose potential is ½ k_t x² inside K); the
+    # contact law's own passivity is tested in tests/test_contact.py.
+    setup = with_damper_law(paper_reading(request.getfixturevalue(name)), law)
     model = models.build_model(setup)
     ys, e = _trajectory(model, Y0, t1=1.0)
     assert np.all(np.diff(e) <= 1e-9 * e[0])  # never rises

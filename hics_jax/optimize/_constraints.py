@@ -66,8 +66,8 @@ def roll_gradient(setup: Setup) -> Float[Array, ""]:
 
     Example:
         >>> import hics_jax
-        >>> round(float(roll_gradient(hics_jax.load_setup("bs19-passive"))), 3)
-        0.595
+        >>> round(float(roll_gradient(hics_jax.load_setup("bs19-passive"))), 3)  # 0.595 without
+        0.6
     """
     model = build_model(setup)
     dt = model.K.dtype
@@ -105,8 +105,8 @@ def constraint_values(setup: Setup, limits: Limits) -> dict[str, Array]:
         >>> sorted(v)
         ['ride_height_front_m', 'ride_height_rear_m', 'roll_gradient_deg_per_g']
         >>> rg, front = v["roll_gradient_deg_per_g"], v["ride_height_front_m"]
-        >>> round(float(rg), 3), round(float(front) * 1e3, 1)  # deg/g, mm
-        (0.595, 36.4)
+        >>> round(float(rg), 3), round(float(front) * 1e3, 1)  # deg/g, mm (body weight's moment in)
+        (0.6, 36.6)
     """
     rh = aero_ride_height_change(setup, limits.aero_speed)
     return {
