@@ -102,7 +102,7 @@ def measure(name, B, solve_duration=2.0, n=30, road_duration=None):
     loads0 = jnp.zeros(7)
 
     # the engine: batch-last state, one RoadBatch
-    e_field = jax.jit(lambda t, x, a, rb, r: S._vector_field(t, (x, a), (model, veh, man, rb, r)))
+    e_field = jax.jit(lambda t, x, a, rb, r: EV._field(t, (x, a), (model, veh, man, rb, r)))
     e_exc = jax.jit(lambda t, rb: S._excitation(veh, man, rb, t))
     e_acc = jax.jit(lambda x, y, yr: acceleration(model, x[:7], x[7:], y, yr, loads0))
     xs, acc_s, y_s = x0.T, jnp.zeros((2, 15, B)), jnp.zeros((4, B))

@@ -14,6 +14,7 @@ import json
 import time
 
 import _problem as P
+import engine_variants as EV
 import jax
 import numpy as np
 from _problem import METRICS
@@ -55,7 +56,7 @@ def scipy_reference(setup, seed, duration):
     x0, ref = S._initial(model, setup.vehicle, man, road)
     args = (model, setup.vehicle, man, road, ref)
     f = jax.jit(lambda t, z: jnp.concatenate(
-        [a.reshape(-1) for a in S._vector_field(t, (z[:14], z[14:].reshape(2, 15)), args)]))
+        [a.reshape(-1) for a in EV._field(t, (z[:14], z[14:].reshape(2, 15)), args)]))
     z0 = np.concatenate([np.asarray(x0), np.zeros(30)])
     sol = solve_ivp(lambda t, z: np.asarray(f(t, z)), (0.0, duration), z0, method="DOP853",
                     rtol=1e-10, atol=1e-12)

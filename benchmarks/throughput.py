@@ -188,7 +188,7 @@ def field_flops(name, layout="soa") -> dict:
     x0, ref = jax.vmap(lambda r: S._initial(model, veh, man, r))(roads)
     t = jnp.asarray(1.0)
     if layout == "soa":
-        f = jax.jit(lambda t, x, a, rb, r: S._vector_field(t, (x, a), (model, veh, man, rb, r)))
+        f = jax.jit(lambda t, x, a, rb, r: EV._field(t, (x, a), (model, veh, man, rb, r)))
         lowered = f.lower(t, x0.T, jnp.zeros((2, 15, B)), road_batch(roads), ref.T)
     else:
         f = jax.jit(lambda t, x, a, rd, r: EV._aos_field(t, (x, a), (model, veh, man, rd, r)))

@@ -6,6 +6,7 @@ import pytest
 import hics_jax
 from hics_jax import InputError, RoadSpec
 from hics_jax.cli import main
+from hics_jax.engine._metrics import CONTACT_METRICS
 from hics_jax.inputs import iso8608_road, load_profile, profile_from_arrays, read_profile_csv
 
 DURATION = 1.0  # 25 m at 25 m/s; the engine's road is 25 + 10 m (margin)
@@ -164,8 +165,10 @@ def test_engine_drives_a_road_file_like_the_generated_road(tmp_path, passive, ca
     for k in ref.metrics:
         a, b = float(ref.metrics[k][0]), float(fil.metrics[k][0])
         # Heights agree at the nodes; only the slopes differ (the file's come from a cubic
-        # spline, the generated road's from the FFT), by < 0.4% at the top of the band.
-        assert b == pytest.approx(a, rel=2e-5), k
+        # spline, the generated road's from the FFT), by < 0.4% at the top of the band. The
+        # extrema on the step grid (contact metrics) follow the slopes a little more closely.
+        tol = 1e-4 if k in CONTACT_METRICS else 2e-5
+        assert b == pytest.approx(a, rel=tol), k
     # The same run through the CLI (same compiled function).
     assert main(["simulate", "bs19-passive", "--duration", str(DURATION), "--road-file", str(p),
                  "--json"]) == 0
