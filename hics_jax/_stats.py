@@ -77,6 +77,17 @@ def summarize(x, level: float = LEVEL) -> dict[str, Any]:
     return {"mean": m.estimate, "std": std, "ci95": m.ci, "n": int(v.size)}
 
 
+def _welch(estimate: float, ga: float, gb: float, na: int, nb: int, level: float) -> Interval:
+    """A t interval of ``estimate`` whose variance is ``ga + gb`` from two independent samples
+    of sizes ``na`` and ``nb`` (Welch–Satterthwaite degrees of freedom)."""
+    se2 = ga + gb
+    if se2 == 0:
+        return Interval(estimate, estimate, estimate)
+    dof = se2**2 / (ga**2 / (na - 1) + gb**2 / (nb - 1))
+    half = t_quantile(dof, level) * math.sqrt(se2)
+    return Interval(estimate, estimate - half, estimate + half)
+
+
 def welch_difference(a, b, level: float = LEVEL) -> Interval:
     """``mean(b) - mean(a)`` for independent samples (Welch–Satterthwaite t).
 
@@ -87,13 +98,7 @@ def welch_difference(a, b, level: float = LEVEL) -> Interval:
     """
     a, b = _sample(a), _sample(b)
     va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
-    diff = float(b.mean() - a.mean())
-    se2 = va + vb
-    if se2 == 0:
-        return Interval(diff, diff, diff)
-    dof = se2**2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
-    half = t_quantile(dof, level) * math.sqrt(se2)
-    return Interval(diff, diff - half, diff + half)
+    return _welch(float(b.mean() - a.mean()), va, vb, a.size, b.size, level)
 
 
 def welch_relative(a, b, level: float = LEVEL) -> Interval:
@@ -107,14 +112,9 @@ def welch_relative(a, b, level: float = LEVEL) -> Interval:
     a, b = _sample(a), _sample(b)
     ma, mb = float(a.mean()), float(b.mean())
     va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
-    rel = mb / ma - 1.0
-    ga, gb = (mb / ma) ** 2 * va / ma**2, (mb / ma) ** 2 * vb / mb**2
-    se2 = ga + gb
-    if se2 == 0:
-        return Interval(rel, rel, rel)
-    dof = se2**2 / (ga**2 / (a.size - 1) + gb**2 / (b.size - 1))
-    half = t_quantile(dof, level) * math.sqrt(se2)
-    return Interval(rel, rel - half, rel + half)
+    # Delta method: the variance of mb/ma is (mb/ma)² (va/ma² + vb/mb²).
+    r2 = (mb / ma) ** 2
+    return _welch(mb / ma - 1.0, r2 * va / ma**2, r2 * vb / mb**2, a.size, b.size, level)
 
 
 def spread_ratio(a, b, level: float = LEVEL) -> Interval:

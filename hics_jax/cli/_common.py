@@ -9,30 +9,26 @@ import re
 from .._errors import InputError
 
 
-def positive_float(name: str):
+def _float_option(name: str, ok, rule: str):
     def parse(text: str) -> float:
         try:
             x = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
-        if not (math.isfinite(x) and x > 0):
-            raise argparse.ArgumentTypeError(f"{name}: must be a finite number > 0, got {text!r}")
+        if not (math.isfinite(x) and ok(x)):
+            msg = f"{name}: must be a finite number {rule}, got {text!r}"
+            raise argparse.ArgumentTypeError(msg)
         return x
 
     return parse
+
+
+def positive_float(name: str):
+    return _float_option(name, lambda x: x > 0, "> 0")
 
 
 def nonnegative_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            x = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
-        if not (math.isfinite(x) and x >= 0):
-            raise argparse.ArgumentTypeError(f"{name}: must be a finite number >= 0, got {text!r}")
-        return x
-
-    return parse
+    return _float_option(name, lambda x: x >= 0, ">= 0")
 
 
 def positive_int(name: str, minimum: int = 1):
