@@ -59,7 +59,7 @@ def _checked(value: Any, field: Field, where: str) -> float:
 
 def parse_table(
     table: Any, schema: dict[str, Field], where: str, optional: dict[str, Any] | None = None
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Validate one TOML table against a schema and return its values in SI.
 
     Args:

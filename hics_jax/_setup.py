@@ -19,7 +19,7 @@ from ._errors import InputError
 
 # Leaves are NumPy float64 as loaded (full precision whatever JAX's x64 mode), JAX arrays once
 # cast for a run, or tracers under a transformation.
-Leaf = Array | np.ndarray
+Leaf = Array | np.ndarray | np.floating
 Scalar = Float[Leaf, ""]
 DamperLaw = Literal["smooth", "exact", "linear"]
 ContactModel = Literal["linear", "unilateral"]

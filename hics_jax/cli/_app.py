@@ -14,6 +14,7 @@ import math
 import os
 import sys
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any
 
 from .._errors import InputError
@@ -42,7 +43,7 @@ def _finite(obj: Any) -> Any:
     return obj
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Callable]]:
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
     import importlib
 
     parser = _Parser(prog="hics", description=__doc__.splitlines()[0])

@@ -24,6 +24,7 @@ import csv
 import math
 import warnings
 from pathlib import Path
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import equinox as eqx
@@ -138,10 +139,10 @@ def trace_eval(trace: LapTrace, t: Float[ArrayLike, ""]) -> TraceSample:
 
 
 def trace_from_arrays(
-    t: ArrayLike,
-    v: ArrayLike,
-    a_long: ArrayLike,
-    a_lat: ArrayLike,
+    t: ArrayLike | Sequence[float],
+    v: ArrayLike | Sequence[float],
+    a_long: ArrayLike | Sequence[float],
+    a_lat: ArrayLike | Sequence[float],
     *,
     dt: float | None = None,
     name: str = "trace",

@@ -24,7 +24,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .._setup import Damper
+from .._setup import Damper, Leaf
 
 
 def _asym(d: Damper, compression: Array) -> Array:
@@ -52,7 +52,7 @@ def damper_force_exact(d: Damper, v: Float[ArrayLike, "..."]) -> Float[Array, ".
     return d.rate * a * jnp.sign(v) * mag
 
 
-def _spow(v: Array, lam: float, eps: Array) -> Array:
+def _spow(v: Array, lam: float, eps: ArrayLike) -> Array:
     """sign(v)|v|^λ, smoothed, in its cheapest form for the common λ."""
     if lam == 1.0:
         return v
@@ -114,7 +114,7 @@ def damper_force(d: Damper, v: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
     raise ValueError(f"unknown damper law {d.law!r}")
 
 
-def low_speed_rate(d: Damper) -> Float[Array, ""]:
+def low_speed_rate(d: Damper) -> Float[Leaf, ""]:
     """The rate used when the model is linearised: ``C_D``.
 
     ``C_D`` is the geometric mean of the compression rate ``C_D (1-e)`` and the rebound rate

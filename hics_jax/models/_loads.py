@@ -38,7 +38,7 @@ def aero_downforce(vehicle: Vehicle, v: Float[ArrayLike, ""]) -> Float[Array, ""
 
 def weight_transfer_terms(
     vehicle: Vehicle, a_lat: Float[ArrayLike, ""], a_long: Float[ArrayLike, ""]
-) -> dict[str, Array]:
+) -> dict[str, ArrayLike]:  # NumPy where the leaves are
     """The individual transfer terms of Eqs. (2)–(9), with the signs of docs/conventions.md.
 
     Returns a dict with ``R_lat`` and ``P_long`` (moments, N m) and ``WT_geo_f``,

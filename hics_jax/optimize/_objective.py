@@ -19,6 +19,7 @@ solve failed are left out of the means (and counted).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -27,7 +28,8 @@ from jaxtyping import Array, Float
 from .._constants import GRAVITY
 from .._errors import InputError
 from .._setup import Setup, Vehicle
-from ..engine import RoadSpec, SolverConfig, simulate
+from ..engine import BatchConfig, RoadSpec, SolverConfig, prepare, simulate, solve_batch
+from ..inputs._trace import LapTrace
 from ..inputs._scenario import ConstantSpeed, Lap
 from ..models._geometry import WHEELS
 
@@ -178,6 +180,54 @@ def evaluate_terms(
         )
         ok = jnp.asarray(res.status) == 0
         terms[sc.name] = terms_from_metrics(res.metrics, ok, setup.vehicle)
+        n_failed = n_failed + jnp.sum(~ok).astype(jnp.int32)
+    return terms, n_failed
+
+
+class PreparedScenario(NamedTuple):
+    """One scenario made ready for a jitted objective: its trace and its static config."""
+
+    name: str
+    trace: LapTrace
+    config: BatchConfig
+
+
+def prepare_problem(setup: Setup, problem: Problem) -> tuple[PreparedScenario, ...]:
+    """Build every scenario's trace and batch config once, from the concrete ``setup``.
+
+    The traces depend on the vehicle only, which the optimiser never frees, so they can be
+    built outside ``jax.jit`` and held fixed: :func:`prepared_terms` then needs no concrete
+    value and a whole training step (value and gradient) compiles once.
+
+    Example:
+        >>> import hics_jax
+        >>> p = Problem(scenarios=make_scenarios("constant", duration=0.5))
+        >>> [(s.name, s.trace.distance) for s in prepare_problem(
+        ...     hics_jax.load_setup("bs19-passive"), p)]
+        [('constant', 12.5)]
+    """
+    out = []
+    for sc in problem.scenarios:
+        _, man = prepare(setup, sc)
+        out.append(PreparedScenario(sc.name, man,
+                                    BatchConfig.for_trace(man, problem.road, problem.solver)))
+    return tuple(out)
+
+
+def prepared_terms(
+    setup: Setup, prepared: tuple[PreparedScenario, ...], seeds: np.ndarray, master_seed: int
+) -> tuple[Terms, Array]:
+    """:func:`evaluate_terms` on prepared scenarios: pure, so ``jax.jit`` can wrap it.
+
+    Equal to :func:`evaluate_terms` (the same engine core on one device), seed by seed.
+    """
+    terms: Terms = {}
+    n_failed = jnp.zeros((), jnp.int32)
+    for name, man, cfg in prepared:
+        s = setup.astype(man.v.dtype)
+        out = solve_batch(s, man, jnp.asarray(seeds), jnp.asarray(master_seed), cfg)
+        ok = out.status == 0
+        terms[name] = terms_from_metrics(out.metrics, ok, setup.vehicle)
         n_failed = n_failed + jnp.sum(~ok).astype(jnp.int32)
     return terms, n_failed
 

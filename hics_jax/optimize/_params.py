@@ -23,13 +23,13 @@ from collections.abc import Sequence
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import ArrayLike, Float
 
 from .. import _registry as registry
 from .._errors import InputError
 from .._setup import Setup
 
-Params = dict[str, Float[Array, "..."]]
+Params = dict[str, Float[ArrayLike, "..."]]  # NumPy leaves as loaded, JAX arrays in a solve
 
 HIS_PARAMS: tuple[str, ...] = registry.names("his")
 PASSIVE_PARAMS: tuple[str, ...] = registry.names("passive")

@@ -33,7 +33,16 @@ from .._errors import InputError
 from .._io import atomic_write_text
 from .._setup import Setup
 from ._constraints import Limits, constraint_report, penalty
-from ._objective import Problem, Weights, combine, evaluate_terms, summarize_terms
+from ._objective import (
+    Problem,
+    Weights,
+    combine,
+    evaluate_terms,
+    PreparedScenario,
+    prepare_problem,
+    prepared_terms,
+    summarize_terms,
+)
 from ._params import (
     Params,
     apply_params,
@@ -224,6 +233,23 @@ def _fingerprint(setup, free, problem, weights, limits, cfg) -> dict:
     }
 
 
+def _loss(theta, base, setup, traces, norm_train, seeds, statics):
+    scenarios, master_seed, weights, limits = statics
+    s = apply_params(setup, theta, base)
+    prepared = [PreparedScenario(name, tr, cfg)
+                for (name, cfg), tr in zip(scenarios, traces, strict=True)]
+    terms, n_failed = prepared_terms(s, prepared, seeds, master_seed)
+    j = combine(terms, norm_train, weights)
+    pen = penalty(s, limits)
+    return j + pen, (j, pen, terms, n_failed)
+
+
+# One compiled training step per problem shape, shared by every run and resume in a process:
+# an eager grad would re-trace the whole solve at every step. The traces are arguments, built
+# once from the baseline outside the jit (the optimiser never frees the vehicle).
+_train_step = jax.jit(jax.value_and_grad(_loss, has_aux=True), static_argnums=(6,))
+
+
 class _Evaluator:
     """The objective pieces of one run: baseline norms, the loss and its gradient."""
 
@@ -243,23 +269,21 @@ class _Evaluator:
                             f"baseline {sc} {k} term is {float(v)!r}: the baseline setup "
                             "cannot be used to normalise the objective"
                         )
-        self.vg = jax.value_and_grad(self._loss, has_aux=True)
+        prepared = prepare_problem(setup, problem)
+        self.traces = tuple(p.trace for p in prepared)
+        self.statics = (tuple((p.name, p.config) for p in prepared), problem.master_seed,
+                        weights, limits)
         self.t_fwd: list[float] = []
         self.t_vg: list[float] = []
 
     def setup_at(self, theta: Params) -> Setup:
         return apply_params(self.setup, theta, self.base)
 
-    def _loss(self, theta):
-        s = self.setup_at(theta)
-        terms, n_failed = evaluate_terms(s, self.problem, self.train_seeds)
-        j = combine(terms, self.norm_train, self.weights)
-        pen = penalty(s, self.limits)
-        return j + pen, (j, pen, terms, n_failed)
-
     def value_and_grad(self, theta):
         t0 = time.perf_counter()
-        (loss, (j, pen, terms, nf)), g = self.vg(theta)
+        (loss, (j, pen, terms, nf)), g = _train_step(theta, self.base, self.setup, self.traces,
+                                                     self.norm_train, self.train_seeds,
+                                                     self.statics)
         jax.block_until_ready(g)
         self.t_vg.append(time.perf_counter() - t0)
         return float(loss), float(j), float(pen), terms, int(nf), g
