@@ -13,7 +13,6 @@ import json
 import math
 import os
 import sys
-from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 

@@ -23,8 +23,8 @@ from __future__ import annotations
 import csv
 import math
 import warnings
-from pathlib import Path
 from collections.abc import Sequence
+from pathlib import Path
 from typing import NamedTuple
 
 import equinox as eqx

@@ -34,11 +34,11 @@ from .._io import atomic_write_text
 from .._setup import Setup
 from ._constraints import Limits, constraint_report, penalty
 from ._objective import (
+    PreparedScenario,
     Problem,
     Weights,
     combine,
     evaluate_terms,
-    PreparedScenario,
     prepare_problem,
     prepared_terms,
     summarize_terms,
