@@ -34,7 +34,9 @@ from ._setup import (
 )
 from ._units import parse_quantity
 
-BUILTIN_SETUPS = ("bs19-passive", "bs19-his", "bs19-passive-linear", "bs19-his-linear")
+BUILTIN_SETUPS = ("bs19-passive", "bs19-his", "bs19-passive-linear", "bs19-his-linear",
+                  # like-for-like cars, derived by hics_jax.study._targets (hics targets)
+                  "bs19-his-matched", "bs19-his-targets", "bs19-passive-targets")
 BUILTIN_VEHICLES = ("bs19",)
 
 
