@@ -199,3 +199,75 @@ def relevance_verdict(ratio: Interval, threshold: float = 0.05) -> str:
     if lo >= 1 - threshold and hi <= 1 + threshold:
         return "equal within the threshold"
     return "undecided"
+
+
+def pitman_morgan(a, b) -> float:
+    """Two-sided p-value of the Pitman–Morgan test of equal variances on paired samples.
+
+    ``var(a) = var(b)`` exactly when ``a + b`` and ``b - a`` are uncorrelated, so the test
+    is the t test of that correlation, ``t = r sqrt(n-2) / sqrt(1-r²)`` on ``n - 2`` degrees
+    of freedom (Pitman 1939; Morgan 1939). Unlike the F test it accounts for the pairing.
+
+    Example:
+        >>> import numpy as np
+        >>> from scipy import stats
+        >>> rng = np.random.default_rng(0)
+        >>> a = rng.normal(size=30); b = 0.8 * a + rng.normal(scale=0.3, size=30)
+        >>> p = pitman_morgan(a, b)
+        >>> bool(np.isclose(p, stats.pearsonr(a + b, b - a).pvalue))  # the same test
+        True
+    """
+    a, b = _sample(a), _sample(b)
+    if a.shape != b.shape:
+        raise ValueError(f"paired samples need equal sizes, got {a.size} and {b.size}")
+    n = a.size
+    if n < 3:
+        return math.nan
+    u, v = a + b, b - a
+    su, sv = float(u.std()), float(v.std())
+    if su == 0 or sv == 0:
+        return 1.0 if sv == 0 else math.nan
+    r = float(np.mean((u - u.mean()) * (v - v.mean())) / (su * sv))
+    r = min(max(r, -1.0), 1.0)
+    if abs(r) == 1.0:
+        return 0.0
+    t = r * math.sqrt(n - 2) / math.sqrt(1 - r * r)
+    return float(2 * _st.t.sf(abs(t), n - 2))
+
+
+def paired_spread_ratio(a, b, level: float = LEVEL) -> Interval:
+    """``std(b) / std(a)`` over paired seeds, with Pitman's interval.
+
+    The interval of the variance ratio ``λ = σ_b² / σ_a²`` is the set of ``λ`` that the
+    Pitman–Morgan test does not reject: ``F (K ∓ sqrt(K² - 1))`` with ``F = s_b² / s_a²``,
+    ``K = 1 + 2 (1 - r²) t² / (n - 2)``, ``r`` the correlation of ``a`` and ``b`` and ``t``
+    the Student quantile on ``n - 2`` degrees of freedom. Its square root bounds the std
+    ratio. Two cars on the same roads are strongly correlated (``r`` near 1), which makes
+    this interval far narrower than the F interval of :func:`spread_ratio`.
+
+    Example:
+        >>> import numpy as np
+        >>> a = np.array([1.0, 1.2, 0.9, 1.1, 1.05, 0.95])
+        >>> r = paired_spread_ratio(a, 2 * a + 1)  # b = 2 a + 1 on every seed: exactly 2
+        >>> [round(x, 12) for x in (r.estimate, r.lo, r.hi)]
+        [2.0, 2.0, 2.0]
+        >>> rng = np.random.default_rng(1)
+        >>> x = rng.normal(size=20); y = 0.9 * x + 0.1 * rng.normal(size=20)
+        >>> p, f = paired_spread_ratio(x, y), spread_ratio(x, y)
+        >>> bool(p.hi - p.lo < 0.3 * (f.hi - f.lo))  # pairing resolves far more
+        True
+    """
+    a, b = _sample(a), _sample(b)
+    if a.shape != b.shape:
+        raise ValueError(f"paired samples need equal sizes, got {a.size} and {b.size}")
+    n = a.size
+    sa, sb = (float(a.std(ddof=1)), float(b.std(ddof=1))) if n > 1 else (math.nan, math.nan)
+    if n < 3 or sa == 0:
+        est = sb / sa if n > 1 and sa > 0 else math.nan
+        return Interval(est, math.nan, math.nan)
+    f = (sb / sa) ** 2
+    r = float(np.corrcoef(a, b)[0, 1]) if sb > 0 else 0.0
+    t = t_quantile(n - 2, level)
+    k = 1.0 + 2.0 * max(0.0, 1.0 - r * r) * t * t / (n - 2)
+    root = math.sqrt(max(k * k - 1.0, 0.0))
+    return Interval(math.sqrt(f), math.sqrt(f * (k - root)), math.sqrt(f * (k + root)))

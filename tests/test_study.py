@@ -5,7 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from hics_jax import InputError
+from scipy import stats
+
+from hics_jax import InputError, _stats
 from hics_jax.cli import main
 from hics_jax.study import compare, evaluate_claims, reproduce
 from hics_jax.study._claims import about_equal, greater, less_spread, smaller
@@ -24,6 +26,44 @@ def test_decision_rules_on_known_samples():
     # Too few seeds to tell: nothing is claimed.
     c = compare("m", base[:3] + 0.01, base[3:6])
     assert not greater(c) and not smaller(c)
+
+
+def test_claims_pair_the_seeds():
+    # Two cars on the same 20 roads: the road-to-road scatter (10%) is shared, the HIS is 2%
+    # lower on every road. Independent samples cannot see it; the pairs can.
+    rng = np.random.default_rng(3)
+    road = rng.normal(1.0, 0.1, 20)
+    passive = road + rng.normal(0, 0.002, 20)
+    his = 0.98 * road + rng.normal(0, 0.002, 20)
+    c = compare("m", his, passive)
+    assert smaller(c) and c.relevance == "equal within the threshold"
+    assert _stats.welch_difference(passive, his).hi > 0  # Welch: undecided
+    # 15% less spread on every road: Pitman's paired interval sees it, the F interval not.
+    his = 1.0 + 0.85 * (road - 1.0) + rng.normal(0, 0.002, 20)
+    c = compare("m", his, passive)
+    assert less_spread(c) and c.spread_p < 0.05
+    assert _stats.spread_ratio(passive, his).hi > 1
+    # A seed that failed on one car is dropped from both.
+    his[4] = np.nan
+    assert compare("m", his, passive).n == 19
+
+
+def test_paired_spread_interval_covers_and_inverts_the_test():
+    rng = np.random.default_rng(0)
+    ratio, rho, n, reps = 1.5, 0.8, 20, 1000
+    cov = np.array([[1.0, rho * ratio], [rho * ratio, ratio**2]])
+    hits = 0
+    for _ in range(reps):
+        x = rng.multivariate_normal([0.0, 0.0], cov, size=n)
+        iv = _stats.paired_spread_ratio(x[:, 0], x[:, 1])
+        hits += iv.lo <= ratio <= iv.hi
+    assert 0.93 <= hits / reps <= 0.97  # 95% ± 2 binomial standard errors
+    # Its ends are where the Pitman–Morgan test (scipy's Pearson test on a+b, b-a) has p = 0.05.
+    a, b = x[:, 0], x[:, 1]
+    iv = _stats.paired_spread_ratio(a, b)
+    for end in (iv.lo, iv.hi):
+        assert stats.pearsonr(a + b / end, b / end - a).pvalue == pytest.approx(0.05, rel=1e-6)
+        assert _stats.pitman_morgan(a, b / end) == pytest.approx(0.05, rel=1e-6)
 
 
 def test_claims_follow_the_data():
@@ -50,6 +90,8 @@ def test_claims_follow_the_data():
 def test_one_seed_is_refused_before_any_work(tmp_path):
     # A spread needs two seeds: refuse up front, not after minutes of simulation.
     with pytest.raises(InputError, match="need at least 2"):
+        compare("bounce_rms", np.array([1.0, np.nan]), np.array([1.0, 2.0]))
+    with pytest.raises(InputError, match="one value per seed"):
         compare("bounce_rms", np.array([1.0]), np.array([1.0, 2.0]))
     with pytest.raises(InputError, match="need >= 2 seeds"):
         reproduce(tmp_path / "out", n_seeds=1, quiet=True)

@@ -1,15 +1,21 @@
 """The paper's claims C1–C7 (docs/reproduction.md) as tests with numbers, over seeds.
 
-Decision rules, stated once so that every verdict can be checked by hand:
+Both cars drive over the same roads (seed ``i`` is one road for both), so every rule is on
+the paired samples, the seeds on which both runs succeeded. Decision rules, stated once so
+that every verdict can be checked by hand:
 
-- "A > B" (or "<") holds when the 95% confidence interval of the difference of the seed
-  means (Welch–Satterthwaite t) lies entirely on that side of zero;
-- "about equal" holds when the 95% CI of the relative difference ``mean_A / mean_B - 1``
-  lies within ±10 %;
-- "less spread over seeds" holds when the 95% CI of the ratio of the seed standard
-  deviations lies below 1 (F distribution of the ratio of sample variances).
+- "A > B" (or "<") holds when the paired 95% Student-t interval of the mean difference
+  ``HIS - passive`` lies entirely on that side of zero;
+- "about equal" holds when the paired 95% interval of the relative difference
+  ``mean_HIS / mean_passive - 1`` (delta method) lies within ±10 %;
+- "less spread over seeds" holds when the 95% interval of the ratio of the seed standard
+  deviations ``std_HIS / std_passive`` lies below 1 (Pitman's interval for paired samples,
+  the inversion of the Pitman–Morgan test).
 
-Every interval comes from :mod:`hics_jax._stats`.
+Each check also carries the practical-relevance verdict of the ratio at ±10 %
+(:func:`hics_jax._stats.relevance_verdict`: "lower", "higher", "equal within the threshold"
+or "undecided"), so that a difference that holds but is small is visible as such. Every
+interval comes from :mod:`hics_jax._stats`.
 """
 
 from __future__ import annotations
@@ -34,9 +40,11 @@ class Comparison:
     passive_mean: float
     passive_ci: tuple[float, float]
     diff_ci: tuple[float, float]  # HIS - passive
-    rel_ci: tuple[float, float]  # HIS / passive - 1 (delta method)
+    rel_ci: tuple[float, float]  # HIS / passive - 1 (paired, delta method)
     spread_ratio: float  # std over seeds, HIS / passive
-    spread_ci: tuple[float, float]
+    spread_ci: tuple[float, float]  # Pitman's paired interval
+    spread_p: float  # Pitman–Morgan p-value of equal spreads
+    relevance: str  # the ratio HIS / passive read at ±EQUAL_BAND
     n: int
 
 
@@ -46,7 +54,8 @@ def _ci(x: np.ndarray) -> tuple[float, float]:
 
 
 def compare(metric: str, his: np.ndarray, passive: np.ndarray) -> Comparison:
-    """Compare the per-seed values of one metric (failed seeds already removed).
+    """Compare the paired per-seed values of one metric (entry ``i`` of both is seed ``i``;
+    a seed that failed on either car is NaN there and dropped from both).
 
     Example:
         >>> import numpy as np
@@ -59,16 +68,26 @@ def compare(metric: str, his: np.ndarray, passive: np.ndarray) -> Comparison:
         True
         >>> c.spread_ci[0] < 1 < c.spread_ci[1]  # 5 seeds cannot tell the spreads apart
         True
+        >>> c.relevance  # HIS / passive = 1.16, its CI beyond +10%
+        'higher'
     """
-    his, passive = np.asarray(his, float), np.asarray(passive, float)
-    if min(his.size, passive.size) < 2:
+    his, passive = np.asarray(his, float).ravel(), np.asarray(passive, float).ravel()
+    if his.shape != passive.shape:
         raise InputError(
-            f"{metric}: need at least 2 successful seeds per model to compare, got "
+            f"{metric}: paired samples need one value per seed for both cars, got "
             f"{his.size} (HIS) and {passive.size} (passive)"
         )
-    diff = _stats.welch_difference(passive, his)
-    rel = _stats.welch_relative(passive, his)
-    spread = _stats.spread_ratio(passive, his)
+    ok = np.isfinite(his) & np.isfinite(passive)
+    his, passive = his[ok], passive[ok]
+    if his.size < 2:  # (a spread interval needs 3: below that it is NaN and never passes)
+        raise InputError(
+            f"{metric}: need at least 2 seeds that succeeded on both cars to compare, got "
+            f"{his.size}"
+        )
+    diff = _stats.paired_difference(passive, his)
+    ratio = _stats.paired_ratio(passive, his)
+    rel = _stats.Interval(ratio.estimate - 1, ratio.lo - 1, ratio.hi - 1)
+    spread = _stats.paired_spread_ratio(passive, his)
     return Comparison(
         metric=metric,
         his_mean=float(his.mean()),
@@ -79,7 +98,9 @@ def compare(metric: str, his: np.ndarray, passive: np.ndarray) -> Comparison:
         rel_ci=(rel.lo, rel.hi),
         spread_ratio=spread.estimate,
         spread_ci=(spread.lo, spread.hi),
-        n=int(min(his.size, passive.size)),
+        spread_p=_stats.pitman_morgan(passive, his),
+        relevance=_stats.relevance_verdict(ratio, EQUAL_BAND),
+        n=int(his.size),
     )
 
 
@@ -161,7 +182,8 @@ def _as_dict(c: Comparison) -> dict:
         "his_mean": c.his_mean, "his_ci95": list(c.his_ci),
         "passive_mean": c.passive_mean, "passive_ci95": list(c.passive_ci),
         "diff_ci95": list(c.diff_ci), "rel_ci95": list(c.rel_ci),
-        "spread_ratio": c.spread_ratio, "spread_ratio_ci95": list(c.spread_ci), "n": c.n,
+        "spread_ratio": c.spread_ratio, "spread_ratio_ci95": list(c.spread_ci),
+        "spread_pitman_morgan_p": c.spread_p, "relevance_10pct": c.relevance, "n": c.n,
     }
 
 
@@ -170,10 +192,13 @@ def claims_markdown(claims: dict[str, dict], n_seeds: int, subset: dict | None =
     lines = [
         "# Claims of the paper, tested",
         "",
-        f"Seeds per run: **{n_seeds}** (ISO 8608 class A, independent tracks). Verdict rules:",
-        "a difference holds when its 95% CI excludes zero; \"about equal\" when the 95% CI of",
-        "the relative difference lies within ±10%; \"less spread\" when the 95% CI of the ratio",
-        "of seed standard deviations lies below 1. Metrics are the paper's RMS of all samples.",
+        f"Seeds per run: **{n_seeds}** (ISO 8608 class A, independent tracks), the same roads",
+        "for both cars, so every interval is on the paired seeds. Verdict rules: a difference",
+        "holds when the paired 95% t interval of HIS − passive excludes zero; \"about equal\"",
+        "when the paired 95% interval of HIS/passive − 1 lies within ±10%; \"less spread\"",
+        "when Pitman's paired 95% interval of the ratio of seed standard deviations lies below",
+        "1. \"at ±10%\" reads the ratio against ±10% (lower, higher, equal, undecided). Metrics",
+        "are the paper's RMS of all samples.",
         "",
         "| claim | scenario | statement | verdict |" + (" first 20 seeds |" if subset else ""),
         "|---|---|---|---|" + ("---|" if subset else ""),
@@ -189,15 +214,15 @@ def claims_markdown(claims: dict[str, dict], n_seeds: int, subset: dict | None =
         lines.append(f"### {cid}: {c['claim']} ({c['scenario']})")
         lines.append("")
         lines.append("| metric | test | HIS mean [95% CI] | passive mean [95% CI] | "
-                     "HIS/passive − 1 [95% CI] | spread ratio [95% CI] | passed |")
-        lines.append("|---|---|---|---|---|---|---|")
+                     "HIS/passive − 1 [95% CI] | at ±10% | spread ratio [95% CI] | passed |")
+        lines.append("|---|---|---|---|---|---|---|---|")
         for ch in c["checks"]:
             lines.append(
                 f"| {ch['metric']} | {ch['test']} | {_fmt(ch['his_mean'], ch['his_ci95'])} | "
                 f"{_fmt(ch['passive_mean'], ch['passive_ci95'])} | "
                 f"{100 * (ch['his_mean'] / ch['passive_mean'] - 1):+.1f}% "
                 f"[{100 * ch['rel_ci95'][0]:+.1f}, {100 * ch['rel_ci95'][1]:+.1f}] | "
-                f"{ch['spread_ratio']:.3f} [{ch['spread_ratio_ci95'][0]:.3f}, "
+                f"{ch['relevance_10pct']} | {ch['spread_ratio']:.3f} [{ch['spread_ratio_ci95'][0]:.3f}, "
                 f"{ch['spread_ratio_ci95'][1]:.3f}] | {'yes' if ch['passed'] else 'no'} |"
             )
         lines.append("")

@@ -140,7 +140,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     # Results file: one netCDF per run, plus a JSON summary of all of them.
     files = [res.save(out / f"results_{scen}_{model}.nc")
              for (scen, model), res in runs.results.items()]
-    claims, claims_md = _write_claims(out, runs.per_seed, n_seeds, files)
+    claims, claims_md = _write_claims(out, runs.paired, n_seeds, files)
     contact = {m: _contact_text(s) for m, s in setups.items()}
     md = ["# Reproduction of the paper's Section 3 study", "",
           f"Seeds per run: {n_seeds}; dampers: smooth form of Eq. (29) (ε = 0.005 m/s); "
@@ -178,6 +178,9 @@ class _Runs:
 
     results: dict = field(default_factory=dict)  # (scenario, model) -> Results
     per_seed: dict = field(default_factory=dict)  # (scenario, model) -> {metric: array}
+    # (scenario, model) -> {metric: array over all seeds, NaN where that seed failed}: entry
+    # i is road i for both cars, so the claims can pair them.
+    paired: dict = field(default_factory=dict)
     histories: dict = field(default_factory=dict)  # scenario -> {model: (n_save, k) array}
     times: dict = field(default_factory=dict)  # scenario -> (n_save,) array
 
@@ -191,6 +194,9 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
             runs.results[(scen_name, model)] = res
             runs.per_seed[(scen_name, model)] = {k: np.asarray(v)[res.ok]
                                                  for k, v in res.metrics.items()}
+            runs.paired[(scen_name, model)] = {
+                k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
+                for k, v in res.metrics.items()}
             h = simulate(setup, scen, np.array([0]), n_save=2401)
             runs.histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
             runs.times[scen_name] = h.history_times
@@ -198,7 +204,8 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
 
 
 def _write_claims(out: Path, per_seed: dict, n_seeds: int, files: list) -> tuple[dict, str]:
-    """Evaluate the claims and write ``claims.md`` and ``claims.json``."""
+    """Evaluate the claims on the paired per-seed metrics (NaN where a seed failed) and
+    write ``claims.md`` and ``claims.json``."""
     claims = evaluate_claims(per_seed)
     subset = None
     if n_seeds > 20:
