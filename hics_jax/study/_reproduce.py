@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,13 +14,13 @@ import numpy as np
 from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_text
-from .._stats import mean_interval
-from ..engine import METRICS, simulate
+from .._stats import mean_interval, summarize
+from ..engine import METRICS, OUTPUTS, RoadSpec, simulate
 from ..engine._metrics import UNITS
 from ..inputs import PointMass, iso8608_road, simulate_lap
 from ..inputs._plots import plot_ggv, plot_lap, plot_road
 from ..inputs._scenario import ConstantSpeed, Lap
-from ..models import modes
+from ..models import corner_matrix, modes
 from ._claims import claims_markdown, evaluate_claims
 from ._figures import plot_dampers, plot_delay, plot_rms_over_seeds, plot_time_responses
 
@@ -149,6 +150,8 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
           "(docs/models.md, \"Tyre contact\"). Gravity in roll and pitch: "
           f"{'on' if setups['passive'].body_gravity else 'off'}.", ""]
     md += _write_tables(out, runs.per_seed, setups, files)
+    decomposition, dmd = _write_decomposition(out, runs, setups, files)
+    md += dmd
     _log("figures", quiet)
     lap = _write_figures(fig_dir, runs, setups, n_seeds, files)
     md += ["## Figures", ""] + [f"![{p.stem}](figures/{p.relative_to(fig_dir)})"
@@ -165,6 +168,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
         "n_failed": {f"{s}_{m}": r.n_failed for (s, m), r in runs.results.items()},
         "lap_time_s": lap.lap_time,
         "tyre_contact": contact,
+        "lap_decomposition": decomposition,
         "files": sorted(str(p.relative_to(out)) for p in files),
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
@@ -183,6 +187,12 @@ class _Runs:
     paired: dict = field(default_factory=dict)
     histories: dict = field(default_factory=dict)  # scenario -> {model: (n_save, k) array}
     times: dict = field(default_factory=dict)  # scenario -> (n_save,) array
+    lap_all: dict = field(default_factory=dict)  # model -> Results with every seed's history
+    lap_flat: dict = field(default_factory=dict)  # model -> Results on a flat road
+
+
+N_SAVE = 2401  # history samples: 120 per second on the 20 s lap, 8 per wheel-hop period
+DECOMPOSITION_SEEDS = 50  # seeds whose lap histories are kept (memory: 0.4 MB per seed)
 
 
 def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
@@ -197,7 +207,18 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
             runs.paired[(scen_name, model)] = {
                 k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
                 for k, v in res.metrics.items()}
-            h = simulate(setup, scen, np.array([0]), n_save=2401)
+            if scen_name == "lap":
+                # Every seed's history (up to DECOMPOSITION_SEEDS) for the decomposition; its
+                # seed 0 is the figure's. And the same lap on a flat road.
+                n_hist = min(n_seeds, DECOMPOSITION_SEEDS)
+                _log(f"{setup.name} on the lap: histories of {n_hist} seeds, and a flat road",
+                     quiet)
+                h = simulate(setup, scen, n_hist, n_save=N_SAVE)
+                runs.lap_all[model] = h
+                runs.lap_flat[model] = simulate(setup, scen, np.array([0]), n_save=N_SAVE,
+                                                road=RoadSpec(iso_class=None))
+            else:
+                h = simulate(setup, scen, np.array([0]), n_save=N_SAVE)
             runs.histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
             runs.times[scen_name] = h.history_times
     return runs
@@ -240,6 +261,103 @@ def _write_tables(out: Path, per_seed: dict, setups: dict, files: list) -> list[
     atomic_write_text(out / "modes.md", "\n".join(md[-4:]))
     files.append(out / "modes.md")
     return md
+
+
+def road_plane(vehicle, road: np.ndarray) -> np.ndarray:
+    """``(x, phi, theta)`` of the plane through the four contact patches, least squares.
+
+    ``road`` holds road heights under FL FR RL RR in its last axis; the plane is the body
+    pose whose corners (:func:`~hics_jax.models.corner_matrix`) best fit them. Body angles
+    less this plane's are the angles relative to the road under the car.
+
+    Example:
+        >>> import numpy as np, hics_jax
+        >>> veh = hics_jax.load_vehicle("bs19")
+        >>> g = np.asarray(corner_matrix(veh))
+        >>> p = road_plane(veh, g @ np.array([0.01, 0.002, -0.003]))  # a plane is fitted exactly
+        >>> [round(float(x), 12) for x in p]
+        [0.01, 0.002, -0.003]
+    """
+    g = np.asarray(corner_matrix(vehicle), float)
+    return np.asarray(road, float) @ np.linalg.pinv(g).T
+
+
+def _rms(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(x), axis=axis))
+
+
+def lap_decomposition(all_seeds, flat, vehicle) -> dict:
+    """Each lap RMS metric split into the manoeuvre part and the road part.
+
+    - ``manoeuvre``: the metric on a flat road (the same lap, no road): what the weight
+      transfer and aero of the manoeuvres alone give.
+    - ``road``: the road-induced part, per seed the RMS of the output history less the
+      flat-road history (exact: what the road adds, sample by sample); ``road_quadrature``
+      is ``sqrt(total² - manoeuvre²)`` from the engine's metrics, which equals it when the
+      two parts are uncorrelated.
+    - ``roll_rel`` and ``pitch_rel``: body roll and pitch relative to the plane through the
+      four contact patches (:func:`road_plane`), the angles that change the ride height
+      the aero sees.
+
+    Intervals are Student t over seeds (:func:`hics_jax._stats.summarize`).
+    """
+    h = np.asarray(all_seeds.histories, float)  # (S, n_save, 19)
+    h_flat = np.asarray(flat.histories, float)[0]
+    ok = np.asarray(all_seeds.ok)
+    n_out = len(OUTPUTS)
+    out = {}
+    for i, name in enumerate(OUTPUTS):
+        key = f"{name}_rms"
+        total = np.asarray(all_seeds.metrics[key], float)[ok]
+        man = float(np.asarray(flat.metrics[key], float)[0])
+        road = _rms(h[ok, :, i] - h_flat[None, :, i])
+        quad = np.sqrt(np.maximum(total**2 - man**2, 0.0))
+        out[key] = {"total": summarize(total), "manoeuvre": man, "road": summarize(road),
+                    "road_quadrature": summarize(quad)}
+    plane = road_plane(vehicle, h[ok, :, n_out:n_out + 4])  # (S, n_save, 3)
+    for j, name in ((1, "roll"), (2, "pitch")):
+        rel = _rms(h[ok, :, j] - plane[..., j])
+        out[f"{name}_rel_rms"] = {"total": summarize(rel),
+                                  "manoeuvre": float(_rms(h_flat[:, j])),
+                                  "road": summarize(_rms(h[ok, :, j] - plane[..., j]
+                                                         - h_flat[None, :, j])),
+                                  "road_quadrature": None}
+    return out
+
+
+def _write_decomposition(out: Path, runs: "_Runs", setups: dict, files: list):
+    """The lap decomposition for both cars: JSON dict, ``lap_decomposition.csv`` and the
+    report's section."""
+    dec = {m: lap_decomposition(runs.lap_all[m], runs.lap_flat[m], setups[m].vehicle)
+           for m in ("passive", "his")}
+    rows = []
+    for key in dec["passive"]:
+        for m in ("passive", "his"):
+            d = dec[m][key]
+            rows.append({"metric": key, "model": m, "total_mean": d["total"]["mean"],
+                         "manoeuvre": d["manoeuvre"], "road_mean": d["road"]["mean"],
+                         "road_ci95_lo": d["road"]["ci95"][0],
+                         "road_ci95_hi": d["road"]["ci95"][1],
+                         "road_quadrature_mean": (d["road_quadrature"] or {}).get("mean",
+                                                                                   math.nan)})
+    files.append(_write_csv(rows, out / "lap_decomposition.csv"))
+    shown = ("bounce_rms", "roll_rms", "pitch_rms", "roll_rel_rms", "pitch_rel_rms",
+             "wheel_road_FL_rms", "tyre_load_FL_rms")
+    md = ["## Lap: manoeuvres against the road", "",
+          "Each lap metric split into the part a flat road already gives (the manoeuvres' "
+          "weight transfer and aero) and the part the road adds (per seed, the RMS of the "
+          "history less the flat-road history; mean [95% CI] over seeds). `*_rel`: roll and "
+          "pitch relative to the plane through the four contact patches. Units: m, rad, N.",
+          "",
+          "| metric | car | total | flat road (manoeuvres) | road part [95% CI] |",
+          "|---|---|---|---|---|"]
+    for r in rows:
+        if r["metric"] in shown:
+            md.append(f"| {r['metric']} | {r['model']} | {r['total_mean']:.4g} | "
+                      f"{r['manoeuvre']:.4g} | {r['road_mean']:.4g} "
+                      f"[{r['road_ci95_lo']:.4g}, {r['road_ci95_hi']:.4g}] |")
+    md.append("")
+    return dec, md
 
 
 def _write_figures(fig_dir: Path, runs: _Runs, setups: dict, n_seeds: int, files: list):

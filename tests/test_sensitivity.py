@@ -1,0 +1,43 @@
+"""`hics sensitivity`: the one-factor-at-a-time study on short scenarios, its resumption,
+its JSON shape and its refusal of unknown factors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hics_jax import ConstantSpeed, InputError, Lap
+from hics_jax.cli import main
+from hics_jax.inputs._trace import trace_from_arrays, write_trace_csv
+from hics_jax.study._claims import CLAIMS
+from hics_jax.study._sensitivity import scale_factor, sensitivity
+
+
+def test_unknown_factor_is_refused_naming_it(capsys):
+    with pytest.raises(InputError, match="'his.c_q'"):
+        scale_factor("his.c_q")
+    with pytest.raises(InputError, match="ambiguous"):
+        scale_factor("c_r")  # passive rear damping or HIS roll damping
+    assert main(["sensitivity", "--factor", "his.c_q", "--seeds", "3", "--json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "his.c_q" in err and len(err.splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_short_study_runs_resumes_and_covers_every_claim(tmp_path):
+    t = np.arange(0.0, 1.0 + 1e-9, 0.01)
+    lap = write_trace_csv(trace_from_arrays(t, np.full(t.size, 15.0), np.zeros(t.size),
+                                            np.where(t < 0.5, 0.0, 10.0)), tmp_path / "lap.csv")
+    scen = {"constant": ConstantSpeed(duration=0.5), "lap": Lap(track=str(lap))}  # shapes cached
+    kw = dict(factors=("his.c_w",), scenarios=scen, quiet=True, figures=False)
+    s = sensitivity(tmp_path / "out", 3, **kw)
+    assert set(s["baseline"]) == set(CLAIMS) and s["factors"] == [
+        {"name": "his.c_w", "levels": ["×0.03", "×0.1", "×0.3", "×3"]}]
+    assert all(len(s["verdicts"][c]["his.c_w"]) == 4 for c in CLAIMS)
+    # baseline: 2 cars × 2 scenarios; each level changes the HIS only (passive runs shared)
+    assert s["runs_total"] == 4 + 4 * 2 and s["runs_computed"] == 12
+    again = sensitivity(tmp_path / "out", 3, **kw)
+    assert again["runs_computed"] == 0 and again["verdicts"] == s["verdicts"]
+    saved = json.loads((tmp_path / "out" / "sensitivity.json").read_text())
+    assert saved["verdicts"] == s["verdicts"]
+    assert (tmp_path / "out" / "sensitivity.csv").read_text().count("\n") == 7 * 5 + 1
