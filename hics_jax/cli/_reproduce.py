@@ -15,12 +15,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=positive_int("--seeds", 2), default=20,
                    help="road seeds per run (default 20, as in the paper)")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--no-like-for-like", action="store_true",
+                   help="skip the like-for-like pairs (bs19-his-matched, the -targets cars)")
+    p.add_argument("--sensitivity", default=None,
+                   help="a hics sensitivity output folder: name the factors that flip each claim")
 
 
 def run(args: argparse.Namespace) -> dict:
     from ..study import reproduce
 
-    return reproduce(args.out, args.seeds, quiet=args.quiet or args.json)
+    return reproduce(args.out, args.seeds, quiet=args.quiet or args.json,
+                     like_for_like=not args.no_like_for_like, sensitivity=args.sensitivity)
 
 
 def render(payload: dict) -> str:

@@ -25,6 +25,9 @@ from ._claims import claims_markdown, evaluate_claims
 from ._figures import plot_dampers, plot_delay, plot_rms_over_seeds, plot_time_responses
 
 SETUPS = {"passive": "bs19-passive", "his": "bs19-his"}
+# The like-for-like pairs (docs/parameters.md): the same study, claims only.
+LIKE_FOR_LIKE = {"matched": {"passive": "bs19-passive", "his": "bs19-his-matched"},
+                 "targets": {"passive": "bs19-passive-targets", "his": "bs19-his-targets"}}
 # Paper's Tables A2/A3, with docs/parameters.md's reading of the swapped roll/pitch of Table A2.
 PAPER_MODES = {
     "passive": {"bounce": 1.76, "roll": 5.9, "pitch": 1.9, "warp": 1.9},
@@ -106,12 +109,23 @@ def _modal_rows(setups) -> list[dict]:
     return rows
 
 
-def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool = False) -> dict:
+def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool = False,
+              like_for_like: bool = True, sensitivity: str | Path | None = None) -> dict:
     """Run the paper's study and write figures, tables, claims and results to ``out``.
 
     The study is described in docs/reproduction.md. Both built-ins (``bs19-passive``,
     ``bs19-his``, smooth dampers) on both scenarios (25 m/s for 24 s; the ``fs-paper`` lap),
     class A roads, seeds ``0 … n_seeds-1``.
+
+    Args:
+        out: the output folder.
+        n_seeds: road seeds per run.
+        quiet: no progress on stderr.
+        like_for_like: also judge the claims on the like-for-like pairs (``bs19-passive``
+            against ``bs19-his-matched``; ``bs19-passive-targets`` against
+            ``bs19-his-targets``) on the same seeds, for the claim-by-claim table.
+        sensitivity: a ``sensitivity.json`` of ``hics sensitivity`` (or its folder), whose
+            factors that flip each verdict the claim-by-claim table then names.
 
     Returns:
         A summary dict: the output folder, seed count, verdicts and the files written.
@@ -142,6 +156,8 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     files = [res.save(out / f"results_{scen}_{model}.nc")
              for (scen, model), res in runs.results.items()]
     claims, claims_md = _write_claims(out, runs.paired, n_seeds, files)
+    others = _like_for_like(n_seeds, quiet) if like_for_like else {}
+    flips = _read_flips(sensitivity)
     contact = {m: _contact_text(s) for m, s in setups.items()}
     md = ["# Reproduction of the paper's Section 3 study", "",
           f"Seeds per run: {n_seeds}; dampers: smooth form of Eq. (29) (ε = 0.005 m/s); "
@@ -156,6 +172,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     lap = _write_figures(fig_dir, runs, setups, n_seeds, files)
     md += ["## Figures", ""] + [f"![{p.stem}](figures/{p.relative_to(fig_dir)})"
                                  for p in files if p.suffix == ".png"]
+    md += ["", "## Claims, claim by claim", "", *_claim_by_claim(claims, others, flips)]
     md += ["", "## Claims", "", claims_md.split("\n", 2)[2]]
     atomic_write_text(out / "report.md", "\n".join(md) + "\n")
     files.append(out / "report.md")
@@ -169,6 +186,9 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
         "lap_time_s": lap.lap_time,
         "tyre_contact": contact,
         "lap_decomposition": decomposition,
+        "claims_like_for_like": {pair: {cid: c["holds"] for cid, c in cl.items()}
+                                 for pair, cl in others.items()},
+        "flipped_by": flips,
         "files": sorted(str(p.relative_to(out)) for p in files),
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
@@ -222,6 +242,54 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
             runs.histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
             runs.times[scen_name] = h.history_times
     return runs
+
+
+def _like_for_like(n_seeds: int, quiet: bool) -> dict[str, dict]:
+    """The claims on each like-for-like pair, on the same seeds (paired rules)."""
+    out = {}
+    for pair, names in LIKE_FOR_LIKE.items():
+        data = {}
+        for scen_name, scen in _scenarios().items():
+            for model, name in names.items():
+                _log(f"{name} on {scen_name}: {n_seeds} seeds (like-for-like, {pair})", quiet)
+                res = simulate(load_setup(name), scen, n_seeds, progress=False)
+                data[(scen_name, model)] = {
+                    k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
+                    for k, v in res.metrics.items()}
+        out[pair] = evaluate_claims(data)
+    return out
+
+
+def _read_flips(path: str | Path | None) -> dict[str, list[str]] | None:
+    """``{claim: [factors that flip it]}`` from a ``hics sensitivity`` result, if given."""
+    if path is None:
+        return None
+    p = Path(path)
+    p = p / "sensitivity.json" if p.is_dir() else p
+    try:
+        return json.loads(p.read_text())["flipped_by"]
+    except (OSError, ValueError, KeyError) as err:
+        raise InputError(f"sensitivity: cannot read the factors from {p} ({err})") from None
+
+
+def _claim_by_claim(claims: dict, others: dict, flips: dict | None) -> list[str]:
+    """The report's verdict table: the paper's cars, the like-for-like pairs, the flips."""
+    def v(c: dict) -> str:
+        return "holds" if c["holds"] else "does not hold"
+
+    cols = ["claim", "scenario", "statement", "paper's cars", *(f"{p} pair" for p in others),
+            "flipped by (hics sensitivity)"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for cid, c in claims.items():
+        row = [cid, c["scenario"], c["claim"], f"**{v(c)}**",
+               *(v(o[cid]) for o in others.values()),
+               ", ".join(flips.get(cid, [])) or "nothing" if flips is not None else "not run"]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "Pairs: matched = bs19-passive against bs19-his-matched (the same bounce, "
+              "pitch and roll modes); targets = bs19-passive-targets against bs19-his-targets "
+              "(the paper's design targets; docs/parameters.md). The same seeds and the same "
+              "paired rules for every pair."]
+    return lines
 
 
 def _write_claims(out: Path, per_seed: dict, n_seeds: int, files: list) -> tuple[dict, str]:

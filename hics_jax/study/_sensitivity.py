@@ -190,6 +190,49 @@ def _lap_smoothing(out: Path, windows: tuple[float, ...] = (0.0, 0.2, 0.5)) -> F
     return Factor("lap_smoothing", tuple(f"{w:g} s" for w in windows), apply)
 
 
+def road_factor(spec: str) -> Factor:
+    """A factor that sets one field of the road spec: ``"road.FIELD=V1,V2"``.
+
+    Values are read as numbers where they parse as numbers, else kept as text, so a road
+    option added to :class:`~hics_jax.engine.RoadSpec` needs no code here (e.g. a random
+    amplitude option, ``road.amplitudes=rayleigh``, once the road has one).
+
+    Example:
+        >>> road_factor("road.level=geometric_mean").levels
+        ('level=geometric_mean',)
+        >>> road_factor("road.colour=red")
+        Traceback (most recent call last):
+        ...
+        hics_jax._errors.InputError: sensitivity factor 'road.colour': the road has no field ...
+    """
+    name, _, values = spec.partition("=")
+    fld = name.removeprefix("road.")
+    known = [f.name for f in dataclasses.fields(RoadSpec)]
+    if fld not in known:
+        raise InputError(f"sensitivity factor {name!r}: the road has no field {fld!r} "
+                         f"(fields: {', '.join(known)})")
+    if not values:
+        raise InputError(f"sensitivity factor {name!r}: give its levels as {name}=V1,V2")
+
+    def parse(x: str):
+        try:
+            return float(x)
+        except ValueError:
+            return x
+
+    vals = tuple(parse(x.strip()) for x in values.split(","))
+
+    def apply(v: Variant, i: int) -> Variant:
+        try:
+            road = dataclasses.replace(v.road, **{fld: vals[i]})
+        except (TypeError, ValueError) as err:
+            raise InputError(f"sensitivity factor {name!r}: {err}") from None
+        return dataclasses.replace(v, road=road)
+
+    return Factor(name, tuple(f"{fld}={x:g}" if isinstance(x, float) else f"{fld}={x}"
+                              for x in vals), apply)
+
+
 def _cars() -> Factor:
     pairs = (("bs19-passive", "bs19-his-matched"), ("bs19-passive-targets", "bs19-his-targets"))
 
@@ -206,7 +249,8 @@ BUILTIN_FACTORS = ("his.c_r", "his.c_p", "his.c_b", "his.c_w", "his_reading", "h
 
 def default_factors(out: Path, names: tuple[str, ...] | None = None) -> list[Factor]:
     """The factors by name (default :data:`BUILTIN_FACTORS`); a registry parameter name
-    not among them is a :func:`scale_factor`.
+    not among them is a :func:`scale_factor`, and ``road.FIELD=V1,V2`` a
+    :func:`road_factor`.
 
     Example:
         >>> import tempfile
@@ -222,7 +266,12 @@ def default_factors(out: Path, names: tuple[str, ...] | None = None) -> list[Fac
     }
     out_list = []
     for n in names or BUILTIN_FACTORS:
-        out_list.append(make[n]() if n in make else scale_factor(n))
+        if n in make:
+            out_list.append(make[n]())
+        elif n.startswith("road."):
+            out_list.append(road_factor(n))
+        else:
+            out_list.append(scale_factor(n))
     return out_list
 
 
@@ -361,6 +410,12 @@ def sensitivity(
     result = _assemble(out, fs, claims, seeds, figures)
     result["implausible"] = {f"{fname} {fs_level(fs, fname, i)}": where
                              for (fname, i), where in implausible.items() if where}
+    # The numbers behind each verdict, per factor level: every check of every claim.
+    result["checks"] = {f"{fname} {fs_level(fs, fname, i)}": {
+        cid: [{"test": ch["test"], "passed": ch["passed"],
+               "rel_ci95": ch["rel_ci95"], "spread_ratio": ch["spread_ratio"],
+               "spread_ratio_ci95": ch["spread_ratio_ci95"]} for ch in c["checks"]]
+        for cid, c in claims[(fname, i)].items()} for fname, i, _ in variants}
     if result["implausible"]:
         note = ["", "## Runs that went unstable", "",
                 f"A seed with a bounce RMS above {IMPLAUSIBLE_BOUNCE} m is a run that went "
@@ -497,4 +552,5 @@ def _tornados(folder: Path, fs, base, effects, verdicts) -> list[Path]:
     return paths
 
 
-__all__ = ["BUILTIN_FACTORS", "Factor", "default_factors", "scale_factor", "sensitivity"]
+__all__ = ["BUILTIN_FACTORS", "Factor", "default_factors", "road_factor", "scale_factor",
+           "sensitivity"]
