@@ -111,7 +111,7 @@ def test_reproduce_end_to_end(tmp_path, capsys):
         "claims.md", "modes.md", "report.md"]
     expected = [
         "claims.md", "claims.json", "report.md", "modes.md", "modes.csv", "summary.json",
-        "metrics_constant.csv", "metrics_lap.csv",
+        "metrics_constant.csv", "metrics_lap.csv", "lap_decomposition.csv",
         *(f"results_{s}_{m}.nc" for s in ("constant", "lap") for m in ("passive", "his")),
         *(f"figures/{f}.png" for f in ("time_constant", "time_lap", "rms_constant", "rms_lap",
                                        "delay_lap", "road_psd", "ggv", "dampers")),
@@ -119,6 +119,14 @@ def test_reproduce_end_to_end(tmp_path, capsys):
     ]
     for f in expected:
         assert (out / f).is_file() and (out / f).stat().st_size > 0, f
+    # the like-for-like verdicts, and the lap split into manoeuvres and road
+    assert sorted(summary["claims_like_for_like"]) == ["matched", "targets"]
+    assert all(len(v) == 7 for v in summary["claims_like_for_like"].values())
+    dec = summary["lap_decomposition"]["his"]
+    assert {"roll_rel_rms", "pitch_rel_rms", "wheel_road_FL_rms"} <= set(dec)
+    w = dec["wheel_road_FL_rms"]
+    assert 0 < w["manoeuvre"] < w["total"]["mean"] and w["road"]["mean"] > 0
+    assert "## Claims, claim by claim" in (out / "report.md").read_text()
     text = (out / "claims.md").read_text()
     for cid in summary["claims"]:
         assert f"| {cid} |" in text
