@@ -14,7 +14,7 @@ from hics_jax.study._sensitivity import scale_factor, sensitivity
 
 
 def test_unknown_factor_is_refused_naming_it(capsys):
-    with pytest.raises(InputError, match="'his.c_q'"):
+    with pytest.raises(InputError, match=r"'his\.c_q'"):
         scale_factor("his.c_q")
     with pytest.raises(InputError, match="ambiguous"):
         scale_factor("c_r")  # passive rear damping or HIS roll damping

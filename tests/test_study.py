@@ -4,7 +4,6 @@ import json
 
 import numpy as np
 import pytest
-
 from scipy import stats
 
 from hics_jax import InputError, _stats

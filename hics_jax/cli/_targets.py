@@ -22,7 +22,7 @@ def run(args: argparse.Namespace) -> dict:
     payload: dict = {"zeta_target": T.ZETA_TARGET, "setups": {}}
     for name in ("bs19-passive", "bs19-his"):
         payload["setups"][name] = T.design_summary(load_setup(name))
-    for name, (_, fn, _, what) in T.DERIVED.items():
+    for name, (_, fn, _, _) in T.DERIVED.items():
         payload["setups"][name] = T.design_summary(fn())
     payload["eq30_readings"] = T.stiffness_reading_table()
     if args.write or args.out:

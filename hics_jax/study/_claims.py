@@ -222,7 +222,8 @@ def claims_markdown(claims: dict[str, dict], n_seeds: int, subset: dict | None =
                 f"{_fmt(ch['passive_mean'], ch['passive_ci95'])} | "
                 f"{100 * (ch['his_mean'] / ch['passive_mean'] - 1):+.1f}% "
                 f"[{100 * ch['rel_ci95'][0]:+.1f}, {100 * ch['rel_ci95'][1]:+.1f}] | "
-                f"{ch['relevance_10pct']} | {ch['spread_ratio']:.3f} [{ch['spread_ratio_ci95'][0]:.3f}, "
+                f"{ch['relevance_10pct']} | {ch['spread_ratio']:.3f} "
+                f"[{ch['spread_ratio_ci95'][0]:.3f}, "
                 f"{ch['spread_ratio_ci95'][1]:.3f}] | {'yes' if ch['passed'] else 'no'} |"
             )
         lines.append("")

@@ -255,8 +255,10 @@ def default_factors(out: Path, names: tuple[str, ...] | None = None) -> list[Fac
     Example:
         >>> import tempfile
         >>> fs = default_factors(Path(tempfile.mkdtemp()))
-        >>> [f.name for f in fs][:5], fs[6].levels
-        (['his.c_r', 'his.c_p', 'his.c_b', 'his.c_w', 'his_reading'], ('100 N*s/m', '250 N*s/m', '500 N*s/m'))
+        >>> [f.name for f in fs][:5]
+        ['his.c_r', 'his.c_p', 'his.c_b', 'his.c_w', 'his_reading']
+        >>> fs[6].name, fs[6].levels
+        ('c_t', ('100 N*s/m', '250 N*s/m', '500 N*s/m'))
     """
     make = {
         "his_reading": _reading, "his_area_split": _area_split,
@@ -529,10 +531,10 @@ def _tornados(folder: Path, fs, base, effects, verdicts) -> list[Path]:
         for f in fs:
             e = [100 * x for x in effects[cid][f.name]]
             flip = any(v != _verdict(base[cid]) for v in verdicts[cid][f.name])
-            spans.append((f.name, min(e + [b]), max(e + [b]), flip))
+            spans.append((f.name, min([*e, b]), max([*e, b]), flip))
         spans.sort(key=lambda s: s[2] - s[1])
         fig, ax = plt.subplots(figsize=(7, 0.35 * len(spans) + 1.5))
-        for j, (name, lo, hi, flip) in enumerate(spans):
+        for j, (_, lo, hi, flip) in enumerate(spans):
             # A run that went unstable reads as 1e10 %: clip it, and say so on the bar.
             c_lo, c_hi = max(lo, -100.0), min(hi, AXIS_MAX)
             ax.barh(j, c_hi - c_lo, left=c_lo, color="tab:red" if flip else "tab:gray")

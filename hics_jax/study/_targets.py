@@ -331,7 +331,8 @@ DERIVED = {
                          "(frequency and damping ratio)"),
     "bs19-his-targets": ("bs19-his", his_targets, HIS_SOLVED,
                          "bs19-his at the paper's targets: roll 0.5 deg/g, pitch 0.75 deg/g, "
-                         f"bounce 2 Hz, unit dampings by Eq. (30) per mode at zeta = {ZETA_TARGET}"),
+                         "bounce 2 Hz, unit dampings by Eq. (30) per mode at zeta = "
+                         f"{ZETA_TARGET}"),
     "bs19-passive-targets": ("bs19-passive", passive_targets,
                              ("k_f", "k_r", "c_f", "c_r", "arb_f", "arb_r"),
                              "bs19-passive at bounce 2 Hz and roll 0.5 deg/g (pitch follows), "
@@ -369,6 +370,7 @@ def derived_toml(name: str) -> str:
 def write_builtins(folder: str | Path | None = None) -> list[Path]:
     """Write the three derived built-ins' TOML files (default: the package's configs)."""
     folder = config_dir() if folder is None else Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
     out = []
     for name in DERIVED:
         path = folder / f"{name}.toml"
@@ -427,7 +429,20 @@ def his_reading(setup: Setup, reading: str) -> Setup:
     return _with(setup, vals, setup.name)
 
 
-__all__ = ["BODY_MODES", "DERIVED", "ZETA_TARGET", "body_modes", "derived_toml",
-           "eq30_unit_dampings", "unit_modal_mass",
-           "design_summary", "his_matched", "his_reading", "his_targets", "passive_targets",
-           "pitch_gradient", "stiffness_reading_table", "write_builtins"]
+__all__ = [
+    "BODY_MODES",
+    "DERIVED",
+    "ZETA_TARGET",
+    "body_modes",
+    "derived_toml",
+    "design_summary",
+    "eq30_unit_dampings",
+    "his_matched",
+    "his_reading",
+    "his_targets",
+    "passive_targets",
+    "pitch_gradient",
+    "stiffness_reading_table",
+    "unit_modal_mass",
+    "write_builtins",
+]
