@@ -54,7 +54,7 @@ def render(payload: dict) -> str:
         lines.append(f"{cid:<6}{v:<10}{', '.join(payload['flipped_by'][cid]) or '-'}")
     lines.append(f"factors: {', '.join(names)}")
     for k, where in payload.get("implausible", {}).items():
-        lines.append(f"unstable (bounce RMS > 0.5 m, a seed the solver did not flag): {k}: "
-                     f"{', '.join(where)}")
+        lines.append(f"unstable seeds (bounce RMS > 0.5 m, not flagged by the solver; "
+                     f"counted as failed): {k}: {', '.join(where)}")
     lines.append(f"wrote {payload['out']}/sensitivity.md")
     return "\n".join(lines)

@@ -303,10 +303,18 @@ def _run_unit(setup, scenario, road, seeds: int, master_seed: int) -> bytes:
     return buf.getvalue()
 
 
-def _load_unit(path: Path) -> dict[str, np.ndarray]:
+def _load_unit(path: Path) -> tuple[dict[str, np.ndarray], int]:
+    """A unit's metrics, NaN on failed seeds, and how many seeds went unstable unflagged.
+
+    A seed whose bounce RMS exceeds :data:`IMPLAUSIBLE_BOUNCE` diverged although the solver
+    reported success; it is counted as failed (NaN), not as data, and reported.
+    """
     with np.load(path) as z:
-        ok = z["status"] == 0
-        return {k: np.where(ok, z["metrics"][i], np.nan) for i, k in enumerate(METRICS)}
+        bounce = z["metrics"][METRICS.index("bounce_rms")]
+        unstable = (z["status"] == 0) & ~(bounce <= IMPLAUSIBLE_BOUNCE)
+        ok = (z["status"] == 0) & ~unstable
+        return ({k: np.where(ok, z["metrics"][i], np.nan) for i, k in enumerate(METRICS)},
+                int(unstable.sum()))
 
 
 def _log(msg: str, quiet: bool) -> None:
@@ -404,11 +412,12 @@ def sensitivity(
     claims: dict[tuple[str, int], dict] = {}
     implausible: dict[tuple[str, int], list[str]] = {}
     for fname, i, _ in variants:
-        data = {(scen, model): _load_unit(out / "units" / f"{keys[(fname, i, scen, model)]}.npz")
-                for scen in ("constant", "lap") for model in ("passive", "his")}
-        claims[(fname, i)] = evaluate_claims(data)
-        implausible[(fname, i)] = [f"{scen} {model}" for (scen, model), d in data.items()
-                                   if np.nanmax(d["bounce_rms"]) > IMPLAUSIBLE_BOUNCE]
+        loaded = {(scen, model): _load_unit(out / "units" /
+                                            f"{keys[(fname, i, scen, model)]}.npz")
+                  for scen in ("constant", "lap") for model in ("passive", "his")}
+        claims[(fname, i)] = evaluate_claims({k: d for k, (d, _) in loaded.items()})
+        implausible[(fname, i)] = [f"{scen} {model} ({n} of {seeds} seeds)"
+                                   for (scen, model), (_, n) in loaded.items() if n]
     result = _assemble(out, fs, claims, seeds, figures)
     result["implausible"] = {f"{fname} {fs_level(fs, fname, i)}": where
                              for (fname, i), where in implausible.items() if where}
@@ -420,9 +429,9 @@ def sensitivity(
         for cid, c in claims[(fname, i)].items()} for fname, i, _ in variants}
     if result["implausible"]:
         note = ["", "## Runs that went unstable", "",
-                f"A seed with a bounce RMS above {IMPLAUSIBLE_BOUNCE} m is a run that went "
-                "unstable without the solver flagging it; the claims at these levels rest on "
-                "it and are not to be read:", ""]
+                f"A seed with a bounce RMS above {IMPLAUSIBLE_BOUNCE} m went unstable without "
+                "the solver flagging it. Such seeds are counted as failed (left out of both "
+                "cars' pairs), so the verdicts at these levels rest on fewer seeds:", ""]
         note += [f"- {k}: {', '.join(w)}" for k, w in result["implausible"].items()]
         md = out / "sensitivity.md"
         atomic_write_text(md, md.read_text() + "\n".join(note) + "\n")
