@@ -36,14 +36,16 @@ def test_matched_his_has_the_passive_cars_body_modes():
 
 
 def test_target_cars_meet_the_targets():
-    for name in ("bs19-his-targets", "bs19-passive-targets"):
-        s = hics_jax.load_setup(name)
-        assert float(roll_gradient(s)) == pytest.approx(0.5, rel=1e-6)
+    # T.gradients is roll_gradient and pitch_gradient, compiled once for both cars
+    his, passive = (hics_jax.load_setup(n) for n in ("bs19-his-targets", "bs19-passive-targets"))
+    for s in (his, passive):
+        assert T.gradients(s)[0] == pytest.approx(0.5, rel=1e-6)
         assert body(s)["bounce"][0] == pytest.approx(2.0, rel=1e-6)
-    assert float(T.pitch_gradient(hics_jax.load_setup("bs19-his-targets"))) == pytest.approx(
-        0.75, rel=1e-6)
+    assert T.gradients(his)[1] == pytest.approx(0.75, rel=1e-6)
     # The passive car cannot hold pitch too: its springs are fixed by the bounce target.
-    assert float(T.pitch_gradient(hics_jax.load_setup("bs19-passive-targets"))) > 2.0
+    assert T.gradients(passive)[1] > 2.0
+    # and the compiled pair is the plain functions
+    assert float(roll_gradient(his)) == pytest.approx(T.gradients(his)[0], rel=1e-12)
 
 
 def test_target_dampings_are_eq30_per_mode():
