@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,17 +14,20 @@ import numpy as np
 from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_text
-from .._stats import mean_interval
-from ..engine import METRICS, simulate
+from .._stats import mean_interval, summarize
+from ..engine import METRICS, OUTPUTS, RoadSpec, simulate
 from ..engine._metrics import UNITS
 from ..inputs import PointMass, iso8608_road, simulate_lap
 from ..inputs._plots import plot_ggv, plot_lap, plot_road
 from ..inputs._scenario import ConstantSpeed, Lap
-from ..models import modes
+from ..models import corner_matrix, modes
 from ._claims import claims_markdown, evaluate_claims
 from ._figures import plot_dampers, plot_delay, plot_rms_over_seeds, plot_time_responses
 
 SETUPS = {"passive": "bs19-passive", "his": "bs19-his"}
+# The like-for-like pairs (docs/parameters.md): the same study, claims only.
+LIKE_FOR_LIKE = {"matched": {"passive": "bs19-passive", "his": "bs19-his-matched"},
+                 "targets": {"passive": "bs19-passive-targets", "his": "bs19-his-targets"}}
 # Paper's Tables A2/A3, with docs/parameters.md's reading of the swapped roll/pitch of Table A2.
 PAPER_MODES = {
     "passive": {"bounce": 1.76, "roll": 5.9, "pitch": 1.9, "warp": 1.9},
@@ -105,12 +109,23 @@ def _modal_rows(setups) -> list[dict]:
     return rows
 
 
-def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool = False) -> dict:
+def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool = False,
+              like_for_like: bool = True, sensitivity: str | Path | None = None) -> dict:
     """Run the paper's study and write figures, tables, claims and results to ``out``.
 
     The study is described in docs/reproduction.md. Both built-ins (``bs19-passive``,
     ``bs19-his``, smooth dampers) on both scenarios (25 m/s for 24 s; the ``fs-paper`` lap),
     class A roads, seeds ``0 … n_seeds-1``.
+
+    Args:
+        out: the output folder.
+        n_seeds: road seeds per run.
+        quiet: no progress on stderr.
+        like_for_like: also judge the claims on the like-for-like pairs (``bs19-passive``
+            against ``bs19-his-matched``; ``bs19-passive-targets`` against
+            ``bs19-his-targets``) on the same seeds, for the claim-by-claim table.
+        sensitivity: a ``sensitivity.json`` of ``hics sensitivity`` (or its folder), whose
+            factors that flip each verdict the claim-by-claim table then names.
 
     Returns:
         A summary dict: the output folder, seed count, verdicts and the files written.
@@ -140,7 +155,9 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     # Results file: one netCDF per run, plus a JSON summary of all of them.
     files = [res.save(out / f"results_{scen}_{model}.nc")
              for (scen, model), res in runs.results.items()]
-    claims, claims_md = _write_claims(out, runs.per_seed, n_seeds, files)
+    claims, claims_md = _write_claims(out, runs.paired, n_seeds, files)
+    others = _like_for_like(n_seeds, quiet) if like_for_like else {}
+    flips = _read_flips(sensitivity)
     contact = {m: _contact_text(s) for m, s in setups.items()}
     md = ["# Reproduction of the paper's Section 3 study", "",
           f"Seeds per run: {n_seeds}; dampers: smooth form of Eq. (29) (ε = 0.005 m/s); "
@@ -149,10 +166,13 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
           "(docs/models.md, \"Tyre contact\"). Gravity in roll and pitch: "
           f"{'on' if setups['passive'].body_gravity else 'off'}.", ""]
     md += _write_tables(out, runs.per_seed, setups, files)
+    decomposition, dmd = _write_decomposition(out, runs, setups, files)
+    md += dmd
     _log("figures", quiet)
     lap = _write_figures(fig_dir, runs, setups, n_seeds, files)
     md += ["## Figures", ""] + [f"![{p.stem}](figures/{p.relative_to(fig_dir)})"
                                  for p in files if p.suffix == ".png"]
+    md += ["", "## Claims, claim by claim", "", *_claim_by_claim(claims, others, flips)]
     md += ["", "## Claims", "", claims_md.split("\n", 2)[2]]
     atomic_write_text(out / "report.md", "\n".join(md) + "\n")
     files.append(out / "report.md")
@@ -165,6 +185,10 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
         "n_failed": {f"{s}_{m}": r.n_failed for (s, m), r in runs.results.items()},
         "lap_time_s": lap.lap_time,
         "tyre_contact": contact,
+        "lap_decomposition": decomposition,
+        "claims_like_for_like": {pair: {cid: c["holds"] for cid, c in cl.items()}
+                                 for pair, cl in others.items()},
+        "flipped_by": flips,
         "files": sorted(str(p.relative_to(out)) for p in files),
     }
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))
@@ -178,8 +202,17 @@ class _Runs:
 
     results: dict = field(default_factory=dict)  # (scenario, model) -> Results
     per_seed: dict = field(default_factory=dict)  # (scenario, model) -> {metric: array}
+    # (scenario, model) -> {metric: array over all seeds, NaN where that seed failed}: entry
+    # i is road i for both cars, so the claims can pair them.
+    paired: dict = field(default_factory=dict)
     histories: dict = field(default_factory=dict)  # scenario -> {model: (n_save, k) array}
     times: dict = field(default_factory=dict)  # scenario -> (n_save,) array
+    lap_all: dict = field(default_factory=dict)  # model -> Results with every seed's history
+    lap_flat: dict = field(default_factory=dict)  # model -> Results on a flat road
+
+
+N_SAVE = 2401  # history samples: 120 per second on the 20 s lap, 8 per wheel-hop period
+DECOMPOSITION_SEEDS = 50  # seeds whose lap histories are kept (memory: 0.4 MB per seed)
 
 
 def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
@@ -191,14 +224,77 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
             runs.results[(scen_name, model)] = res
             runs.per_seed[(scen_name, model)] = {k: np.asarray(v)[res.ok]
                                                  for k, v in res.metrics.items()}
-            h = simulate(setup, scen, np.array([0]), n_save=2401)
+            runs.paired[(scen_name, model)] = {
+                k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
+                for k, v in res.metrics.items()}
+            if scen_name == "lap":
+                # Every seed's history (up to DECOMPOSITION_SEEDS) for the decomposition; its
+                # seed 0 is the figure's. And the same lap on a flat road.
+                n_hist = min(n_seeds, DECOMPOSITION_SEEDS)
+                _log(f"{setup.name} on the lap: histories of {n_hist} seeds, and a flat road",
+                     quiet)
+                h = simulate(setup, scen, n_hist, n_save=N_SAVE)
+                runs.lap_all[model] = h
+                runs.lap_flat[model] = simulate(setup, scen, np.array([0]), n_save=N_SAVE,
+                                                road=RoadSpec(iso_class=None))
+            else:
+                h = simulate(setup, scen, np.array([0]), n_save=N_SAVE)
             runs.histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
             runs.times[scen_name] = h.history_times
     return runs
 
 
+def _like_for_like(n_seeds: int, quiet: bool) -> dict[str, dict]:
+    """The claims on each like-for-like pair, on the same seeds (paired rules)."""
+    out = {}
+    for pair, names in LIKE_FOR_LIKE.items():
+        data = {}
+        for scen_name, scen in _scenarios().items():
+            for model, name in names.items():
+                _log(f"{name} on {scen_name}: {n_seeds} seeds (like-for-like, {pair})", quiet)
+                res = simulate(load_setup(name), scen, n_seeds, progress=False)
+                data[(scen_name, model)] = {
+                    k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
+                    for k, v in res.metrics.items()}
+        out[pair] = evaluate_claims(data)
+    return out
+
+
+def _read_flips(path: str | Path | None) -> dict[str, list[str]] | None:
+    """``{claim: [factors that flip it]}`` from a ``hics sensitivity`` result, if given."""
+    if path is None:
+        return None
+    p = Path(path)
+    p = p / "sensitivity.json" if p.is_dir() else p
+    try:
+        return json.loads(p.read_text())["flipped_by"]
+    except (OSError, ValueError, KeyError) as err:
+        raise InputError(f"sensitivity: cannot read the factors from {p} ({err})") from None
+
+
+def _claim_by_claim(claims: dict, others: dict, flips: dict | None) -> list[str]:
+    """The report's verdict table: the paper's cars, the like-for-like pairs, the flips."""
+    def v(c: dict) -> str:
+        return "holds" if c["holds"] else "does not hold"
+
+    cols = ["claim", "scenario", "statement", "paper's cars", *(f"{p} pair" for p in others),
+            "flipped by (hics sensitivity)"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for cid, c in claims.items():
+        row = [cid, c["scenario"], c["claim"], f"**{v(c)}**",
+               *(v(o[cid]) for o in others.values()),
+               ", ".join(flips.get(cid, [])) or "nothing" if flips is not None else "not run"]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "Pairs: matched = bs19-passive against bs19-his-matched (the same bounce, "
+              "pitch and roll modes); targets = bs19-passive-targets against bs19-his-targets "
+              "(the paper's design targets; docs/parameters.md). The same seeds and the same "
+              "paired rules for every pair."]
+    return lines
+
+
 def _write_claims(out: Path, per_seed: dict, n_seeds: int, files: list) -> tuple[dict, str]:
-    """Evaluate the claims and write ``claims.md`` and ``claims.json``."""
+    """Evaluate the claims on the paired per-seed metrics (NaN where a seed failed) and
+    write ``claims.md`` and ``claims.json``."""
     claims = evaluate_claims(per_seed)
     subset = None
     if n_seeds > 20:
@@ -233,6 +329,103 @@ def _write_tables(out: Path, per_seed: dict, setups: dict, files: list) -> list[
     atomic_write_text(out / "modes.md", "\n".join(md[-4:]))
     files.append(out / "modes.md")
     return md
+
+
+def road_plane(vehicle, road: np.ndarray) -> np.ndarray:
+    """``(x, phi, theta)`` of the plane through the four contact patches, least squares.
+
+    ``road`` holds road heights under FL FR RL RR in its last axis; the plane is the body
+    pose whose corners (:func:`~hics_jax.models.corner_matrix`) best fit them. Body angles
+    less this plane's are the angles relative to the road under the car.
+
+    Example:
+        >>> import numpy as np, hics_jax
+        >>> veh = hics_jax.load_vehicle("bs19")
+        >>> g = np.asarray(corner_matrix(veh))
+        >>> p = road_plane(veh, g @ np.array([0.01, 0.002, -0.003]))  # a plane is fitted exactly
+        >>> [round(float(x), 12) for x in p]
+        [0.01, 0.002, -0.003]
+    """
+    g = np.asarray(corner_matrix(vehicle), float)
+    return np.asarray(road, float) @ np.linalg.pinv(g).T
+
+
+def _rms(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(x), axis=axis))
+
+
+def lap_decomposition(all_seeds, flat, vehicle) -> dict:
+    """Each lap RMS metric split into the manoeuvre part and the road part.
+
+    - ``manoeuvre``: the metric on a flat road (the same lap, no road): what the weight
+      transfer and aero of the manoeuvres alone give.
+    - ``road``: the road-induced part, per seed the RMS of the output history less the
+      flat-road history (exact: what the road adds, sample by sample); ``road_quadrature``
+      is ``sqrt(total² - manoeuvre²)`` from the engine's metrics, which equals it when the
+      two parts are uncorrelated.
+    - ``roll_rel`` and ``pitch_rel``: body roll and pitch relative to the plane through the
+      four contact patches (:func:`road_plane`), the angles that change the ride height
+      the aero sees.
+
+    Intervals are Student t over seeds (:func:`hics_jax._stats.summarize`).
+    """
+    h = np.asarray(all_seeds.histories, float)  # (S, n_save, 19)
+    h_flat = np.asarray(flat.histories, float)[0]
+    ok = np.asarray(all_seeds.ok)
+    n_out = len(OUTPUTS)
+    out = {}
+    for i, name in enumerate(OUTPUTS):
+        key = f"{name}_rms"
+        total = np.asarray(all_seeds.metrics[key], float)[ok]
+        man = float(np.asarray(flat.metrics[key], float)[0])
+        road = _rms(h[ok, :, i] - h_flat[None, :, i])
+        quad = np.sqrt(np.maximum(total**2 - man**2, 0.0))
+        out[key] = {"total": summarize(total), "manoeuvre": man, "road": summarize(road),
+                    "road_quadrature": summarize(quad)}
+    plane = road_plane(vehicle, h[ok, :, n_out:n_out + 4])  # (S, n_save, 3)
+    for j, name in ((1, "roll"), (2, "pitch")):
+        rel = _rms(h[ok, :, j] - plane[..., j])
+        out[f"{name}_rel_rms"] = {"total": summarize(rel),
+                                  "manoeuvre": float(_rms(h_flat[:, j])),
+                                  "road": summarize(_rms(h[ok, :, j] - plane[..., j]
+                                                         - h_flat[None, :, j])),
+                                  "road_quadrature": None}
+    return out
+
+
+def _write_decomposition(out: Path, runs: "_Runs", setups: dict, files: list):
+    """The lap decomposition for both cars: JSON dict, ``lap_decomposition.csv`` and the
+    report's section."""
+    dec = {m: lap_decomposition(runs.lap_all[m], runs.lap_flat[m], setups[m].vehicle)
+           for m in ("passive", "his")}
+    rows = []
+    for key in dec["passive"]:
+        for m in ("passive", "his"):
+            d = dec[m][key]
+            rows.append({"metric": key, "model": m, "total_mean": d["total"]["mean"],
+                         "manoeuvre": d["manoeuvre"], "road_mean": d["road"]["mean"],
+                         "road_ci95_lo": d["road"]["ci95"][0],
+                         "road_ci95_hi": d["road"]["ci95"][1],
+                         "road_quadrature_mean": (d["road_quadrature"] or {}).get("mean",
+                                                                                   math.nan)})
+    files.append(_write_csv(rows, out / "lap_decomposition.csv"))
+    shown = ("bounce_rms", "roll_rms", "pitch_rms", "roll_rel_rms", "pitch_rel_rms",
+             "wheel_road_FL_rms", "tyre_load_FL_rms")
+    md = ["## Lap: manoeuvres against the road", "",
+          "Each lap metric split into the part a flat road already gives (the manoeuvres' "
+          "weight transfer and aero) and the part the road adds (per seed, the RMS of the "
+          "history less the flat-road history; mean [95% CI] over seeds). `*_rel`: roll and "
+          "pitch relative to the plane through the four contact patches. Units: m, rad, N.",
+          "",
+          "| metric | car | total | flat road (manoeuvres) | road part [95% CI] |",
+          "|---|---|---|---|---|"]
+    for r in rows:
+        if r["metric"] in shown:
+            md.append(f"| {r['metric']} | {r['model']} | {r['total_mean']:.4g} | "
+                      f"{r['manoeuvre']:.4g} | {r['road_mean']:.4g} "
+                      f"[{r['road_ci95_lo']:.4g}, {r['road_ci95_hi']:.4g}] |")
+    md.append("")
+    return dec, md
 
 
 def _write_figures(fig_dir: Path, runs: _Runs, setups: dict, n_seeds: int, files: list):
