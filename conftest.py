@@ -15,6 +15,10 @@ os.environ.setdefault("EQX_ON_ERROR", "nan")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                       str(Path(tempfile.gettempdir()) / f"hics-jax-test-cache-{os.getuid()}"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# Tests are compile-bound (small sizes, many shapes): skip LLVM's expensive passes, which
+# cuts XLA:CPU compile time by about a fifth and costs run time the tests do not have.
+os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0 "
+                                   "--xla_llvm_disable_expensive_passes=true")
 
 import jax
 
@@ -37,3 +41,22 @@ def his():
     import hics_jax
 
     return hics_jax.load_setup("bs19-his")
+
+
+# Tests that share compiled functions or expensive module fixtures run on one xdist worker
+# (``--dist loadgroup``): one group per module, so a module fixture is built once, and a
+# notebook joins the tests that compile its shapes (it then loads them from the persistent
+# cache instead of compiling them again). The other notebooks are groups of their own.
+_NOTEBOOK_GROUPS = {"01_reproduce_paper": "tests/test_study.py",
+                    "03_setup_optimisation": "tests/test_optimize.py"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("xdist_group"):
+            continue
+        group = item.nodeid.split("::", 1)[0]
+        if group == "tests/test_notebooks.py" and "[" in item.nodeid:
+            stem = item.nodeid.rsplit("[", 1)[1].rstrip("]")
+            group = _NOTEBOOK_GROUPS.get(stem, f"notebook {stem}")
+        item.add_marker(pytest.mark.xdist_group(group))

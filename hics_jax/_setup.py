@@ -13,14 +13,14 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from ._errors import InputError
 
 # Leaves are NumPy float64 as loaded (full precision whatever JAX's x64 mode), JAX arrays once
 # cast for a run, or tracers under a transformation.
 Leaf = Array | np.ndarray | np.floating
-Scalar = Float[Leaf, ""]
+Scalar = Float[ArrayLike, ""]  # also a Python or NumPy number, as a user writes one
 DamperLaw = Literal["smooth", "exact", "linear"]
 ContactModel = Literal["linear", "unilateral"]
 ContactLaw = Literal["exact", "smooth"]

@@ -69,11 +69,11 @@ UNITS: dict[str, str] = {
 
 def outputs(
     model: CarModel,
-    q: Float[Array, "7"],
-    qd: Float[Array, "7"],
-    road: Float[Array, "4"],
-    road_rate: Float[Array, "4"],
-) -> Float[Array, "15"]:
+    q: Float[Array, "7 ..."],
+    qd: Float[Array, "7 ..."],
+    road: Float[Array, "4 ..."],
+    road_rate: Float[Array, "4 ..."],
+) -> Float[Array, "15 ..."]:
     """The 15 outputs in :data:`OUTPUTS` order: body motions, wheel-road, wheel, tyre load.
 
     Example:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
@@ -51,12 +50,12 @@ class RoadEvent:
         ([0.0, 0.03, 0.0], [0.0, 0.0, 0.0])
     """
 
-    kind: Literal["bump", "pothole", "kerb", "step"]
+    kind: str  # one of EVENT_KINDS, checked below with a message that names the key
     at: float
     height: float = 0.02
     length: float = 0.5
     ramp: float = 0.1
-    track: Literal["left", "right", "both"] = "both"
+    track: str = "both"  # one of TRACKS, checked below
 
     def __post_init__(self):
         if self.kind not in EVENT_KINDS:

@@ -23,7 +23,7 @@ def _figure(*size):
     return Figure(figsize=size, layout="constrained")
 
 
-def _save(fig, path: Path, dpi: int = 120) -> Path:
+def _save(fig, path: Path | str, dpi: int = 120) -> Path:
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ from typing import Literal
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from .._constants import GRAVITY
 from .._setup import Damper, HISuspension, PassiveSuspension, Setup, TravelStops, Tyre
@@ -376,7 +376,7 @@ def total_tyre_loads(
 
 
 def static_equilibrium(
-    model: CarModel, road: Float[Array, "4"], loads: Float[Array, "7"]
+    model: CarModel, road: Float[ArrayLike, "4"], loads: Float[ArrayLike, "7"]
 ) -> Float[Array, "7"]:
     """Coordinates at rest under ``loads`` with the wheels on ``road``: ``K q = Q + Eᵀ k_t y``.
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from .._setup import Damper, Leaf
+from .._setup import Damper
 
 
 def _asym(d: Damper, compression: Array) -> Array:
@@ -64,7 +64,7 @@ def _spow(v: Array, lam: float, eps: ArrayLike) -> Array:
     return v * r ** (lam - 1.0)
 
 
-def _sclip(v: Array, knee: Array, eps: Array) -> Array:
+def _sclip(v: Array, knee: ArrayLike, eps: ArrayLike) -> Array:
     """clip(v, -l, l) = (|v + l| - |v - l|) / 2 with smooth absolute values."""
     e2 = eps * eps
     return 0.5 * (jnp.sqrt((v + knee) ** 2 + e2) - jnp.sqrt((v - knee) ** 2 + e2))
@@ -114,7 +114,7 @@ def damper_force(d: Damper, v: Float[ArrayLike, "..."]) -> Float[Array, "..."]:
     raise ValueError(f"unknown damper law {d.law!r}")
 
 
-def low_speed_rate(d: Damper) -> Float[Leaf, ""]:
+def low_speed_rate(d: Damper) -> Float[ArrayLike, ""]:
     """The rate used when the model is linearised: ``C_D``.
 
     ``C_D`` is the geometric mean of the compression rate ``C_D (1-e)`` and the rebound rate

@@ -12,7 +12,7 @@ from itertools import permutations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Complex, Float
 
 from .._setup import Setup
 from ._car import CarModel, build_model
@@ -73,7 +73,7 @@ def state_space(
 
 def frequency_response(
     model: CarModel, omega: Float[Array, " F"]
-) -> Float[Array, "F 7 4"]:
+) -> Complex[Array, "F 7 4"]:
     """Complex receptance from road heights to coordinates, ``H(ω)`` of shape (F, 7, 4).
 
     ``q̂ = H(ω) ŷ`` with ``H = (K - ω² M + iω C)^{-1} Eᵀ (k_t + iω c_t)``.
