@@ -193,7 +193,7 @@ def variant_fn(setup_name: str, duration: float, devices: int = 1, rung: str | N
     def per_device(setup_c, man, idx):
         ms = jnp.asarray(0)
         if opts is None:
-            m = S._solve_fixed_batch(setup_c, man, idx, ms, st)[0]
+            m = S._solve_fixed_batch(setup_c, man, S.make_roads(idx, ms, st), st)[0]
         else:
             m = solve_fixed_batch_variant(setup_c, man, idx, ms, st, **opts)[0]
         return jnp.stack([m[k] for k in METRICS], axis=-1)

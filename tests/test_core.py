@@ -35,21 +35,26 @@ def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
 def test_renamed_setup_does_not_recompile(passive):
     S._compiled.cache_clear()
     first = h.simulate(passive, SHORT, 2, devices=1)
-    fn = S._compiled(BatchConfig.for_trace(SHORT.trace(), None, None, 0), 1)
+    # the driver resolves the default method "auto" per setup (RK4 for the passive car)
+    resolved = h.SolverConfig(method="rk4")
+    fn = S._compiled(BatchConfig.for_trace(SHORT.trace(), None, resolved, 0), 1)
+    traces = fn._cached._cache_size()  # the run's chunk and the step pilot's 4 seeds
     renamed = dataclasses.replace(
         passive, name="my-variant", vehicle=dataclasses.replace(passive.vehicle, name="car2")
     )
     second = h.simulate(renamed, SHORT, 2, devices=1)
     assert second.setup_name == "my-variant"
-    assert fn._cached._cache_size() == 1  # one trace served both names
+    assert fn._cached._cache_size() == traces <= 2  # the traces served both names
     np.testing.assert_array_equal(first.metrics["pitch_rms"], second.metrics["pitch_rms"])
 
 
 def test_solve_batch_is_pure_under_jit_vmap_and_grad(passive):
     trace = SHORT.trace()
-    cfg = BatchConfig.for_trace(trace)
+    # the a-priori step on both sides: the core under a trace has no values for a pilot
+    solver = h.SolverConfig(metric_tol=None)
+    cfg = BatchConfig.for_trace(trace, None, solver)
     ms = jnp.asarray(0)
-    direct = h.simulate(passive, SHORT, 2, devices=1)  # the driver's own compiled chunk
+    direct = h.simulate(passive, SHORT, 2, devices=1, solver=solver)  # the driver's chunk
 
     @jax.jit
     def bounce(kf):  # the core over a traced stiffness: no Python-side value needed
@@ -99,7 +104,9 @@ def test_grad_through_a_lap_matches_finite_differences(passive, tmp_path):
     lap = h.Lap(track=str(track))
 
     def roll(setup):
-        return jnp.mean(h.simulate(setup, lap, 2).metrics["roll_rms"])
+        # the step pinned: a traced setup has no values for the step pilot to run on
+        solver = h.SolverConfig(method="rk4", dt=2e-3)
+        return jnp.mean(h.simulate(setup, lap, 2, solver=solver).metrics["roll_rms"])
 
     g = jax.grad(roll)(passive)  # raised ConcretizationTypeError in the lap simulator before
     assert np.isfinite(float(g.vehicle.m))  # the lap itself is held fixed under grad

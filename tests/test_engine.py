@@ -21,6 +21,9 @@ REFERENCE = h.SolverConfig(method="dopri8", rtol=1e-11, atol=1e-13, dt=1e-4,
                            max_steps_per_second=400_000)
 
 
+LAWSON = h.SolverConfig(method="lawson4", dt=4e-3)
+
+
 def stack(res, keys=METRICS):
     return np.stack([np.asarray(res.metrics[k]) for k in keys])
 
@@ -30,10 +33,15 @@ INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)  # the *_rms, 
 
 def check_contact_metrics(got, want):
     """The contact metrics are kept on each run's own step grid (docs/models.md §9.7), so
-    two solvers agree on them to the grid's resolution, not to the integrals' 0.1%."""
+    two solvers agree on them to the grid's resolution, not to the integrals' 0.1%. The
+    bars were set at a 2 ms grid; an extremum sampled on a grid of step h misses the true
+    one by O(h²), and a time above a margin by O(h), so they scale with the run's step."""
+    step = (got.step or {}).get("step") or 2e-3
+    r = max(1.0, step / 2e-3)
     for k in CONTACT_METRICS:
         a, b = np.asarray(got.metrics[k], float), np.asarray(want.metrics[k], float)
-        tol = {"contact": 2e-3, "bump_st": 2e-3, "tyre_lo": 6.0, "travel_": 1e-4}[k[:7]]
+        tol = {"contact": 2e-3 * r, "bump_st": 2e-3 * r, "tyre_lo": 6.0 * r * r,
+               "travel_": 1e-4 * r * r}[k[:7]]
         np.testing.assert_allclose(a, b, rtol=0, atol=tol, err_msg=k)
 
 
@@ -50,6 +58,15 @@ def test_default_solver_matches_tight_reference(model, default_runs, passive, hi
     check_contact_metrics(default_runs[model], ref)
     assert err.max() < 1e-3, f"worst metric error {err.max():.2e} (bar: 0.1%, docs/solver.md)"
     assert default_runs[model].ok.all()
+    # The step was measured for the setup (a pilot on these very seeds), and its recorded
+    # error bound is honest: the true worst error is within it.
+    step = default_runs[model].step
+    assert step["rule"] == "pilot" and step["tolerance"] == 1e-3
+    assert err.max() <= step["error"] * 1.2 + 1e-9 and step["error"] <= 0.7e-3
+    # Both above the old fixed 2 ms cap; the HIS on Lawson RK4, which its stiffness
+    # (RK4 stable below 0.8 ms) does not hold back.
+    assert step["step"] > 2e-3
+    assert default_runs[model].solver == ("lawson4" if model == "his" else "rk4")
 
 
 def test_per_seed_results_independent_of_chunking(passive):
@@ -138,7 +155,9 @@ def test_gradient_through_solve_matches_finite_differences(his):
     def objective(k_b, c_r):
         s = eqx.tree_at(lambda x: (x.suspension.k_b, x.suspension.damper_r.rate), his,
                         (k_b, c_r))
-        res = h.simulate(s, sc, 2, chunk_size=2)
+        # One discretisation for the gradient and the differences: a traced setup has no
+        # values to run the step pilot on, so the step is pinned (Lawson RK4's gradient).
+        res = h.simulate(s, sc, 2, chunk_size=2, solver=LAWSON)
         return jnp.mean(res.metrics["tyre_load_FL_std"]) + 1e3 * jnp.mean(
             res.metrics["pitch_std"])
 
@@ -174,8 +193,13 @@ def test_simulate_cli_refuses_bad_options(capsys):
     assert main(["simulate", "bs19-passive", "--speed", "-3"]) == 2
     assert main(["simulate", "bs19-passive", "--iso-class", "Z"]) == 2
     assert main(["simulate", "bs19-passive", "--scenario", "lap", "--track", "nope.toml"]) == 2
+    assert main(["simulate", "bs19-passive", "--metric-tol", "1.5"]) == 2
+    assert main(["simulate", "bs19-passive", "--metric-tol", "0"]) == 2
+    assert main(["simulate", "bs19-passive", "--solver", "euler"]) == 2
+    assert main(["simulate", "bs19-his", "--solver", "rk4", "--dt", "1e-3",
+                 "--duration", "0.1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(e.startswith("hics: error:") for e in err)
+    assert len(err) == 7 and all(e.startswith("hics: error:") for e in err), err
 
 
 def test_seed_index_validation():
@@ -186,13 +210,12 @@ def test_seed_index_validation():
     warnings.simplefilter("default")
 
 
-def test_fixed_step_beyond_stability_is_flagged(his):
+def test_fixed_step_beyond_stability_is_refused(his):
     # RK4 at 1 ms is unstable for the paper's HIS damping (real eigenvalues near -3500 1/s):
-    # the numbers would be finite but wrong, so the seeds are flagged.
+    # the numbers would be finite but wrong, so the step is refused before anything runs.
     cfg = h.SolverConfig(method="rk4", dt=1e-3)
-    with pytest.warns(RuntimeWarning, match="seeds failed"):
-        res = h.simulate(his, h.ConstantSpeed(duration=0.5), 2, solver=cfg)
-    assert (np.asarray(res.status) == h.engine.STATUS_SOLVER_FAILED).all()
+    with pytest.raises(h.InputError, match="stability bound"):
+        h.simulate(his, h.ConstantSpeed(duration=0.5), 2, solver=cfg)
     from hics_jax.engine._simulate import stability_bound, stable_step
 
     model = h.models.build_model(his)

@@ -312,3 +312,62 @@ def test_coherence_is_x_k1_of_x():
     assert g[0] == 1.0  # x K1(x) -> 1 as x -> 0: the tracks coincide at long wavelengths
     np.testing.assert_allclose(g[1:], x[1:] * k1[1:], rtol=1e-9)
     assert np.all(np.diff(isotropic_coherence(np.linspace(0, 3, 50), b)) < 0)
+
+
+@pytest.fixture(scope="module")
+def rayleigh_batch():
+    make = jax.jit(jax.vmap(lambda i, a: iso8608_road(i, length=300.0, dx=DX, amplitudes=a),
+                            in_axes=(0, None)), static_argnums=1)
+    return make(jnp.arange(64), "rayleigh"), make(jnp.arange(64), "fixed")
+
+
+def test_rayleigh_amplitudes_psd_on_average_and_wider_spread(rayleigh_batch):
+    ray, fixed = rayleigh_batch
+    n, amp = road_spectrum("A", 300.0, DX)
+    live = amp > 0
+    # The coefficients |X_k| / A_k: 1 for Eq. 32; for Rayleigh |X_k|² ~ Exp(1), mean 1.
+    power = np.abs(np.fft.rfft(np.asarray(ray.heights), axis=-1) * 2.0 / ray.n_points) ** 2
+    ratio = power[..., live] / amp[live] ** 2  # (64, 2, K)
+    fixed_power = np.abs(np.fft.rfft(np.asarray(fixed.heights), axis=-1) * 2.0 / ray.n_points)
+    np.testing.assert_allclose(fixed_power[..., live] ** 2 / amp[live] ** 2, 1.0, rtol=1e-9)
+    # Mean over 128 tracks and ~1700 bins: the ISO level within 2% (sd of the mean 0.2%),
+    # and in each octave band within 10% (the sparsest octave has 128 x 3 draws: sd 5%).
+    assert abs(ratio.mean() - 1.0) < 0.02
+    nk = n[live]
+    for lo in 2.0 ** np.arange(np.floor(np.log2(nk[0])), np.log2(nk[-1])):
+        sel = (nk >= lo) & (nk < 2 * lo)
+        if sel.sum() >= 3:
+            assert abs(ratio[..., sel].mean() - 1.0) < 0.1, lo
+    # It is a Gaussian process: |X|² exponential (its variance equals its mean squared).
+    assert ratio.var() == pytest.approx(1.0, abs=0.05)
+    # The RMS over the part a run drives varies from seed to seed far more than Eq. 32's.
+    part = slice(0, int(0.8 * ray.n_points))
+    spread_ray = np.std(np.sqrt(np.mean(np.asarray(ray.heights)[..., part] ** 2, -1)))
+    spread_fix = np.std(np.sqrt(np.mean(np.asarray(fixed.heights)[..., part] ** 2, -1)))
+    assert spread_ray > 3 * spread_fix
+    # The phases are those of the fixed road: the same seed, only the amplitudes differ.
+    ph = np.angle(np.fft.rfft(np.asarray(ray.heights[3]))[..., live])
+    ph_fixed = np.angle(np.fft.rfft(np.asarray(fixed.heights[3]))[..., live])
+    np.testing.assert_allclose(np.cos(ph - ph_fixed), 1.0, atol=1e-9)
+
+
+def _smooth(k):
+    for p in (2, 3, 5):
+        while k % p == 0:
+            k //= p
+    return k == 1
+
+
+def test_grid_length_is_five_smooth():
+    from hics_jax.inputs._road import grid_points, smooth_length
+
+    for n in (1, 7, 61, 12200, 12289, 99991):
+        m = smooth_length(n)
+        assert m >= n and _smooth(m) and not any(_smooth(k) for k in range(n, m))
+    assert grid_points(610.0, DX) == 12288  # the paper's run: 12200 has the factor 61
+    assert iso8608_road(0, length=610.0).n_points == 12288
+
+
+def test_bad_amplitudes_refused():
+    with pytest.raises(InputError, match="amplitudes"):
+        iso8608_road(0, length=50.0, amplitudes="gaussian")

@@ -54,10 +54,15 @@ def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
         p.add_argument("--duration", type=positive_float("--duration"), default=24.0, help="s")
     p.add_argument("--iso-class", default="A", help="ISO 8608 road class A-H (default A)")
     p.add_argument("--road-level", choices=("upper", "geometric_mean"), default="upper")
+    p.add_argument("--amplitudes", choices=("fixed", "rayleigh"), default="fixed",
+                   help="road amplitudes: fixed (Eq. 32, default) or rayleigh (Gaussian)")
     p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=0)
     p.add_argument("--solver", default=None, help="engine method (see docs/solver.md)")
     p.add_argument("--dt", type=positive_float("--dt"), default=None, help="fixed step, s")
     p.add_argument("--rtol", type=positive_float("--rtol"), default=None)
+    p.add_argument("--metric-tol", type=positive_float("--metric-tol"), default=None,
+                   help="relative accuracy of the RMS/std metrics the step is chosen for "
+                        "(default 1e-3)")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     p.add_argument("--chunk-size", type=positive_int("--chunk-size"), default=256)
     p.add_argument("--progress", action="store_true", help="force the progress bar on")
@@ -76,7 +81,8 @@ def road_from_args(args):
     from ..inputs import iso_class_k
 
     iso_class_k(args.iso_class)  # validates, one-line error
-    return RoadSpec(iso_class=args.iso_class.upper(), level=args.road_level)
+    return RoadSpec(iso_class=args.iso_class.upper(), level=args.road_level,
+                    amplitudes=getattr(args, "amplitudes", "fixed"))
 
 
 def solver_from_args(args):
@@ -89,6 +95,8 @@ def solver_from_args(args):
         kw["dt"] = args.dt
     if args.rtol is not None:
         kw["rtol"] = args.rtol
+    if getattr(args, "metric_tol", None) is not None:
+        kw["metric_tol"] = args.metric_tol
     return SolverConfig(**kw)
 
 

@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> dict:
         "seed_offset": int(args.seed_offset),
         "master_seed": int(args.master_seed),
         "road_file": args.road_file,
+        "step": res.step,
         "n_failed": res.n_failed,
         "failed_seeds": [int(s) for s, ok in zip(res.seeds, res.ok, strict=True) if not ok],
         "solver": res.solver,

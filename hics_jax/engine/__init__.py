@@ -21,8 +21,10 @@ from ._simulate import (
     BatchConfig,
     BatchSolution,
     RoadSpec,
+    make_roads,
     prepare,
     simulate,
+    simulate_setups,
     solve_batch,
 )
 from ._solver import SolverConfig
@@ -44,10 +46,12 @@ __all__ = [
     "finalize",
     "finalize_tracking",
     "lifted_time",
+    "make_roads",
     "output_matrices",
     "outputs",
     "prepare",
     "simulate",
+    "simulate_setups",
     "solve_batch",
     "spectral_prediction",
     "summarize",

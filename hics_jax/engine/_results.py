@@ -24,6 +24,9 @@ class Results:
             non-finite metrics. Failed seeds are left out of :meth:`aggregate`.
         seeds: the seed indices; ``master_seed`` the study's master seed.
         histories: optional ``(n_seeds, n_save, 19)`` outputs then road heights.
+        solver: the method's name; ``step`` how its step was chosen: ``{"step": s,
+            "error": the measured bound on the worst RMS/std relative error, "rule":
+            "pilot" | "a-priori" | "fixed" | "adaptive", "tolerance": the metric tolerance}``.
 
     Example:
         >>> import tempfile, pathlib, hics_jax
@@ -52,6 +55,7 @@ class Results:
     history_times: Any = None
     dtype: str = "float64"
     solver: str = "tsit5"
+    step: dict | None = None  # engine/_accuracy.StepChoice.as_json(): step, error, rule, tol
 
     @property
     def ok(self) -> np.ndarray:
@@ -93,6 +97,7 @@ class Results:
             "master_seed": self.master_seed,
             "dtype": self.dtype,
             "solver": self.solver,
+            "step": json.dumps(self.step),
         }
         return xr.Dataset(data, coords={"seed": np.asarray(self.seeds, np.int64)}, attrs=attrs)
 
@@ -124,4 +129,5 @@ class Results:
             num_steps=ds["num_steps"].values if "num_steps" in ds else None,
             dtype=ds.attrs.get("dtype", "float64"),
             solver=ds.attrs.get("solver", ""),
+            step=json.loads(ds.attrs.get("step", "null")),
         )

@@ -38,9 +38,10 @@ from ..inputs import (
 )
 from ..inputs._events import RoadEvent, check_road_inputs, compose_road
 from ..inputs._profile import RoadProfile, load_profile
-from ..inputs._road import ISO_BAND
+from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
+from ._accuracy import StepChoice, choose_step
 from ._metrics import (
     OUTPUTS,
     contact_observation,
@@ -52,6 +53,7 @@ from ._metrics import (
 )
 from ._results import Results
 from ._solver import SolverConfig
+from ._stability import stability_bound, stable_step
 
 STATUS_OK = 0
 STATUS_SOLVER_FAILED = 1
@@ -65,6 +67,9 @@ class RoadSpec:
     Attributes:
         iso_class: ISO 8608 class ``"A"`` … ``"H"`` (the paper: A).
         level: ``"upper"`` (Eq. 32) or ``"geometric_mean"`` of the class.
+        amplitudes: ``"fixed"`` (Eq. 32's amplitudes, random phases) or ``"rayleigh"``
+            (circular Gaussian coefficients: the same mean PSD, a realistic spread between
+            seeds; docs/inputs.md).
         band: spatial-frequency band, cycles/m.
         dx: road grid step, m.
         track_width: None for independent tracks (the paper), or a width for coherent ones.
@@ -94,6 +99,7 @@ class RoadSpec:
 
     iso_class: str | None = "A"
     level: str = "upper"
+    amplitudes: str = "fixed"
     band: tuple[float, float] = ISO_BAND
     dx: float = 0.05
     track_width: float | None = None
@@ -107,6 +113,9 @@ class RoadSpec:
     def __post_init__(self):
         # Load outside jit, once: the spec keeps the hashable profile, never raw arrays.
         object.__setattr__(self, "events", tuple(self.events))
+        if self.amplitudes not in AMPLITUDES:
+            raise InputError(
+                f"road amplitudes: expected 'fixed' or 'rayleigh', got {self.amplitudes!r}")
         if self.file is not None and self.profile is None:
             object.__setattr__(self, "profile", load_profile(self.file, detrend=self.detrend))
 
@@ -257,8 +266,40 @@ def _make_road(seed_index, master_seed, st: BatchConfig, dtype):
         band=st.road.band,
         level=st.road.level,
         track_width=st.road.track_width,
+        amplitudes=st.road.amplitudes,
     )
     return jax.tree_util.tree_map(lambda a: a.astype(dtype), road)
+
+
+def make_roads(
+    seed_indices: Int[Array, " B"], master_seed: Int[Array, ""], config: BatchConfig, dtype=None
+) -> Road | RoadBatch:
+    """The roads of a batch of seeds, in the layout :func:`solve_batch` takes as ``roads``.
+
+    A pure function of the seeds and the road part of ``config`` (the spec and the road
+    length), not of the setup: generate once, then solve every setup that drives the same
+    seeds over the same batch. A fixed-step method gets the node-major :class:`RoadBatch`
+    (every seed read at one ``s``), an adaptive one the vmapped :class:`Road` (seed first).
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.engine import BatchConfig, make_roads
+        >>> cfg = BatchConfig.for_trace(hics_jax.ConstantSpeed(duration=1.0).trace())
+        >>> make_roads(jnp.arange(3), jnp.asarray(0), cfg).nodes.shape  # 35 m: 700 nodes
+        (721, 4, 3)
+    """
+    dtype = run_dtype(dtype)
+    roads = jax.vmap(lambda i: _make_road(i, master_seed, config, dtype))(seed_indices)
+    return roads if config.solver.adaptive else road_batch(roads)
+
+
+def _initial_batch(model, vehicle, man, table: RoadBatch):
+    """:func:`_initial` for every seed of a :class:`RoadBatch`, batch last."""
+    dtype = man.v.dtype
+    y0, y0_rate, loads0 = _excitation(vehicle, man, table, jnp.zeros((), dtype))
+    q0 = jax.vmap(lambda y: static_equilibrium(model, y, loads0), in_axes=1, out_axes=1)(y0)
+    qd0 = jnp.zeros_like(q0)
+    return jnp.concatenate([q0, qd0]), outputs(model, q0, qd0, y0, y0_rate)
 
 
 def _initial(model, vehicle, man, road):
@@ -285,59 +326,33 @@ def _finish(acc, ref, track, st: BatchConfig, solved):
     return metrics, status.astype(jnp.int32)
 
 
-def _steepest_slopes(model) -> Array:
-    """Each element damper's largest dF/dv over its working range, over its rate ``C_D``."""
-    from ..models import damper_force
-
-    factors = []
-    for d in model.dampers:
-        if d.law == "linear":
-            factors.append(jnp.ones((), d.rate.dtype))
-            continue
-        dt = d.rate.dtype
-        span = jnp.maximum(4.0 * d.knee, 1.0)
-        v = jnp.concatenate([
-            span * jnp.linspace(-1.0, 1.0, 129, dtype=dt),
-            d.smoothing * jnp.linspace(-3.0, 3.0, 25, dtype=dt),
-            jnp.stack([-d.knee, d.knee]),
-        ])
-        slope = jax.vmap(jax.grad(lambda x, d=d: damper_force(d, x)))(v)
-        factors.append(jnp.max(jnp.abs(slope)) / jnp.maximum(d.rate, 1e-30))
-    return jnp.stack(factors)
+CHECKPOINT_BYTES = 1 << 29  # 512 MiB: the most a reverse pass may keep of every step's state
 
 
-def stability_bound(model, cfg: SolverConfig) -> Array:
-    """The largest stable fixed step of ``cfg.method``: ``limit / ρ`` (not differentiated).
-
-    ``ρ`` is the spectral radius of the linearised model with every damper at its steepest
-    slope, and ``limit`` where the method's stability region meets the negative real axis.
-    """
-    from ..models import linear_matrices, state_space
-
-    model = jax.lax.stop_gradient(model)
-    if model.stops is not None:
-        # a travel stop stiffens its station up to its asymptotic rate
-        _, kb, _, kd = model.stops.per_wheel()
-        k_stop = jnp.maximum(kb, kd).astype(model.K.dtype)
-        model = eqx.tree_at(lambda m: m.K, model,
-                            model.K + model.D.T @ (k_stop[:, None] * model.D))
-    _, c, _ = linear_matrices(model)
-    pd = model.P @ model.D
-    c_steep = c + pd.T @ (((_steepest_slopes(model) - 1.0) * model.element_rates)[:, None] * pd)
-    a, _, _ = state_space(model, damping=c_steep)
-    rho = jnp.max(jnp.abs(jnp.linalg.eigvals(a)))
-    return (cfg.stability_limit / rho).astype(a.dtype)
-
-
-def stable_step(model, cfg: SolverConfig) -> Array:
-    """The automatic fixed step: ``min(dt_max, safety * limit / ρ)``."""
-    bound = stability_bound(model, cfg)
-    return jnp.minimum(jnp.asarray(cfg.dt_max, bound.dtype), cfg.safety * bound)
+def _adjoint(cfg: SolverConfig, y0, max_steps: int):
+    """The reverse-mode adjoint: the user's, else a checkpoint at every step when all of
+    them fit in :data:`CHECKPOINT_BYTES` (the reverse pass then recomputes nothing: about
+    one forward plus one backward sweep), else diffrax's recursive default."""
+    if cfg.adjoint is not None:
+        return cfg.adjoint
+    per_step = sum(x.size * x.dtype.itemsize for x in jax.tree_util.tree_leaves(y0))
+    if max_steps * per_step <= CHECKPOINT_BYTES:
+        return diffrax.RecursiveCheckpointAdjoint(checkpoints=max_steps)
+    return diffrax.RecursiveCheckpointAdjoint()
 
 
 def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
     cfg = st.solver
     dtype = y0[0].dtype
+    if dt0 is not None and not cfg.adaptive and cfg.dt is None:
+        # A driver-chosen fixed step: size the loop for it (``max_steps`` also sizes the
+        # reverse pass's checkpoints), with the step's concrete value if it has one.
+        try:
+            max_steps = math.ceil(st.duration / float(dt0) - 1e-9) + 1
+        except (TypeError, jax.errors.ConcretizationTypeError):
+            max_steps = cfg.max_steps(st.duration)
+    else:
+        max_steps = cfg.max_steps(st.duration)
     subs = [diffrax.SubSaveAt(t1=True)]
     if st.n_save:
         ts = jnp.linspace(0.0, st.duration, st.n_save, dtype=dtype)
@@ -352,15 +367,14 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
         args=args,
         saveat=diffrax.SaveAt(subs=subs),
         stepsize_controller=cfg.step_controller(),
-        adjoint=cfg.adjoint_method(),
-        max_steps=cfg.max_steps(st.duration),
+        adjoint=_adjoint(cfg, y0, max_steps),
+        max_steps=max_steps,
         throw=False,
     )
 
 
-def _solve_one(setup: Setup, man: LapTrace, seed_index, master_seed, st: BatchConfig):
+def _solve_one(setup: Setup, man: LapTrace, road: Road, st: BatchConfig):
     """Adaptive methods: one solve per seed, so each seed has its own step sizes."""
-    road = _make_road(seed_index, master_seed, st, man.v.dtype)
     model = build_model(setup)
     x0, ref = _initial(model, setup.vehicle, man, road)
     args = (model, setup.vehicle, man, road, ref)
@@ -378,7 +392,8 @@ def _solve_one(setup: Setup, man: LapTrace, seed_index, master_seed, st: BatchCo
     return metrics, status, sol.stats["num_steps"], hist
 
 
-def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: BatchConfig):
+def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchConfig,
+                       step=None):
     """Fixed-step methods: one solve whose state holds the whole batch, batch last.
 
     With a fixed step nothing couples the seeds (there is no error norm), so each seed's
@@ -389,20 +404,30 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: B
     :class:`RoadBatch` slice per wheel axle.
     """
     dtype = man.v.dtype
-    roads = jax.vmap(lambda i: _make_road(i, master_seed, st, dtype))(seed_idx)
     model = build_model(setup)
     vehicle = setup.vehicle
-    x0, ref = jax.vmap(lambda road: _initial(model, vehicle, man, road))(roads)
-    args = (model, vehicle, man, road_batch(roads), ref.T)
-    track0 = track_start(_observe(jnp.zeros((), dtype), x0.T, args))
-    state0 = (x0.T, jnp.zeros((2, len(OUTPUTS), x0.shape[0]), dtype), track0)
+    x0, ref = _initial_batch(model, vehicle, man, table)  # (14, B), (15, B)
+    args = (model, vehicle, man, table, ref)
+    track0 = track_start(_observe(jnp.zeros((), dtype), x0, args))
+    state0 = (x0, jnp.zeros((2, len(OUTPUTS), x0.shape[1]), dtype), track0)
+    n_seeds = x0.shape[1]
 
     def record(t, state, args):
         model, vehicle, man, table, _ = args
         return _record(t, state[0], model, vehicle, man, table)
 
     cfg = st.solver
-    if cfg.dt is None:
+    if step is not None:
+        # The driver's accuracy-chosen step (engine/_accuracy.py), a dynamic argument so
+        # every setup and step share one compiled function; still checked for stability.
+        dt = jnp.asarray(step, dtype)
+        too_stiff = dt < cfg.dt_min
+        if cfg.stability_limit is not None:
+            too_stiff |= dt > stability_bound(model, cfg)
+    elif cfg.dt is None and cfg.stability_limit is None:
+        dt = jnp.asarray(cfg.dt_max, dtype)  # no explicit bound to hold (lawson4)
+        too_stiff = jnp.zeros((), bool)
+    elif cfg.dt is None:
         dt = stable_step(model, cfg)
         too_stiff = dt < cfg.dt_min  # the step budget is sized for dt_min: flag, don't crawl
         dt = jnp.maximum(dt, jnp.asarray(cfg.dt_min, dt.dtype))
@@ -416,12 +441,12 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, seed_idx, master_seed, st: B
             too_stiff = dt > stability_bound(model, cfg)
     sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, record, dt0=dt)
     ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff
-    solved = jnp.broadcast_to(ok, seed_idx.shape)
+    solved = jnp.broadcast_to(ok, (n_seeds,))
     acc = jnp.transpose(sol.ys[0][1][-1], (2, 0, 1))  # (B, 2, 15)
     track = sol.ys[0][2][-1].T  # (B, 24)
     metrics, status = jax.vmap(lambda a, r, tr, ok: _finish(a, r, tr, st, ok))(
-        acc, ref, track, solved)
-    steps = jnp.broadcast_to(sol.stats["num_steps"], seed_idx.shape)
+        acc, ref.T, track, solved)
+    steps = jnp.broadcast_to(sol.stats["num_steps"], (n_seeds,))
     hist = jnp.transpose(sol.ys[1], (2, 0, 1)) if st.n_save else None  # (B, n_save, 19)
     return metrics, status, steps, hist
 
@@ -449,6 +474,8 @@ def solve_batch(
     seed_indices: Int[Array, " B"],
     master_seed: Int[Array, ""],
     config: BatchConfig,
+    roads: Road | RoadBatch | None = None,
+    step: Array | None = None,
 ) -> BatchSolution:
     """The pure core of the engine: one batch of road seeds, solved, to metric arrays.
 
@@ -462,6 +489,10 @@ def solve_batch(
         seed_indices: the seeds' indices; ``(master_seed, index)`` fixes each road.
         master_seed: the study's master seed.
         config: the static configuration (:meth:`BatchConfig.for_trace`).
+        roads: the seeds' roads from :func:`make_roads` (same seeds, same config), to share
+            one generation between setups; None generates them here.
+        step: a fixed step (a traced scalar) for a fixed-step method whose ``dt`` is None,
+            instead of the a-priori stable step; seeds are flagged if it is unstable.
 
     Example:
         >>> import jax, jax.numpy as jnp, hics_jax
@@ -474,30 +505,71 @@ def solve_batch(
         >>> out.metrics["bounce_rms"].shape, out.status.tolist()
         ((3,), [0, 0, 0])
     """
+    if roads is None:
+        roads = make_roads(seed_indices, master_seed, config, trace.v.dtype)
     if config.solver.adaptive:
-        one = jax.vmap(lambda i: _solve_one(setup, trace, i, master_seed, config))
-        return BatchSolution(*one(seed_indices))
-    return BatchSolution(*_solve_fixed_batch(setup, trace, seed_indices, master_seed, config))
+        one = jax.vmap(lambda road: _solve_one(setup, trace, road, config))
+        return BatchSolution(*one(roads))
+    return BatchSolution(*_solve_fixed_batch(setup, trace, roads, config, step))
+
+
+def _road_specs(st: BatchConfig):
+    """How a chunk's roads are split over devices: along their seed axis."""
+    from jax.sharding import PartitionSpec
+
+    if st.solver.adaptive:  # Road, seed first
+        return PartitionSpec("seeds")
+    return PartitionSpec(None, None, "seeds")  # RoadBatch nodes (N1, 4, B)
+
+
+def _sharded(core, n_devices, in_specs, out_specs):
+    from jax.sharding import Mesh
+
+    mesh = Mesh(np.asarray(jax.local_devices()[:n_devices]), ("seeds",))
+    # Each device runs its own while-loop over its seeds: no per-step synchronisation.
+    return jax.shard_map(core, mesh=mesh, in_specs=in_specs, out_specs=out_specs,
+                         check_vma=False)
 
 
 @lru_cache(maxsize=32)
 def _compiled(st: BatchConfig, n_devices: int):
-    """One jitted chunk function per static configuration (shared across calls and tests)."""
+    """One jitted chunk function per static configuration (shared across calls and tests).
 
-    def core(setup, man, idx, ms):
-        return solve_batch(setup, man, idx, ms, st)
+    It takes the chunk's roads from :func:`_compiled_roads`, so setups on the same seeds
+    share one generation.
+    """
+
+    def core(setup, man, roads, step):
+        return solve_batch(setup, man, None, None, st, roads=roads, step=step)
 
     if n_devices <= 1:
         return eqx.filter_jit(core)
-    from jax.sharding import Mesh, PartitionSpec
+    from jax.sharding import PartitionSpec
 
-    mesh = Mesh(np.asarray(jax.local_devices()[:n_devices]), ("seeds",))
     rep, shard = PartitionSpec(), PartitionSpec("seeds")
-    # Each device runs its own while-loop over its seeds: no per-step synchronisation.
-    fn = jax.shard_map(
-        core, mesh=mesh, in_specs=(rep, rep, shard, rep), out_specs=shard, check_vma=False,
-    )
-    return eqx.filter_jit(fn)
+    return eqx.filter_jit(_sharded(core, n_devices, (rep, rep, _road_specs(st), rep), shard))
+
+
+@lru_cache(maxsize=32)
+def _compiled_roads(st: BatchConfig, n_devices: int, dtype):
+    """One jitted road generator per road spec, road length and layout; keyed on nothing
+    else, so that every setup and solver of one layout share it."""
+
+    def core(idx, ms):
+        return make_roads(idx, ms, st, dtype)
+
+    if n_devices <= 1:
+        return jax.jit(core)
+    from jax.sharding import PartitionSpec
+
+    specs = (PartitionSpec("seeds"), PartitionSpec())
+    return jax.jit(_sharded(core, n_devices, specs, _road_specs(st)))
+
+
+def _road_key(st: BatchConfig) -> BatchConfig:
+    """The part of a configuration the roads depend on (the rest set to fixed values)."""
+    layout = SolverConfig(method="tsit5" if st.solver.adaptive else "rk4")
+    return BatchConfig(road=st.road, solver=layout, road_length=st.road_length, duration=0.0)
 
 
 def _is_traced(tree) -> bool:
@@ -595,39 +667,131 @@ def simulate(
         >>> res.metrics["bounce_rms"].shape, bool(res.ok.all())
         ((2,), True)
     """
+    return _simulate_many([setup], scenario, seeds, master_seed=master_seed, road=road,
+                          solver=solver, chunk_size=chunk_size, dtype=dtype, n_save=n_save,
+                          devices=devices, progress=progress)[0]
+
+
+def simulate_setups(
+    setups,
+    scenario: ConstantSpeed | Lap | None = None,
+    seeds: int | Int[Array, " S"] | np.ndarray = 20,
+    **kwargs,
+) -> list[Results]:
+    """:func:`simulate` for several setups on the same seeds, generating each road once.
+
+    The roads depend on the seeds, the road spec and the distance driven, never on the
+    setup: every chunk's roads are generated once and solved by each setup in turn (the
+    setups of one distance share them; a :class:`Lap` that drives another distance for
+    another vehicle gets its own). Each result is exactly what :func:`simulate` returns for
+    that setup alone.
+
+    Args:
+        setups: the setups (any mix of models).
+        scenario, seeds: as for :func:`simulate`.
+        **kwargs: the keyword arguments of :func:`simulate`.
+
+    Returns:
+        One :class:`Results` per setup, in order.
+
+    Example:
+        >>> import numpy as np, hics_jax
+        >>> from hics_jax.engine import simulate_setups
+        >>> p, his = hics_jax.load_setup("bs19-passive"), hics_jax.load_setup("bs19-his")
+        >>> sc = hics_jax.ConstantSpeed(duration=0.5)
+        >>> rp, rh = simulate_setups([p, his], sc, seeds=2)
+        >>> alone = hics_jax.simulate(his, sc, 2)
+        >>> bool(np.all(rh.metrics["roll_rms"] == alone.metrics["roll_rms"]))
+        True
+    """
+    return _simulate_many(list(setups), scenario, seeds, **kwargs)
+
+
+def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=None,
+                   chunk_size=256, dtype=None, n_save=0, devices=None, progress=None):
     scenario = ConstantSpeed() if scenario is None else scenario
     road = RoadSpec() if road is None else road
     solver = SolverConfig() if solver is None else solver
     idx = _seed_array(seeds)
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise InputError(f"chunk_size: must be a positive integer, got {chunk_size!r}")
-    setup_c, man = prepare(setup, scenario, dtype)
-    wheelbase = concrete_float(setup_c.vehicle.wheelbase, "road margin (vehicle wheelbase)")
-    if not wheelbase < road.margin:
-        raise InputError(f"road margin: {road.margin} m must exceed the wheelbase {wheelbase} m")
-    check_road_inputs(road, float(man.distance), wheelbase)
-    traced = _is_traced(setup_c)
+    if not setups:
+        raise InputError("setups: expected at least one setup")
+    runs = []
+    for setup in setups:
+        setup_c, man = prepare(setup, scenario, dtype)
+        wheelbase = concrete_float(setup_c.vehicle.wheelbase, "road margin (vehicle wheelbase)")
+        if not wheelbase < road.margin:
+            raise InputError(
+                f"road margin: {road.margin} m must exceed the wheelbase {wheelbase} m")
+        check_road_inputs(road, float(man.distance), wheelbase)
+        cfg = BatchConfig.for_trace(man, road, solver, n_save)
+        runs.append((setup, setup_c, man, cfg))
+    traced = any(_is_traced(r[1]) for r in runs)
     n_dev = _device_count(devices, traced)
-    cfg = BatchConfig.for_trace(man, road, solver, n_save)
-    out = _run_chunks(*_anonymous(setup_c, man), idx, master_seed, cfg, n_dev, chunk_size,
-                      progress, f"{setup.name} {scenario.name}")
-    res = Results(
-        setup_name=setup.name,
-        model=setup.model,
-        scenario=scenario.describe(),
-        seeds=idx,
-        master_seed=int(master_seed),
-        metrics=out.metrics,
-        status=out.status,
-        num_steps=out.num_steps,
-        histories=out.histories,
-        history_times=np.linspace(0.0, cfg.duration, n_save) if n_save else None,
-        dtype=str(jnp.dtype(man.v.dtype)),
-        solver=solver.name,
-    )
-    if not traced:
-        _warn_failures(res)
-    return res
+    jobs, choices = [], []
+    for i, (setup, setup_c, man, cfg) in enumerate(runs):
+        anon = _anonymous(setup_c, man)
+        if traced:  # no values to run a pilot on: the a-priori rule, inside the trace
+            choice = StepChoice(None, None, "fixed" if cfg.solver.dt else (
+                "adaptive" if cfg.solver.adaptive else "a-priori"), cfg.solver.metric_tol)
+        else:
+            cfg = dataclasses.replace(cfg, solver=resolve_method(setup_c, cfg.solver))
+            _check_forced_step(setup_c, cfg.solver)
+            choice = choose_step(*anon, cfg, master_seed, n_dev, _compiled, _compiled_roads,
+                                 _road_key(cfg))
+        jobs.append((*anon, cfg, choice.step if choice.rule == "pilot" else None))
+        choices.append(choice)
+        runs[i] = (setup, setup_c, man, cfg)
+    label = setups[0].name if len(setups) == 1 else f"{len(setups)} setups"
+    outs = _run_chunks(jobs, idx, master_seed, n_dev, chunk_size, progress,
+                       f"{label} {scenario.name}")
+    results = []
+    for (setup, _, man, cfg), out, choice in zip(runs, outs, choices, strict=True):
+        res = Results(
+            setup_name=setup.name,
+            model=setup.model,
+            scenario=scenario.describe(),
+            seeds=idx,
+            master_seed=int(master_seed),
+            metrics=out.metrics,
+            status=out.status,
+            num_steps=out.num_steps,
+            histories=out.histories,
+            history_times=np.linspace(0.0, cfg.duration, n_save) if n_save else None,
+            dtype=str(jnp.dtype(man.v.dtype)),
+            solver=cfg.solver.name,
+            step=choice.as_json(),
+        )
+        if not traced:
+            _warn_failures(res)
+        results.append(res)
+    return results
+
+
+def resolve_method(setup: Setup, cfg: SolverConfig) -> SolverConfig:
+    """``method="auto"`` made concrete for a setup: RK4, or Lawson RK4 where RK4's stable
+    step (``safety`` times the bound) falls below ``STIFF_STEP`` (the HIS)."""
+    if cfg.method != "auto":
+        return cfg
+    from ._solver import STIFF_STEP
+
+    rk4 = dataclasses.replace(cfg, method="rk4")
+    stiff = cfg.safety * float(stability_bound(build_model(setup), rk4)) < STIFF_STEP
+    return dataclasses.replace(cfg, method="lawson4") if stiff else rk4
+
+
+def _check_forced_step(setup: Setup, cfg: SolverConfig) -> None:
+    """Refuse a fixed ``dt`` beyond the named method's stability bound for this setup."""
+    if cfg.dt is None or cfg.adaptive or cfg.stability_limit is None:
+        return
+    bound = float(stability_bound(build_model(setup), cfg))
+    if cfg.dt > bound:
+        raise InputError(
+            f"solver dt: {cfg.dt:g} s is beyond {cfg.name}'s stability bound {bound:.3g} s "
+            f"for {setup.name} (its fastest mode); take a smaller step or let the engine "
+            "choose it (dt=None)"
+        )
 
 
 def _device_count(devices: int | None, traced: bool) -> int:
@@ -638,9 +802,12 @@ def _device_count(devices: int | None, traced: bool) -> int:
     return 1 if traced else max(1, min(n_dev, n_local))
 
 
-def _run_chunks(setup, man, idx, master_seed, cfg, n_dev, chunk_size, progress, label):
-    """Solve the seeds in equal chunks (the last one padded) and join them, with a bar."""
-    fn = _compiled(cfg, n_dev)
+def _run_chunks(jobs, idx, master_seed, n_dev, chunk_size, progress, label):
+    """Solve the seeds in equal chunks (the last one padded) and join them, with a bar.
+
+    ``jobs`` are ``(setup, trace, config, step)``; each chunk's roads are generated once per road
+    configuration and solved by every job that drives them.
+    """
     chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
     n_chunks = math.ceil(len(idx) / chunk)
     show = n_chunks > 3 if progress is None else progress
@@ -649,23 +816,30 @@ def _run_chunks(setup, man, idx, master_seed, cfg, n_dev, chunk_size, progress, 
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(idx), unit="seed", desc=label, leave=False)
-    parts = []
+    parts = [[] for _ in jobs]
     ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     for c in range(n_chunks):
         part = idx[c * chunk : (c + 1) * chunk]
         pad = chunk - len(part)
         # Pad the last chunk with repeats of its first seed so the compiled shape is reused.
-        padded = np.concatenate([part, np.full(pad, part[0])]) if pad else part
-        out = fn(setup, man, jnp.asarray(padded), ms)
-        if pad:
-            n_real = len(part)
-            out = jax.tree_util.tree_map(lambda a, n=n_real: a[:n], out)
-        parts.append(out)
+        padded = jnp.asarray(np.concatenate([part, np.full(pad, part[0])]) if pad else part)
+        roads = {}
+        for j, (setup, man, cfg, step) in enumerate(jobs):
+            key = (_road_key(cfg), jnp.dtype(man.v.dtype))
+            if key not in roads:
+                roads[key] = _compiled_roads(key[0], n_dev, key[1])(padded, ms)
+            out = _compiled(cfg, n_dev)(setup, man, roads[key],
+                                        None if step is None else jnp.asarray(step, man.v.dtype))
+            if pad:
+                n_real = len(part)
+                out = jax.tree_util.tree_map(lambda a, n=n_real: a[:n], out)
+            parts[j].append(out)
+        del roads
         if bar is not None:
             bar.update(len(part))
     if bar is not None:
         bar.close()
-    return jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
+    return [jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *p) for p in parts]
 
 
 def _warn_failures(res: Results) -> None:
@@ -675,5 +849,5 @@ def _warn_failures(res: Results) -> None:
             f"{res.setup_name}: {n_bad} of {len(res.seeds)} seeds failed (solver status "
             "flagged); they are left out of the aggregates",
             RuntimeWarning,
-            stacklevel=3,
+            stacklevel=4,
         )

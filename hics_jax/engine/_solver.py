@@ -22,11 +22,15 @@ ADAPTIVE = {
 }
 FIXED = {
     "rk4": None,  # classic RK4, _RK4 below
+    "lawson4": None,  # Lawson RK4 on the setup's linearisation, engine/_lawson.py
     "heun": diffrax.Heun,
     "midpoint": diffrax.Midpoint,
     "ralston": diffrax.Ralston,
     "tsit5-fixed": diffrax.Tsit5,
 }
+# An RK4 step held by stability below this (the step at which accuracy binds on the paper's
+# passive cars is 3-6 ms): the setup is stiff, and Lawson RK4 takes over under "auto".
+STIFF_STEP = 2e-3
 # Where each fixed-step method's stability region meets the negative real axis (|h λ|).
 STABILITY_LIMIT = {"rk4": 2.785, "heun": 2.0, "midpoint": 2.0, "ralston": 2.0,
                    "tsit5-fixed": 3.5}
@@ -78,9 +82,12 @@ class SolverConfig:
     """How each seed is integrated: a method by name, or diffrax objects.
 
     Attributes:
-        method: a name — ``"tsit5"``, ``"dopri5"``, ``"dopri8"``, ``"bosh3"``, ``"kvaerno5"``,
+        method: ``"auto"`` (default: ``"rk4"``, or ``"lawson4"`` for a setup whose RK4 step
+            would be held by stability below :data:`STIFF_STEP`, like the HIS), a name —
+            ``"tsit5"``, ``"dopri5"``, ``"dopri8"``, ``"bosh3"``, ``"kvaerno5"``,
             ``"kvaerno3"`` (adaptive, PID step control) or ``"rk4"``, ``"heun"``,
-            ``"midpoint"``, ``"ralston"``, ``"tsit5-fixed"`` (fixed step ``dt``) — or any
+            ``"midpoint"``, ``"ralston"``, ``"tsit5-fixed"``, ``"lawson4"`` (fixed step
+            ``dt``) — or any
             ``diffrax.AbstractSolver`` instance.
         controller: a ``diffrax.AbstractStepSizeController`` to use instead of the method's
             default (PID for the adaptive names, constant steps otherwise). A solver object
@@ -88,12 +95,18 @@ class SolverConfig:
             and then needs ``dt``.
         adjoint: a ``diffrax.AbstractAdjoint`` for reverse-mode gradients (default diffrax's
             ``RecursiveCheckpointAdjoint``).
+        metric_tol: the relative accuracy asked of every RMS/std metric (default 1e-3, i.e.
+            0.1%). With ``dt=None`` a fixed-step named method then takes the largest step a
+            pilot batch shows to hold it (engine/_accuracy.py, docs/solver.md), never beyond
+            ``safety`` times the stability bound. ``None``: the a-priori rule below.
         rtol, atol: tolerances of the adaptive named methods, on the 14 physical states only.
         dt: the fixed step, or the first step of an adaptive method, s. ``None`` (default)
-            lets a fixed-step named method choose ``min(dt_max, safety * limit / ρ)`` per
-            setup, with ``ρ`` the spectral radius of the linearised model at the dampers'
-            steepest slopes and ``limit`` the method's real-axis stability bound.
-        dt_max: the accuracy cap of the automatic step, s.
+            lets a fixed-step named method choose its step per setup: from ``metric_tol`` by
+            a pilot, or (``metric_tol=None``, or a setup being differentiated, whose values
+            are not at hand) ``min(dt_max, safety * limit / ρ)``, with ``ρ`` the spectral
+            radius of the linearised model at the dampers' steepest slopes and ``limit`` the
+            method's real-axis stability bound. A ``dt`` beyond the bound is refused.
+        dt_max: the cap of the a-priori step, s.
         safety: fraction of the stability bound used by the automatic step.
         dt_min: below this automatic step a setup counts as diverging and is flagged.
         max_steps_per_second: step budget per simulated second of an adaptive method; a
@@ -101,9 +114,9 @@ class SolverConfig:
 
     Example:
         >>> import diffrax, hics_jax
-        >>> cfg = hics_jax.SolverConfig()  # fixed-step RK4 at the automatic stable step
+        >>> cfg = hics_jax.SolverConfig()  # fixed steps, method and step chosen per setup
         >>> cfg.method, cfg.adaptive, hics_jax.SolverConfig(method="tsit5", rtol=1e-8).adaptive
-        ('rk4', False, True)
+        ('auto', False, True)
         >>> own = hics_jax.SolverConfig(method=diffrax.Tsit5(),
         ...                             controller=diffrax.PIDController(rtol=1e-7, atol=1e-9))
         >>> own.adaptive, own.name
@@ -114,7 +127,8 @@ class SolverConfig:
         hics_jax._errors.InputError: solver: unknown method 'euler' (choose from tsit5, ...)
     """
 
-    method: str | diffrax.AbstractSolver = "rk4"
+    method: str | diffrax.AbstractSolver = "auto"
+    metric_tol: float | None = 1e-3
     rtol: float = 1e-6
     atol: float = 1e-8
     dt: float | None = None
@@ -131,8 +145,8 @@ class SolverConfig:
                 raise InputError(
                     "solver dt: a fixed-step diffrax solver object needs an explicit step dt"
                 )
-        elif self.method not in ADAPTIVE and self.method not in FIXED:
-            names = ", ".join([*ADAPTIVE, *FIXED])
+        elif self.method not in ADAPTIVE and self.method not in FIXED and self.method != "auto":
+            names = ", ".join(["auto", *ADAPTIVE, *FIXED])
             raise InputError(f"solver: unknown method {self.method!r} (choose from {names})")
         if self.controller is not None and not isinstance(
             self.controller, diffrax.AbstractStepSizeController
@@ -140,6 +154,11 @@ class SolverConfig:
             raise InputError("solver controller: expected a diffrax step-size controller")
         if self.adjoint is not None and not isinstance(self.adjoint, diffrax.AbstractAdjoint):
             raise InputError("solver adjoint: expected a diffrax adjoint")
+        tol = self.metric_tol
+        if tol is not None and not (
+            isinstance(tol, int | float) and not isinstance(tol, bool) and 0 < tol < 1
+        ):
+            raise InputError(f"solver metric_tol: must lie in (0, 1), got {tol!r}")
         for key in ("rtol", "atol", "dt", "dt_max", "safety", "dt_min"):
             v = getattr(self, key)
             if v is None and key == "dt":
@@ -160,14 +179,21 @@ class SolverConfig:
 
     @property
     def stability_limit(self) -> float | None:
-        """Where the named method's stability region meets the negative real axis."""
+        """Where the named method's stability region meets the negative real axis (None:
+        not an explicit method's, or a diffrax object's, so no a-priori bound)."""
+        if self.method == "auto":  # RK4 unless the driver resolves it (resolve_method)
+            return STABILITY_LIMIT["rk4"]
         return STABILITY_LIMIT.get(self.method) if isinstance(self.method, str) else None
 
     def solver(self):
         if isinstance(self.method, diffrax.AbstractSolver):
             return self.method
-        if self.method == "rk4":
+        if self.method in ("rk4", "auto"):
             return _RK4()
+        if self.method == "lawson4":
+            from ._lawson import Lawson4
+
+            return Lawson4()
         cls = ADAPTIVE.get(self.method) or FIXED[self.method]
         if self.method.startswith("kvaerno"):
             return cls(root_finder=diffrax.VeryChord(rtol=self.rtol, atol=self.atol))

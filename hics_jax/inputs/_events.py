@@ -26,7 +26,7 @@ from typing import Literal
 import numpy as np
 
 from .._errors import InputError
-from ._road import Road, iso8608_road
+from ._road import Road, grid_points, iso8608_road
 
 EVENT_KINDS = ("bump", "pothole", "kerb", "step")
 TRACKS = ("left", "right", "both")
@@ -196,14 +196,14 @@ def compose_road(spec, seed_index, master_seed, length: float, dtype) -> Road:
     if spec.profile is not None:
         base = spec.profile.road(jnp.float64)
     elif spec.iso_class is None:
-        n = max(math.ceil(float(length) / float(spec.dx) - 1e-9), 2)
+        n = grid_points(length, spec.dx)  # the grid of the random road of the same spec
         zeros = jnp.zeros((2, n), jnp.float64)
         base = Road(heights=zeros, slopes=zeros, dx=float(spec.dx))
     else:
         base = iso8608_road(
             seed_index, length=length, iso_class=spec.iso_class, dx=spec.dx,
             master_seed=master_seed, band=spec.band, level=spec.level,
-            track_width=spec.track_width,
+            track_width=spec.track_width, amplitudes=spec.amplitudes,
         )
     if spec.events:
         h, dh = event_heights(spec.events, base.s)

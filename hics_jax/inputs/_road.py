@@ -13,6 +13,18 @@ Hermite interpolant on that grid evaluates height and slope anywhere (C1, pure `
 
 Every seed is a pure function of ``(master_seed, seed_index)``: the phases come from
 ``fold_in(key(master_seed), seed_index)``, so a seed is bitwise the same alone or in a batch.
+
+The grid has ``N`` = the smallest 5-smooth integer (``2^a 3^b 5^c``) at or above
+``ceil(length / dx)``: the road is at most a few percent longer than asked (never shorter),
+and the inverse FFTs never meet a large prime factor (N = 12,200, for the paper's 610 m,
+has the factor 61 and costs twice N = 12,288).
+
+``amplitudes="fixed"`` (the default) is Eq. 32: every component carries exactly its
+amplitude, and only the phases are random. ``amplitudes="rayleigh"`` multiplies each
+component by an independent Rayleigh factor ``sqrt(-ln u)`` (``E = 1`` in the square), which
+makes every Fourier coefficient a circular complex Gaussian: the road is then a Gaussian
+process with the same mean PSD, and seed-to-seed spread of its RMS is that of a real
+random road rather than the (much smaller) spread of a random-phase sum.
 """
 
 from __future__ import annotations
@@ -32,6 +44,40 @@ N0 = 0.1  # reference spatial frequency of ISO 8608, cycles/m
 ISO_BAND = (0.011, 2.83)  # cycles/m: the band ISO 8608 classifies roads over
 ISO_CLASSES = "ABCDEFGH"
 Level = Literal["upper", "geometric_mean"]
+Amplitudes = Literal["fixed", "rayleigh"]
+AMPLITUDES = ("fixed", "rayleigh")
+
+
+def smooth_length(n: int) -> int:
+    """The smallest 5-smooth integer (only prime factors 2, 3, 5) that is ``>= n``.
+
+    Example:
+        >>> smooth_length(12200), smooth_length(2000), smooth_length(1)
+        (12288, 2000, 1)
+    """
+    n = max(int(n), 1)
+    best = None
+    p5 = 1
+    while p5 < 2 * n:
+        p35 = p5
+        while p35 < 2 * n:
+            p = p35
+            while p < n:
+                p *= 2
+            best = p if best is None else min(best, p)
+            p35 *= 3
+        p5 *= 5
+    return best
+
+
+def grid_points(length: float, dx: float) -> int:
+    """Nodes of a road of ``length`` at step ``dx``: ``ceil(length / dx)`` made 5-smooth.
+
+    Example:
+        >>> grid_points(610.0, 0.05), grid_points(100.0, 0.05)
+        (12288, 2000)
+    """
+    return smooth_length(max(math.ceil(float(length) / float(dx) - 1e-9), 2))
 
 
 def iso_class_k(iso_class: str) -> int:
@@ -177,7 +223,7 @@ def _validate(length: float, dx: float, band: tuple[float, float]) -> tuple[int,
         )
     if not (math.isfinite(float(length)) and length > 0):
         raise InputError(f"length: must be > 0 m, got {length!r}")
-    n_points = max(math.ceil(float(length) / float(dx) - 1e-9), 2)
+    n_points = grid_points(length, dx)
     dn = 1.0 / (n_points * float(dx))
     if math.floor(hi / dn + 1e-9) < math.ceil(lo / dn - 1e-9):
         raise InputError(
@@ -192,14 +238,16 @@ def road_spectrum(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Frequencies ``n_i = i Δn`` (i = 0 … N/2) and Eq. 32 amplitudes (zero outside the band).
 
-    ``N = ceil(length / dx)``; the road's period, hence ``1/Δn``, is ``N dx`` (the length
-    rounded up to whole grid steps). Amplitudes are ``sqrt(2 Gd(n_i) Δn)`` in m, which is
+    ``N`` is :func:`grid_points` (``ceil(length / dx)`` rounded up to a 5-smooth number); the
+    road's period, hence ``1/Δn``, is ``N dx``. Amplitudes are ``sqrt(2 Gd(n_i) Δn)`` in m, which is
     exactly Eq. 32's ``sqrt(Δn) 2^k 10^-3 n0/n_i`` for the upper level.
 
     Example:
         >>> n, a = road_spectrum("A", length=100.0, dx=0.05)
         >>> n.shape, float(n[1]), bool(a[1] == 0.0), round(float(a[2] / a[4]), 12)
         ((1001,), 0.01, True, 2.0)
+        >>> road_spectrum("A", length=610.0, dx=0.05)[0].shape  # N = 12288, not 12200
+        (6145,)
     """
     n_points, lo, hi = _validate(length, dx, band)
     dn = 1.0 / (n_points * dx)
@@ -225,6 +273,7 @@ def iso8608_road(
     track_width: float | None = None,
     s0: float = 0.0,
     dtype=None,
+    amplitudes: Amplitudes = "fixed",
 ) -> Road:
     """Generate one seed of an ISO 8608 two-track road (Eq. 32) on a uniform grid.
 
@@ -233,8 +282,8 @@ def iso8608_road(
 
     Args:
         seed_index: which seed; with ``master_seed`` it fully determines the phases.
-        length: the road length ``L``, m, rounded up to whole steps of ``dx`` (``Δn = 1/L``).
-            Make it the distance travelled plus the wheelbase plus a margin.
+        length: the road length ``L``, m, rounded up to :func:`grid_points` steps of ``dx``
+            (``Δn = 1/L``). Make it the distance travelled plus the wheelbase plus a margin.
         iso_class: ``"A"`` … ``"H"``.
         dx: grid step, m; must be below ``1 / (2 band[1])``. At 0.05 m the interpolant's
             error at 2.83 cycles/m is 0.16% of the amplitude in height, 0.56% in slope.
@@ -246,6 +295,8 @@ def iso8608_road(
             right = ``γ`` left + ``sqrt(1 - γ²)`` independent, per frequency.
         s0: distance of the first node, m.
         dtype: float dtype of the result; the default float (float64 under x64).
+        amplitudes: ``"fixed"`` (Eq. 32: random phases only) or ``"rayleigh"`` (circular
+            Gaussian coefficients: Rayleigh amplitudes on the same phases).
 
     Returns:
         A :class:`Road` with ``heights`` and ``slopes`` of shape ``(2, N)``.
@@ -257,21 +308,38 @@ def iso8608_road(
         >>> bool(jnp.all(iso8608_road(0, length=200.0).heights == road.heights))
         True
     """
+    if amplitudes not in AMPLITUDES:
+        raise InputError(f"amplitudes: expected 'fixed' or 'rayleigh', got {amplitudes!r}")
     n, amp = road_spectrum(iso_class, length, dx, band, level)
-    n_points = max(math.ceil(float(length) / float(dx) - 1e-9), 2)
+    n_points = grid_points(length, dx)
     dtype = jax.dtypes.canonicalize_dtype(jnp.float64 if dtype is None else dtype)
     key = jax.random.fold_in(jax.random.key(master_seed), seed_index)
-    # One phase per FFT bin and track, drawn whatever the band: the stream does not depend
-    # on which bins are used, so narrowing the band keeps the other components' phases.
-    phi = jax.random.uniform(key, (2, n.size), dtype=dtype, maxval=2.0 * math.pi)
+    # One 32-bit phase per FFT bin and track, for the bins up to the band's top: narrowing
+    # the band from below keeps the other components' phases. Drawing only these (28% of
+    # the bins at dx = 0.05 m) and 32 bits (a phase resolution of 1.5e-9 rad), rather than
+    # 64-bit floats for every bin, is what makes the draws cheap; the phasors are evaluated
+    # on the band's bins only (a static slice).
+    live = np.flatnonzero(amp)
+    lo, hi = int(live[0]), int(live[-1]) + 1
+    bits = jax.random.bits(key, (2, hi), jnp.uint32)
+    phi = bits[:, lo:].astype(dtype) * (2.0 * math.pi / 2.0**32)
     re, im = jnp.cos(phi), jnp.sin(phi)  # unit phasors e^{iφ}, kept real (strict dtypes)
+    if amplitudes == "rayleigh":
+        # |z|² ~ Exp(1) from a second, independent stream: z = sqrt(-ln u) e^{iφ} is a
+        # circular complex Gaussian of unit mean power; u in (0, 1) never reaches 0.
+        ubits = jax.random.bits(jax.random.fold_in(key, 1), (2, hi), jnp.uint32)
+        u = (ubits[:, lo:].astype(dtype) + 0.5) * (1.0 / 2.0**32)
+        r = jnp.sqrt(-jnp.log(u))
+        re, im = r * re, r * im
     if track_width is not None:
         if not (math.isfinite(float(track_width)) and track_width >= 0):
             raise InputError(f"track_width: must be >= 0 m, got {track_width!r}")
-        gamma = jnp.asarray(isotropic_coherence(n, track_width), dtype)
+        gamma = jnp.asarray(isotropic_coherence(n[lo:hi], track_width), dtype)
         other = jnp.sqrt(jnp.clip(1.0 - gamma**2, 0.0, 1.0))
         re = jnp.stack([re[0], gamma * re[0] + other * re[1]])
         im = jnp.stack([im[0], gamma * im[0] + other * im[1]])
+    pad = ((0, 0), (lo, n.size - hi))
+    re, im = jnp.pad(re, pad), jnp.pad(im, pad)
     # irfft(X)[j] = Σ_k a_k cos(2π k j/N + φ_k) when X_k = (N/2) a_k e^{iφ_k}; the slope is
     # the same sum differentiated term by term, i.e. X_k times i 2π n_k.
     scale = jnp.asarray(0.5 * n_points * amp, dtype)[None, :]

@@ -16,7 +16,7 @@ import numpy as np
 from .. import _stats
 from .._errors import InputError
 from .._setup import Setup
-from ..engine import Results, RoadSpec, SolverConfig, simulate
+from ..engine import Results, RoadSpec, SolverConfig, simulate_setups
 
 
 @dataclass(frozen=True)
@@ -113,8 +113,8 @@ def compare_setups(
         raise InputError(f"threshold: must lie in (0, 1), got {threshold!r}")
     _same_vehicle(a, b)
     kw = dict(master_seed=master_seed, road=road, solver=solver, progress=progress)
-    ra = simulate(a, scenario, seeds, **kw)
-    rb = simulate(b, scenario, seeds, **kw)
+    # One road generation per chunk serves both setups (they drive the same seeds).
+    ra, rb = simulate_setups([a, b], scenario, seeds, **kw)
     names = tuple(ra.metrics) if metrics is None else tuple(metrics)
     unknown = [n for n in names if n not in ra.metrics]
     if unknown:

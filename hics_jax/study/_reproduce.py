@@ -14,7 +14,7 @@ from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_text
 from .._stats import mean_interval
-from ..engine import METRICS, simulate
+from ..engine import METRICS, simulate_setups
 from ..engine._metrics import UNITS
 from ..inputs import PointMass, iso8608_road, simulate_lap
 from ..inputs._plots import plot_ggv, plot_lap, plot_road
@@ -185,13 +185,16 @@ class _Runs:
 def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
     runs = _Runs()
     for scen_name, scen in _scenarios().items():
-        for model, setup in setups.items():
-            _log(f"{setup.name} on {scen_name}: {n_seeds} seeds", quiet)
-            res = simulate(setup, scen, n_seeds, progress=not quiet and n_seeds > 64)
+        names = ", ".join(s.name for s in setups.values())
+        _log(f"{names} on {scen_name}: {n_seeds} seeds", quiet)
+        # Both models drive the same seeds: one road generation per chunk serves them.
+        both = simulate_setups(list(setups.values()), scen, n_seeds,
+                               progress=not quiet and n_seeds > 64)
+        hists = simulate_setups(list(setups.values()), scen, np.array([0]), n_save=2401)
+        for model, res, h in zip(setups, both, hists, strict=True):
             runs.results[(scen_name, model)] = res
             runs.per_seed[(scen_name, model)] = {k: np.asarray(v)[res.ok]
                                                  for k, v in res.metrics.items()}
-            h = simulate(setup, scen, np.array([0]), n_save=2401)
             runs.histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
             runs.times[scen_name] = h.history_times
     return runs

@@ -9,6 +9,7 @@ master_seed = 0
 
 [road]                           # optional; ISO 8608 class and level
 iso_class = "A"
+# amplitudes = "rayleigh"        # Gaussian coefficients instead of Eq. 32's fixed amplitudes
 # file = "survey.csv"            # or a measured profile (s, left, right in m), relative to
 # detrend = true                 # this file; every seed then drives that one profile
 
@@ -279,8 +280,9 @@ def _scenario_content(sc) -> dict[str, Any]:
 def _road(raw: dict, path: Path, where: str) -> RoadSpec:
     road_raw = raw.get("road", {})
     if not isinstance(road_raw, dict) or set(road_raw) - {"iso_class", "level", "file",
-                                                          "detrend"}:
-        raise ConfigError(f"{where} [road]: allowed keys are iso_class, level, file and detrend")
+                                                          "detrend", "amplitudes"}:
+        raise ConfigError(f"{where} [road]: allowed keys are iso_class, level, amplitudes, "
+                          "file and detrend")
     from ..inputs import iso_class_k
 
     iso = road_raw.get("iso_class", "A")
@@ -293,7 +295,11 @@ def _road(raw: dict, path: Path, where: str) -> RoadSpec:
     level = road_raw.get("level", "upper")
     if level not in ("upper", "geometric_mean"):
         raise ConfigError(f"{where} [road] level: expected 'upper' or 'geometric_mean'")
-    road_spec = RoadSpec(iso_class=iso.upper(), level=level)
+    amplitudes = road_raw.get("amplitudes", "fixed")
+    if amplitudes not in ("fixed", "rayleigh"):
+        raise ConfigError(f"{where} [road] amplitudes: expected 'fixed' or 'rayleigh', got "
+                          f"{amplitudes!r}")
+    road_spec = RoadSpec(iso_class=iso.upper(), level=level, amplitudes=amplitudes)
     if "file" in road_raw or "detrend" in road_raw:
         road_file, detrend = road_raw.get("file"), road_raw.get("detrend", False)
         if not isinstance(road_file, str):
@@ -302,7 +308,7 @@ def _road(raw: dict, path: Path, where: str) -> RoadSpec:
         if not isinstance(detrend, bool):
             raise ConfigError(f"{where} [road] detrend: expected true or false, got {detrend!r}")
         try:
-            road_spec = RoadSpec(iso_class=iso.upper(), level=level,
+            road_spec = RoadSpec(iso_class=iso.upper(), level=level, amplitudes=amplitudes,
                                  file=str((path.parent / road_file).resolve()), detrend=detrend)
         except ConfigError:
             raise

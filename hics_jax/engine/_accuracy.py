@@ -1,0 +1,193 @@
+"""The fixed step the engine takes: the largest that holds the metric tolerance, measured.
+
+A fixed-step method's error on the RMS/std metrics depends on the setup (its stiffness,
+its dampers, its tyres) and the scenario, so no single step is right: 2 ms is 30–7000 times
+tighter than 0.1% on the paper's cars, and an unstable step for a stiffer HIS. The engine
+therefore measures. It solves a small pilot batch (seeds 0-3 of the master seed, the
+run's compiled function) on a halving ladder of steps ``h0, h0/2, h0/4, …`` and bounds the
+error of each rung from its difference to the next:
+
+    err(h) ≤ |M(h) - M(h/2)| + err(h/2),   err(h/2) ≤ |M(h) - M(h/2)| / (2^p - 1) ≤ d/3
+
+for any method of observed order ``p ≥ 2`` in its asymptotic range (Richardson's argument;
+RK4 has ``p = 4``, but the road's C¹ interpolant and the contact law bring the observed
+order near 2 on the paper's cars: the ladder measures it, and a lower one loosens the
+bound to ``d / (2^p - 1)``). The step chosen is the largest rung whose bound, maximised over
+the pilot seeds and the 30 RMS/std metrics, is within :data:`SAFETY` of the tolerance (the
+rest covers seeds the pilot did not see); one step between that rung and the next larger,
+predicted from the observed order, is tried and kept if its own measured bound passes. ``h0`` is the
+method's stability bound times the safety factor, at most :data:`PILOT_START`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._metrics import CONTACT_METRICS, METRICS
+
+PILOT_START = 8e-3  # s: the largest step tried; beyond it the road's cells are undersampled
+PILOT_SEEDS = 4  # seeds in the pilot batch
+SAFETY = 0.7  # the pilot's bound must be within this fraction of the tolerance
+MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by tsit5
+INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
+
+
+@dataclass(frozen=True)
+class StepChoice:
+    """The step a run took and why.
+
+    Attributes:
+        step: the fixed step, s (None for an adaptive method).
+        error: the measured bound on the worst relative error of the RMS/std metrics at that
+            step (None where nothing was measured).
+        rule: ``"pilot"`` (measured here), ``"a-priori"`` (the stability rule capped at
+            ``dt_max``: a traced setup, or no tolerance asked), ``"fixed"`` (the user's ``dt``)
+            or ``"adaptive"``.
+        tolerance: the metric tolerance asked for (None: none).
+    """
+
+    step: float | None
+    error: float | None
+    rule: str
+    tolerance: float | None
+
+    def as_json(self) -> dict:
+        return dict(step=self.step, error=self.error, rule=self.rule, tolerance=self.tolerance)
+
+
+def _worst(a: dict, b: dict) -> float:
+    """The largest relative difference of the RMS/std metrics, over metrics and seeds."""
+    worst = 0.0
+    for k in INTEGRALS:
+        x, y = np.asarray(a[k], float), np.asarray(b[k], float)
+        den = np.maximum(np.abs(y), 1e-300)
+        rel = np.abs(x - y) / den
+        if not np.all(np.isfinite(rel)):  # a failed rung (NaN) must never pass
+            return np.inf
+        worst = max(worst, float(np.max(rel)))
+    return worst
+
+
+def pilot_step(solve, h0: float, tol: float) -> StepChoice:
+    """Choose the step from pilot solves: ``solve(h) -> metrics dict`` (see module doc).
+
+    A rung whose metrics are not finite (a failed or unstable solve) counts as failing.
+
+    Example:
+        >>> # a fake second-order method: M(h) = 1 + 20 h^2 (relative error 20 h^2)
+        >>> fake = lambda h: {k: np.array([1.0 + 20.0 * h**2]) for k in INTEGRALS}
+        >>> c = pilot_step(fake, 0.02, 1e-3)
+        >>> round(c.step, 4), round(c.error / (20.0 * c.step**2), 3), c.rule
+        (0.0056, 1.0, 'pilot')
+    """
+    target = SAFETY * tol
+    h = float(h0)
+    coarse = solve(h)
+    d_prev, order = None, 2.0
+    bound = np.inf
+    for _ in range(MAX_HALVINGS + 1):
+        fine = solve(0.5 * h)
+        d = _worst(coarse, fine)
+        if d_prev is not None and d > 0 and d_prev > d:
+            # the observed order, for the next estimate; the road's C¹ interpolant and the
+            # contact law keep it near 2 on the paper's cars, whatever RK4's formal 4
+            order = float(np.clip(np.log2(d_prev / d), 1.0, 4.0))
+        tail = d / (2.0 ** min(order, 2.0) - 1.0)  # err(h/2), conservatively
+        bound = d + tail
+        if np.isfinite(bound) and bound <= target:
+            break
+        h, coarse, d_prev = 0.5 * h, fine, d
+    else:
+        return StepChoice(h, float(bound), "pilot", tol)
+    choice = StepChoice(h, float(bound), "pilot", tol)
+    if h >= h0 or not d > 0:
+        return choice
+    # One step between h and 2h from the observed order, checked against the same
+    # reference M(h/2): err(h') <= |M(h') - M(h/2)| + err(h/2).
+    guess = min(1.9 * h, 0.95 * h * (target / bound) ** (1.0 / order))
+    if guess <= 1.05 * h:
+        return choice
+    b2 = _worst(solve(guess), fine) + tail
+    if np.isfinite(b2) and b2 <= target:
+        return StepChoice(guess, float(b2), "pilot", tol)
+    return choice
+
+
+def pilot_seeds(n_dev: int) -> np.ndarray:
+    """The pilot's seeds: indices ``0 … PILOT_SEEDS - 1`` of the master seed (whole devices).
+
+    Fixed indices, not the run's: the step, hence every seed's numbers, then depends on the
+    setup, the scenario, the road and the master seed only, never on which seeds a run
+    asks for, its chunks or its devices.
+    """
+    n = (max(PILOT_SEEDS, n_dev) + n_dev - 1) // n_dev * n_dev
+    return np.arange(n) % PILOT_SEEDS
+
+
+_CACHE: dict = {}  # (setup digest, config, master seed) -> StepChoice
+
+
+def _digest(tree) -> str:
+    import hashlib
+
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    hasher = hashlib.sha256(str(treedef).encode())
+    for leaf in leaves:
+        arr = np.asarray(leaf)
+        hasher.update(str((arr.dtype, arr.shape)).encode())
+        hasher.update(arr.tobytes())
+    return hasher.hexdigest()
+
+
+def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key):
+    """The :class:`StepChoice` for one concrete setup (the driver's hook; see module doc).
+
+    Remembered per setup content, trace, configuration and master seed, so a second run of
+    the same case (more seeds, another chunking) takes the same step without a pilot.
+    """
+    from ..models import build_model
+    from ._stability import stability_bound
+
+    solver = cfg.solver
+    if solver.adaptive:
+        return StepChoice(None, None, "adaptive", solver.metric_tol)
+    if solver.dt is not None:
+        return StepChoice(float(solver.dt), None, "fixed", solver.metric_tol)
+    if solver.stability_limit is None:  # lawson4: no explicit bound; the pilot finds it
+        h_stable = np.inf
+    else:
+        h_stable = solver.safety * float(stability_bound(build_model(setup), solver))
+    if solver.metric_tol is None:
+        return StepChoice(min(solver.dt_max, h_stable), None, "a-priori", None)
+    # Whole steps over the run, so that every step is the same (a clipped last step would
+    # cost Lawson RK4 its propagators' recomputation).
+    h0 = _whole(min(PILOT_START, h_stable), float(cfg.duration))
+    key = (_digest((setup, man)), cfg, int(master_seed))
+    if key in _CACHE:
+        return _CACHE[key]
+    seeds = jnp.asarray(pilot_seeds(n_dev))
+    ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
+    dtype = jnp.dtype(man.v.dtype)
+    roads = compiled_roads(road_key, n_dev, dtype)(seeds, ms)
+    fn = compiled(cfg, n_dev)
+
+    def solve(h):
+        out = fn(setup, man, roads, jnp.asarray(_whole(h, float(cfg.duration)), dtype))
+        ok = np.asarray(out.status) == 0
+        return {k: np.where(ok, np.asarray(out.metrics[k]), np.nan) for k in INTEGRALS}
+
+    c = pilot_step(solve, h0, solver.metric_tol)
+    c = StepChoice(_whole(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
+    if len(_CACHE) > 256:
+        _CACHE.clear()
+    _CACHE[key] = c
+    return c
+
+
+def _whole(h: float, duration: float) -> float:
+    """The step at or below ``h`` that divides ``duration`` into whole steps."""
+    return float(duration / np.ceil(duration / h - 1e-9))

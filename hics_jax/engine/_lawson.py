@@ -1,0 +1,108 @@
+"""A stiff-capable fixed-step method: Lawson's integrating-factor RK4 on the linearisation.
+
+The HIS's hydraulic damping puts real eigenvalues near -3500 1/s into the linearised model,
+so explicit RK4 is stable only below about 0.8 ms, where its metric error is 1e-7: the
+step is held by stability, not accuracy. Lawson's method (Lawson 1967; Hochbruck and
+Ostermann, Acta Numerica 2010, §2.3) writes the 14 physical states as
+
+    x' = A x + g(t, x),    g = f - A x,
+
+with ``A`` the setup's low-speed linearisation (:func:`~hics_jax.models.state_space`: the
+same matrix the stability bound and the spectral prediction use), and applies classical RK4
+to ``v = exp(-(t - t_n) A) x``. The stiff linear part is then propagated exactly, and only the
+remainder ``g`` (the dampers' knees, the tyre contact, the road and the loads) is treated
+explicitly; its stiffness is the dampers' departure from their low-speed rate, not the rate
+itself. One step, with ``E = exp(A h)`` and ``E₂ = exp(A h/2)``:
+
+    G1 = g(t, x)
+    G2 = g(t + h/2, E₂ (x + h/2 G1))
+    G3 = g(t + h/2, E₂ x + h/2 G2)
+    G4 = g(t + h,   E x + h E₂ G3)
+    x⁺ = E x + h/6 (E G1 + 2 E₂ (G2 + G3) + G4)
+
+The metric integrals and the tracking state (no linear part) take the plain RK4 weights at
+the same stages. ``E`` and ``E₂`` are two 14×14 matrices per setup, computed once per solve
+(``init``) and shared by every seed of the batch, so each product is one ``(14, 14) @ (14, B)``
+GEMM. A step of another length (a clipped last step) recomputes them. The method is fourth
+order for smooth ``g``, exact for a linear model without forcing, and differentiable
+(``expm`` has a JVP), so it plugs into ``diffeqsolve`` with its adjoints like any diffrax
+solver.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import diffrax
+import jax
+import jax.numpy as jnp
+
+
+def _linear_part(args):
+    from ..models import state_space
+
+    model = args[0]
+    return state_space(model)[0]
+
+
+def _propagators(a, h):
+    ah = a * h
+    return jax.scipy.linalg.expm(ah), jax.scipy.linalg.expm(0.5 * ah)
+
+
+class Lawson4(diffrax.AbstractSolver):
+    """Lawson RK4 for the engine's state ``(x (14, …), integrals, tracking)`` (module doc).
+
+    ``args[0]`` must be the :class:`~hics_jax.models.CarModel`; the linear part is built
+    from it. The dense output is linear between step ends (``SaveAt(ts=...)`` is for plots).
+
+    Example:
+        >>> import hics_jax
+        >>> res = hics_jax.simulate(hics_jax.load_setup("bs19-his"),
+        ...                         hics_jax.ConstantSpeed(duration=0.5), seeds=2,
+        ...                         solver=hics_jax.SolverConfig(method="lawson4", dt=4e-3))
+        >>> bool(res.ok.all()), res.solver
+        (True, 'lawson4')
+    """
+
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
+
+    def order(self, terms):
+        return 4
+
+    def init(self, terms, t0, t1, y0, args):
+        h = t1 - t0
+        a = _linear_part(args)
+        e, e2 = _propagators(a, h)
+        return a, e, e2, h
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del made_jump
+        a, e_ref, e2_ref, h_ref = solver_state
+        h = t1 - t0
+        same = jnp.abs(h - h_ref) <= 1e-9 * jnp.abs(h_ref)
+        e, e2 = jax.lax.cond(same, lambda: (e_ref, e2_ref), lambda: _propagators(a, h))
+        half = 0.5 * h
+        x0, acc0, tr0 = y0
+
+        def mm(m, v):  # (14, 14) @ (14, …)
+            return jnp.tensordot(m, v, axes=1)
+
+        def g(t, x, acc, tr):
+            dx, dacc, dtr = terms.vf(t, (x, acc, tr), args)
+            return dx - mm(a, x), dacc, dtr
+
+        g1, q1, r1 = g(t0, x0, acc0, tr0)
+        e2x = mm(e2, x0)
+        g2, q2, r2 = g(t0 + half, mm(e2, x0 + half * g1), acc0 + half * q1, tr0 + half * r1)
+        g3, q3, r3 = g(t0 + half, e2x + half * g2, acc0 + half * q2, tr0 + half * r2)
+        g4, q4, r4 = g(t1, mm(e, x0) + h * mm(e2, g3), acc0 + h * q3, tr0 + h * r3)
+        x1 = mm(e, x0 + (h / 6.0) * g1) + (h / 6.0) * (2.0 * mm(e2, g2 + g3) + g4)
+        acc1 = acc0 + (h / 6.0) * (q1 + 2.0 * (q2 + q3) + q4)
+        tr1 = tr0 + (h / 6.0) * (r1 + 2.0 * (r2 + r3) + r4)
+        y1 = (x1, acc1, tr1)
+        return y1, None, dict(y0=y0, y1=y1), solver_state, diffrax.RESULTS.successful
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)

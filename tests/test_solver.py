@@ -1,0 +1,82 @@
+"""Lawson RK4 (engine/_lawson.py): its order and accuracy on the stiff HIS against a tight
+reference, exactness on a linear unforced model, and its gradient against differences."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hics_jax as h
+from hics_jax.engine._accuracy import INTEGRALS
+
+SC = h.ConstantSpeed(duration=0.5)
+
+
+def lawson(dt):
+    return h.SolverConfig(method="lawson4", dt=dt)
+
+
+def worst(a, b):
+    return max(float(np.max(np.abs(np.asarray(a.metrics[k]) / np.asarray(b.metrics[k]) - 1)))
+               for k in INTEGRALS)
+
+
+@pytest.fixture(scope="module")
+def his_runs(his):
+    ref = h.simulate(his, SC, 2, solver=h.SolverConfig(method="rk4", dt=1e-4))
+    return ref, {dt: h.simulate(his, SC, 2, solver=lawson(dt)) for dt in (8e-3, 4e-3, 2e-3)}
+
+
+@pytest.mark.slow
+def test_lawson_is_accurate_and_converges_where_rk4_is_unstable(his_runs):
+    ref, runs = his_runs
+    err = {dt: worst(r, ref) for dt, r in runs.items()}
+    # RK4 is unstable above 0.8 ms on this car; Lawson RK4 holds 0.1% at 4 ms ...
+    assert all(r.ok.all() for r in runs.values())
+    assert err[4e-3] < 1e-3
+    # ... and converges, at an observed order near 1.5-2 rather than the formal 4: the road
+    # rate (v times the C¹ interpolant's slope) has kinks at every node, 2 ms apart at
+    # 25 m/s, which no fixed-step method of the road's grid can step over smoothly.
+    assert err[8e-3] > 2.0 * err[4e-3] > 0 and err[8e-3] > 5.0 * err[2e-3]
+
+
+def test_lawson_is_exact_for_the_linear_part():
+    import diffrax
+
+    from hics_jax.engine._lawson import Lawson4
+
+    a = jnp.array([[0.0, 1.0], [-4e6, -3.5e3]])  # stiff: a root near -3500 1/s
+
+    class M(eqx.Module):
+        pass
+
+    # the solver takes its linear part from args[0]; give it a stub whose state_space is a
+    import hics_jax.engine._lawson as L
+
+    orig = L._linear_part
+    L._linear_part = lambda args: a
+    try:
+        term = diffrax.ODETerm(lambda t, y, args: (a @ y[0], jnp.zeros(1), jnp.zeros(1)))
+        y0 = (jnp.array([1e-3, 0.0]), jnp.zeros(1), jnp.zeros(1))
+        sol = diffrax.diffeqsolve(term, Lawson4(), 0.0, 0.05, 0.01, y0, args=(M(),),
+                                  saveat=diffrax.SaveAt(t1=True))
+    finally:
+        L._linear_part = orig
+    exact = jax.scipy.linalg.expm(a * 0.05) @ y0[0]
+    np.testing.assert_allclose(sol.ys[0][0], exact, rtol=1e-9, atol=1e-15)
+
+
+@pytest.mark.slow
+def test_lawson_gradient_matches_finite_differences(his):
+    sc = h.ConstantSpeed(duration=0.25)
+
+    def objective(c_p):
+        s = eqx.tree_at(lambda x: x.suspension.damper_p.rate, his, c_p)
+        return jnp.mean(h.simulate(s, sc, 2, solver=lawson(5e-3)).metrics["pitch_std"])
+
+    x0 = jnp.asarray(float(his.suspension.damper_p.rate))
+    g = jax.grad(objective)(x0)
+    eps = 1e-4 * float(x0)
+    fd = (objective(x0 + eps) - objective(x0 - eps)) / (2 * eps)
+    assert float(g) == pytest.approx(float(fd), rel=1e-4) and float(g) != 0.0
