@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 import equinox as eqx
@@ -24,6 +25,8 @@ import jax.numpy as jnp
 import hics_jax as h
 from hics_jax.engine import BatchConfig, prepare, solve_batch
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
 
 def _timed(fn, *a):
     t = time.perf_counter()
@@ -31,21 +34,53 @@ def _timed(fn, *a):
     return out, time.perf_counter() - t
 
 
-def race(name: str, seeds: int, duration: float, grad_seeds: int) -> dict:
-    setup = h.load_setup(name)
+def numba_peer(name: str, seeds: int, duration: float) -> dict:
+    """The Numba RK4 peer (benchmarks/_problem.py) on the same linear-tyre bench model, at
+    its own best step: the largest RK4 step that the engine's pilot shows to hold the
+    tolerance (the peer's arithmetic is the engine's RK4 to rounding), or RK4's stable step
+    where that binds first (the HIS)."""
+    import _problem as P
+
+    sc = h.ConstantSpeed(duration=duration)
+    best = h.simulate(P.bench_setup(name), sc, 4, progress=False,
+                      solver=h.SolverConfig(method="rk4")).step
+    prob = P.export_model(name, duration=duration)
+    road = P.export_roads(prob, list(range(seeds)))
+    P.numba_run(prob, road, dt=best["step"], duration=0.05)  # compile
+    t = time.perf_counter()
+    P.numba_run(prob, road, dt=best["step"])
+    wall = time.perf_counter() - t
+    return {"model": "bench (linear tyres)", "rk4_step": best, "seeds_per_s": seeds / wall,
+            "threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count()))}
+
+
+def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = False,
+         bench: bool = False) -> dict:
+    if bench:
+        import _problem as P
+
+        setup = P.bench_setup(name)
+    else:
+        setup = h.load_setup(name)
     sc = h.ConstantSpeed(duration=duration)
     _, first = _timed(lambda: h.simulate(setup, sc, seeds, progress=False).metrics)
     res, second = _timed(lambda: h.simulate(setup, sc, seeds, progress=False))
     out = {"solver": res.solver, "step": res.step, "first_call_s": first,
            "second_call_s": second, "seeds_per_s": seeds / second, "seeds": seeds,
            "devices": len(jax.local_devices())}
+    print(json.dumps({name: out}), flush=True)
+    if numba:
+        out["numba"] = numba_peer(name, seeds, duration)
+        print(json.dumps({name: out}), flush=True)
+    if not grad_seeds:
+        return out
     # gradient cost at the chosen discretisation
     solver = h.SolverConfig(method=res.solver, dt=res.step["step"])
     s_c, trace = prepare(setup, sc)
     cfg = BatchConfig.for_trace(trace, None, solver)
     idx, ms = jnp.arange(grad_seeds), jnp.asarray(0)
     def where(s):
-        return s.vehicle.m, s.vehicle.wheelbase
+        return s.vehicle.m, s.vehicle.a1
 
     def f(p):
         s = eqx.tree_at(where, s_c, p)
@@ -69,12 +104,16 @@ def main() -> None:
     p.add_argument("--grad-seeds", type=int, default=16)
     p.add_argument("--duration", type=float, default=24.0)
     p.add_argument("--models", default="bs19-passive-linear,bs19-passive,bs19-his")
+    p.add_argument("--numba", action="store_true",
+                   help="race the Numba peer too (on the bench models: linear tyres)")
+    p.add_argument("--no-grad", action="store_true")
     args = p.parse_args()
     h.enable_x64()
     out = {"load": os.getloadavg(), "models": {}}
     for name in args.models.split(","):
-        out["models"][name] = race(name, args.seeds, args.duration, args.grad_seeds)
-        print(json.dumps({name: out["models"][name]}), flush=True)
+        out["models"][name] = race(name, args.seeds, args.duration,
+                                   0 if args.no_grad else args.grad_seeds, args.numba,
+                                   bench=args.numba)
     print(json.dumps(out))
 
 

@@ -20,6 +20,13 @@ HERE = Path(__file__).resolve().parent
 # RMS metrics at 24 s); the std metrics, sqrt(msq - mean²), can lose a few more digits.
 REASSOC_RMS = 1e-12
 REASSOC_ALL = 1e-10
+# The rungs and the peers take the engine's a-priori RK4 step (2 ms passive, 0.68 ms HIS),
+# not the default's measured step: they check arithmetic, not step choice.
+
+def a_priori():
+    import hics_jax as h
+
+    return h.SolverConfig(method="rk4", metric_tol=None)
 
 
 @pytest.mark.slow
@@ -72,9 +79,12 @@ def test_ladder_rungs_match_engine_short():
 
     import hics_jax as h
 
-    for name in ("bs19-passive", "bs19-his"):
+    # One model: the rungs share the model's vector field, so the second model added only
+    # compile time (the peers' test below covers both vector fields).
+    for name in ("bs19-passive",):
         e = P.engine_metrics(h.simulate(P.bench_setup(name), h.ConstantSpeed(duration=0.2),
-                                        seeds=3, devices=1, progress=False))
+                                        seeds=3, devices=1, progress=False,
+                                        solver=a_priori()))
         for rung in (*EV.RUNGS, *EV.CHECK):
             m = np.asarray(EV.variant_fn(name, 0.2, devices=1, rung=rung)(np.arange(3)))
             err = np.abs(m / e - 1)
@@ -83,7 +93,7 @@ def test_ladder_rungs_match_engine_short():
 
 
 def test_peers_match_engine_short():
-    """The NumPy and Numba vector fields are the engine's (1 s, 2 seeds, both models)."""
+    """The NumPy and Numba vector fields are the engine's (0.5 s, 2 seeds, both models)."""
     sys.path.insert(0, str(HERE))
     import _problem as P
     import numpy as np
@@ -91,12 +101,12 @@ def test_peers_match_engine_short():
     import hics_jax as h
 
     for name in ("bs19-passive", "bs19-his"):
-        prob = P.export_model(name, duration=1.0)
+        prob = P.export_model(name, duration=0.5)
         road = P.export_roads(prob, [0, 1])
-        e = P.engine_metrics(h.simulate(P.bench_setup(name), h.ConstantSpeed(duration=1.0),
-                                        seeds=2, devices=1))
+        e = P.engine_metrics(h.simulate(P.bench_setup(name), h.ConstantSpeed(duration=0.5),
+                                        seeds=2, devices=1, solver=a_priori()))
         # Same RK4 on the same uniform steps: rounding only (3e-12 worst, a std metric). The
-        # HIS step does not divide 1 s, so this also checks the step rule matches diffrax's.
+        # HIS step does not divide 0.5 s, so this also checks the step rule matches diffrax's.
         assert np.max(np.abs(P.numba_run(prob, road) / e - 1)) < 1e-10
         sp, _ = P.scipy_seed(prob, road, 0, 1e-9)
         assert np.max(np.abs(sp / e[0] - 1)[P.RMS_COLS]) < 1e-4
