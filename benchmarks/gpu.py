@@ -56,7 +56,7 @@ def main():
     t_start = time.perf_counter()
     dev = jax.devices()[0]
     log("device:", dev, dev.platform)
-    batches = [1_000, 10_000] if args.quick else [1_000, 10_000, 100_000, 200_000]
+    batches = [1_000, 10_000] if args.quick else [1_000, 10_000, 100_000, 1_000_000]
     cpu = HERE / "results" / "throughput-full.json"
     scipy_sps = {}
     if cpu.exists():
@@ -73,7 +73,9 @@ def main():
                 if time.perf_counter() - t_start > args.budget_s:
                     log("budget reached; skipping", name, n)
                     continue
-                chunk = n  # the whole batch in one compiled call
+                # One compiled call for up to 50,000 seeds: a chunk holds its roads (about
+                # 200 kB per seed in float32, 400 kB in float64), so 10^6 seeds are chunked.
+                chunk = min(n, 50_000)
                 try:
                     t_first, _ = run(name, n, chunk, dtype)
                     t_run, res = run(name, n, chunk, dtype)
@@ -90,6 +92,7 @@ def main():
                        "run_s": t_run, "compile_s": t_first - t_run, "seeds_per_s": n / t_run,
                        "failed": int(np.sum(np.asarray(res.status) != 0)),
                        "steps": int(np.asarray(res.num_steps)[0]),
+                       "solver": res.solver, "step": res.step,
                        "bounce_rms_mean": float(np.mean(m))}
                 if name in scipy_sps:
                     row["over_scipy_cpu"] = row["seeds_per_s"] / scipy_sps[name]

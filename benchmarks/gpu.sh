@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # GPU benchmark (issue 6, item 5): run on an H100/H200 machine from the repository root.
-#   bash benchmarks/gpu.sh            # ~5-8 min: float32 and float64, 1e3 .. 2e5 seeds
+#   bash benchmarks/gpu.sh            # ~5-10 min: float32 and float64, 1e3 .. 1e6 seeds (budget-capped)
 #   QUICK=1 bash benchmarks/gpu.sh    # ~2 min
 # Needs jax with CUDA (pip install -U "jax[cuda12]") in the active Python.
 set -euo pipefail
