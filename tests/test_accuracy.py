@@ -20,7 +20,7 @@ def test_pilot_step_meets_the_tolerance_and_is_not_timid(order):
         return {k: np.array([1.0 + 3e3 ** (order / 2) * hh**order]) for k in INTEGRALS}
 
     tol = 1e-3
-    c = pilot_step(fake, 0.05, tol)
+    c = pilot_step(fake, 0.01, tol)
     true = 3e3 ** (order / 2) * c.step**order
     assert true <= 0.7 * tol * 1.001 and c.error >= true * 0.999  # within; bound honest
     largest = (0.7 * tol / 3e3 ** (order / 2)) ** (1 / order)
@@ -35,6 +35,14 @@ def test_pilot_step_refuses_non_finite_rungs():
 
     c = pilot_step(fake, 8e-3, 1e-3)
     assert c.step <= 1e-3 and c.error == 0.0
+
+
+def test_pilot_step_gives_up_on_a_diverging_setup():
+    def fake(hh):
+        return {k: np.array([np.nan]) for k in INTEGRALS}
+
+    c = pilot_step(fake, 8e-3, 1e-3)
+    assert c.step is None and c.rule == "pilot failed"
 
 
 @pytest.mark.parametrize("tol", [0, -1e-3, 1, 1.5, True, float("nan"), "1e-3"])

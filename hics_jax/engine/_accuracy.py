@@ -44,7 +44,8 @@ class StepChoice:
         step: the fixed step, s (None for an adaptive method).
         error: the measured bound on the worst relative error of the RMS/std metrics at that
             step (None where nothing was measured).
-        rule: ``"pilot"`` (measured here), ``"a-priori"`` (the stability rule capped at
+        rule: ``"pilot"`` (measured here), ``"pilot failed"`` (no rung held: a diverging
+            setup; the a-priori step was taken), ``"a-priori"`` (the stability rule capped at
             ``dt_max``: a traced setup, or no tolerance asked), ``"fixed"`` (the user's ``dt``)
             or ``"adaptive"``.
         tolerance: the metric tolerance asked for (None: none).
@@ -102,7 +103,9 @@ def pilot_step(solve, h0: float, tol: float) -> StepChoice:
             break
         h, coarse, d_prev = 0.5 * h, fine, d
     else:
-        return StepChoice(h, float(bound), "pilot", tol)
+        # No rung held (a diverging setup): no measured step to offer; the run falls back
+        # to the a-priori rule and flags what fails, instead of crawling at the last rung.
+        return StepChoice(None, float(bound), "pilot failed", tol)
     choice = StepChoice(h, float(bound), "pilot", tol)
     if h >= h0 or not d > 0:
         return choice
@@ -181,7 +184,8 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
         return {k: np.where(ok, np.asarray(out.metrics[k]), np.nan) for k in INTEGRALS}
 
     c = pilot_step(solve, h0, solver.metric_tol)
-    c = StepChoice(_whole(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
+    if c.step is not None:
+        c = StepChoice(_whole(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
     if len(_CACHE) > 256:
         _CACHE.clear()
     _CACHE[key] = c
