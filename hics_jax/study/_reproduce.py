@@ -15,7 +15,7 @@ from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_text
 from .._stats import mean_interval, summarize
-from ..engine import METRICS, OUTPUTS, RoadSpec, simulate
+from ..engine import METRICS, OUTPUTS, RoadSpec, simulate, simulate_setups
 from ..engine._metrics import UNITS
 from ..inputs import PointMass, iso8608_road, simulate_lap
 from ..inputs._plots import plot_ggv, plot_lap, plot_road
@@ -218,27 +218,27 @@ DECOMPOSITION_SEEDS = 50  # seeds whose lap histories are kept (memory: 0.4 MB p
 def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
     runs = _Runs()
     for scen_name, scen in _scenarios().items():
-        for model, setup in setups.items():
-            _log(f"{setup.name} on {scen_name}: {n_seeds} seeds", quiet)
-            res = simulate(setup, scen, n_seeds, progress=not quiet and n_seeds > 64)
+        names = ", ".join(s.name for s in setups.values())
+        _log(f"{names} on {scen_name}: {n_seeds} seeds", quiet)
+        # Both models drive the same seeds: one road generation per chunk serves them.
+        both = simulate_setups(list(setups.values()), scen, n_seeds,
+                               progress=not quiet and n_seeds > 64)
+        # Every seed's lap history (up to DECOMPOSITION_SEEDS) for the decomposition; seed 0
+        # is the figures'.
+        n_hist = min(n_seeds, DECOMPOSITION_SEEDS) if scen_name == "lap" else 1
+        hists = simulate_setups(list(setups.values()), scen, np.arange(n_hist),
+                                n_save=N_SAVE)
+        for model, res, h in zip(setups, both, hists, strict=True):
             runs.results[(scen_name, model)] = res
             runs.per_seed[(scen_name, model)] = {k: np.asarray(v)[res.ok]
                                                  for k, v in res.metrics.items()}
             runs.paired[(scen_name, model)] = {
                 k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
                 for k, v in res.metrics.items()}
-            if scen_name == "lap":
-                # Every seed's history (up to DECOMPOSITION_SEEDS) for the decomposition; its
-                # seed 0 is the figure's. And the same lap on a flat road.
-                n_hist = min(n_seeds, DECOMPOSITION_SEEDS)
-                _log(f"{setup.name} on the lap: histories of {n_hist} seeds, and a flat road",
-                     quiet)
-                h = simulate(setup, scen, n_hist, n_save=N_SAVE)
+            if scen_name == "lap":  # and the same lap on a flat road
                 runs.lap_all[model] = h
-                runs.lap_flat[model] = simulate(setup, scen, np.array([0]), n_save=N_SAVE,
-                                                road=RoadSpec(iso_class=None))
-            else:
-                h = simulate(setup, scen, np.array([0]), n_save=N_SAVE)
+                runs.lap_flat[model] = simulate(setups[model], scen, np.array([0]),
+                                                n_save=N_SAVE, road=RoadSpec(iso_class=None))
             runs.histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
             runs.times[scen_name] = h.history_times
     return runs
