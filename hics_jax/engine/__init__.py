@@ -15,6 +15,7 @@ from ._metrics import (
 )
 from ._results import Results, summarize
 from ._simulate import (
+    STATUS_DIVERGED,
     STATUS_NONFINITE,
     STATUS_OK,
     STATUS_SOLVER_FAILED,
@@ -34,6 +35,7 @@ __all__ = [
     "CONTACT_METRICS",
     "METRICS",
     "OUTPUTS",
+    "STATUS_DIVERGED",
     "STATUS_NONFINITE",
     "STATUS_OK",
     "STATUS_SOLVER_FAILED",

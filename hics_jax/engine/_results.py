@@ -21,7 +21,8 @@ class Results:
     Attributes:
         metrics: name → array of shape ``(n_seeds,)`` (names and SI units: docs/conventions.md).
         status: per-seed code: 0 ok, 1 solver failed (step budget or step size), 2
-            non-finite metrics. Failed seeds are left out of :meth:`aggregate`.
+            non-finite metrics, 3 diverged (finite but a body or wheel motion RMS over 1 m
+            or 1 rad). Failed seeds are left out of :meth:`aggregate`.
         seeds: the seed indices; ``master_seed`` the study's master seed.
         histories: optional ``(n_seeds, n_save, 19)`` outputs then road heights.
         solver: the method's name; ``step`` how its step was chosen: ``{"step": s,
@@ -87,7 +88,7 @@ class Results:
             base = k.rsplit("_", 1)[0]
             data[k] = ("seed", np.asarray(v, float), {"units": UNITS.get(base, "")})
         data["status"] = ("seed", np.asarray(self.status, np.int32),
-                          {"meaning": "0 ok, 1 solver failed, 2 non-finite"})
+                          {"meaning": "0 ok, 1 solver failed, 2 non-finite, 3 diverged (motion RMS > 1 m or 1 rad)"})
         if self.num_steps is not None:
             data["num_steps"] = ("seed", np.asarray(self.num_steps, np.int64))
         attrs = {

@@ -20,7 +20,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Int
+from jaxtyping import Array, ArrayLike, Bool, Int
 
 from .._concrete import concrete_float
 from .._errors import InputError
@@ -58,6 +58,11 @@ from ._stability import stability_bound, stable_step
 STATUS_OK = 0
 STATUS_SOLVER_FAILED = 1
 STATUS_NONFINITE = 2
+STATUS_DIVERGED = 3
+# A response no car survives: body or wheel motion of more than a metre (or a radian) RMS.
+# A fixed step beyond a stiff stop's stability, say, can blow up yet stay finite; such a seed
+# is flagged like a non-finite one instead of entering the aggregates.
+DIVERGED_RMS = 1.0
 
 
 @dataclass(frozen=True)
@@ -318,12 +323,33 @@ def _record(t, x, model, vehicle, man, road):
 
 def _finish(acc, ref, track, st: BatchConfig, solved):
     metrics = finalize(acc, ref, st.duration) | finalize_tracking(track, st.duration)
+    return metrics, seed_status(metrics, solved)
+
+
+def seed_status(metrics: dict[str, Array], solved: Bool[ArrayLike, ""]) -> Int[Array, ""]:
+    """One seed's status from its metrics: solved, finite, and inside any physical range.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> ok = {"bounce_rms": jnp.asarray(0.004), "tyre_load_FL_rms": jnp.asarray(900.0)}
+        >>> int(seed_status(ok, True)), int(seed_status(ok, False))
+        (0, 1)
+        >>> int(seed_status(ok | {"roll_rms": jnp.asarray(jnp.nan)}, True))
+        2
+        >>> int(seed_status(ok | {"bounce_rms": jnp.asarray(6e10)}, True))  # finite, absurd
+        3
+    """
     vals = jnp.stack([metrics[k] for k in sorted(metrics)])
     finite = jnp.all(jnp.isfinite(vals))
+    motion = jnp.stack([metrics[k] for k in sorted(metrics)
+                        if k.endswith("_rms") and not k.startswith("tyre_load")])
+    wild = jnp.any(jnp.abs(motion) > DIVERGED_RMS)
     status = jnp.where(
-        solved, jnp.where(finite, STATUS_OK, STATUS_NONFINITE), STATUS_SOLVER_FAILED
+        solved,
+        jnp.where(finite, jnp.where(wild, STATUS_DIVERGED, STATUS_OK), STATUS_NONFINITE),
+        STATUS_SOLVER_FAILED,
     )
-    return metrics, status.astype(jnp.int32)
+    return status.astype(jnp.int32)
 
 
 CHECKPOINT_BYTES = 1 << 29  # 512 MiB: the most a reverse pass may keep of every step's state
