@@ -45,10 +45,17 @@ def test_pilot_step_gives_up_on_a_diverging_setup():
     assert c.step is None and c.rule == "pilot failed"
 
 
-@pytest.mark.parametrize("tol", [0, -1e-3, 1, 1.5, True, float("nan"), "1e-3"])
+@pytest.mark.parametrize("tol", [0, -1e-3, 1, 1.5, True, float("nan")])
 def test_bad_metric_tolerance_refused(tol):
     with pytest.raises(h.InputError, match="metric_tol"):
         h.SolverConfig(metric_tol=tol)
+
+
+def test_metric_tolerance_of_the_wrong_type_refused():
+    # The annotation refuses a string first where the tests' type checker runs; the
+    # constructor's own check refuses it everywhere else, naming the key.
+    with pytest.raises((h.InputError, TypeError), match="metric_tol"):
+        h.SolverConfig(metric_tol="1e-3")
 
 
 def test_unknown_solver_refused():

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from ..models import CarModel, total_tyre_loads, tyre_loads, tyre_loads_linear
 from ..models._geometry import WHEELS
@@ -212,7 +212,7 @@ def track_start(obs: Float[Array, "16 ..."]) -> Float[Array, "24 ..."]:
 
 
 def track_step(
-    track: Float[Array, "24 ..."], obs: Float[Array, "16 ..."], dt: Float[Array, ""]
+    track: Float[Array, "24 ..."], obs: Float[Array, "16 ..."], dt: Float[ArrayLike, ""]
 ) -> Float[Array, "24 ..."]:
     """Fold one step's end observation into the tracking state.
 

@@ -13,6 +13,8 @@ from .._errors import InputError
 from .._io import atomic_path
 from .._stats import summarize
 
+STATUS_MEANING = "0 ok, 1 solver failed, 2 non-finite, 3 diverged (motion RMS > 1 m or 1 rad)"
+
 
 @dataclass
 class Results:
@@ -88,7 +90,7 @@ class Results:
             base = k.rsplit("_", 1)[0]
             data[k] = ("seed", np.asarray(v, float), {"units": UNITS.get(base, "")})
         data["status"] = ("seed", np.asarray(self.status, np.int32),
-                          {"meaning": "0 ok, 1 solver failed, 2 non-finite, 3 diverged (motion RMS > 1 m or 1 rad)"})
+                          {"meaning": STATUS_MEANING})
         if self.num_steps is not None:
             data["num_steps"] = ("seed", np.asarray(self.num_steps, np.int64))
         attrs = {

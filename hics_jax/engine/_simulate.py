@@ -20,7 +20,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Bool, Int
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from .._concrete import concrete_float
 from .._errors import InputError
@@ -497,11 +497,11 @@ class BatchSolution(eqx.Module):
 def solve_batch(
     setup: Setup,
     trace: LapTrace,
-    seed_indices: Int[Array, " B"],
-    master_seed: Int[Array, ""],
+    seed_indices: Int[Array, " B"] | None,
+    master_seed: Int[Array, ""] | None,
     config: BatchConfig,
     roads: Road | RoadBatch | None = None,
-    step: Array | None = None,
+    step: Float[Array, ""] | None = None,
 ) -> BatchSolution:
     """The pure core of the engine: one batch of road seeds, solved, to metric arrays.
 

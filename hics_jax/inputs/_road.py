@@ -118,7 +118,7 @@ def iso_level(iso_class: str, level: Level = "upper") -> float:
     raise InputError(f"level: expected 'upper' or 'geometric_mean', got {level!r}")
 
 
-def iso_psd(n: ArrayLike, iso_class: str = "A", level: Level = "upper") -> np.ndarray:
+def iso_psd(n: ArrayLike, iso_class: str = "A", level: Level = "upper") -> np.ndarray | float:
     """The ISO 8608 target PSD ``Gd(n) = Gd(n0) (n/n0)^-2`` in m³ (waviness w = 2).
 
     Example:
@@ -142,7 +142,7 @@ def iso_rms(iso_class: str = "A", band: tuple[float, float] = ISO_BAND, level: L
     return math.sqrt(iso_level(iso_class, level) * N0**2 * (1.0 / lo - 1.0 / hi))
 
 
-def isotropic_coherence(n: ArrayLike, track_width: float) -> np.ndarray:
+def isotropic_coherence(n: ArrayLike, track_width: float) -> np.ndarray | float:
     """Coherence ``γ(n)`` between parallel tracks of an isotropic ``n^-2`` surface.
 
     For a homogeneous isotropic surface whose track PSD is ``c n^-2`` the 2-D spectrum is
@@ -269,11 +269,11 @@ def iso8608_road(
     dx: float = 0.05,
     master_seed: int | Int[ArrayLike, ""] = 0,
     band: tuple[float, float] = ISO_BAND,
-    level: Level = "upper",
+    level: str = "upper",  # a Level, checked with a message that names the key
     track_width: float | None = None,
     s0: float = 0.0,
     dtype=None,
-    amplitudes: Amplitudes = "fixed",
+    amplitudes: str = "fixed",  # an Amplitudes, checked likewise
 ) -> Road:
     """Generate one seed of an ISO 8608 two-track road (Eq. 32) on a uniform grid.
 

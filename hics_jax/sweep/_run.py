@@ -33,6 +33,7 @@ from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_path, atomic_write_bytes, atomic_write_text
 from ..engine import METRICS, simulate
+from ..engine._results import STATUS_MEANING
 from ..optimize._params import set_values
 from ._digest import describe_change
 from ._study import SweepStudy
@@ -291,7 +292,7 @@ def assemble(study: SweepStudy, out: str | Path) -> dict:
     dims = ("setup", "scenario", "param", "seed")
     data = {k: (dims, np.where(ok, metrics[i], np.nan), {"units": UNITS[k.rsplit("_", 1)[0]]})
             for i, k in enumerate(METRICS)}
-    data["status"] = (dims, status, {"meaning": "0 ok, 1 solver failed, 2 non-finite, 3 diverged (motion RMS > 1 m or 1 rad)"})
+    data["status"] = (dims, status, {"meaning": STATUS_MEANING})
     coords = {"setup": list(study.setup_names), "scenario": [s for s, _ in study.scenarios],
               "param": np.arange(n_pt), "seed": study.seed_indices}
     for j, nm in enumerate(study.param_names):
