@@ -26,6 +26,7 @@ from ._setup import (
     Damper,
     HISuspension,
     LapSimParams,
+    LapTimeParams,
     PassiveSuspension,
     Setup,
     TravelStops,
@@ -134,6 +135,19 @@ LAPSIM_SCHEMA: dict[str, Field] = {
     "drag_coefficient": _POS("dimensionless", "nonnegative"),
     "rolling_resistance": _POS("dimensionless", "nonnegative"),
     "driven_share": _POS("dimensionless", "unit_interval"),
+}
+# Owned by the lap-time tool (hics_jax/laptime); optional in a vehicle file, 0 by default.
+LAPTIME_SCHEMA: dict[str, Field] = {
+    "pdy2": _POS("dimensionless"),
+    "aero_heave": _POS("inverse_length"),
+    "aero_pitch": _POS("dimensionless"),
+    "aero_pitch_loss": _POS("dimensionless", "nonnegative"),
+    "aero_pitch_angle": _POS("angle", "positive"),
+    "aero_balance_pitch": _POS("dimensionless"),
+}
+LAPTIME_DEFAULTS: dict[str, float] = {
+    "pdy2": 0.0, "aero_heave": 0.0, "aero_pitch": 0.0, "aero_pitch_loss": 0.0,
+    "aero_pitch_angle": 0.022689280275926284, "aero_balance_pitch": 0.0,  # 1.3 deg
 }
 DAMPER_SCHEMA: dict[str, Field] = {
     "knee_velocity": _POS("velocity", "positive"),
@@ -264,7 +278,7 @@ def vehicle_from_dict(raw: dict[str, Any], where: str) -> Vehicle:
     """Build a :class:`Vehicle` from a parsed vehicle table (see ``configs/vehicles``)."""
     if not isinstance(raw, dict):
         raise ConfigError(f"{where}: expected a vehicle table")
-    allowed = {"name", "description", "lapsim", *VEHICLE_SCHEMA}
+    allowed = {"name", "description", "lapsim", "laptime", *VEHICLE_SCHEMA}
     unknown = sorted(set(raw) - allowed)
     if unknown:
         allowed_s = ", ".join(sorted(allowed))
@@ -277,6 +291,11 @@ def vehicle_from_dict(raw: dict[str, Any], where: str) -> Vehicle:
     if "lapsim" not in raw:
         raise ConfigError(f"{where}: missing table [lapsim]")
     lap = parse_table(raw["lapsim"], LAPSIM_SCHEMA, f"{where} [lapsim]")
+    laptime = None
+    if "laptime" in raw:
+        lt = parse_table(raw["laptime"], LAPTIME_SCHEMA, f"{where} [laptime]",
+                         optional=LAPTIME_DEFAULTS)
+        laptime = LapTimeParams(**{k: _leaf(v) for k, v in lt.items()})
     name = raw.get("name", "vehicle")
     if not isinstance(name, str):
         raise ConfigError(f"{where} name: expected a string, got {name!r}")
@@ -286,6 +305,7 @@ def vehicle_from_dict(raw: dict[str, Any], where: str) -> Vehicle:
         **{k: f(v) for k, v in vals.items()},
         aero_front_share=f(front_share),
         lapsim=LapSimParams(**{k: f(v) for k, v in lap.items()}),
+        laptime=laptime,
         name=name,
     )
 

@@ -80,6 +80,42 @@ class LapSimParams(eqx.Module):
                unit_interval=("driven_share",))
 
 
+class LapTimeParams(eqx.Module):
+    """How the ride feeds back into the lap: tyre load sensitivity and the aero map.
+
+    Read by :func:`hics_jax.lap_time` only (docs/laptime.md); the ride model and the
+    point-mass lap of :func:`~hics_jax.inputs.simulate_lap` do not use them. All zero is the
+    rigid car: the lap time is then the base lap exactly.
+
+    Attributes:
+        pdy2: Pacejka's load sensitivity of the friction coefficient,
+            ``mu(Fz) = mu0 (1 + pdy2 (Fz - Fz0) / Fz0)``, with ``Fz0`` the car's mean static
+            wheel load ``m g / 4`` (so ``mu0`` stays the calibrated ``lapsim.mu``).
+        aero_heave: relative change of ``C_L`` per metre of ride-height rise, 1/m.
+        aero_pitch: relative change of ``C_L`` per radian of pitch (nose down positive).
+        aero_pitch_loss: share of ``C_L`` lost at a pitch change of ``aero_pitch_angle``
+            (either sign), quadratic in the pitch: the paper's IndyCar figure is 0.5 at 1.3 deg.
+        aero_pitch_angle: the pitch change of ``aero_pitch_loss``, rad.
+        aero_balance_pitch: change of the downforce front share per radian of pitch.
+
+    Example:
+        >>> import hics_jax
+        >>> p = hics_jax.load_vehicle("bs19").laptime
+        >>> round(float(p.pdy2), 2), round(float(p.aero_pitch_loss), 2)
+        (-0.2, 0.05)
+    """
+
+    pdy2: Scalar
+    aero_heave: Scalar
+    aero_pitch: Scalar
+    aero_pitch_loss: Scalar
+    aero_pitch_angle: Scalar
+    aero_balance_pitch: Scalar
+
+    def __check_init__(self):
+        _check(self, positive=("aero_pitch_angle",), nonnegative=("aero_pitch_loss",))
+
+
 class Vehicle(eqx.Module):
     """Mass, geometry, tyre and aero data of the car (paper Table A1).
 
@@ -120,6 +156,7 @@ class Vehicle(eqx.Module):
     C_L: Scalar  # downforce coefficient
     aero_front_share: Scalar  # share of downforce on the front axle
     lapsim: LapSimParams
+    laptime: LapTimeParams | None = None  # None: the rigid car (all sensitivities 0)
     name: str = eqx.field(static=True, default="vehicle")
 
     def __check_init__(self):

@@ -1,0 +1,1 @@
+"""Lap time of a setup: the ride feeds grip and downforce back into the lap."""
