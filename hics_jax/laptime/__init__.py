@@ -1,1 +1,37 @@
-"""Lap time of a setup: the ride feeds grip and downforce back into the lap."""
+"""The lap time a setup buys: the ride feeds grip and downforce back into the lap.
+
+A load-sensitive tyre (:mod:`._tyre`), an aero map (:mod:`._aero`), the point-mass lap in JAX
+(:mod:`._lapsim`) and the fixed point of ride and lap (:mod:`._coupling`); docs/laptime.md.
+"""
+
+from ._aero import aero_factor, check_aero
+from ._coupling import (
+    TERMS,
+    LapTimeConfig,
+    LapTimeNotConverged,
+    LapTimeResult,
+    lap_time,
+    lap_trace,
+)
+from ._lapsim import SOFTMIN_WIDTH, LapCar, LapMesh, build_mesh, run_lap, soft_min
+from ._tyre import check_friction, friction, grip_change
+
+__all__ = [
+    "SOFTMIN_WIDTH",
+    "TERMS",
+    "LapCar",
+    "LapMesh",
+    "LapTimeConfig",
+    "LapTimeNotConverged",
+    "LapTimeResult",
+    "aero_factor",
+    "build_mesh",
+    "check_aero",
+    "check_friction",
+    "friction",
+    "grip_change",
+    "lap_time",
+    "lap_trace",
+    "run_lap",
+    "soft_min",
+]
