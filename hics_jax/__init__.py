@@ -22,6 +22,7 @@ if TYPE_CHECKING:  # the names, for readers and type checkers; at run time they 
         Damper,
         HISuspension,
         LapSimParams,
+        LapTimeParams,
         PassiveSuspension,
         Setup,
         TravelStops,
@@ -38,6 +39,7 @@ if TYPE_CHECKING:  # the names, for readers and type checkers; at run time they 
         solve_batch,
     )
     from .inputs._scenario import ConstantSpeed, Lap
+    from .laptime import LapTimeConfig, LapTimeResult, lap_time
 
 # Where each public name lives. Importing the package imports none of them (nor JAX), so the
 # ``hics`` command can configure JAX and equinox before they load; the first use of a name
@@ -47,7 +49,9 @@ _EXPORTS = {
                      "setup_from_dict"), "._config"),
     **dict.fromkeys(("ConfigError", "InputError"), "._errors"),
     "enable_x64": "._precision",
-    **dict.fromkeys(("Damper", "HISuspension", "LapSimParams", "PassiveSuspension", "Setup",
+    **dict.fromkeys(("LapTimeConfig", "LapTimeResult", "lap_time"), ".laptime"),
+    **dict.fromkeys(("Damper", "HISuspension", "LapSimParams", "LapTimeParams",
+                     "PassiveSuspension", "Setup",
                      "TravelStops", "Tyre", "Vehicle"), "._setup"),
     **dict.fromkeys(("BatchConfig", "BatchSolution", "Results", "RoadSpec", "SolverConfig",
                      "simulate", "solve_batch"), ".engine"),
@@ -88,6 +92,9 @@ __all__ = [
     "InputError",
     "Lap",
     "LapSimParams",
+    "LapTimeConfig",
+    "LapTimeParams",
+    "LapTimeResult",
     "PassiveSuspension",
     "Results",
     "RoadSpec",
@@ -98,6 +105,7 @@ __all__ = [
     "Vehicle",
     "damping_from_ratio",
     "enable_x64",
+    "lap_time",
     "load_setup",
     "load_vehicle",
     "models",

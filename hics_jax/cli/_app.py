@@ -22,7 +22,7 @@ from .._errors import InputError
 # plus optionally render(payload) -> str for the human-readable form.
 _COMMAND_MODULES = (
     "_modes", "_road", "_road_classify", "_lap", "_simulate", "_compare", "_event", "_frf",
-    "_spectral", "_reproduce", "_optimize", "_sweep",
+    "_spectral", "_reproduce", "_optimize", "_sweep", "_laptime",
 )
 
 

@@ -28,7 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold", type=positive_float("--threshold"), default=5.0,
                    help="practical-relevance threshold of the verdicts, %% (5)")
     p.add_argument("--metric", action="append", default=None,
-                   help="compare only this metric (repeatable; default all)")
+                   help="compare only this metric (repeatable; default all); lap_time: the "
+                        "paired lap time of hics laptime on --track (docs/laptime.md)")
     add_run_options(p)
 
 
@@ -41,6 +42,8 @@ def run(args: argparse.Namespace) -> dict:
         raise InputError(f"--threshold: must be < 100 %, got {args.threshold}")
     a, b = load_setup(args.a), load_setup(args.b)
     seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
+    if args.metric and "lap_time" in args.metric:
+        return _lap_time(args, a, b, seeds)
     try:
         c = compare_setups(
             a, b, scenario_from_args(args), seeds, threshold=args.threshold / 100.0,
@@ -56,6 +59,27 @@ def run(args: argparse.Namespace) -> dict:
     payload["scenario"] = args.scenario
     payload["scenario_detail"] = c.a.scenario
     return payload
+
+
+def _lap_time(args: argparse.Namespace, a, b, seeds) -> dict:
+    """``--metric lap_time``: the paired lap-time difference (alone: it runs its own laps)."""
+    from .._errors import InputError
+    from ..laptime import LapTimeConfig
+    from ..study import compare_lap_times
+
+    others = [m for m in args.metric if m != "lap_time"]
+    if others:
+        raise InputError(f"--metric: lap_time is compared on its own, not with {others[0]!r}")
+    cfg = LapTimeConfig(road=road_from_args(args), solver=solver_from_args(args),
+                        master_seed=args.master_seed)
+    comp, ra, rb = compare_lap_times(a, b, seeds, track=args.track,
+                                     threshold=args.threshold / 100.0, config=cfg)
+    return {"a": a.name, "b": b.name, "scenario": "lap", "scenario_detail":
+            {"type": "laptime", "track": args.track, "iso_class": args.iso_class.upper()},
+            "seeds": int(len(seeds)), "threshold": args.threshold / 100.0,
+            "metrics": {"lap_time": comp.as_json()},
+            "base_lap_time_s": {"a": ra.base_lap_time_s, "b": rb.base_lap_time_s},
+            "iterations": {"a": ra.iterations, "b": rb.iterations}}
 
 
 def render(payload: dict) -> str:

@@ -215,6 +215,7 @@ class RideOnLap(eqx.Module):
     lifted_share: Array
 
 
+@eqx.filter_jit
 def ride_on_lap(setup: Setup, params: LapTimeParams, car: LapCar, hist, trace_s_at_save,
                 v_at_save, mesh: LapMesh, n_avg: int) -> RideOnLap:
     """Turn saved ride outputs ``(B, S, 19)`` into the lap's per-interval inputs."""
@@ -314,6 +315,7 @@ class LapTimeResult:
         s_m, v_base, v_lap: mesh distance and the base and expected laps' speeds there.
         lifted_share: per seed, share of the lap with a wheel lifted.
         params: the sensitivities used.
+        trace: the converged lap trace the last ride ran on.
     """
 
     setup: str
@@ -331,6 +333,7 @@ class LapTimeResult:
     v_lap: np.ndarray
     lifted_share: np.ndarray
     params: dict[str, float]
+    trace: LapTrace | None = None
 
     def as_json(self) -> dict:
         laps = np.asarray(jax.lax.stop_gradient(self.lap_time_s), float)
@@ -358,6 +361,7 @@ def lap_time(
     *,
     config: LapTimeConfig | None = None,
     dtype=None,
+    hold: LapTimeResult | None = None,
 ) -> LapTimeResult:
     """The lap time of ``setup`` on ``track`` over road seeds, ride and lap at a fixed point.
 
@@ -368,6 +372,9 @@ def lap_time(
         config: everything else (:class:`LapTimeConfig`); its ``track`` is replaced by
             ``track``.
         dtype: the ride's dtype (float64 by default).
+        hold: a previous result on the same track and seeds whose converged trace is
+            held: no fixed point is sought, the ride runs once on that trace (``iterations``
+            0). With it, ``lap_time_s`` is exactly the function ``jax.grad`` differentiates.
 
     Returns:
         A :class:`LapTimeResult`; ``.lap_time_s`` has shape ``(n_seeds,)``.
@@ -431,10 +438,17 @@ def lap_time(
     trace = lap_trace(lap, mesh, win, f"{trk.name} lap 0")
     converged = False
     r = None
+    n_iter = cfg.max_iterations
+    if hold is not None:
+        trace, n_iter = hold.trace, 0
+        r, _ = ride_inputs(fixed, trace)
+        lap = _one_lap(car, mesh, *expected(r))
+        history.append(float(lap.lap_time))
+        converged = True
     om = float(cfg.relaxation)
     if not 0 < om <= 1:
         raise InputError(f"relaxation: must lie in (0, 1], got {om!r}")
-    for it in range(1, cfg.max_iterations + 1):
+    for it in range(1, n_iter + 1):
         r, status = ride_inputs(fixed, trace)
         bad = np.asarray(status) != 0
         if bad.any():
@@ -490,11 +504,13 @@ def lap_time(
     return LapTimeResult(
         setup=setup.name, track=trk.name, seeds=idx, lap_time_s=per_seed,
         base_lap_time_s=base_time, expected_lap_time_s=expected_time, breakdown_s=breakdown,
-        iterations=len(history) - 1, history_s=history, segments=segments,
+        iterations=0 if hold is not None else len(history) - 1, history_s=history,
+        segments=segments,
         s_m=s_nodes, v_base=np.interp(s_nodes, np.asarray(base.s_fine), np.asarray(base.v_fine)),
         v_lap=np.interp(s_nodes, np.asarray(lap.s_fine), np.asarray(lap.v_fine)),
         lifted_share=np.asarray(r.lifted_share),
         params={k: float(getattr(params, k)) for k in
                 ("pdy2", "aero_heave", "aero_pitch", "aero_pitch_loss", "aero_pitch_angle",
                  "aero_balance_pitch")},
+        trace=trace,
     )

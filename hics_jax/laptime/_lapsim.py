@@ -172,6 +172,7 @@ class LapMesh(eqx.Module):
         jerk_time: the driver's pedal time, s.
         transition_length: clothoid length, m.
         name: the track's name.
+        softmin_width: width of the soft minimum of the two passes, m²/s² (0: hard).
     """
 
     s: Float[Array, " M"]
@@ -184,6 +185,7 @@ class LapMesh(eqx.Module):
     jerk_time: float = eqx.field(static=True)
     transition_length: float = eqx.field(static=True)
     name: str = eqx.field(static=True)
+    softmin_width: float = eqx.field(static=True, default=SOFTMIN_WIDTH)
 
     @property
     def n_intervals(self) -> int:
@@ -238,7 +240,7 @@ def raw_lap(car: LapCar, mesh: LapMesh, aero, dgrip) -> RawLap:
     u_bwd = _heun_scan(ulim[-1], ulim[::-1], h[::-1], kappa[::-1], aero[::-1], dgrip[::-1],
                        car.brake)[::-1]
     # The standing start is u = 0 exactly; elsewhere the soft minimum joins the two passes.
-    u = jnp.maximum(soft_min(u_fwd, u_bwd), 0.0).at[0].set(u_fwd[0])
+    u = jnp.maximum(soft_min(u_fwd, u_bwd, mesh.softmin_width), 0.0).at[0].set(u_fwd[0])
     v = jnp.sqrt(jnp.maximum(u, 0.0))
     dt_int = 2.0 * h / jnp.maximum(v[:-1] + v[1:], _SMALL)
     t = jnp.concatenate([jnp.zeros(1, s.dtype), jnp.cumsum(dt_int)])
@@ -321,11 +323,22 @@ def build_mesh(
     ds: float = 0.25,
     transition_length: float = 4.0,
     jerk_time: float = 0.2,
+    softmin_width: float = SOFTMIN_WIDTH,
 ) -> LapMesh:
     """The mesh of ``track`` and the static sizes of its laps, fixed from ``car``'s base lap.
 
     The jerk-limiting grid has the numpy lap's size for the base lap (``ceil(T / 5 ms)``
     intervals); every other lap of this mesh keeps that size, so its step is ``T / n``.
+    With ``softmin_width = 0`` the base lap is the numpy lap's to rounding.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.inputs import simulate_lap
+        >>> veh = hics_jax.load_vehicle("bs19")
+        >>> car = LapCar.from_vehicle(veh, pdy2=0.0)
+        >>> hard = run_lap(car, build_mesh(car, "fs-paper", softmin_width=0.0)).lap_time
+        >>> abs(float(hard) - simulate_lap(veh, "fs-paper").lap_time) < 1e-9
+        True
     """
     if not isinstance(track, Track):
         track = load_track(track)
@@ -344,7 +357,7 @@ def build_mesh(
     mesh = LapMesh(s=jnp.asarray(s), kappa=jnp.asarray(kappa), kappa_raw=jnp.asarray(k_raw),
                    segment_end=jnp.asarray(ends), segment_names=names, n_grid=0, n_window=0,
                    jerk_time=float(jerk_time), transition_length=float(transition_length),
-                   name=track.name)
+                   name=track.name, softmin_width=float(softmin_width))
     if jerk_time <= 0:
         return mesh
     t_raw = float(jax.jit(lambda c, m: run_lap(c, m).lap_time)(car, mesh))

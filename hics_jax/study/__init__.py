@@ -2,7 +2,7 @@
 comparisons of two setups on the same roads."""
 
 from ._claims import CLAIMS, compare, evaluate_claims
-from ._compare import MetricComparison, SetupComparison, compare_setups
+from ._compare import MetricComparison, SetupComparison, compare_lap_times, compare_setups
 from ._reproduce import reproduce
 
 __all__ = [
@@ -10,6 +10,7 @@ __all__ = [
     "MetricComparison",
     "SetupComparison",
     "compare",
+    "compare_lap_times",
     "compare_setups",
     "evaluate_claims",
     "reproduce",

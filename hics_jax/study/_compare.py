@@ -141,3 +141,39 @@ def compare_setups(
                                   ratio=ratio, verdict=verdict)
     return SetupComparison(a=ra, b=rb, seeds=np.asarray(ra.seeds)[both], threshold=threshold,
                            metrics=out)
+
+
+def compare_lap_times(
+    a: Setup,
+    b: Setup,
+    seeds=8,
+    *,
+    track: str = "fs-paper",
+    threshold: float = 0.05,
+    config=None,
+) -> tuple[MetricComparison, object, object]:
+    """The paired lap-time difference ``b - a`` on the same road seeds (docs/laptime.md).
+
+    Each setup's lap time comes from :func:`hics_jax.lap_time` (ride and lap at a fixed
+    point); seed ``i`` of both drives over the same road, so the difference is paired.
+
+    Returns:
+        ``(comparison, result_a, result_b)``: the :class:`MetricComparison` of the per-seed
+        lap times and the two :class:`~hics_jax.laptime.LapTimeResult` s.
+    """
+    from ..laptime import lap_time
+
+    if not (isinstance(threshold, int | float) and 0 < threshold < 1):
+        raise InputError(f"threshold: must lie in (0, 1), got {threshold!r}")
+    _same_vehicle(a, b)
+    ra = lap_time(a, track, seeds, config=config)
+    rb = lap_time(b, track, seeds, config=config)
+    xa = np.asarray(ra.lap_time_s, float)
+    xb = np.asarray(rb.lap_time_s, float)
+    if xa.size < 2:
+        raise InputError("compare: a paired lap-time difference needs at least 2 seeds")
+    ratio = _stats.paired_ratio(xa, xb)
+    comp = MetricComparison(a_mean=float(xa.mean()), b_mean=float(xb.mean()),
+                            diff=_stats.paired_difference(xa, xb), ratio=ratio,
+                            verdict=_stats.relevance_verdict(ratio, threshold))
+    return comp, ra, rb
