@@ -30,6 +30,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--metric", action="append", default=None,
                    help="compare only this metric (repeatable; default all); lap_time: the "
                         "paired lap time of hics laptime on --track (docs/laptime.md)")
+    p.add_argument("--pdy2", type=float, default=None,
+                   help="with --metric lap_time: override the vehicle's tyre load sensitivity")
+    p.add_argument("--aero-pitch-loss", type=float, default=None,
+                   help="with --metric lap_time: override the aero map's pitch loss")
     add_run_options(p)
 
 
@@ -44,6 +48,8 @@ def run(args: argparse.Namespace) -> dict:
     seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
     if args.metric and "lap_time" in args.metric:
         return _lap_time(args, a, b, seeds)
+    if args.pdy2 is not None or args.aero_pitch_loss is not None:
+        raise InputError("--pdy2, --aero-pitch-loss: only with --metric lap_time")
     try:
         c = compare_setups(
             a, b, scenario_from_args(args), seeds, threshold=args.threshold / 100.0,
@@ -70,8 +76,19 @@ def _lap_time(args: argparse.Namespace, a, b, seeds) -> dict:
     others = [m for m in args.metric if m != "lap_time"]
     if others:
         raise InputError(f"--metric: lap_time is compared on its own, not with {others[0]!r}")
+    import dataclasses
+
+    from ..laptime._coupling import ZERO
+
+    params = a.vehicle.laptime or ZERO
+    if args.pdy2 is not None:
+        params = dataclasses.replace(params, pdy2=np.asarray(float(args.pdy2)))
+    if args.aero_pitch_loss is not None:
+        if not args.aero_pitch_loss >= 0:
+            raise InputError(f"--aero-pitch-loss: must be >= 0, got {args.aero_pitch_loss}")
+        params = dataclasses.replace(params, aero_pitch_loss=np.asarray(args.aero_pitch_loss))
     cfg = LapTimeConfig(road=road_from_args(args), solver=solver_from_args(args),
-                        master_seed=args.master_seed)
+                        master_seed=args.master_seed, params=params)
     comp, ra, rb = compare_lap_times(a, b, seeds, track=args.track,
                                      threshold=args.threshold / 100.0, config=cfg)
     return {"a": a.name, "b": b.name, "scenario": "lap", "scenario_detail":
@@ -79,6 +96,8 @@ def _lap_time(args: argparse.Namespace, a, b, seeds) -> dict:
             "seeds": int(len(seeds)), "threshold": args.threshold / 100.0,
             "metrics": {"lap_time": comp.as_json()},
             "base_lap_time_s": {"a": ra.base_lap_time_s, "b": rb.base_lap_time_s},
+            "breakdown_s": {"a": ra.breakdown_s, "b": rb.breakdown_s},
+            "params": ra.params,
             "iterations": {"a": ra.iterations, "b": rb.iterations}}
 
 

@@ -188,7 +188,8 @@ def _box(x, n: int):
     k = jnp.arange(m)
     lo = jnp.maximum(k - lo_off, 0)
     hi = jnp.minimum(k + hi_off, m)
-    return (c[..., hi] - c[..., lo]) / (hi - lo)
+    width = jnp.broadcast_to((hi - lo).astype(x.dtype), x.shape)
+    return (c[..., hi] - c[..., lo]) / width
 
 
 class RideOnLap(eqx.Module):
@@ -230,7 +231,7 @@ def ride_on_lap(setup: Setup, params: LapTimeParams, car: LapCar, hist, trace_s_
     c = aero_factor(params, heave, pitch)
     # The ride model carries the constant-C_L downforce at the static front share; move the
     # map's extra downforce (and its balance shift) onto the axles, half per wheel.
-    d0 = car.lift_rate(1.0) * v_at_save**2
+    d0 = (car.lift_rate(1.0) * v_at_save**2)[None, :]
     share0 = veh.aero_front_share
     share = share0 + params.aero_balance_pitch * pitch
     extra_f = d0 * (c * share - share0)
@@ -242,7 +243,7 @@ def ride_on_lap(setup: Setup, params: LapTimeParams, car: LapCar, hist, trace_s_
     lifted = loads < _LIFT_SHARE * fz0
     spread = jnp.sum(dev2, axis=1)
     mean_loads = jnp.mean(loads, axis=0)
-    spread_tr = jnp.sum((mean_loads - jnp.mean(mean_loads, axis=0)) ** 2, axis=0)
+    spread_tr = jnp.sum((mean_loads - jnp.mean(mean_loads, axis=0, keepdims=True)) ** 2, axis=0)
     # the spread beyond the seed-mean loads' at instants with a wheel lifted
     any_lifted = jnp.any(lifted, axis=1)
     spread_lifted = jnp.where(any_lifted, spread - spread_tr[None, :], 0.0)
@@ -285,12 +286,6 @@ def _lap_inputs(car: LapCar, params: LapTimeParams, ride: RideOnLap, off: tuple[
 
 
 @eqx.filter_jit
-def _laps(car: LapCar, mesh: LapMesh, aero, dgrip):
-    """Lap times for a batch of per-interval inputs ``(B, M-1)``."""
-    return jax.vmap(lambda a, g: run_lap(car, mesh, a, g).lap_time)(aero, dgrip)
-
-
-@eqx.filter_jit
 def _one_lap(car: LapCar, mesh: LapMesh, aero, dgrip):
     return run_lap(car, mesh, aero, dgrip)
 
@@ -311,6 +306,8 @@ class LapTimeResult:
             off): ``load_transfer``, ``load_variation`` (of which ``contact_loss``), ``aero``.
         iterations: ride Monte Carlos run to the fixed point.
         history_s: the base lap, then the lap each iteration's ride asks for.
+        residuals_s: per iteration, how far the lap the ride asks for is from the lap
+            whose trace it rode (the fixed-point residual; the last one is below ``tol``).
         segments: per track segment, ``{"name", "end_m", "base_s", "lap_s", "loss_s"}``.
         s_m, v_base, v_lap: mesh distance and the base and expected laps' speeds there.
         lifted_share: per seed, share of the lap with a wheel lifted.
@@ -327,6 +324,7 @@ class LapTimeResult:
     breakdown_s: dict[str, float]
     iterations: int
     history_s: list[float]
+    residuals_s: list[float]
     segments: list[dict]
     s_m: np.ndarray
     v_base: np.ndarray
@@ -347,6 +345,7 @@ class LapTimeResult:
             "breakdown_s": self.breakdown_s,
             "iterations": self.iterations,
             "history_s": self.history_s,
+            "residuals_s": self.residuals_s,
             "segments": self.segments,
             "lifted_share_mean": float(np.mean(self.lifted_share)),
             "params": self.params,
@@ -438,6 +437,7 @@ def lap_time(
     trace = lap_trace(lap, mesh, win, f"{trk.name} lap 0")
     converged = False
     r = None
+    residuals: list[float] = []
     n_iter = cfg.max_iterations
     if hold is not None:
         trace, n_iter = hold.trace, 0
@@ -456,7 +456,7 @@ def lap_time(
                 f"lap time: the ride solve failed on {int(bad.sum())} of {bad.size} seeds "
                 f"(iteration {it})")
         if it == 1:
-            check_friction(float(params.pdy2), car.weight / 4.0, float(jnp.max(r.load_max)))
+            check_friction(float(params.pdy2), float(car.weight) / 4.0, float(jnp.max(r.load_max)))
             check_aero(params, np.asarray(r.heave), np.asarray(r.pitch))
         fx = expected(r)
         lap_fx = _one_lap(car, mesh, *fx)  # the lap this ride asks for
@@ -464,6 +464,7 @@ def lap_time(
         if not math.isfinite(t_fx):
             raise LapTimeNotConverged(f"lap time: the lap of iteration {it} is not finite")
         history.append(t_fx)
+        residuals.append(abs(t_fx - float(lap.lap_time)))
         # converged: the ride on this lap's trace gives this lap back, within tol
         if abs(t_fx - float(lap.lap_time)) < cfg.tol:
             converged = True
@@ -490,7 +491,10 @@ def lap_time(
         aero, dg = _lap_inputs(car, params_f, r_final)
     else:
         aero, dg = _lap_inputs(car, params, r)
-    per_seed = _laps(car, mesh, aero, dg)
+    # one compiled lap for every seed and the base lap alike, so that zero sensitivities
+    # give the base lap bit for bit (a vmapped lap may round differently)
+    per_seed = jnp.stack([_one_lap(car, mesh, aero[i], dg[i]).lap_time
+                          for i in range(aero.shape[0])])
     t_base_mesh = np.asarray(base.t_mesh)
     t_lap_mesh = np.asarray(lap.t_mesh)
     s_nodes = np.asarray(mesh.s)
@@ -505,6 +509,7 @@ def lap_time(
         setup=setup.name, track=trk.name, seeds=idx, lap_time_s=per_seed,
         base_lap_time_s=base_time, expected_lap_time_s=expected_time, breakdown_s=breakdown,
         iterations=0 if hold is not None else len(history) - 1, history_s=history,
+        residuals_s=residuals,
         segments=segments,
         s_m=s_nodes, v_base=np.interp(s_nodes, np.asarray(base.s_fine), np.asarray(base.v_fine)),
         v_lap=np.interp(s_nodes, np.asarray(lap.s_fine), np.asarray(lap.v_fine)),

@@ -40,7 +40,10 @@ _SMALL = 1e-12
 
 
 class LapCar(eqx.Module):
-    """The point mass of the lap: static floats, held fixed under differentiation.
+    """The point mass of the lap: floats held fixed under differentiation.
+
+    Its values are array leaves (not static), so every car of a mesh shares one compiled
+    lap: a sweep over ``pdy2`` compiles once.
 
     ``load_sensitivity`` is ``-pdy2``: with four equal tyres at ``N / 4`` and ``Fz0 = m g / 4``,
     Pacejka's ``μ0 (1 + pdy2 (Fz - Fz0) / Fz0)`` is the numpy lap's
@@ -49,20 +52,20 @@ class LapCar(eqx.Module):
     Example:
         >>> import hics_jax
         >>> car = LapCar.from_vehicle(hics_jax.load_vehicle("bs19"), pdy2=0.0)
-        >>> round(car.mass, 1), round(car.mu, 4)
+        >>> round(float(car.mass), 1), round(float(car.mu), 4)
         (270.0, 1.2087)
     """
 
-    mass: float = eqx.field(static=True)
-    mu: float = eqx.field(static=True)
-    load_sensitivity: float = eqx.field(static=True)
-    power: float = eqx.field(static=True)
-    rho: float = eqx.field(static=True)
-    area: float = eqx.field(static=True)
-    lift_coefficient: float = eqx.field(static=True)
-    drag_coefficient: float = eqx.field(static=True)
-    rolling_resistance: float = eqx.field(static=True)
-    driven_share: float = eqx.field(static=True)
+    mass: float
+    mu: float
+    load_sensitivity: float
+    power: float
+    rho: float
+    area: float
+    lift_coefficient: float
+    drag_coefficient: float
+    rolling_resistance: float
+    driven_share: float
 
     @classmethod
     def from_vehicle(cls, vehicle: Vehicle, pdy2: float | None = None) -> LapCar:
@@ -70,13 +73,13 @@ class LapCar(eqx.Module):
         if pdy2 is None:
             pdy2 = 0.0 if vehicle.laptime is None else vehicle.laptime.pdy2
 
-        def val(x, key):
-            return concrete_float(x, f"lap-time {key}")
+        def val(x, key):  # a 0-d array: a leaf that jit traces rather than keys on
+            return np.asarray(concrete_float(x, f"lap-time {key}"))
 
         return cls(
             mass=val(vehicle.total_mass, "mass"),
             mu=val(lap.mu, "mu"),
-            load_sensitivity=-val(pdy2, "pdy2"),
+            load_sensitivity=-val(pdy2, "pdy2") + 0.0,  # + 0.0: no negative zero
             power=val(lap.power, "power"),
             rho=val(vehicle.rho, "rho"),
             area=val(vehicle.A_f, "A_f"),
@@ -102,9 +105,15 @@ class LapCar(eqx.Module):
         """
         n0, ls = self.weight, self.load_sensitivity
         n = n0 + self.lift_rate(aero) * u
-        if ls > 0:
-            n = jnp.minimum(n, n0 * (1.0 + ls) / (2.0 * ls))
+        n = jnp.where(ls > 0, jnp.minimum(n, self._n_star()), n)
         return self.mu * (1.0 - ls * (n / n0 - 1.0)) * n + dgrip
+
+    def _n_star(self):
+        """The load at the peak of ``μ(N) N`` (``inf`` without a positive sensitivity)."""
+        ls = self.load_sensitivity
+        pos = ls > 0
+        return jnp.where(pos, self.weight * (1.0 + ls) / (2.0 * jnp.where(pos, ls, 1.0)),
+                         jnp.inf)
 
     def _ellipse(self, g, a_lat):
         r = jnp.abs(a_lat) * self.mass / g
@@ -149,12 +158,12 @@ class LapCar(eqx.Module):
         den = b + disc
         ok = den > _SMALL
         u = jnp.where(ok, 2.0 * c / jnp.where(ok, den, 1.0), _V_CAP**2)
-        if ls > 0:
-            n_star = n0 * (1.0 + ls) / (2.0 * ls)
-            g_star = mu * (1.0 - ls * (n_star / n0 - 1.0)) * n_star + dgrip
-            over = n0 + k * u > n_star
-            safe = jnp.where(kap > 0, self.mass * kap, 1.0)
-            u = jnp.where(over, jnp.where(kap > 0, g_star / safe, _V_CAP**2), u)
+        pos = ls > 0
+        n_star = jnp.where(pos, self._n_star(), n0)  # finite stand-in where unused
+        g_star = mu * (1.0 - ls * (n_star / n0 - 1.0)) * n_star + dgrip
+        over = pos & (n0 + k * u > n_star)
+        safe = jnp.where(kap > 0, self.mass * kap, 1.0)
+        u = jnp.where(over, jnp.where(kap > 0, g_star / safe, _V_CAP**2), u)
         return jnp.minimum(u, _V_CAP**2)
 
 
@@ -257,7 +266,7 @@ def _jerk_limited(v, n: int):
     lo = jnp.maximum(k - half + 1, 0)
     for _ in range(2):
         c = jnp.concatenate([jnp.zeros(1, v.dtype), jnp.cumsum(e)])
-        e = (c[k + 1] - c[lo]) / (k + 1 - lo)
+        e = (c[k + 1] - c[lo]) / (k + 1 - lo).astype(v.dtype)
     return jnp.minimum(e, v)
 
 
@@ -316,6 +325,11 @@ def run_lap(car: LapCar, mesh: LapMesh, aero=None, dgrip=None) -> Lap:
                t_mesh=jnp.interp(s, sg, t_new), raw=raw)
 
 
+@eqx.filter_jit
+def _lap_time_jit(car: LapCar, mesh: LapMesh):
+    return run_lap(car, mesh).lap_time
+
+
 def build_mesh(
     car: LapCar,
     track: Track | str,
@@ -360,7 +374,7 @@ def build_mesh(
                    name=track.name, softmin_width=float(softmin_width))
     if jerk_time <= 0:
         return mesh
-    t_raw = float(jax.jit(lambda c, m: run_lap(c, m).lap_time)(car, mesh))
+    t_raw = float(_lap_time_jit(car, mesh))
     step = min(0.005, jerk_time / 8)
     n = max(math.ceil(t_raw / step), 2)
     n_window = max(round(jerk_time / (t_raw / n)), 2)

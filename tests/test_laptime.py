@@ -1,0 +1,178 @@
+"""The lap-time tool: base lap, zero sensitivities, roughness, gradients, bad input, fixed point.
+
+Most cases run on a short track (a straight, one corner, a straight: a 4 s lap) with two or
+three seeds, so that the ride compiles once per module and each run takes a second or two.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hics_jax
+from hics_jax.cli._app import main
+from hics_jax.inputs import simulate_lap
+from hics_jax.laptime import (
+    LapCar,
+    LapTimeConfig,
+    LapTimeNotConverged,
+    build_mesh,
+    lap_time,
+    run_lap,
+)
+from hics_jax.laptime._coupling import ZERO
+
+SHORT = """
+name = "short"
+start = "standing"
+
+[[segment]]
+type = "straight"
+length = "30 m"
+
+[[segment]]
+type = "arc"
+radius = "12 m"
+length = "25 m"
+direction = "left"
+
+[[segment]]
+type = "straight"
+length = "15 m"
+"""
+
+
+@pytest.fixture(scope="module")
+def track(tmp_path_factory):
+    path = tmp_path_factory.mktemp("laptime") / "short.toml"
+    path.write_text(SHORT)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def passive():
+    return hics_jax.load_setup("bs19-passive")
+
+
+@pytest.fixture(scope="module")
+def coupled(passive, track):
+    """The default sensitivities (pdy2 = -0.2, a tenth of the IndyCar pitch loss), 2 seeds."""
+    return lap_time(passive, track, 2)
+
+
+def test_jax_base_lap_is_the_numpy_lap():
+    veh = hics_jax.load_vehicle("bs19")
+    car = LapCar.from_vehicle(veh, pdy2=0.0)
+    numpy_lap = simulate_lap(veh, "fs-paper").lap_time
+    hard = float(run_lap(car, build_mesh(car, "fs-paper", softmin_width=0.0)).lap_time)
+    soft = float(run_lap(car, build_mesh(car, "fs-paper")).lap_time)
+    assert abs(hard - numpy_lap) < 1e-9
+    # the soft minimum only slows the car where the passes meet: under a millisecond a lap
+    assert 0.0 < soft - numpy_lap < 1e-3
+    assert round(soft, 2) == 19.62
+
+
+def test_zero_sensitivities_give_the_base_lap_exactly(passive, track):
+    res = lap_time(passive, track, 2, config=LapTimeConfig(params=ZERO))
+    laps = np.asarray(res.lap_time_s)
+    assert laps.shape == (2,)
+    assert np.all(laps == res.base_lap_time_s)  # bit for bit
+    assert res.expected_lap_time_s == res.base_lap_time_s
+    assert res.iterations == 1
+    assert all(v == 0.0 for v in res.breakdown_s.values())
+
+
+def test_load_sensitivity_costs_time_and_the_fixed_point_converges(coupled):
+    res = coupled
+    laps = np.asarray(res.lap_time_s)
+    assert np.all(laps > res.base_lap_time_s)
+    # converged: the ride on the last trace gives that trace's lap back within tol
+    assert res.residuals_s[-1] < 1e-4
+    assert 2 <= res.iterations <= 10 and len(res.residuals_s) == res.iterations
+    assert res.residuals_s[-1] < res.residuals_s[0] / 10  # the iteration contracts
+    assert res.breakdown_s["load_transfer"] > 0
+    assert res.breakdown_s["aero"] >= 0
+    seg = sum(s["loss_s"] for s in res.segments)
+    assert seg == pytest.approx(res.expected_lap_time_s - res.base_lap_time_s, abs=1e-6)
+    out = res.as_json()
+    assert set(out["lap_time_s"]) == {"mean", "std", "ci95"}
+    json.dumps(out)
+
+
+def test_pdy2_zero_keeps_the_base_lap(passive, track):
+    veh = passive.vehicle
+    car0 = LapCar.from_vehicle(veh, pdy2=0.0)
+    car = LapCar.from_vehicle(dataclasses.replace(
+        veh, laptime=dataclasses.replace(veh.laptime, pdy2=np.asarray(0.0))))
+    # the vehicle's pdy2 = 0 is the calibrated point mass, whose lap is today's
+    assert float(car.load_sensitivity) == 0.0
+    assert jax.tree_util.tree_all(jax.tree_util.tree_map(lambda a, b: bool(a == b), car, car0))
+
+
+@pytest.mark.slow
+def test_the_gradient_agrees_with_finite_differences(passive, track, coupled):
+    """d mean lap time / d k_f with the converged trace held, against central differences."""
+
+    def mean_lap(k_f):
+        sus = dataclasses.replace(passive.suspension, k_f=k_f)
+        res = lap_time(dataclasses.replace(passive, suspension=sus), track, 2, hold=coupled)
+        return jnp.mean(res.lap_time_s)
+
+    k0 = float(passive.suspension.k_f)
+    grad = float(jax.grad(mean_lap)(jnp.asarray(k0)))
+    h = 0.02 * k0
+    fd = (float(mean_lap(k0 + h)) - float(mean_lap(k0 - h))) / (2 * h)
+    assert np.isfinite(grad) and grad != 0.0
+    assert grad == pytest.approx(fd, rel=2e-2)
+
+
+def test_bad_pdy2_and_aero_map_exit_2(track, capsys):
+    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2", "--pdy2", "-3",
+               "--json"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "pdy2" in err and len(err.splitlines()) == 1, err
+    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2",
+               "--aero-pitch-loss", "1e6", "--json"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "aero_pitch_loss" in err and len(err.splitlines()) == 1, err
+
+
+def test_no_fixed_point_exits_1(passive, track, capsys):
+    with pytest.raises(LapTimeNotConverged):
+        lap_time(passive, track, 2, config=LapTimeConfig(max_iterations=1))
+    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2",
+               "--max-iterations", "1", "--json"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1 and "fixed point" in err and len(err.splitlines()) == 1, err
+
+
+def test_cli_laptime_and_compare_lap_time(track, capsys):
+    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert {"setup", "track", "seeds", "base_lap_time_s", "lap_time_s"} <= set(out)
+    assert out["lap_time_s"]["mean"] > out["base_lap_time_s"]
+    rc = main(["compare", "bs19-passive", "bs19-passive", "--metric", "lap_time",
+               "--track", track, "--seeds", "2", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    m = out["metrics"]["lap_time"]
+    assert rc == 0 and m["diff_mean"] == 0.0 and m["diff_ci95"] == [0.0, 0.0]
+
+
+@pytest.mark.slow
+def test_a_rougher_road_costs_time_monotonically(passive, track):
+    """ISO class A < B < C: each step's paired lap-time cost lies beyond its 95% interval."""
+    from hics_jax import _stats
+
+    laps = {}
+    for c in "ABC":
+        cfg = LapTimeConfig(road=hics_jax.RoadSpec(iso_class=c))
+        laps[c] = np.asarray(lap_time(passive, track, 3, config=cfg).lap_time_s)
+    for lo, hi in ("AB", "BC"):
+        d = _stats.paired_difference(laps[lo], laps[hi])
+        assert d.lo > 0, (lo, hi, d)
