@@ -93,7 +93,7 @@ def _lap_time(args: argparse.Namespace, a, b, seeds) -> dict:
                                      threshold=args.threshold / 100.0, config=cfg)
     return {"a": a.name, "b": b.name, "scenario": "lap", "scenario_detail":
             {"type": "laptime", "track": args.track, "iso_class": args.iso_class.upper()},
-            "seeds": int(len(seeds)), "threshold": args.threshold / 100.0,
+            "seeds": len(seeds), "threshold": args.threshold / 100.0,
             "metrics": {"lap_time": comp.as_json()},
             "base_lap_time_s": {"a": ra.base_lap_time_s, "b": rb.base_lap_time_s},
             "breakdown_s": {"a": ra.breakdown_s, "b": rb.breakdown_s},

@@ -35,6 +35,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float
 
 from .. import _stats
 from .._concrete import concrete_float
@@ -183,7 +184,7 @@ def _box(x, n: int):
         return x
     lo_off, hi_off = n // 2, n - n // 2
     m = x.shape[-1]
-    c = jnp.concatenate([jnp.zeros(x.shape[:-1] + (1,), x.dtype), jnp.cumsum(x, axis=-1)],
+    c = jnp.concatenate([jnp.zeros((*x.shape[:-1], 1), x.dtype), jnp.cumsum(x, axis=-1)],
                         axis=-1)
     k = jnp.arange(m)
     lo = jnp.maximum(k - lo_off, 0)
@@ -206,14 +207,14 @@ class RideOnLap(eqx.Module):
         lifted_share: share of saved instants with a wheel lifted, per seed.
     """
 
-    spread: Array
-    spread_transfer: Array
-    spread_lifted: Array
-    aero: Array
-    load_max: Array
-    heave: Array
-    pitch: Array
-    lifted_share: Array
+    spread: Float[Array, "B Mm1"]
+    spread_transfer: Float[Array, " Mm1"]
+    spread_lifted: Float[Array, "B Mm1"]
+    aero: Float[Array, "B Mm1"]
+    load_max: Float[Array, " B"]
+    heave: Float[Array, "B S"]
+    pitch: Float[Array, "B S"]
+    lifted_share: Float[Array, " B"]
 
 
 @eqx.filter_jit
@@ -254,7 +255,7 @@ def ride_on_lap(setup: Setup, params: LapTimeParams, car: LapCar, hist, trace_s_
         q = _box(q, n_avg)
         flat = q.reshape(-1, q.shape[-1])
         out = jax.vmap(lambda row: jnp.interp(mid, x, row))(flat)
-        return out.reshape(q.shape[:-1] + (mid.shape[0],))
+        return out.reshape((*q.shape[:-1], mid.shape[0]))
 
     return RideOnLap(
         spread=onto_mesh(spread), spread_transfer=onto_mesh(spread_tr),
@@ -407,7 +408,7 @@ def lap_time(
     base_time = float(base.lap_time)
     v_top = float(jnp.max(base.v_fine))
     win = _window(cfg, base_time, float(mesh.s[-1]), max(v_top, 1.0) * 1.5)
-    n_avg = max(int(round(cfg.average_time / float(win.t_save[1] - win.t_save[0]))), 1)
+    n_avg = max(round(cfg.average_time / float(win.t_save[1] - win.t_save[0])), 1)
     ms = jnp.asarray(cfg.master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     ride_fn = _ride_fn(win.batch)
     seeds_j = jnp.asarray(idx)

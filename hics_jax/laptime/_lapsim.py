@@ -297,8 +297,8 @@ def run_lap(car: LapCar, mesh: LapMesh, aero=None, dgrip=None) -> Lap:
         >>> veh = hics_jax.load_vehicle("bs19")
         >>> car = LapCar.from_vehicle(veh, pdy2=0.0)
         >>> lap = run_lap(car, build_mesh(car, "fs-paper"))
-        >>> round(float(lap.lap_time), 3)
-        19.616
+        >>> round(float(lap.lap_time), 4)  # the numpy lap's 19.6160 s, plus the soft minimum's
+        19.6168
     """
     n_int = mesh.n_intervals
     dtype = mesh.s.dtype

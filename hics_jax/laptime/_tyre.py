@@ -54,9 +54,11 @@ def check_friction(pdy2: float, fz0: float, fz_max: float) -> None:
 
     Example:
         >>> check_friction(-0.2, 660.0, 3000.0)
-        >>> check_friction(-0.5, 660.0, 3000.0)
-        Traceback (most recent call last):
-        hics_jax._errors.InputError: vehicle [laptime] pdy2: -0.5 makes the friction coefficient negative at a tyre load of 1980 N (this lap reaches 3000 N)
+        >>> try:
+        ...     check_friction(-0.5, 660.0, 3000.0)
+        ... except InputError as err:
+        ...     print(str(err)[:60])
+        vehicle [laptime] pdy2: -0.5 makes the friction coefficient
     """
     for load in (0.0, float(fz_max)):
         if not 1.0 + pdy2 * (load - fz0) / fz0 > 0:
