@@ -94,7 +94,8 @@ class LapTimeParams(eqx.Module):
         aero_heave: relative change of ``C_L`` per metre of ride-height rise, 1/m.
         aero_pitch: relative change of ``C_L`` per radian of pitch (nose down positive).
         aero_pitch_loss: share of ``C_L`` lost at a pitch change of ``aero_pitch_angle``
-            (either sign), quadratic in the pitch: the paper's IndyCar figure is 0.5 at 1.3 deg.
+            (either sign), as ``(1 - loss) ** ((θ / angle)²)``: the paper's IndyCar figure is
+            0.5 at 1.3 deg.
         aero_pitch_angle: the pitch change of ``aero_pitch_loss``, rad.
         aero_balance_pitch: change of the downforce front share per radian of pitch.
 

@@ -92,7 +92,7 @@ def test_load_sensitivity_costs_time_and_the_fixed_point_converges(coupled):
     laps = np.asarray(res.lap_time_s)
     assert np.all(laps > res.base_lap_time_s)
     # converged: the ride on the last trace gives that trace's lap back within tol
-    assert res.residuals_s[-1] < 1e-4
+    assert res.residuals_s[-1] < LapTimeConfig().tol
     assert 2 <= res.iterations <= 10 and len(res.residuals_s) == res.iterations
     assert res.residuals_s[-1] < res.residuals_s[0] / 10  # the iteration contracts
     assert res.breakdown_s["load_transfer"] > 0
@@ -137,7 +137,11 @@ def test_bad_pdy2_and_aero_map_exit_2(track, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "pdy2" in err and len(err.splitlines()) == 1, err
     rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2",
-               "--aero-pitch-loss", "1e6", "--json"])
+               "--aero-heave", "1000", "--json"])  # C_L < 0 below 1 mm of squat
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "aero_heave" in err and len(err.splitlines()) == 1, err
+    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2",
+               "--aero-pitch-loss", "1", "--json"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "aero_pitch_loss" in err and len(err.splitlines()) == 1, err
 

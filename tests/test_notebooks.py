@@ -25,6 +25,7 @@ def test_all_notebooks_are_collected():
         "02_seed_sweeps.ipynb",
         "03_setup_optimisation.ipynb",
         "04_benchmarks.ipynb",
+        "05_laptime.ipynb",
     ], names
 
 

@@ -31,9 +31,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override the vehicle's [laptime] pdy2 (tyre load sensitivity)")
     p.add_argument("--aero-pitch-loss", type=nonnegative_float("--aero-pitch-loss"),
                    default=None, help="override the share of C_L lost at aero_pitch_angle")
-    p.add_argument("--tol", type=positive_float("--tol"), default=1e-4,
-                   help="fixed-point tolerance on the lap time, s (1e-4)")
-    p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=10)
+    p.add_argument("--aero-heave", type=float, default=None,
+                   help="override the relative change of C_L per metre of ride-height rise")
+    p.add_argument("--tol", type=positive_float("--tol"), default=1e-3,
+                   help="fixed-point tolerance on the lap time, s (1e-3)")
+    p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=12)
     p.add_argument("--relaxation", type=positive_float("--relaxation"), default=0.8,
                    help="share of each iteration's change taken, in (0, 1] (0.8)")
     p.add_argument("--plot", default=None, metavar="FILE.png",
@@ -55,6 +57,8 @@ def run(args: argparse.Namespace) -> dict:
         params = dataclasses.replace(params, pdy2=np.asarray(float(args.pdy2)))
     if args.aero_pitch_loss is not None:
         params = dataclasses.replace(params, aero_pitch_loss=np.asarray(args.aero_pitch_loss))
+    if args.aero_heave is not None:
+        params = dataclasses.replace(params, aero_heave=np.asarray(float(args.aero_heave)))
     if not 0 < args.relaxation <= 1:
         raise InputError(f"--relaxation: must lie in (0, 1], got {args.relaxation}")
     cfg = LapTimeConfig(road=road_from_args(args), solver=solver_from_args(args),

@@ -89,8 +89,8 @@ class LapTimeConfig:
     road: RoadSpec = field(default_factory=RoadSpec)
     solver: SolverConfig = field(default_factory=SolverConfig)
     master_seed: int = 0
-    tol: float = 1e-4
-    max_iterations: int = 10
+    tol: float = 1e-3
+    max_iterations: int = 12
     relaxation: float = 0.8
     average_time: float = 0.1
     save_dt: float = 0.005
@@ -399,6 +399,9 @@ def lap_time(
     setup_d = setup.astype(dtype)
     fixed = _concrete_tree(setup_d) if traced else setup_d
     params = _concrete_tree(_params(fixed, cfg))
+    # what needs no ride: μ at zero load, the pitch factor's range
+    check_friction(float(params.pdy2), 1.0, 0.0)
+    check_aero(params, np.zeros(1), np.zeros(1))
     car = LapCar.from_vehicle(fixed.vehicle, pdy2=float(params.pdy2))
     trk = track if isinstance(track, Track) else load_track(track)
     mesh = build_mesh(car, trk, ds=cfg.ds, transition_length=cfg.transition_length,
