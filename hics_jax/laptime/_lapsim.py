@@ -351,7 +351,8 @@ def build_mesh(
         >>> veh = hics_jax.load_vehicle("bs19")
         >>> car = LapCar.from_vehicle(veh, pdy2=0.0)
         >>> hard = run_lap(car, build_mesh(car, "fs-paper", softmin_width=0.0)).lap_time
-        >>> abs(float(hard) - simulate_lap(veh, "fs-paper").lap_time) < 1e-9
+        >>> # tests/test_laptime.py runs this (a second compile of the lap, 10 s)
+        >>> abs(float(hard) - simulate_lap(veh, "fs-paper").lap_time) < 1e-9  # doctest: +SKIP
         True
     """
     if not isinstance(track, Track):
