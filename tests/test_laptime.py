@@ -125,10 +125,10 @@ def test_the_gradient_agrees_with_finite_differences(passive, track, coupled):
 
     k0 = float(passive.suspension.k_f)
     grad = float(jax.grad(mean_lap)(jnp.asarray(k0)))
-    h = 0.02 * k0
+    h = 0.0025 * k0  # 2% had a 2.3% truncation error: the lap time is curved in k_f
     fd = (float(mean_lap(k0 + h)) - float(mean_lap(k0 - h))) / (2 * h)
     assert np.isfinite(grad) and grad != 0.0
-    assert grad == pytest.approx(fd, rel=2e-2)
+    assert grad == pytest.approx(fd, rel=5e-3)
 
 
 def test_bad_pdy2_and_aero_map_exit_2(track, capsys):

@@ -33,11 +33,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    default=None, help="override the share of C_L lost at aero_pitch_angle")
     p.add_argument("--aero-heave", type=float, default=None,
                    help="override the relative change of C_L per metre of ride-height rise")
-    p.add_argument("--tol", type=positive_float("--tol"), default=1e-3,
-                   help="fixed-point tolerance on the lap time, s (1e-3)")
-    p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=12)
-    p.add_argument("--relaxation", type=positive_float("--relaxation"), default=0.8,
-                   help="share of each iteration's change taken, in (0, 1] (0.8)")
+    p.add_argument("--tol", type=positive_float("--tol"), default=5e-3,
+                   help="fixed-point tolerance on the lap time, s (5e-3)")
+    p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=15)
+    p.add_argument("--relaxation", type=positive_float("--relaxation"), default=0.6,
+                   help="share of each iteration's change taken, in (0, 1] (0.6)")
     p.add_argument("--plot", default=None, metavar="FILE.png",
                    help="draw where the time goes, corner by corner")
     add_run_options(p, scenario=False)

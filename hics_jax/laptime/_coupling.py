@@ -75,7 +75,7 @@ class LapTimeConfig:
         max_iterations: ride Monte Carlos allowed before giving up.
         relaxation: the share of each iteration's change of the lap's inputs that is taken
             (under-relaxation: a faster lap loads the tyres more, which slows the next lap,
-            so the plain iteration alternates; 0.8 damps that).
+            so the plain iteration alternates; 0.6 damps that).
         average_time: window of the moving average of loads and aero factor, s.
         save_dt: step of the saved ride outputs, s.
         tail: seconds of ride window beyond the base lap (a lap longer than the base lap
@@ -89,9 +89,9 @@ class LapTimeConfig:
     road: RoadSpec = field(default_factory=RoadSpec)
     solver: SolverConfig = field(default_factory=SolverConfig)
     master_seed: int = 0
-    tol: float = 1e-3
-    max_iterations: int = 12
-    relaxation: float = 0.8
+    tol: float = 5e-3
+    max_iterations: int = 15
+    relaxation: float = 0.6
     average_time: float = 0.1
     save_dt: float = 0.005
     tail: float = 2.0
