@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._config import LAPSIM_SCHEMA, VEHICLE_SCHEMA
+from .._config import LAPSIM_SCHEMA, LAPTIME_SCHEMA, VEHICLE_SCHEMA
 from .._io import atomic_write_text
 from .._registry import parameters
 from .._setup import Damper, HISuspension, Setup, Vehicle
@@ -36,6 +36,9 @@ def _vehicle_table(v: Vehicle) -> dict:
         table[group] = {k: _q(getattr(v, "aero_front_share" if k == "front_share" else k),
                               f.kind) for k, f in schema.items()}
     table["lapsim"] = {k: _q(getattr(v.lapsim, k), f.kind) for k, f in LAPSIM_SCHEMA.items()}
+    if v.laptime is not None:  # the lap-time tool's sensitivities (optional in a vehicle file)
+        table["laptime"] = {k: _q(getattr(v.laptime, k), f.kind)
+                            for k, f in LAPTIME_SCHEMA.items()}
     return table
 
 
