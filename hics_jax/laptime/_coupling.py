@@ -53,8 +53,10 @@ from ._tyre import check_friction, grip_change
 # columns of the engine's saved outputs (engine OUTPUTS, then the four road heights)
 _BOUNCE, _PITCH, _LOADS, _ROAD = 0, 2, slice(11, 15), slice(15, 19)
 _LIFT_SHARE = 0.01  # a wheel below 1% of Fz0 counts as lifted (the smooth law never hits 0)
-ZERO = LapTimeParams(pdy2=0.0, aero_heave=0.0, aero_pitch=0.0, aero_pitch_loss=0.0,
-                     aero_pitch_angle=float(np.deg2rad(1.3)), aero_balance_pitch=0.0)
+# the rigid car; 0-d arrays like a loaded vehicle's, so both share one compiled ride_on_lap
+ZERO = LapTimeParams(**{k: np.asarray(v) for k, v in dict(
+    pdy2=0.0, aero_heave=0.0, aero_pitch=0.0, aero_pitch_loss=0.0,
+    aero_pitch_angle=float(np.deg2rad(1.3)), aero_balance_pitch=0.0).items()})
 TERMS = ("load_transfer", "load_variation", "contact_loss", "aero")
 
 
