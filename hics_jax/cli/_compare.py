@@ -28,7 +28,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threshold", type=positive_float("--threshold"), default=5.0,
                    help="practical-relevance threshold of the verdicts, %% (5)")
     p.add_argument("--metric", action="append", default=None,
-                   help="compare only this metric (repeatable; default all)")
+                   help="compare only this metric (repeatable; default all); lap_time: the "
+                        "paired lap time of hics laptime on --track (docs/laptime.md)")
+    p.add_argument("--pdy2", type=float, default=None,
+                   help="with --metric lap_time: override the vehicle's tyre load sensitivity")
+    p.add_argument("--aero-pitch-loss", type=float, default=None,
+                   help="with --metric lap_time: override the aero map's pitch loss")
     add_run_options(p)
 
 
@@ -41,6 +46,10 @@ def run(args: argparse.Namespace) -> dict:
         raise InputError(f"--threshold: must be < 100 %, got {args.threshold}")
     a, b = load_setup(args.a), load_setup(args.b)
     seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
+    if args.metric and "lap_time" in args.metric:
+        return _lap_time(args, a, b, seeds)
+    if args.pdy2 is not None or args.aero_pitch_loss is not None:
+        raise InputError("--pdy2, --aero-pitch-loss: only with --metric lap_time")
     try:
         c = compare_setups(
             a, b, scenario_from_args(args), seeds, threshold=args.threshold / 100.0,
@@ -56,6 +65,40 @@ def run(args: argparse.Namespace) -> dict:
     payload["scenario"] = args.scenario
     payload["scenario_detail"] = c.a.scenario
     return payload
+
+
+def _lap_time(args: argparse.Namespace, a, b, seeds) -> dict:
+    """``--metric lap_time``: the paired lap-time difference (alone: it runs its own laps)."""
+    from .._errors import InputError
+    from ..laptime import LapTimeConfig
+    from ..study import compare_lap_times
+
+    others = [m for m in args.metric if m != "lap_time"]
+    if others:
+        raise InputError(f"--metric: lap_time is compared on its own, not with {others[0]!r}")
+    import dataclasses
+
+    from ..laptime._coupling import ZERO
+
+    params = a.vehicle.laptime or ZERO
+    if args.pdy2 is not None:
+        params = dataclasses.replace(params, pdy2=np.asarray(float(args.pdy2)))
+    if args.aero_pitch_loss is not None:
+        if not args.aero_pitch_loss >= 0:
+            raise InputError(f"--aero-pitch-loss: must be >= 0, got {args.aero_pitch_loss}")
+        params = dataclasses.replace(params, aero_pitch_loss=np.asarray(args.aero_pitch_loss))
+    cfg = LapTimeConfig(road=road_from_args(args), solver=solver_from_args(args),
+                        master_seed=args.master_seed, params=params)
+    comp, ra, rb = compare_lap_times(a, b, seeds, track=args.track,
+                                     threshold=args.threshold / 100.0, config=cfg)
+    return {"a": a.name, "b": b.name, "scenario": "lap", "scenario_detail":
+            {"type": "laptime", "track": args.track, "iso_class": args.iso_class.upper()},
+            "seeds": len(seeds), "threshold": args.threshold / 100.0,
+            "metrics": {"lap_time": comp.as_json()},
+            "base_lap_time_s": {"a": ra.base_lap_time_s, "b": rb.base_lap_time_s},
+            "breakdown_s": {"a": ra.breakdown_s, "b": rb.breakdown_s},
+            "params": ra.params,
+            "iterations": {"a": ra.iterations, "b": rb.iterations}}
 
 
 def render(payload: dict) -> str:
