@@ -35,7 +35,10 @@ from hics_jax.optimize import (
 from hics_jax.optimize._params import log_bounds, zero_params
 
 # One short problem for every test, so the compiled solves are shared.
-PROBLEM = Problem(scenarios=make_scenarios("constant", duration=1.0))
+# The a-priori step (no pilot): a traced gradient and its concrete finite differences must
+# take the same step, and a pilot needs concrete values.
+PROBLEM = Problem(scenarios=make_scenarios("constant", duration=1.0),
+                  solver=h.SolverConfig(metric_tol=None))
 SEEDS = np.arange(2)
 SMALL = dict(n_train=2, n_val=2, val_every=2, patience=5)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import diffrax
 import jax
@@ -124,7 +124,7 @@ class SolverConfig:
         >>> hics_jax.SolverConfig(method="euler")
         Traceback (most recent call last):
         ...
-        hics_jax._errors.InputError: solver: unknown method 'euler' (choose from tsit5, ...)
+        hics_jax._errors.InputError: solver: unknown method 'euler' (choose from auto, tsit5, ...)
     """
 
     method: str | diffrax.AbstractSolver = "auto"
@@ -136,7 +136,8 @@ class SolverConfig:
     safety: float = 0.85
     dt_min: float = 2e-5
     max_steps_per_second: int = 10_000
-    controller: diffrax.AbstractStepSizeController | None = None
+    # Annotated loosely: a wrong object gets the one-line message below, naming the key.
+    controller: diffrax.AbstractStepSizeController | Any = None
     adjoint: diffrax.AbstractAdjoint | None = None
 
     def __post_init__(self):

@@ -142,7 +142,7 @@ def iso_rms(iso_class: str = "A", band: tuple[float, float] = ISO_BAND, level: L
     return math.sqrt(iso_level(iso_class, level) * N0**2 * (1.0 / lo - 1.0 / hi))
 
 
-def isotropic_coherence(n: ArrayLike, track_width: float) -> np.ndarray | float:
+def isotropic_coherence(n: ArrayLike | list[float], track_width: float) -> np.ndarray | float:
     """Coherence ``γ(n)`` between parallel tracks of an isotropic ``n^-2`` surface.
 
     For a homogeneous isotropic surface whose track PSD is ``c n^-2`` the 2-D spectrum is
@@ -441,7 +441,7 @@ def road_batch(roads: Road) -> RoadBatch:
 
 def road_batch_eval(
     batch: RoadBatch, s: Float[ArrayLike, ""]
-) -> tuple[Float[Array, "2 B"], Float[Array, "2 B"]]:
+) -> tuple[Float[Array, "2 ..."], Float[Array, "2 ..."]]:  # B last, or none under vmap
     """Height and slope of both tracks of every road at one distance ``s``.
 
     The same numbers as :func:`road_eval` on each road, batch last.

@@ -31,7 +31,7 @@ from jaxtyping import Array, Float
 from .._concrete import concrete_float
 from .._constants import GRAVITY
 from .._errors import InputError
-from .._setup import Vehicle
+from .._setup import Scalar, Vehicle
 from ..inputs._lapsim import _V_CAP, _V_EPS, clothoid_curvature
 from ..inputs._track import Track, load_track
 
@@ -56,16 +56,16 @@ class LapCar(eqx.Module):
         (270.0, 1.2087)
     """
 
-    mass: float
-    mu: float
-    load_sensitivity: float
-    power: float
-    rho: float
-    area: float
-    lift_coefficient: float
-    drag_coefficient: float
-    rolling_resistance: float
-    driven_share: float
+    mass: Scalar
+    mu: Scalar
+    load_sensitivity: Scalar
+    power: Scalar
+    rho: Scalar
+    area: Scalar
+    lift_coefficient: Scalar
+    drag_coefficient: Scalar
+    rolling_resistance: Scalar
+    driven_share: Scalar
 
     @classmethod
     def from_vehicle(cls, vehicle: Vehicle, pdy2: float | None = None) -> LapCar:
@@ -90,7 +90,7 @@ class LapCar(eqx.Module):
         )
 
     @property
-    def weight(self) -> float:
+    def weight(self) -> Scalar:
         return self.mass * GRAVITY
 
     def lift_rate(self, aero):

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from .._errors import InputError
 
 
-def friction(mu0: float, pdy2, fz0: float, fz):
+def friction(mu0: ArrayLike, pdy2, fz0: ArrayLike, fz):
     """``μ(Fz)``, Pacejka's linear load sensitivity.
 
     Example:
@@ -33,7 +33,7 @@ def friction(mu0: float, pdy2, fz0: float, fz):
     return mu0 * (1.0 + pdy2 * (jnp.asarray(fz) - fz0) / fz0)
 
 
-def grip_change(mu0: float, pdy2, fz0: float, spread2: Float[Array, "..."]) -> Array:
+def grip_change(mu0: ArrayLike, pdy2, fz0: ArrayLike, spread2: Float[ArrayLike, "..."]) -> Array:
     """The grip the loads' spread costs, ``μ0 pdy2 / Fz0 Σ (F_j - N/4)²``, N.
 
     Example:
@@ -49,7 +49,7 @@ def load_spread(loads: Float[Array, "4 ..."]) -> Array:
     return jnp.sum((loads - mean) ** 2, axis=0)
 
 
-def check_friction(pdy2: float, fz0: float, fz_max: float) -> None:
+def check_friction(pdy2: ArrayLike, fz0: ArrayLike, fz_max: ArrayLike) -> None:
     """Refuse a ``pdy2`` that makes ``μ`` zero or negative for a load in ``[0, fz_max]``.
 
     Example:

@@ -18,6 +18,7 @@ solve failed are left out of the means (and counted).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -215,7 +216,7 @@ def prepare_problem(setup: Setup, problem: Problem) -> tuple[PreparedScenario, .
 
 
 def prepared_terms(
-    setup: Setup, prepared: tuple[PreparedScenario, ...], seeds: np.ndarray, master_seed: int
+    setup: Setup, prepared: Sequence[PreparedScenario], seeds: np.ndarray, master_seed: int
 ) -> tuple[Terms, Array]:
     """:func:`evaluate_terms` on prepared scenarios: pure, so ``jax.jit`` can wrap it.
 
