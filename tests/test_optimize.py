@@ -35,10 +35,10 @@ from hics_jax.optimize import (
 from hics_jax.optimize._params import log_bounds, zero_params
 
 # One short problem for every test, so the compiled solves are shared.
-# The a-priori step (no pilot): a traced gradient and its concrete finite differences must
-# take the same step, and a pilot needs concrete values.
+# RK4 at the a-priori step (no pilot, no automatic method): a traced gradient and its concrete
+# finite differences must take the same method and step, and a pilot needs concrete values.
 PROBLEM = Problem(scenarios=make_scenarios("constant", duration=1.0),
-                  solver=h.SolverConfig(metric_tol=None))
+                  solver=h.SolverConfig(method="rk4", metric_tol=None))
 SEEDS = np.arange(2)
 SMALL = dict(n_train=2, n_val=2, val_every=2, patience=5)
 
