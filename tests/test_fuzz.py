@@ -154,7 +154,9 @@ def fields(obj):
 # stiffness may be 0 (none fitted) but never negative. A roll centre may lie below the ground,
 # a roll or pitch axis above the CG, and the damper shape parameters are signed: those need
 # only be finite.
-SIGNED = ("h_rc_", "dz_", "asymmetry", "progressivity")
+# The lap tyre's load sensitivity (pdy2: grip falls with load) and the aero map's
+# sensitivities are signed too.
+SIGNED = ("h_rc_", "dz_", "asymmetry", "progressivity", "pdy2", "aero_heave", "aero_pitch")
 MAY_BE_ZERO = ("c_", "rate", "arb_", "k_w", "load_sensitivity", "rolling_resistance", "C_L",
                "drag_coefficient", "smoothing", "h_nsm_", "aero_front_share")
 

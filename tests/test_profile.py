@@ -159,8 +159,10 @@ def test_engine_drives_a_road_file_like_the_generated_road(tmp_path, passive, ca
     np.savetxt(p, np.column_stack([road.s, h[0], h[1]]), delimiter=",", header="s,left,right",
                comments="", fmt="%.17g")
     sc = hics_jax.ConstantSpeed(duration=DURATION)
-    ref = hics_jax.simulate(passive, sc, seeds=np.array([seed]), road=RoadSpec(iso_class=iso))
-    fil = hics_jax.simulate(passive, sc, seeds=1, road=RoadSpec(file=str(p)))
+    one = hics_jax.SolverConfig(metric_tol=None)  # one step for both roads (no pilot per road)
+    ref = hics_jax.simulate(passive, sc, seeds=np.array([seed]), road=RoadSpec(iso_class=iso),
+                            solver=one)
+    fil = hics_jax.simulate(passive, sc, seeds=1, road=RoadSpec(file=str(p)), solver=one)
     assert bool(ref.ok.all()) and bool(fil.ok.all())
     for k in ref.metrics:
         a, b = float(ref.metrics[k][0]), float(fil.metrics[k][0])

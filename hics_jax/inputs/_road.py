@@ -234,7 +234,7 @@ def _validate(length: float, dx: float, band: tuple[float, float]) -> tuple[int,
 
 
 def road_spectrum(
-    iso_class: str, length: float, dx: float, band=ISO_BAND, level: Level = "upper"
+    iso_class: str, length: float, dx: float, band=ISO_BAND, level: str = "upper"
 ) -> tuple[np.ndarray, np.ndarray]:
     """Frequencies ``n_i = i Δn`` (i = 0 … N/2) and Eq. 32 amplitudes (zero outside the band).
 

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Float
 
 from .._constants import GRAVITY
 from .._errors import InputError
@@ -216,7 +216,7 @@ def prepare_problem(setup: Setup, problem: Problem) -> tuple[PreparedScenario, .
 
 
 def prepared_terms(
-    setup: Setup, prepared: Sequence[PreparedScenario], seeds: np.ndarray, master_seed: int
+    setup: Setup, prepared: Sequence[PreparedScenario], seeds: ArrayLike, master_seed: int
 ) -> tuple[Terms, Array]:
     """:func:`evaluate_terms` on prepared scenarios: pure, so ``jax.jit`` can wrap it.
 

@@ -194,7 +194,8 @@ def event_response(
         raise InputError(f"duration: must be > 0 s, got {duration!r}")
     if iso_class is None and seeds != 1:
         raise InputError("seeds: a flat road has one seed; give iso_class for random roads")
-    solver = SolverConfig(dt_max=5e-4) if solver is None else solver
+    # The a-priori step, not a pilot per road: the event run and its base run must share it.
+    solver = SolverConfig(dt_max=5e-4, metric_tol=None) if solver is None else solver
     n_save = round(duration * rate) + 1
     sc = ConstantSpeed(speed=float(speed), duration=float(duration))
     kw = dict(master_seed=master_seed, solver=solver, n_save=n_save, progress=False)
