@@ -41,7 +41,10 @@ def test_throughput_smoke(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(out.read_text())
     m = res["models"]["bs19-passive"]
-    assert m["accuracy"]["numba_vs_engine"]["max_all"] < 1e-9  # agree to rounding
+    # The engine runs its default (the step its pilot chose for 0.1%), the Numba peer the
+    # a-priori RK4 step: they agree within the engine's metric tolerance. Agreement to
+    # rounding at one step is test_peers_match_engine_short's.
+    assert m["accuracy"]["numba_vs_engine"]["max_all"] < 1e-3
     for key in ("engine_1dev", "engine_2dev", "numba"):
         assert all(v["seeds_per_s"]["median"] > 0 for v in m[key].values())
     assert m["scipy"]["seeds_per_s"]["median"] > 0

@@ -33,7 +33,9 @@ def friction(mu0: ArrayLike, pdy2, fz0: ArrayLike, fz):
     return mu0 * (1.0 + pdy2 * (jnp.asarray(fz) - fz0) / fz0)
 
 
-def grip_change(mu0: ArrayLike, pdy2, fz0: ArrayLike, spread2: Float[ArrayLike, "..."]) -> Array:
+def grip_change(
+    mu0: ArrayLike, pdy2, fz0: ArrayLike, spread2: Float[ArrayLike, "..."]
+) -> ArrayLike:
     """The grip the loads' spread costs, ``μ0 pdy2 / Fz0 Σ (F_j - N/4)²``, N.
 
     Example:
