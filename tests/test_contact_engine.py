@@ -23,8 +23,11 @@ def _passive(contact):
 
 @pytest.fixture(scope="module")
 def rough_runs():
-    """The passive car with linear dampers, bilateral and unilateral, 2 s on class C."""
-    return {c: hics_jax.simulate(_passive(c), SHORT, seeds=3, road=ROUGH)
+    """The passive car with linear dampers, bilateral and unilateral, 2 s on class C, at the
+    a-priori RK4 step: the contact metrics are read on the step grid, and the pilot's larger
+    step (chosen for the RMS/std metrics) would blur the lift-offs the reference times."""
+    one = hics_jax.SolverConfig(metric_tol=None)
+    return {c: hics_jax.simulate(_passive(c), SHORT, seeds=3, road=ROUGH, solver=one)
             for c in ("linear", "unilateral")}
 
 

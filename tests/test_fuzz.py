@@ -156,7 +156,8 @@ def fields(obj):
 # only be finite.
 # The lap tyre's load sensitivity (pdy2: grip falls with load) and the aero map's
 # sensitivities are signed too.
-SIGNED = ("h_rc_", "dz_", "asymmetry", "progressivity", "pdy2", "aero_heave", "aero_pitch")
+SIGNED = ("h_rc_", "dz_", "asymmetry", "progressivity", "pdy2", "aero_heave", "aero_pitch",
+          "aero_balance")
 MAY_BE_ZERO = ("c_", "rate", "arb_", "k_w", "load_sensitivity", "rolling_resistance", "C_L",
                "drag_coefficient", "smoothing", "h_nsm_", "aero_front_share")
 

@@ -98,7 +98,7 @@ def iso_class_k(iso_class: str) -> int:
     return 3 + ISO_CLASSES.index(c)
 
 
-def iso_level(iso_class: str, level: Level = "upper") -> float:
+def iso_level(iso_class: str, level: str = "upper") -> float:
     """``Gd(n0)`` of an ISO 8608 class in m³ (one-sided displacement PSD at ``n0 = 0.1``).
 
     ISO 8608 Table 1 gives, in 10⁻⁶ m³, the class limits 32, 128, 512, 2048, 8192, 32768,
@@ -118,7 +118,7 @@ def iso_level(iso_class: str, level: Level = "upper") -> float:
     raise InputError(f"level: expected 'upper' or 'geometric_mean', got {level!r}")
 
 
-def iso_psd(n: ArrayLike, iso_class: str = "A", level: Level = "upper") -> np.ndarray | float:
+def iso_psd(n: ArrayLike, iso_class: str = "A", level: str = "upper") -> np.ndarray | float:
     """The ISO 8608 target PSD ``Gd(n) = Gd(n0) (n/n0)^-2`` in m³ (waviness w = 2).
 
     Example:
@@ -131,7 +131,7 @@ def iso_psd(n: ArrayLike, iso_class: str = "A", level: Level = "upper") -> np.nd
     return iso_level(iso_class, level) * (n / N0) ** -2
 
 
-def iso_rms(iso_class: str = "A", band: tuple[float, float] = ISO_BAND, level: Level = "upper"):
+def iso_rms(iso_class: str = "A", band: tuple[float, float] = ISO_BAND, level: str = "upper"):
     """Closed-form RMS height of the band: ``sqrt(∫ Gd dn) = sqrt(Gd(n0) n0² (1/n_lo - 1/n_hi))``.
 
     Example:
