@@ -350,7 +350,7 @@ def road_plane(vehicle, road: np.ndarray) -> np.ndarray:
     return np.asarray(road, float) @ np.linalg.pinv(g).T
 
 
-def _rms(x: np.ndarray, axis: int = -1) -> np.ndarray:
+def _rms(x: np.ndarray, axis: int = -1) -> np.ndarray | float:
     return np.sqrt(np.mean(np.square(x), axis=axis))
 
 
