@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import math
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 __all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_text"]
 
@@ -120,3 +122,19 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     """
     with atomic_write(path, "w", encoding="utf-8") as fh:
         fh.write(text)
+
+
+def json_finite(obj: Any) -> Any:
+    """JSON has no NaN: non-finite floats become null, so that other tools can parse the output.
+
+    Example:
+        >>> json_finite({"a": [1.0, float("nan")], "b": float("inf")})
+        {'a': [1.0, None], 'b': None}
+    """
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_finite(v) for v in obj]
+    return obj

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 from types import ModuleType
 from typing import Any
 
 from .._errors import InputError
+from .._io import json_finite
 
 # Each sub-command module exposes NAME, HELP, add_arguments(parser) and run(args) -> dict,
 # plus optionally render(payload) -> str for the human-readable form.
@@ -29,17 +29,6 @@ _COMMAND_MODULES = (
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2 (argparse would print usage first)
         raise InputError(f"{self.prog}: {message}")
-
-
-def _finite(obj: Any) -> Any:
-    """JSON has no NaN: emit null so that other tools can parse the output."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
@@ -132,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         mod = handlers[args.command]
         payload = mod.run(args)
         if args.json:
-            sys.stdout.write(json.dumps(_finite(payload), allow_nan=False) + "\n")
+            sys.stdout.write(json.dumps(json_finite(payload), allow_nan=False) + "\n")
         else:
             render = getattr(mod, "render", None)
             sys.stdout.write((render(payload) if render else json.dumps(payload, indent=2)) + "\n")

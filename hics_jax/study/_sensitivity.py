@@ -49,7 +49,7 @@ import numpy as np
 from .. import _registry as registry
 from .._config import load_setup
 from .._errors import InputError
-from .._io import atomic_write, atomic_write_bytes, atomic_write_text
+from .._io import atomic_write, atomic_write_bytes, atomic_write_text, json_finite
 from ..engine import METRICS, RoadSpec, simulate
 from ..inputs._scenario import ConstantSpeed, Lap
 from ..sweep._digest import digest_of, file_sha256, flat_fields
@@ -437,7 +437,7 @@ def sensitivity(
         atomic_write_text(md, md.read_text() + "\n".join(note) + "\n")
     result.update(summary)
     result["wall_time_s"] = time.perf_counter() - t0
-    atomic_write_text(out / "sensitivity.json", json.dumps(_finite(result), indent=1))
+    atomic_write_text(out / "sensitivity.json", json.dumps(json_finite(result), indent=1))
     return result
 
 
@@ -458,16 +458,6 @@ def _effect(c: dict) -> float:
     """The claim's first check's HIS/passive − 1, the tornado's axis."""
     ch = c["checks"][0]
     return ch["his_mean"] / ch["passive_mean"] - 1 if ch["passive_mean"] else math.nan
-
-
-def _finite(obj):
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_finite(v) for v in obj]
-    return obj
 
 
 def _assemble(out: Path, fs: list[Factor], claims: dict, seeds: int, figures: bool) -> dict:
