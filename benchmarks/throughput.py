@@ -136,12 +136,17 @@ def spread(xs) -> dict:
 # ----------------------------------------------------------------------------- engine
 
 
-def engine_run(name, B, duration, devices, seeds=None):
+# The engine's a-priori RK4 step (no pilot): what the ladder's rungs and the Numba peer take.
+A_PRIORI = h.SolverConfig(method="rk4", metric_tol=None)
+
+
+def engine_run(name, B, duration, devices, seeds=None, solver=None):
     setup = P.bench_setup(name)
     idx = np.arange(B) if seeds is None else np.asarray(seeds)
     t0 = time.perf_counter()
     res = h.simulate(setup, h.ConstantSpeed(duration=duration), seeds=idx, chunk_size=len(idx),
-                     devices=devices, progress=False)
+                     devices=devices, progress=False, **({} if solver is None else
+                                                         {"solver": solver}))
     jax.block_until_ready(res.metrics)
     return time.perf_counter() - t0, res
 
@@ -356,7 +361,9 @@ def ladder_run(name, batches, duration, repeats) -> dict:
     before, engine = "before", EV.ENGINE
     for B in batches:
         idx = np.arange(B)
-        e_m = P.engine_metrics(engine_run(name, B, duration, 2)[1])
+        # the rungs take the a-priori RK4 step, so the engine they are checked against does too
+        # (its default, the pilot's step, would differ by the step's error, not by arithmetic)
+        e_m = P.engine_metrics(engine_run(name, B, duration, 2, solver=A_PRIORI)[1])
         t0 = time.perf_counter()
         for k, f in fns.items():
             m = np.asarray(f(idx))  # compiles, and checks the rung
