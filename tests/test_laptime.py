@@ -180,3 +180,34 @@ def test_a_rougher_road_costs_time_monotonically(passive, track):
     for lo, hi in ("AB", "BC"):
         d = _stats.paired_difference(laps[lo], laps[hi])
         assert d.lo > 0, (lo, hi, d)
+
+
+@pytest.mark.slow
+def test_optimize_for_lap_time(passive, track, capsys):
+    """``optimize(objective="laptime")``: the baseline scores 1, the held gradient is the FD
+    test's, the steps go downhill on the training seeds, the best is never worse held-out, and
+    the random-search baseline runs on the same objective (k_f alone, the FD test's compile)."""
+    from hics_jax.optimize import TrainConfig, optimize, random_search
+
+    cfg = TrainConfig(steps=2, n_train=2, n_val=2, val_every=1, lr=0.1)
+    lcfg = LapTimeConfig(track=track)
+    r = optimize(passive, "k_f", objective="laptime", laptime=lcfg, config=cfg,
+                 progress=False)
+    assert r.initial["train"]["objective"] == 1.0
+    assert r.initial["val"]["objective"] == 1.0
+    lap0 = r.initial["train"]["scenarios"]["lap"]["lap_time_s"]
+    assert lap0 > r.initial["train"]["scenarios"]["lap"]["base_lap_time_s"]
+    steps = [h for h in r.history if "loss" in h]
+    assert len(steps) == 2 and all(np.isfinite(h["grad_norm"]) and h["grad_norm"] > 0
+                                   for h in steps)
+    # the lap-time gradient in k_f is negative here (the FD test): Adam raises k_f
+    assert r.parameters["k_f"]["final"] >= r.parameters["k_f"]["initial"]
+    assert r.final["val"]["objective"] <= r.initial["val"]["objective"]
+    assert r.as_json()["feasible"]
+    rs = random_search(passive, "k_f", samples=1, objective="laptime", laptime=lcfg,
+                       config=cfg, progress=False)
+    assert rs.final["train"]["objective"] <= 1.0 and len(rs.history) == 2
+    # the command line: an unknown objective is refused before any solve
+    rc = main(["optimize", "bs19-passive", "--objective", "lapitme"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "objective" in err and len(err.splitlines()) == 1, err

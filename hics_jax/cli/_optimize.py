@@ -1,4 +1,5 @@
-"""``hics optimize SETUP``: tune suspension parameters for grip and pitch (docs/optimisation.md).
+"""``hics optimize SETUP``: tune suspension parameters for grip and pitch, or for lap time
+(``--objective laptime``), docs/optimisation.md.
 
 Settings come from, in increasing priority: the defaults, an ``[optimize]`` table in the
 ``--config`` TOML, and the command-line flags. The library parses the table and owns the
@@ -32,7 +33,8 @@ from .._registry import names
 from ._common import as_flags, positive_float, positive_int
 
 NAME = "optimize"
-HELP = "tune the suspension for grip and pitch with optax, under roll and ride-height limits"
+HELP = ("tune the suspension for grip and pitch, or for lap time, with optax, under roll and "
+        "ride-height limits")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
@@ -69,6 +71,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--aero-speed", type=positive_float("--aero-speed"), default=None,
                    help="speed of the ride-height limit, m/s (25)")
     p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=None)
+    p.add_argument("--objective", choices=("grip-pitch", "laptime"), default=None,
+                   help="grip-pitch (default), or laptime: the mean ride-coupled lap time "
+                        "on --track (hics laptime's), under the same limits")
     p.add_argument("--method", choices=("adam", "random"), default=None,
                    help="adam (default) or the gradient-free random-search baseline")
     p.add_argument("--samples", type=positive_int("--samples"), default=None,
@@ -140,8 +145,21 @@ def run(args: argparse.Namespace) -> dict:
     weights, limits = weights_and_limits(cfg)
     train = train_config(cfg)
     progress = False if args.no_progress else True
+    from ..optimize._laptime import OBJECTIVES
+
+    objective = cfg["objective"]
+    if objective not in OBJECTIVES:
+        raise InputError(f"objective: expected one of {', '.join(OBJECTIVES)}, "
+                         f"got {objective!r}")
+    laptime = None
+    if objective == "laptime":
+        from ..laptime import LapTimeConfig
+
+        laptime = LapTimeConfig(track=cfg["track"], master_seed=problem.master_seed)
+        scenarios = ()
     common = dict(problem=problem, weights=weights, limits=limits,
-                  bounds=cfg["bounds"], config=train, progress=progress)
+                  bounds=cfg["bounds"], config=train, progress=progress,
+                  objective=objective, laptime=laptime)
     try:
         if cfg["method"] == "adam":
             res = optimize(setup, free, checkpoint=args.checkpoint, resume=args.resume, **common)
@@ -155,8 +173,10 @@ def run(args: argparse.Namespace) -> dict:
         "setup": setup.name,
         "model": setup.model,
         "method": cfg["method"],
-        "scenario": cfg["scenario"],
-        "scenario_detail": [s.describe() for s in scenarios],
+        "objective_kind": objective,
+        "scenario": "lap time" if objective == "laptime" else cfg["scenario"],
+        "scenario_detail": ([{"track": cfg["track"]}] if objective == "laptime"
+                            else [s.describe() for s in scenarios]),
         "seeds": train.n_train,
         "val_seeds": train.n_val,
         "val_offset": train.val_offset,

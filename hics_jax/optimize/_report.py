@@ -51,6 +51,9 @@ def before_after_table(payload: dict) -> str:
         rows = [("objective", ini["objective"], fin["objective"])]
         for sc, t in ini["scenarios"].items():
             f = fin["scenarios"][sc]
+            if "lap_time_s" in t:  # the lap-time objective
+                rows.append((f"{sc}: mean lap time, s", t["lap_time_s"], f["lap_time_s"]))
+                continue
             rows.append((f"{sc}: grip (std Fz / static Fz)", t["grip"], f["grip"]))
             rows.append((f"{sc}: pitch std, mrad", 1e3 * t["pitch_std_rad"],
                          1e3 * f["pitch_std_rad"]))

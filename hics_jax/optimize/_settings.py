@@ -7,6 +7,7 @@ scenario = "both"              # constant | lap | both
 speed = "25 m/s"               # constant-speed case; duration, track as for make_scenarios
 seeds = 12                     # TrainConfig.n_train; val_seeds, val_offset, steps, lr ...
 method = "adam"                # or "random" (samples, search_seed)
+objective = "grip-pitch"       # or "laptime": the ride-coupled lap time on `track`
 
 [optimize.weights]             # Weights
 grip = 0.7
@@ -37,7 +38,7 @@ from .._config import Field, parse_table, read_toml
 from .._errors import ConfigError, InputError
 from ._constraints import Limits
 from ._objective import Problem, Weights, make_scenarios
-from ._train import TrainConfig, random_search
+from ._train import TrainConfig, optimize, random_search
 
 # Config key -> TrainConfig field (the config and the command line say "seeds").
 _TRAIN_KEYS = {"seeds": "n_train", "val_seeds": "n_val", "val_offset": "val_offset",
@@ -45,7 +46,7 @@ _TRAIN_KEYS = {"seeds": "n_train", "val_seeds": "n_val", "val_offset": "val_offs
                "val_every": "val_every", "patience": "patience", "bound_factor": "bound_factor"}
 _INT_KEYS = ("seeds", "val_seeds", "val_offset", "steps", "val_every", "patience",
              "master_seed", "samples", "search_seed")
-_STR_KEYS = ("scenario", "track", "method")
+_STR_KEYS = ("scenario", "track", "method", "objective")
 _QUANTITIES = {"speed": Field("velocity", "positive"), "duration": Field("time", "positive"),
                "lr": Field("dimensionless", "positive"),
                "clip_norm": Field("dimensionless", "positive"),
@@ -85,6 +86,7 @@ def optimize_defaults() -> dict[str, Any]:
     scen = _keyword_defaults(make_scenarios)
     search = _keyword_defaults(random_search)
     out: dict[str, Any] = {"free": None, "scenario": "constant", "method": "adam",
+                           "objective": _keyword_defaults(optimize)["objective"],
                            "master_seed": _defaults_of(Problem)["master_seed"],
                            "speed": scen["speed"], "duration": scen["duration"],
                            "track": scen["track"], "samples": search["samples"],

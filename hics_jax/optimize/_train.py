@@ -32,7 +32,9 @@ import optax
 from .._errors import InputError
 from .._io import atomic_write_text
 from .._setup import Setup
+from ..laptime import LapTimeConfig
 from ._constraints import Limits, constraint_report, penalty
+from ._laptime import OBJECTIVES, LapTimeEvaluator
 from ._objective import (
     PreparedScenario,
     Problem,
@@ -216,10 +218,13 @@ def write_json_atomic(path: Path, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj))
 
 
-def _fingerprint(setup, free, problem, weights, limits, cfg) -> dict:
+def _fingerprint(setup, free, problem, weights, limits, cfg, objective="grip-pitch",
+                 laptime=None) -> dict:
     c = asdict(cfg)
     c.pop("steps")  # a resumed run may go further
     return {
+        "objective": objective,
+        "laptime": None if laptime is None else repr(laptime),
         "setup": setup.name,
         "model": setup.model,
         "free": list(free),
@@ -314,6 +319,20 @@ class _Evaluator:
         return out
 
 
+def _make_evaluator(setup, free, problem, weights, limits, cfg, objective, laptime):
+    """The evaluator of ``objective``: grip and pitch, or the lap time."""
+    if objective == "grip-pitch":
+        return _Evaluator(setup, free, problem, weights, limits, cfg)
+    if objective != "laptime":
+        raise InputError(f"objective: expected one of {', '.join(OBJECTIVES)}, "
+                         f"got {objective!r}")
+    from ..laptime import LapTimeConfig
+
+    lcfg = laptime or LapTimeConfig(master_seed=problem.master_seed)
+    return LapTimeEvaluator(setup, free, lcfg, limits, np.arange(cfg.n_train),
+                            np.arange(cfg.val_offset, cfg.val_offset + cfg.n_val))
+
+
 def _better(cand: tuple[bool, float], best: tuple[bool, float], min_delta: float) -> bool:
     """Finite beats non-finite; then feasible beats infeasible; then lower objective + penalty.
 
@@ -340,8 +359,11 @@ def optimize(
     checkpoint: str | Path | None = None,
     resume: bool = False,
     progress: bool | None = None,
+    objective: str = "grip-pitch",
+    laptime: LapTimeConfig | None = None,
 ) -> OptimizeResult:
-    """Tune the free parameters of ``setup`` for grip and pitch, subject to the constraints.
+    """Tune the free parameters of ``setup`` for grip and pitch (or for lap time), subject to
+    the constraints.
 
     Args:
         setup: the baseline (the start point and the normaliser of the objective).
@@ -355,6 +377,12 @@ def optimize(
         checkpoint: a JSON file written atomically after every step.
         resume: continue from ``checkpoint`` if it exists (it must be of the same run).
         progress: a tqdm bar on stderr (default: when stderr is a terminal).
+        objective: ``"grip-pitch"`` (the weighted terms over ``problem``'s scenarios) or
+            ``"laptime"`` (the mean ride-coupled lap time over the training seeds, see
+            :mod:`hics_jax.optimize._laptime`; ``problem`` and ``weights`` are then unused).
+        laptime: the lap-time settings for ``objective="laptime"`` (track, road, fixed
+            point; default :class:`~hics_jax.laptime.LapTimeConfig` at ``problem``'s master
+            seed).
 
     Returns:
         An :class:`OptimizeResult`.
@@ -375,11 +403,11 @@ def optimize(
     cfg = config or TrainConfig()
     free = parse_free(free if free is None or isinstance(free, str) else list(free),
                       setup.model)
-    ev = _Evaluator(setup, free, problem, weights, limits, cfg)
+    ev = _make_evaluator(setup, free, problem, weights, limits, cfg, objective, laptime)
     lo, hi = log_bounds(ev.base, bounds or {}, cfg.bound_factor)
     opt = make_optimizer(cfg.lr, cfg.clip_norm)
     theta = zero_params(ev.base)
-    fp = _fingerprint(setup, free, problem, weights, limits, cfg)
+    fp = _fingerprint(setup, free, problem, weights, limits, cfg, objective, laptime)
     ckpt = Path(checkpoint) if checkpoint else None
     if resume and ckpt is None:
         raise InputError("resume: needs a checkpoint to resume from (use checkpoint)")
@@ -510,6 +538,8 @@ def random_search(
     bounds: dict[str, tuple[float, float]] | None = None,
     config: TrainConfig | None = None,
     progress: bool | None = None,
+    objective: str = "grip-pitch",
+    laptime: LapTimeConfig | None = None,
 ) -> OptimizeResult:
     """Gradient-free baseline: ``samples`` log-uniform draws inside the bounds.
 
@@ -517,7 +547,8 @@ def random_search(
     then the lowest training objective + penalty; the baseline counts as draw 0) is then
     scored on the held-out seeds. The bounds are those :func:`optimize` uses (by default
     ``[p0/4, 4 p0]``), so both methods search the same box. ``config`` supplies the seeds and
-    the bounds; its ``steps`` and learning rate are not used.
+    the bounds; its ``steps`` and learning rate are not used. ``objective`` and ``laptime``
+    as for :func:`optimize`.
 
     Example:
         >>> import hics_jax
@@ -540,7 +571,7 @@ def random_search(
         raise InputError(f"samples: must be a positive integer, got {samples!r}")
     free = parse_free(free if free is None or isinstance(free, str) else list(free),
                       setup.model)
-    ev = _Evaluator(setup, free, problem, weights, limits, cfg)
+    ev = _make_evaluator(setup, free, problem, weights, limits, cfg, objective, laptime)
     lo, hi = log_bounds(ev.base, bounds or {}, cfg.bound_factor)
     if any(not np.all(np.isfinite(np.asarray(lo[n]))) or not np.all(np.isfinite(
             np.asarray(hi[n]))) for n in lo):
