@@ -1,8 +1,8 @@
 """Strict numerics for every test: float64, strict dtype promotion, no implicit rank promotion.
 
-Also one persistent XLA compilation cache for the whole run, shared by this process, the
-notebook kernels and every ``hics`` subprocess (they inherit the environment): the same solve
-compiled by two tests, or by a test and a notebook, compiles once. Equinox's runtime checks are
+Also one persistent XLA compilation cache for the whole run, written by the notebook kernels
+and every ``hics`` subprocess (they inherit the environment) and read by all: a solve that a
+subprocess or a notebook compiled loads from disk in the next one. Equinox's runtime checks are
 set to return NaN (which the engine flags per seed) instead of raising through a host callback,
 since JAX cannot cache a program holding a callback.
 """
@@ -18,6 +18,12 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import jax
 
+# This process only reads the cache; the notebook kernels and ``hics`` subprocesses (short
+# lived) write it. A long-lived worker that has compiled hundreds of programs has twice
+# crashed (SIGABRT, then SIGSEGV) inside jaxlib's ``executable.serialize()`` while writing an
+# entry, which no isolated rerun reproduced; a compile time no program reaches turns the
+# writes off here (the threshold gates writes only) and leaves the reads on.
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e9)
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 jax.config.update("jax_numpy_rank_promotion", "raise")
@@ -40,11 +46,9 @@ def his():
 
 
 # Tests that share compiled functions or expensive module fixtures run on one xdist worker
-# (``--dist loadgroup``): one group per module, so a module fixture is built once, and a
-# notebook joins the tests that compile its shapes (it then loads them from the persistent
-# cache instead of compiling them again). The other notebooks are groups of their own.
-_NOTEBOOK_GROUPS = {"01_reproduce_paper": "tests/test_study.py",
-                    "03_setup_optimisation": "tests/test_optimize.py"}
+# (``--dist loadgroup``): one group per module, so a module fixture is built once and its
+# compiled solves stay in memory for the module's next test. Each notebook (its own kernel)
+# is a group of its own.
 
 
 def pytest_collection_modifyitems(config, items):
@@ -54,5 +58,5 @@ def pytest_collection_modifyitems(config, items):
         group = item.nodeid.split("::", 1)[0]
         if group == "tests/test_notebooks.py" and "[" in item.nodeid:
             stem = item.nodeid.rsplit("[", 1)[1].rstrip("]")
-            group = _NOTEBOOK_GROUPS.get(stem, f"notebook {stem}")
+            group = f"notebook {stem}"
         item.add_marker(pytest.mark.xdist_group(group))

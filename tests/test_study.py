@@ -1,13 +1,14 @@
 """The claims' decision rules, and `hics reproduce` end to end."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from scipy import stats
 
 from hics_jax import InputError, _stats
-from hics_jax.cli import main
 from hics_jax.study import compare, evaluate_claims, reproduce
 from hics_jax.study._claims import about_equal, greater, less_spread, smaller
 
@@ -97,10 +98,15 @@ def test_one_seed_is_refused_before_any_work(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_reproduce_end_to_end(tmp_path, capsys):
+def test_reproduce_end_to_end(tmp_path):
+    # In a process of its own, as a user runs it: the heaviest compile of the suite, which
+    # twice crashed a long-lived test worker inside XLA (never a fresh process).
     out = tmp_path / "rep"
-    assert main(["reproduce", "--seeds", "2", "--out", str(out), "--json"]) == 0
-    summary = json.loads(capsys.readouterr().out)
+    r = subprocess.run([sys.executable, "-m", "hics_jax.cli", "reproduce", "--seeds", "2",
+                        "--out", str(out), "--json"], capture_output=True, text=True,
+                       timeout=1800)
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads(r.stdout)
     assert set(summary["claims"]) == {f"C{i}" for i in range(1, 8)}
     # the checks of reproduce()'s docstring example, which is not run twice
     assert summary["seeds"] == 2

@@ -319,6 +319,10 @@ class _Evaluator:
         return out
 
 
+# What the training loop drives: the grip-and-pitch terms or the lap time.
+Evaluator = _Evaluator | LapTimeEvaluator
+
+
 def _make_evaluator(setup, free, problem, weights, limits, cfg, objective, laptime):
     """The evaluator of ``objective``: grip and pitch, or the lap time."""
     if objective == "grip-pitch":
@@ -464,7 +468,7 @@ class _TrainState:
     n_failed: int = 0  # failed seeds in this process's steps (not saved)
 
 
-def _validate(ev: _Evaluator, st: _TrainState, step: int, th: Params, cfg: TrainConfig) -> dict:
+def _validate(ev: Evaluator, st: _TrainState, step: int, th: Params, cfg: TrainConfig) -> dict:
     """Score ``th`` on the held-out seeds; keep it if it is the best so far."""
     summ, pen, _ = ev.evaluate(th, "val")
     cand = (pen == 0.0, summ["objective"] + pen)
@@ -476,7 +480,7 @@ def _validate(ev: _Evaluator, st: _TrainState, step: int, th: Params, cfg: Train
     return {"val_objective": summ["objective"], "val_penalty": pen}
 
 
-def _adam_step(ev: _Evaluator, opt, st: _TrainState, lo: Params, hi: Params) -> dict:
+def _adam_step(ev: Evaluator, opt, st: _TrainState, lo: Params, hi: Params) -> dict:
     """One gradient step on the training seeds (skipped if the loss or gradient is not
     finite); the history record of it."""
     loss, j, pen, _, nf, g = ev.value_and_grad(st.theta)
