@@ -80,3 +80,17 @@ def test_lawson_gradient_matches_finite_differences(his):
     eps = 1e-4 * float(x0)
     fd = (objective(x0 + eps) - objective(x0 - eps)) / (2 * eps)
     assert float(g) == pytest.approx(float(fd), rel=1e-4) and float(g) != 0.0
+
+
+@pytest.mark.slow
+def test_implicit_kvaerno5_runs_through_the_engine_wrapper(his_runs, his):
+    """diffrax's implicit solvers are named methods too: the engine's contact-tracking wrapper
+    must pass their root finder through (it once raised AttributeError), and on the stiff HIS
+    Kvaerno5 agrees with the tight reference."""
+    ref, _ = his_runs
+    # the road's slope has kinks at every node (2 ms apart at 25 m/s), which hold an adaptive
+    # method to short steps whatever its stability: give it the steps
+    cfg = h.SolverConfig(method="kvaerno5", rtol=1e-6, atol=1e-9, max_steps_per_second=100_000)
+    res = h.simulate(his, SC, 2, solver=cfg)
+    assert res.ok.all()
+    assert worst(res, ref) < 1e-3

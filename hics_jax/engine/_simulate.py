@@ -234,6 +234,12 @@ class _Tracked(diffrax.AbstractWrappedSolver):
     def term_compatible_contr_kwargs(self):
         return self.solver.term_compatible_contr_kwargs
 
+    @property
+    def root_finder(self):
+        # diffrax counts a wrapper of an implicit solver as implicit and reads its root
+        # finder (to fill tolerances the engine has already set explicitly)
+        return self.solver.root_finder
+
     def order(self, terms):
         return self.solver.order(terms)
 
