@@ -67,6 +67,8 @@ def main():
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--models", default="bs19-passive,bs19-his")
+    ap.add_argument("--scipy", default="RK45,LSODA,BDF", help="scipy methods ('' for none)")
+    ap.add_argument("--diffrax", default="tsit5,dopri5,kvaerno5", help="diffrax methods")
     a = ap.parse_args()
     seeds = [int(s) for s in a.seeds.split(",")]
     sc = h.ConstantSpeed(duration=a.duration)
@@ -80,7 +82,7 @@ def main():
         prob = P.export_model(name, duration=a.duration)
         road = P.export_roads(prob, seeds)
         # scipy: one seed at a time; the engine's roads, exported (the same realisation)
-        for method in ("RK45", "LSODA", "BDF"):
+        for method in [m for m in a.scipy.split(",") if m]:
             row = None
             for rtol in LADDER:
                 t0 = time.perf_counter()
@@ -98,7 +100,7 @@ def main():
             res[f"scipy {method}"] = row or {"note": "no rung met the bar in time"}
             print(json.dumps({name: {f"scipy {method}": res[f"scipy {method}"]}}), flush=True)
         batch = list(range(a.batch))
-        for method in ("tsit5", "dopri5", "kvaerno5"):
+        for method in [m for m in a.diffrax.split(",") if m]:
             row = None
             for rtol in LADDER:
                 cfg = h.SolverConfig(method=method, rtol=rtol, atol=rtol * 1e-3)
