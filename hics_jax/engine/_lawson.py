@@ -45,43 +45,9 @@ def _linear_part(args):
     return state_space(model)[0]
 
 
-_TAYLOR_DEGREE = 18  # at a scaled norm <= 1/2 the remainder is below 1e-22
-_MAX_SQUARINGS = 40  # norms up to 2^39: far beyond any car's A h
-
-
-def expm_taylor(a):
-    """``exp(a)`` by scaling and squaring a degree-18 Taylor polynomial: matmuls only.
-
-    ``jax.scipy.linalg.expm`` solves a Padé system through LAPACK; this uses no custom call
-    (a long-lived process that had compiled many programs crashed inside XLA compiling one
-    holding it) and stays reverse-differentiable: the number of squarings depends on the
-    norm, so all of them are taken and the surplus ones are masked out.
-
-    Example:
-        >>> import jax.numpy as jnp
-        >>> a = jnp.array([[0.0, 1.0], [-4.0e6, -3.5e3]]) * 5e-3  # a stiff corner, h = 5 ms
-        >>> import jax.scipy.linalg as sl
-        >>> bool(jnp.allclose(expm_taylor(a), sl.expm(a), rtol=1e-9, atol=1e-12))
-        True
-    """
-    norm = jnp.max(jnp.sum(jnp.abs(a), axis=0))
-    s = jnp.clip(jnp.ceil(jnp.log2(jnp.maximum(norm, 1e-300) / 0.5)), 0, _MAX_SQUARINGS - 1)
-    x = a / (2.0 ** s)
-    eye = jnp.eye(a.shape[0], dtype=a.dtype)
-    p = eye
-    for k in range(_TAYLOR_DEGREE, 0, -1):  # Horner: I + x/1 (I + x/2 (I + ...))
-        p = eye + (x @ p) / k
-
-    def square(e, i):
-        return jnp.where(i < s, e @ e, e), None
-
-    e, _ = jax.lax.scan(square, p, jnp.arange(_MAX_SQUARINGS, dtype=a.dtype))
-    return e
-
-
 def _propagators(a, h):
     ah = a * h
-    return expm_taylor(ah), expm_taylor(0.5 * ah)
+    return jax.scipy.linalg.expm(ah), jax.scipy.linalg.expm(0.5 * ah)
 
 
 class Lawson4(diffrax.AbstractSolver):
