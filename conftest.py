@@ -31,6 +31,22 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 import pytest  # noqa: E402
 
 
+@pytest.fixture(scope="module", autouse=True)
+def _release_compiled_programs():
+    """Free every compiled program after each test module.
+
+    Each compiled solve holds about 1,800 memory mappings of JIT code, so a worker that runs
+    many modules reaches the kernel's ``vm.max_map_count`` (65,530). XLA then aborts or
+    segfaults inside a compile: a worker had 32,205 mappings at 85% of the suite. A module's
+    tests still share their compiled functions (one xdist group per module).
+    """
+    yield
+    import gc
+
+    jax.clear_caches()
+    gc.collect()
+
+
 @pytest.fixture(scope="session")
 def passive():
     import hics_jax
