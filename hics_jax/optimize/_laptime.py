@@ -30,6 +30,7 @@ from .._errors import InputError
 from .._setup import Setup
 from ..laptime import LapTimeConfig, LapTimeNotConverged, lap_time
 from ._constraints import Limits, penalty
+from ._objective import cost_timing
 from ._params import Params, apply_params, check_startable, get_values
 
 OBJECTIVES = ("grip-pitch", "laptime")
@@ -43,7 +44,7 @@ def _summary(res, norm: float) -> dict:
         "base_lap_time_s": float(res.base_lap_time_s), "iterations": int(res.iterations)}}}
 
 
-def _failed_summary(n_seeds: int) -> dict:
+def _failed_summary() -> dict:
     nan = float("nan")
     return {"objective": nan, "scenarios": {"lap": {
         "lap_time_s": nan, "lap_time_ci95": [nan, nan], "base_lap_time_s": nan,
@@ -130,16 +131,9 @@ class LapTimeEvaluator:
         try:
             summ, nf = _summary(self._lap(s, seeds), norm), 0
         except (LapTimeNotConverged, InputError):
-            summ, nf = _failed_summary(seeds.size), int(seeds.size)
+            summ, nf = _failed_summary(), int(seeds.size)
         self.t_fwd.append((time.perf_counter() - t0) / len(seeds))
         return summ, float(penalty(s, self.limits)), nf
 
     def timing(self) -> dict:
-        vg = self.t_vg[1:] or self.t_vg
-        fw = self.t_fwd[1:] or self.t_fwd
-        if not (vg and fw):
-            return {}
-        per_seed_vg = float(np.median(vg)) / len(self.train_seeds)
-        return {"value_and_grad_s": float(np.median(vg)),
-                "forward_per_seed_s": float(np.median(fw)),
-                "grad_cost_ratio": per_seed_vg / float(np.median(fw))}
+        return cost_timing(self.t_vg, self.t_fwd, len(self.train_seeds))

@@ -274,3 +274,21 @@ def summarize_terms(terms: Terms, norm: Terms, weights: Weights) -> dict:
             "pitch_normalised": float(t["pitch"] / norm[k]["pitch"]),
         }
     return out
+
+
+def cost_timing(t_vg: list[float], t_fwd: list[float], n_train: int) -> dict:
+    """Median value-and-gradient time, forward time per seed and their per-seed ratio.
+
+    The first call of each compiles, so it is left out where there are more.
+
+    Example:
+        >>> cost_timing([9.0, 2.0, 2.0], [9.0, 0.5], n_train=2)["grad_cost_ratio"]
+        2.0
+        >>> cost_timing([], [0.5], n_train=2)
+        {}
+    """
+    vg, fw = t_vg[1:] or t_vg, t_fwd[1:] or t_fwd
+    if not (vg and fw):
+        return {}
+    return {"value_and_grad_s": float(np.median(vg)), "forward_per_seed_s": float(np.median(fw)),
+            "grad_cost_ratio": float(np.median(vg)) / n_train / float(np.median(fw))}

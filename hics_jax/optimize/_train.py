@@ -40,6 +40,7 @@ from ._objective import (
     Problem,
     Weights,
     combine,
+    cost_timing,
     evaluate_terms,
     prepare_problem,
     prepared_terms,
@@ -305,18 +306,7 @@ class _Evaluator:
         return summ, float(penalty(s, self.limits)), int(nf)
 
     def timing(self) -> dict:
-        # The first call of each compiles; the medians of the rest are steady-state costs.
-        vg = self.t_vg[1:] or self.t_vg
-        fw = self.t_fwd[1:] or self.t_fwd
-        out = {}
-        if vg and fw:
-            per_seed_vg = float(np.median(vg)) / len(self.train_seeds)
-            out = {
-                "value_and_grad_s": float(np.median(vg)),
-                "forward_per_seed_s": float(np.median(fw)),
-                "grad_cost_ratio": per_seed_vg / float(np.median(fw)),
-            }
-        return out
+        return cost_timing(self.t_vg, self.t_fwd, len(self.train_seeds))
 
 
 # What the training loop drives: the grip-and-pitch terms or the lap time.
