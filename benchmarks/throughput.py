@@ -258,7 +258,7 @@ def gradient_cost(name, seeds, duration, repeats, alt=True) -> dict:
                     return getattr(diffrax, k)
 
             S.diffrax = _Proxy()
-            S._compiled.cache_clear()
+            S._compiled_solve.cache_clear()
             # h.simulate cannot sit under an outer jit (it reads the trace's length as a
             # Python float); its chunk function is jitted inside, and jit under grad is cached.
             fwd = loss
@@ -297,7 +297,7 @@ def gradient_cost(name, seeds, duration, repeats, alt=True) -> dict:
             log("gradient", name, label, {k: v for k, v in out[label].items() if k != "grads"})
     finally:
         S.diffrax = orig
-        S._compiled.cache_clear()
+        S._compiled_solve.cache_clear()
     return out
 
 

@@ -33,19 +33,26 @@ def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
 
 
 def test_renamed_setup_does_not_recompile(passive):
-    S._compiled.cache_clear()
+    S._compiled_solve.cache_clear()
     first = h.simulate(passive, SHORT, 2, devices=1)
     # the driver resolves the default method "auto" per setup (RK4 for the passive car)
     resolved = h.SolverConfig(method="rk4")
     fn = S._compiled(BatchConfig.for_trace(SHORT.trace(), None, resolved, 0), 1)
-    traces = fn._cached._cache_size()  # the run's chunk and the step pilot's 4 seeds
+    # the run's 2 seeds are padded to the step pilot's batch of 4: one trace serves both
+    traces = fn._cached._cache_size()
+    assert traces == 1
     renamed = dataclasses.replace(
         passive, name="my-variant", vehicle=dataclasses.replace(passive.vehicle, name="car2")
     )
     second = h.simulate(renamed, SHORT, 2, devices=1)
     assert second.setup_name == "my-variant"
-    assert fn._cached._cache_size() == traces <= 2  # the traces served both names
+    assert fn._cached._cache_size() == traces  # the trace served both names
     np.testing.assert_array_equal(first.metrics["pitch_rms"], second.metrics["pitch_rms"])
+    # Another road class is another road, not another solve: the roads are its input.
+    rough = h.simulate(passive, SHORT, 2, devices=1, road=h.RoadSpec(iso_class="C"))
+    assert S._compiled_solve.cache_info().currsize == 1
+    assert fn._cached._cache_size() == traces
+    assert np.all(rough.metrics["pitch_rms"] > first.metrics["pitch_rms"])
 
 
 def test_solve_batch_is_pure_under_jit_vmap_and_grad(passive):

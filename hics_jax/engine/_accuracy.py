@@ -31,6 +31,10 @@ from ._metrics import CONTACT_METRICS, METRICS
 
 PILOT_START = 8e-3  # s: the largest step tried; beyond it the road's cells are undersampled
 PILOT_SEEDS = 4  # seeds in the pilot batch
+# A run whose chunk is at most this many seeds runs its pilot at the chunk's shape (seeds
+# 0-3 repeated), so that the pilot and the run share one compiled function: a compile costs
+# seconds, a few more pilot seeds milliseconds.
+PILOT_SHARED_CHUNK = 8
 SAFETY = 0.7  # the pilot's bound must be within this fraction of the tolerance
 MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by tsit5
 INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
@@ -120,14 +124,27 @@ def pilot_step(solve, h0: float, tol: float) -> StepChoice:
     return choice
 
 
-def pilot_seeds(n_dev: int) -> np.ndarray:
-    """The pilot's seeds: indices ``0 … PILOT_SEEDS - 1`` of the master seed (whole devices).
+def pilot_batch(n_dev: int) -> int:
+    """The pilot's batch: :data:`PILOT_SEEDS` seeds, rounded up to whole devices."""
+    return (max(PILOT_SEEDS, n_dev) + n_dev - 1) // n_dev * n_dev
+
+
+def pilot_seeds(n_dev: int, chunk: int | None = None) -> np.ndarray:
+    """The pilot's seeds: indices ``0 … PILOT_SEEDS - 1`` of the master seed.
 
     Fixed indices, not the run's: the step, hence every seed's numbers, then depends on the
     setup, the scenario, the road and the master seed only, never on which seeds a run
-    asks for, its chunks or its devices.
+    asks for, its chunks or its devices. A run's ``chunk`` of at most
+    :data:`PILOT_SHARED_CHUNK` seeds sets the batch's shape (the same seeds, repeated), so
+    the pilot reuses the run's compiled function.
+
+    Example:
+        >>> pilot_seeds(2).tolist(), pilot_seeds(1, chunk=6).tolist()
+        ([0, 1, 2, 3], [0, 1, 2, 3, 0, 1])
     """
-    n = (max(PILOT_SEEDS, n_dev) + n_dev - 1) // n_dev * n_dev
+    n = pilot_batch(n_dev)
+    if chunk is not None and n <= chunk <= PILOT_SHARED_CHUNK:
+        n = chunk
     return np.arange(n) % PILOT_SEEDS
 
 
@@ -146,11 +163,13 @@ def _digest(tree) -> str:
     return hasher.hexdigest()
 
 
-def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key):
+def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key,
+                chunk=None):
     """The :class:`StepChoice` for one concrete setup (the driver's hook; see module doc).
 
     Remembered per setup content, trace, configuration and master seed, so a second run of
     the same case (more seeds, another chunking) takes the same step without a pilot.
+    ``chunk`` is the run's chunk size (see :func:`pilot_seeds`).
     """
     from ..models import build_model
     from ._stability import stability_bound
@@ -172,7 +191,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     key = (_digest((setup, man)), cfg, int(master_seed))
     if key in _CACHE:
         return _CACHE[key]
-    seeds = jnp.asarray(pilot_seeds(n_dev))
+    seeds = jnp.asarray(pilot_seeds(n_dev, chunk))
     ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     dtype = jnp.dtype(man.v.dtype)
     roads = compiled_roads(road_key, n_dev, dtype)(seeds, ms)

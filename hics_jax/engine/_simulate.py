@@ -41,7 +41,7 @@ from ..inputs._profile import RoadProfile, load_profile
 from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
-from ._accuracy import StepChoice, choose_step
+from ._accuracy import StepChoice, choose_step, pilot_batch
 from ._metrics import (
     OUTPUTS,
     contact_observation,
@@ -563,13 +563,22 @@ def _sharded(core, n_devices, in_specs, out_specs):
                          check_vma=False)
 
 
-@lru_cache(maxsize=32)
 def _compiled(st: BatchConfig, n_devices: int):
     """One jitted chunk function per static configuration (shared across calls and tests).
 
     It takes the chunk's roads from :func:`_compiled_roads`, so setups on the same seeds
-    share one generation.
+    share one generation. The road spec is no part of its key: the solve reads the roads it
+    is given and nothing else of the spec, so a study over road classes (or profiles of one
+    length) compiles its solve once.
     """
+    return _compiled_solve(dataclasses.replace(st, road=_ANY_ROAD), n_devices)
+
+
+_ANY_ROAD = RoadSpec()  # stands in for every road spec in the solve's key
+
+
+@lru_cache(maxsize=32)
+def _compiled_solve(st: BatchConfig, n_devices: int):
 
     def core(setup, man, roads, step):
         return solve_batch(setup, man, None, None, st, roads=roads, step=step)
@@ -761,6 +770,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         runs.append((setup, setup_c, man, cfg))
     traced = any(_is_traced(r[1]) for r in runs)
     n_dev = _device_count(devices, traced)
+    chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
     jobs, choices = [], []
     for i, (setup, setup_c, man, cfg) in enumerate(runs):
         anon = _anonymous(setup_c, man)
@@ -771,12 +781,17 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             cfg = dataclasses.replace(cfg, solver=resolve_method(setup_c, cfg.solver))
             _check_forced_step(setup_c, cfg.solver)
             choice = choose_step(*anon, cfg, master_seed, n_dev, _compiled, _compiled_roads,
-                                 _road_key(cfg))
+                                 _road_key(cfg), chunk)
         jobs.append((*anon, cfg, choice.step if choice.rule == "pilot" else None))
         choices.append(choice)
         runs[i] = (setup, setup_c, man, cfg)
+    if any(c.rule == "pilot" for c in choices):
+        # A run of fewer seeds than the pilot's batch is padded up to it, so that it reuses
+        # the pilot's compiled function instead of compiling its own shape: seconds saved,
+        # for a few padded seeds' milliseconds.
+        chunk = max(chunk, pilot_batch(n_dev))
     label = setups[0].name if len(setups) == 1 else f"{len(setups)} setups"
-    outs = _run_chunks(jobs, idx, master_seed, n_dev, chunk_size, progress,
+    outs = _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress,
                        f"{label} {scenario.name}")
     results = []
     for (setup, _, man, cfg), out, choice in zip(runs, outs, choices, strict=True):
@@ -834,13 +849,13 @@ def _device_count(devices: int | None, traced: bool) -> int:
     return 1 if traced else max(1, min(n_dev, n_local))
 
 
-def _run_chunks(jobs, idx, master_seed, n_dev, chunk_size, progress, label):
-    """Solve the seeds in equal chunks (the last one padded) and join them, with a bar.
+def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label):
+    """Solve the seeds in equal chunks of ``chunk`` seeds (the last one padded) and join
+    them, with a bar.
 
     ``jobs`` are ``(setup, trace, config, step)``; each chunk's roads are generated once per road
     configuration and solved by every job that drives them.
     """
-    chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
     n_chunks = math.ceil(len(idx) / chunk)
     show = n_chunks > 3 if progress is None else progress
     bar = None
