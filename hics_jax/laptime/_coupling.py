@@ -166,10 +166,18 @@ def lap_trace(lap, mesh: LapMesh, win: _Window, name: str) -> LapTrace:
                     dt=float(win.dt), name=name)
 
 
-@lru_cache(maxsize=16)
 def _ride_fn(batch: BatchConfig):
-    def run(setup, trace, idx, ms):
-        out = solve_batch(setup, trace, idx, ms, batch)
+    """The ride's jitted solve, given its roads: keyed without the road spec, so laps on
+    every road class share one compile (the roads are generated once per call, outside)."""
+    from ..engine._simulate import _ANY_ROAD
+
+    return _ride_solve(dataclasses.replace(batch, road=_ANY_ROAD))
+
+
+@lru_cache(maxsize=16)
+def _ride_solve(batch: BatchConfig):
+    def run(setup, trace, roads):
+        out = solve_batch(setup, trace, None, None, batch, roads=roads)
         return out.histories, out.status
 
     return eqx.filter_jit(run)
@@ -392,7 +400,7 @@ def lap_time(
         >>> res.lap_time_s.shape  # doctest: +SKIP
         (2,)
     """
-    from ..engine._simulate import _seed_array
+    from ..engine._simulate import _compiled_roads, _road_key, _seed_array
 
     cfg = dataclasses.replace(config or LapTimeConfig(), track=track)
     idx = _seed_array(seeds)
@@ -416,11 +424,12 @@ def lap_time(
     n_avg = max(round(cfg.average_time / float(win.t_save[1] - win.t_save[0])), 1)
     ms = jnp.asarray(cfg.master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     ride_fn = _ride_fn(win.batch)
-    seeds_j = jnp.asarray(idx)
+    # the seeds' roads: one generation for every iteration of the fixed point
+    roads = _compiled_roads(_road_key(win.batch), 1, jnp.dtype(dtype))(jnp.asarray(idx), ms)
     wheelbase = float(fixed.vehicle.wheelbase)
 
     def ride(s_for, trace):
-        hist, status = ride_fn(_anonymous(s_for), trace, seeds_j, ms)
+        hist, status = ride_fn(_anonymous(s_for), trace, roads)
         return hist, status
 
     def ride_inputs(s_for, trace):
