@@ -1,8 +1,8 @@
 """Strict numerics for every test: float64, strict dtype promotion, no implicit rank promotion.
 
-Also one persistent XLA compilation cache for the whole run, written by the notebook kernels
-and every ``hics`` subprocess (they inherit the environment) and read by all: a solve that a
-subprocess or a notebook compiled loads from disk in the next one. Equinox's runtime checks are
+Also one persistent XLA compilation cache for the whole run, written and read by the test
+workers, the notebook kernels and every ``hics`` subprocess (they inherit the environment): a
+solve that one process compiled loads from disk in the next. Equinox's runtime checks are
 set to return NaN (which the engine flags per seed) instead of raising through a host callback,
 since JAX cannot cache a program holding a callback.
 """
@@ -18,12 +18,6 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 import jax
 
-# This process only reads the cache; the notebook kernels and ``hics`` subprocesses (short
-# lived) write it. A long-lived worker that has compiled hundreds of programs has twice
-# crashed (SIGABRT, then SIGSEGV) inside jaxlib's ``executable.serialize()`` while writing an
-# entry, which no isolated rerun reproduced; a compile time no program reaches turns the
-# writes off here (the threshold gates writes only) and leaves the reads on.
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1e9)
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
 jax.config.update("jax_numpy_rank_promotion", "raise")
@@ -31,20 +25,69 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 import pytest  # noqa: E402
 
 
+def _map_limit() -> int:
+    try:
+        return int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return 65_530  # the kernel's default
+
+
+# Below this many, a worker keeps its compiled programs: under half the kernel's limit, so
+# the next module (no module has come near 30,000 mappings on its own) stays below it.
+MAX_MAPPINGS = int(0.45 * _map_limit())
+
+
+def _mappings() -> int:
+    try:
+        with open("/proc/self/maps", "rb") as fh:
+            return sum(1 for _ in fh)
+    except OSError:  # not Linux: no count to read, so always free
+        return MAX_MAPPINGS + 1
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _release_compiled_programs():
-    """Free every compiled program after each test module.
+    """Free every compiled program after a test module once the process holds many mappings.
 
     Each compiled solve holds about 1,800 memory mappings of JIT code, so a worker that runs
     many modules reaches the kernel's ``vm.max_map_count`` (65,530). XLA then aborts or
-    segfaults inside a compile: a worker had 32,205 mappings at 85% of the suite. A module's
-    tests still share their compiled functions (one xdist group per module).
+    segfaults inside a compile: a worker had 32,205 mappings at 85% of the suite. Below
+    :data:`MAX_MAPPINGS` the programs are kept, so the next module reuses what an earlier one
+    compiled.
     """
     yield
-    import gc
+    if _mappings() > MAX_MAPPINGS:
+        import gc
 
-    jax.clear_caches()
-    gc.collect()
+        jax.clear_caches()
+        gc.collect()
+
+
+# ``HICS_TEST_COMPILE_LOG=<prefix>``: each worker writes, per test, the seconds JAX spent
+# tracing, lowering and compiling (a persistent-cache hit counts as a compile), so that the
+# suite's time can be split into compile and run. Off by default.
+_COMPILE_LOG = os.environ.get("HICS_TEST_COMPILE_LOG")
+if _COMPILE_LOG:
+    import json
+    import time
+
+    _compile_seconds: dict[str, float] = {}
+
+    def _on_duration(event: str, seconds: float, **_kwargs) -> None:
+        key = event.rsplit("/", 1)[-1]
+        _compile_seconds[key] = _compile_seconds.get(key, 0.0) + seconds
+
+    jax.monitoring.register_event_duration_secs_listener(_on_duration)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        _compile_seconds.clear()
+        start = time.perf_counter()
+        yield
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        with open(f"{_COMPILE_LOG}.{worker}.jsonl", "a") as fh:
+            fh.write(json.dumps({"test": item.nodeid, "wall": time.perf_counter() - start,
+                                 **_compile_seconds}) + "\n")
 
 
 @pytest.fixture(scope="session")

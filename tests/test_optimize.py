@@ -107,7 +107,7 @@ def test_parameters_stay_positive_and_inside_the_bounds(trained):
 def test_resume_continues_exactly(passive, tmp_path):
     ck = tmp_path / "ck.json"
     kw = dict(problem=PROBLEM, progress=False, checkpoint=ck)
-    free = ("k_f", "c_f")
+    free = None  # the default free set, as in ``trained``: the compiled step is shared
     full = optimize(passive, free, config=TrainConfig(steps=4, **SMALL), problem=PROBLEM,
                     progress=False)
     optimize(passive, free, config=TrainConfig(steps=2, **SMALL), **kw)
