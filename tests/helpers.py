@@ -1,5 +1,7 @@
 """Small shared builders for tests (kept out of conftest so tests can import them)."""
 
+from pathlib import Path
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -46,3 +48,24 @@ def paper_reading(setup: Setup, gravity: bool = True) -> Setup:
     if not gravity:
         kw["body_gravity"] = False
     return dataclasses.replace(setup, **kw)
+
+
+NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+CELL_TIMEOUT_S = 600
+
+
+def execute_notebook(path, cwd) -> None:
+    """Run a notebook top to bottom in a fresh kernel (the ``python3`` kernel of this
+    interpreter, which inherits this process's environment), in ``cwd``, without writing it
+    back: the committed notebook keeps its full-size outputs. A cell that raises fails the
+    caller (``CellExecutionError``, naming the cell). The small-mode flag must have reached
+    the kernel: the first code cell prints which size ran."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3", allow_errors=False,
+                   resources={"metadata": {"path": str(cwd)}}).execute()
+    first = next(c for c in nb.cells if c.cell_type == "code")
+    text = "".join(o.get("text", "") for o in first.outputs if o.get("output_type") == "stream")
+    assert "SMALL" in text, text

@@ -1,21 +1,19 @@
 """Every notebook in notebooks/ runs top to bottom in small mode (HICS_NOTEBOOK_SMALL=1).
 
-Each notebook is executed with nbclient in a fresh kernel (the ``python3`` kernel of the
-interpreter running pytest), with a temporary working directory, and is never written back:
-the committed notebooks keep their full-size outputs. A cell that raises fails the test.
-All four together take about 2–3 minutes on a 2-core CPU, most of it JAX compile time.
+Each notebook is executed with nbclient in a fresh kernel (tests/helpers.py), with a
+temporary working directory, and is never written back: the committed notebooks keep their
+full-size outputs. A cell that raises fails the test. Notebook 01 shows a ``reproduce`` run,
+so it runs in tests/test_study.py against that test's own ``hics reproduce`` run (one copy of
+the end-to-end run, not two).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import nbformat
 import pytest
-from nbclient import NotebookClient
+from helpers import NOTEBOOK_DIR, execute_notebook
 
-NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9][0-9]_*.ipynb"))
-CELL_TIMEOUT_S = 600
+NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("[0-9][0-9]_*.ipynb"))
+HERE_RUN = [p for p in NOTEBOOKS if p.name != "01_reproduce_paper.ipynb"]
 
 
 def test_all_notebooks_are_collected():
@@ -30,19 +28,7 @@ def test_all_notebooks_are_collected():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+@pytest.mark.parametrize("path", HERE_RUN, ids=[p.stem for p in HERE_RUN])
 def test_notebook_runs_in_small_mode(path, tmp_path, monkeypatch):
     monkeypatch.setenv("HICS_NOTEBOOK_SMALL", "1")
-    nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(
-        nb,
-        timeout=CELL_TIMEOUT_S,
-        kernel_name="python3",
-        allow_errors=False,
-        resources={"metadata": {"path": str(tmp_path)}},
-    )
-    client.execute()  # raises CellExecutionError, naming the cell, on the first failure
-    # The small-mode flag reached the kernel: the first cell prints which size ran.
-    first = next(c for c in nb.cells if c.cell_type == "code")
-    text = "".join(o.get("text", "") for o in first.outputs if o.get("output_type") == "stream")
-    assert "SMALL" in text, text
+    execute_notebook(path, tmp_path)

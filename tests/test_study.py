@@ -98,7 +98,8 @@ def test_one_seed_is_refused_before_any_work(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def test_reproduce_end_to_end(tmp_path):
+@pytest.mark.slow
+def test_reproduce_end_to_end(tmp_path, monkeypatch):
     # In a process of its own, as a user runs it: the heaviest compile of the suite, which
     # twice crashed a long-lived test worker inside XLA (never a fresh process).
     out = tmp_path / "rep"
@@ -139,3 +140,15 @@ def test_reproduce_end_to_end(tmp_path):
     assert len(modes) == 1 + 14
     table = (out / "modes.md").read_text()  # the modal table, not an empty line
     assert "frequency_hz" in table and table.count("| his |") == 7
+    # the paper notebook reads and plots this very run (tests/test_notebooks.py)
+    _show_in_notebook(out, tmp_path, monkeypatch)
+
+
+def _show_in_notebook(out, tmp_path, monkeypatch):
+    """Notebook 01 in small mode, showing this run instead of running it again."""
+    from helpers import NOTEBOOK_DIR, execute_notebook
+
+    monkeypatch.setenv("HICS_NOTEBOOK_SMALL", "1")
+    monkeypatch.setenv("HICS_REPRODUCE_OUT", str(out))
+    (tmp_path / "nb").mkdir()
+    execute_notebook(NOTEBOOK_DIR / "01_reproduce_paper.ipynb", tmp_path / "nb")
