@@ -24,25 +24,9 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 import pytest  # noqa: E402
 
-
-def _map_limit() -> int:
-    try:
-        return int(Path("/proc/sys/vm/max_map_count").read_text())
-    except (OSError, ValueError):
-        return 65_530  # the kernel's default
-
-
-# Below this many, a worker keeps its compiled programs: under half the kernel's limit, so
-# the next module (no module has come near 30,000 mappings on its own) stays below it.
-MAX_MAPPINGS = int(0.45 * _map_limit())
-
-
-def _mappings() -> int:
-    try:
-        with open("/proc/self/maps", "rb") as fh:
-            return sum(1 for _ in fh)
-    except OSError:  # not Linux: no count to read, so always free
-        return MAX_MAPPINGS + 1
+# Below this fraction of the kernel's vm.max_map_count a worker keeps its compiled programs
+# across modules (the library's own driver frees them past half the limit).
+KEEP_BELOW = 0.45
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -52,15 +36,13 @@ def _release_compiled_programs():
     Each compiled solve holds about 1,800 memory mappings of JIT code, so a worker that runs
     many modules reaches the kernel's ``vm.max_map_count`` (65,530). XLA then aborts or
     segfaults inside a compile: a worker had 32,205 mappings at 85% of the suite. Below
-    :data:`MAX_MAPPINGS` the programs are kept, so the next module reuses what an earlier one
-    compiled.
+    :data:`KEEP_BELOW` of the limit the programs are kept, so the next module reuses what an
+    earlier one compiled.
     """
     yield
-    if _mappings() > MAX_MAPPINGS:
-        import gc
+    from hics_jax.engine._mappings import release_if_crowded
 
-        jax.clear_caches()
-        gc.collect()
+    release_if_crowded(KEEP_BELOW)
 
 
 # ``HICS_TEST_COMPILE_LOG=<prefix>``: each worker writes, per test, the seconds JAX spent

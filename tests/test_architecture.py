@@ -166,3 +166,20 @@ def test_oldest_pins_are_the_lower_bounds():
     assert set(pins) == set(bounds)
     for name, low in bounds.items():
         assert pins[name].startswith(low), (name, low, pins[name])
+
+
+def test_compiled_programs_are_freed_when_the_process_is_crowded():
+    """The driver's guard against vm.max_map_count: past the fraction, JAX's caches go."""
+    import jax
+
+    from hics_jax.engine._mappings import mapping_count, release_if_crowded
+
+    f = jax.jit(lambda x: x + 1.0)
+    f(1.0)
+    assert f._cache_size() == 1
+    assert release_if_crowded(1.0) is False and f._cache_size() == 1
+    if mapping_count() is None:  # no /proc: nothing to measure, nothing freed
+        assert release_if_crowded(0.0) is False
+        return
+    assert release_if_crowded(0.0) is True
+    assert f._cache_size() == 0

@@ -42,6 +42,7 @@ from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
 from ._accuracy import StepChoice, choose_step, pilot_batch
+from ._mappings import release_if_crowded
 from ._metrics import (
     OUTPUTS,
     contact_observation,
@@ -769,6 +770,8 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         cfg = BatchConfig.for_trace(man, road, solver, n_save)
         runs.append((setup, setup_c, man, cfg))
     traced = any(_is_traced(r[1]) for r in runs)
+    if not traced:  # a long study's compiled programs must stay under the mapping limit
+        release_if_crowded()
     n_dev = _device_count(devices, traced)
     chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
     jobs, choices = [], []

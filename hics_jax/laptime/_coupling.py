@@ -400,12 +400,15 @@ def lap_time(
         >>> res.lap_time_s.shape  # doctest: +SKIP
         (2,)
     """
+    from ..engine._mappings import release_if_crowded
     from ..engine._simulate import _compiled_roads, _road_key, _seed_array
 
     cfg = dataclasses.replace(config or LapTimeConfig(), track=track)
     idx = _seed_array(seeds)
     dtype = run_dtype(dtype)
     traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(setup))
+    if not traced:  # compiled programs under the kernel's mapping limit (engine/_mappings.py)
+        release_if_crowded()
     setup_d = setup.astype(dtype)
     fixed = _concrete_tree(setup_d) if traced else setup_d
     params = _concrete_tree(_params(fixed, cfg))
