@@ -32,26 +32,33 @@ def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
     assert "enable_x64" in message and "float32" in message
 
 
+_TRACES: list[str] = []  # traces of the engine's chunk solve (engine/_simulate.py)
+
+
+def _on_trace(event, seconds, fun_name="", **_):
+    if event == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "solve_chunk":
+        _TRACES.append(fun_name)
+
+
+jax.monitoring.register_event_duration_secs_listener(_on_trace)
+
+
 def test_renamed_setup_does_not_recompile(passive):
     S._compiled_solve.cache_clear()
+    _TRACES.clear()
     first = h.simulate(passive, SHORT, 2, devices=1)
-    # the driver resolves the default method "auto" per setup (RK4 for the passive car)
-    resolved = h.SolverConfig(method="rk4")
-    fn = S._compiled(BatchConfig.for_trace(SHORT.trace(), None, resolved, 0), 1)
     # the run's 2 seeds are padded to the step pilot's batch of 4: one trace serves both
-    traces = fn._cached._cache_size()
-    assert traces == 1
+    assert len(_TRACES) == 1
     renamed = dataclasses.replace(
         passive, name="my-variant", vehicle=dataclasses.replace(passive.vehicle, name="car2")
     )
     second = h.simulate(renamed, SHORT, 2, devices=1)
     assert second.setup_name == "my-variant"
-    assert fn._cached._cache_size() == traces  # the trace served both names
+    assert len(_TRACES) == 1  # the trace served both names
     np.testing.assert_array_equal(first.metrics["pitch_rms"], second.metrics["pitch_rms"])
     # Another road class is another road, not another solve: the roads are its input.
     rough = h.simulate(passive, SHORT, 2, devices=1, road=h.RoadSpec(iso_class="C"))
-    assert S._compiled_solve.cache_info().currsize == 1
-    assert fn._cached._cache_size() == traces
+    assert S._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
     assert np.all(rough.metrics["pitch_rms"] > first.metrics["pitch_rms"])
 
 
@@ -140,3 +147,33 @@ def test_cli_cache_dir_follows_the_environment(monkeypatch, tmp_path):
     monkeypatch.delenv("HICS_CACHE_DIR")
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
     assert cache_dir() == str(tmp_path / "xdg" / "hics_jax" / "xla")
+
+
+def test_a_stored_step_spares_another_process_the_pilot(passive, tmp_path, monkeypatch):
+    """The CLI keeps the pilot's choices on disk: a second process (here: the in-process
+    memory cleared) takes the same step without a pilot, and the same numbers."""
+    from hics_jax.engine import _accuracy as A
+
+    A.remember_steps(tmp_path / "steps.json")
+    try:
+        A._CACHE.clear()
+        first = h.simulate(passive, SHORT, 2, devices=1)
+        assert first.step["rule"] == "pilot"
+        assert (tmp_path / "steps.json").is_file()
+        A._CACHE.clear()
+
+        def no_pilot(*args, **kwargs):
+            raise AssertionError("the pilot ran again")
+
+        monkeypatch.setattr(A, "pilot_step", no_pilot)
+        again = h.simulate(passive, SHORT, 2, devices=1)
+        assert again.step == first.step
+        np.testing.assert_array_equal(again.metrics["pitch_rms"], first.metrics["pitch_rms"])
+        # a damaged store is no store: the pilot measures again
+        (tmp_path / "steps.json").write_text("{not json")
+        A._CACHE.clear()
+        monkeypatch.undo()
+        assert h.simulate(passive, SHORT, 2, devices=1).step == first.step
+    finally:
+        A.remember_steps(None)
+        A._CACHE.clear()

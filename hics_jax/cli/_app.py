@@ -80,7 +80,8 @@ def _configure_runtime() -> None:
     - one JAX device per CPU core (seeds shard over them);
     - float64, the engine's default precision;
     - a persistent XLA compilation cache, so that a second run of the same setup and
-      scenario loads its compiled solve from disk instead of compiling it again. Equinox's
+      scenario loads its compiled solve from disk instead of compiling it again, and the
+      steps the pilot chose beside it, so that the second run skips the pilot too. Equinox's
       runtime checks are set to return NaN (which the engine flags per seed) rather than raise
       through a host callback, since JAX cannot cache a program that holds a callback. Both
       take effect only where JAX and equinox are not yet loaded or configured.
@@ -94,6 +95,10 @@ def _configure_runtime() -> None:
     path = cache_dir()
     if path and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", path)
+    if path:  # the steps the pilot chose, next to the compiled solves
+        from ..engine._accuracy import remember_steps
+
+        remember_steps(os.path.join(os.path.dirname(path.rstrip(os.sep)), "steps.json"))
     enable_x64()
 
 

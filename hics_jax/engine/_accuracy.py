@@ -21,7 +21,9 @@ method's stability bound times the safety factor, at most :data:`PILOT_START`.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from functools import lru_cache
 
 import jax
 import jax.numpy as jnp
@@ -149,6 +151,72 @@ def pilot_seeds(n_dev: int, chunk: int | None = None) -> np.ndarray:
 
 
 _CACHE: dict = {}  # (setup digest, config, master seed) -> StepChoice
+_STORE: list = [None]  # a JSON file that keeps the choices across processes (the CLI's), or None
+
+
+def remember_steps(path) -> None:
+    """Keep the step choices in the JSON file ``path`` too, so that another process running
+    the same case takes the same step without a pilot (``None``: this process only).
+
+    An entry is keyed by the setup's and trace's values, the configuration, the master seed
+    and a fingerprint of the package's source, so an edited engine never reads a stale
+    step; runs on a road profile read from a file are never stored (the file may change).
+    """
+    from pathlib import Path
+
+    _STORE[0] = None if path is None else Path(path)
+
+
+@lru_cache(maxsize=1)
+def _source_fingerprint() -> str:
+    import hashlib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        st = f.stat()
+        h.update(f"{f.relative_to(root)}|{st.st_size}|{st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
+def _store_key(key) -> str | None:
+    import hashlib
+
+    digest, cfg, ms = key
+    if _STORE[0] is None or cfg.road.profile is not None:
+        return None
+    text = f"{_source_fingerprint()}|{jax.__version__}|{digest}|{cfg!r}|{ms}"
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _stored(skey: str | None) -> StepChoice | None:
+    if skey is None:
+        return None
+    try:
+        entry = json.loads(_STORE[0].read_text()).get(skey)
+        return None if entry is None else StepChoice(**entry)
+    except (OSError, ValueError, TypeError):  # no file yet, or a damaged one: measure again
+        return None
+
+
+def _store(skey: str | None, c: StepChoice) -> None:
+    if skey is None:
+        return
+    from .._io import atomic_write_text
+
+    try:
+        try:
+            table = json.loads(_STORE[0].read_text())
+        except (OSError, ValueError):
+            table = {}
+        if len(table) > 1024:  # a cache, not a record: start again rather than grow
+            table = {}
+        table[skey] = c.as_json()
+        _STORE[0].parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(_STORE[0], json.dumps(table))
+    except OSError:  # a read-only or full cache directory costs the next run a pilot only
+        pass
 
 
 def _digest(tree) -> str:
@@ -191,6 +259,11 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     key = (_digest((setup, man)), cfg, int(master_seed))
     if key in _CACHE:
         return _CACHE[key]
+    skey = _store_key(key)
+    stored = _stored(skey)
+    if stored is not None:
+        _CACHE[key] = stored
+        return stored
     seeds = jnp.asarray(pilot_seeds(n_dev, chunk))
     ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     dtype = jnp.dtype(man.v.dtype)
@@ -208,6 +281,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     if len(_CACHE) > 256:
         _CACHE.clear()
     _CACHE[key] = c
+    _store(skey, c)
     return c
 
 

@@ -581,15 +581,16 @@ _ANY_ROAD = RoadSpec()  # stands in for every road spec in the solve's key
 @lru_cache(maxsize=32)
 def _compiled_solve(st: BatchConfig, n_devices: int):
 
-    def core(setup, man, roads, step):
+    def solve_chunk(setup, man, roads, step):
         return solve_batch(setup, man, None, None, st, roads=roads, step=step)
 
     if n_devices <= 1:
-        return eqx.filter_jit(core)
+        return eqx.filter_jit(solve_chunk)
     from jax.sharding import PartitionSpec
 
     rep, shard = PartitionSpec(), PartitionSpec("seeds")
-    return eqx.filter_jit(_sharded(core, n_devices, (rep, rep, _road_specs(st), rep), shard))
+    return eqx.filter_jit(
+        _sharded(solve_chunk, n_devices, (rep, rep, _road_specs(st), rep), shard))
 
 
 @lru_cache(maxsize=32)
@@ -597,15 +598,15 @@ def _compiled_roads(st: BatchConfig, n_devices: int, dtype):
     """One jitted road generator per road spec, road length and layout; keyed on nothing
     else, so that every setup and solver of one layout share it."""
 
-    def core(idx, ms):
+    def generate_roads(idx, ms):
         return make_roads(idx, ms, st, dtype)
 
     if n_devices <= 1:
-        return jax.jit(core)
+        return jax.jit(generate_roads)
     from jax.sharding import PartitionSpec
 
     specs = (PartitionSpec("seeds"), PartitionSpec())
-    return jax.jit(_sharded(core, n_devices, specs, _road_specs(st)))
+    return jax.jit(_sharded(generate_roads, n_devices, specs, _road_specs(st)))
 
 
 def _road_key(st: BatchConfig) -> BatchConfig:
