@@ -95,6 +95,9 @@ def _configure_runtime() -> None:
     path = cache_dir()
     if path and not jax.config.jax_compilation_cache_dir:
         jax.config.update("jax_compilation_cache_dir", path)
+        # Every program, not only those that took a second: a run also compiles a hundred
+        # small ones (its set-up's eager operations, the road generator), 3-4 s in all.
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     if path:  # the steps the pilot chose, next to the compiled solves
         from ..engine._accuracy import remember_steps
 
