@@ -222,3 +222,22 @@ def test_fixed_step_beyond_stability_is_refused(his):
     bound = float(stability_bound(model, h.SolverConfig()))
     assert 2.785 / 3600 < bound < 2.785 / 3400  # the fast roots near -3493 1/s
     assert float(stable_step(model, h.SolverConfig())) == pytest.approx(0.85 * bound)
+
+
+@pytest.mark.slow
+def test_large_chunk_on_two_devices_does_not_deadlock():
+    """4,096 seeds in one chunk over 2 CPU devices: the per-seed static equilibrium must not
+    go through a batched LAPACK solve, whose thread-pool split deadlocked both devices
+    (models/_car.py, ``solve_stiffness``). 0.05 s runs: the hang was before the first step."""
+    code = (
+        "import jax, hics_jax as h\n"
+        "h.enable_x64()\n"
+        "r = h.simulate(h.load_setup('bs19-passive'), h.ConstantSpeed(duration=0.05), 4096,\n"
+        "               chunk_size=4096, progress=False, solver=h.SolverConfig(metric_tol=None))\n"
+        "print(len(jax.devices()), bool(r.ok.all()))\n"
+    )
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=240)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split() == ["2", "True"]

@@ -391,7 +391,7 @@ def static_equilibrium(
         True
     """
     rhs = loads + jnp.concatenate([jnp.zeros(3, road.dtype), model.k_tyre * road])
-    q = jnp.linalg.solve(model.K, rhs)
+    q = solve_stiffness(model.K, rhs)
     if model.stops is None and model.tyre.contact == "linear":
         return q
     # With travel stops the rest position may sit on a stop (the squat under downforce), and
@@ -404,5 +404,37 @@ def static_equilibrium(
         return acceleration(model, x, zero_q, road, zero_y, loads) * model.mass
 
     for _ in range(8):
-        q = q + jnp.linalg.solve(-jax.jacfwd(force)(q), force(q))
+        q = q + solve_stiffness(-jax.jacfwd(force)(q), force(q))
     return q
+
+
+def solve_stiffness(a: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Array, " n"]:
+    """``a⁻¹ b`` for a small stiffness matrix, by Gaussian elimination written out.
+
+    Not ``jnp.linalg.solve``: vmapped over thousands of seeds, that becomes a batched LAPACK
+    ``getrf``, which splits its batch over the CPU's thread pool and waits for it. With
+    several CPU devices, each device's program holds a thread of that same pool while it
+    waits, and on two cores the run deadlocks (seen at 2,048 seeds per device). Written out,
+    the elimination is elementwise work over the batch. A stiffness matrix (springs, tyres
+    and stops at rest: symmetric positive definite) needs no pivoting.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> a = jnp.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]])
+        >>> b = jnp.array([1.0, 2.0, 3.0])
+        >>> bool(jnp.allclose(a @ solve_stiffness(a, b), b, rtol=1e-14))
+        True
+    """
+    n = a.shape[-1]
+    m = jnp.concatenate([a, b[:, None]], axis=1)
+    rows = [m[i] for i in range(n)]
+    for k in range(n):  # forward elimination
+        for i in range(k + 1, n):
+            rows[i] = rows[i] - (rows[i][k] / rows[k][k]) * rows[k]
+    x = [None] * n
+    for i in reversed(range(n)):  # back substitution
+        acc = rows[i][n]
+        for j in range(i + 1, n):
+            acc = acc - rows[i][j] * x[j]
+        x[i] = acc / rows[i][i]
+    return jnp.stack(x)
