@@ -409,14 +409,15 @@ def static_equilibrium(
 
 
 def solve_stiffness(a: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Array, " n"]:
-    """``a⁻¹ b`` for a small stiffness matrix, by Gaussian elimination written out.
+    """``a⁻¹ b`` for a small stiffness matrix, by Gauss–Jordan elimination in a loop.
 
     Not ``jnp.linalg.solve``: vmapped over thousands of seeds, that becomes a batched LAPACK
     ``getrf``, which splits its batch over the CPU's thread pool and waits for it. With
     several CPU devices, each device's program holds a thread of that same pool while it
-    waits, and on two cores the run deadlocks (seen at 2,048 seeds per device). Written out,
-    the elimination is elementwise work over the batch. A stiffness matrix (springs, tyres
-    and stops at rest: symmetric positive definite) needs no pivoting.
+    waits, and on two cores the run deadlocks (seen at 2,048 seeds per device). Here the
+    elimination is elementwise work over the batch, in a ``fori_loop`` so that it adds little
+    to the compiled program. A stiffness matrix (springs, tyres and stops at rest: symmetric
+    positive definite) needs no pivoting.
 
     Example:
         >>> import jax.numpy as jnp
@@ -426,15 +427,12 @@ def solve_stiffness(a: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Arra
         True
     """
     n = a.shape[-1]
-    m = jnp.concatenate([a, b[:, None]], axis=1)
-    rows = [m[i] for i in range(n)]
-    for k in range(n):  # forward elimination
-        for i in range(k + 1, n):
-            rows[i] = rows[i] - (rows[i][k] / rows[k][k]) * rows[k]
-    x = [None] * n
-    for i in reversed(range(n)):  # back substitution
-        acc = rows[i][n]
-        for j in range(i + 1, n):
-            acc = acc - rows[i][j] * x[j]
-        x[i] = acc / rows[i][i]
-    return jnp.stack(x)
+    rows = jnp.arange(n)
+
+    def eliminate(k, m):  # clear column k from every other row
+        pivot = m[k]
+        factors = jnp.where(rows == k, 0.0, m[:, k] / pivot[k])
+        return m - factors[:, None] * pivot[None, :]
+
+    m = jax.lax.fori_loop(0, n, eliminate, jnp.concatenate([a, b[:, None]], axis=1))
+    return m[:, n] / jnp.diagonal(m)
