@@ -353,3 +353,12 @@ def test_full_disk_during_assembly_stops_cleanly_and_resumes(tiny, tmp_path, mon
     monkeypatch.undo()
     assert main(["sweep", str(study), "--out", str(out), "--resume"]) == 0
     assert (out / "results.nc").read_bytes() == ref
+
+
+def test_unknown_setup_in_a_study_names_the_key(tmp_path):
+    """A study's bad setup entry names the study key, as every other bad entry does (found by
+    test_fuzz.py's study-file property)."""
+    from hics_jax import ConfigError
+
+    with pytest.raises(ConfigError, match=r"setups: unknown setup '.*7138 kg'"):
+        load_study(write(tmp_path, 'setups = ["7138 kg"]\nseeds = 2\n'))

@@ -251,7 +251,14 @@ def _setups(raw: dict, path: Path, where: str):
     if not isinstance(setups, list) or not setups or not all(isinstance(s, str) for s in setups):
         raise ConfigError(f"{where} setups: expected a non-empty list of setup names or paths")
     resolved = tuple(s if s in BUILTIN_SETUPS else str((path.parent / s).resolve()) for s in setups)
-    loaded = [load_setup(s) for s in resolved]
+    loaded = []
+    for s in resolved:
+        try:
+            loaded.append(load_setup(s))
+        except ConfigError as err:  # name the study's key, not only the setup
+            if "unknown setup" not in str(err):
+                raise
+            raise ConfigError(f"{where} setups: {err}") from None
     names = tuple(s.name for s in loaded)
     if len(set(names)) != len(names):
         raise ConfigError(f"{where} setups: two setups share the name {names!r}")
