@@ -60,7 +60,6 @@ def _field_flops(setup, B: int = 256) -> float:
 
 def child(args) -> None:
     import jax
-    import jax.numpy as jnp  # noqa: F401
 
     sys.path.insert(0, str(HERE))
     import throughput as T

@@ -151,7 +151,7 @@ def pilot_seeds(n_dev: int, chunk: int | None = None) -> np.ndarray:
 
 
 _CACHE: dict = {}  # (setup digest, config, master seed) -> StepChoice
-_STORE: list = [None]  # a JSON file that keeps the choices across processes (the CLI's), or None
+_STORE = None  # a JSON file (Path) that keeps the choices across processes (the CLI's)
 
 
 def remember_steps(path) -> None:
@@ -164,7 +164,8 @@ def remember_steps(path) -> None:
     """
     from pathlib import Path
 
-    _STORE[0] = None if path is None else Path(path)
+    global _STORE
+    _STORE = None if path is None else Path(path)
 
 
 @lru_cache(maxsize=1)
@@ -184,7 +185,7 @@ def _store_key(key) -> str | None:
     import hashlib
 
     digest, cfg, ms = key
-    if _STORE[0] is None or cfg.road.profile is not None:
+    if _STORE is None or cfg.road.profile is not None:
         return None
     text = f"{_source_fingerprint()}|{jax.__version__}|{digest}|{cfg!r}|{ms}"
     return hashlib.sha256(text.encode()).hexdigest()
@@ -194,7 +195,7 @@ def _stored(skey: str | None) -> StepChoice | None:
     if skey is None:
         return None
     try:
-        entry = json.loads(_STORE[0].read_text()).get(skey)
+        entry = json.loads(_STORE.read_text()).get(skey)
         return None if entry is None else StepChoice(**entry)
     except (OSError, ValueError, TypeError):  # no file yet, or a damaged one: measure again
         return None
@@ -207,14 +208,14 @@ def _store(skey: str | None, c: StepChoice) -> None:
 
     try:
         try:
-            table = json.loads(_STORE[0].read_text())
+            table = json.loads(_STORE.read_text())
         except (OSError, ValueError):
             table = {}
         if len(table) > 1024:  # a cache, not a record: start again rather than grow
             table = {}
         table[skey] = c.as_json()
-        _STORE[0].parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(_STORE[0], json.dumps(table))
+        _STORE.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(_STORE, json.dumps(table))
     except OSError:  # a read-only or full cache directory costs the next run a pilot only
         pass
 
