@@ -1,13 +1,19 @@
-"""Gradient cost against the adjoint's checkpoints (issue 14): one setup, one method, 6 s.
+"""Gradient cost against the adjoint's checkpoints (issue 14): one setup, one method.
 
-    python benchmarks/grad_adjoints.py bs19-his 0.004 lawson4
+    python benchmarks/grad_adjoints.py bs19-his 0.00489 lawson4 [--duration 24]
+        [--params stiffness|mass-geometry] [--recursive]
 
-``value_and_grad`` of mean ``pitch_std`` w.r.t. ``(m, a1)`` over the jitted forward, 8 seeds,
-one device; a checkpoint at every step against diffrax's recursive default, 7 interleaved
-repeats, best of each.
+``value_and_grad`` of mean ``pitch_std`` over the jitted forward, 8 seeds, one device, at
+the given step rounded down to whole steps of the duration (as the engine runs it), with a
+checkpoint at every step (the engine's default adjoint when the steps fit in memory), and
+with ``--recursive`` also diffrax's recursive default; 7 interleaved repeats, best of each.
+
+``--params``: ``stiffness`` (default) differentiates the three springs an optimiser frees
+first (HIS ``k_b, k_p, k_r``; passive ``k_f, k_r, arb_f``); ``mass-geometry`` the mass and
+the front semi-wheelbase ``(m, a1)``, which also moves the front wheels' road input.
 """
 
-import sys
+import argparse
 import time
 
 import diffrax
@@ -17,10 +23,15 @@ import jax.numpy as jnp
 
 import hics_jax as h
 from hics_jax.engine import BatchConfig, prepare, solve_batch
+from hics_jax.engine._accuracy import whole_step
 
 
-def where(s):
-    return s.vehicle.m, s.vehicle.a1
+def params(kind, model):
+    if kind == "mass-geometry":
+        return lambda s: (s.vehicle.m, s.vehicle.a1)
+    if model == "his":
+        return lambda s: (s.suspension.k_b, s.suspension.k_p, s.suspension.k_r)
+    return lambda s: (s.suspension.k_f, s.suspension.k_r, s.suspension.arb_f)
 
 
 def _time(fn, p):
@@ -30,16 +41,27 @@ def _time(fn, p):
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("setup")
+    ap.add_argument("dt", type=float)
+    ap.add_argument("method")
+    ap.add_argument("--duration", type=float, default=6.0)
+    ap.add_argument("--params", choices=("stiffness", "mass-geometry"), default="stiffness")
+    ap.add_argument("--recursive", action="store_true")
+    a = ap.parse_args()
     h.enable_x64()
-    name, dt, method = sys.argv[1], float(sys.argv[2]), sys.argv[3]
-    sc = h.ConstantSpeed(duration=6.0)
-    s_c, trace = prepare(h.load_setup(name), sc)
+    sc = h.ConstantSpeed(duration=a.duration)
+    s_c, trace = prepare(h.load_setup(a.setup), sc)
+    where = params(a.params, s_c.model)
     idx, ms = jnp.arange(8), jnp.asarray(0)
-    n = round(6.0 / dt) + 1
+    dt = whole_step(a.dt, a.duration)
+    n = round(a.duration / dt) + 1
     p0 = where(s_c)
-    for label, adj in [("every step", diffrax.RecursiveCheckpointAdjoint(checkpoints=n)),
-                       ("recursive default", diffrax.RecursiveCheckpointAdjoint())]:
-        cfg = BatchConfig.for_trace(trace, None, h.SolverConfig(method=method, dt=dt,
+    adjoints = [("every step", diffrax.RecursiveCheckpointAdjoint(checkpoints=n))]
+    if a.recursive:
+        adjoints.append(("recursive default", diffrax.RecursiveCheckpointAdjoint()))
+    for label, adj in adjoints:
+        cfg = BatchConfig.for_trace(trace, None, h.SolverConfig(method=a.method, dt=dt,
                                                                  adjoint=adj))
 
         def f(p, cfg=cfg):
@@ -51,7 +73,8 @@ def main() -> None:
         tf = tg = float("inf")
         for _ in range(7):  # interleaved, so a change of load hits both alike
             tf, tg = min(tf, _time(fwd, p0)), min(tg, _time(vg, p0))
-        print(name, method, label, f"fwd {tf:.3f} vg {tg:.3f} ratio {tg / tf:.2f}", flush=True)
+        print(a.setup, a.method, f"{a.duration:g} s", a.params, label,
+              f"dt {dt * 1e3:.3f} ms fwd {tf:.3f} vg {tg:.3f} ratio {tg / tf:.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ def his_runs(his):
 
 
 @pytest.mark.slow
-def test_lawson_is_accurate_and_converges_where_rk4_is_unstable(his_runs):
+def test_lawson_is_accurate_and_converges_where_rk4_is_unstable(his_runs, his):
     ref, runs = his_runs
     err = {dt: worst(r, ref) for dt, r in runs.items()}
     # RK4 is unstable above 0.8 ms on this car; Lawson RK4 holds 0.1% at 4 ms ...
@@ -39,6 +39,11 @@ def test_lawson_is_accurate_and_converges_where_rk4_is_unstable(his_runs):
     # rate (v times the C¹ interpolant's slope) has kinks at every node, 2 ms apart at
     # 25 m/s, which no fixed-step method of the road's grid can step over smoothly.
     assert err[8e-3] > 2.0 * err[4e-3] > 0 and err[8e-3] > 5.0 * err[2e-3]
+    # 8 ms does not divide 0.5 s: the engine runs 63 equal steps of 0.5/63 s. With diffrax's
+    # first step of dt0 and T/n after it, every step would recompute both exponentials.
+    whole = h.simulate(his, SC, 2, solver=lawson(0.5 / 63))
+    for k in INTEGRALS:
+        np.testing.assert_array_equal(runs[8e-3].metrics[k], whole.metrics[k])
 
 
 def test_lawson_is_exact_for_the_linear_part():

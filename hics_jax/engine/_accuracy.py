@@ -256,7 +256,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
         return StepChoice(min(solver.dt_max, h_stable), None, "a-priori", None)
     # Whole steps over the run, so that every step is the same (a clipped last step would
     # cost Lawson RK4 its propagators' recomputation).
-    h0 = _whole(min(PILOT_START, h_stable), float(cfg.duration))
+    h0 = whole_step(min(PILOT_START, h_stable), float(cfg.duration))
     key = (_digest((setup, man)), cfg, int(master_seed))
     if key in _CACHE:
         return _CACHE[key]
@@ -272,13 +272,13 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     fn = compiled(cfg, n_dev)
 
     def solve(h):
-        out = fn(setup, man, roads, jnp.asarray(_whole(h, float(cfg.duration)), dtype))
+        out = fn(setup, man, roads, jnp.asarray(whole_step(h, float(cfg.duration)), dtype))
         ok = np.asarray(out.status) == 0
         return {k: np.where(ok, np.asarray(out.metrics[k]), np.nan) for k in INTEGRALS}
 
     c = pilot_step(solve, h0, solver.metric_tol)
     if c.step is not None:
-        c = StepChoice(_whole(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
+        c = StepChoice(whole_step(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
     if len(_CACHE) > 256:
         _CACHE.clear()
     _CACHE[key] = c
@@ -286,6 +286,15 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     return c
 
 
-def _whole(h: float, duration: float) -> float:
-    """The step at or below ``h`` that divides ``duration`` into whole steps."""
+def whole_step(h: float, duration: float) -> float:
+    """The step at or below ``h`` that divides ``duration`` into whole steps.
+
+    diffrax's ``ConstantStepSize`` takes ``dt0`` for its first step and ``T / n`` for the
+    rest, so only a whole step makes every step the same length (which Lawson RK4 needs to
+    reuse its propagators instead of recomputing them at every step).
+
+    Example:
+        >>> whole_step(0.0049, 6.0), whole_step(0.004, 6.0)
+        (0.004897959183673469, 0.004)
+    """
     return float(duration / np.ceil(duration / h - 1e-9))

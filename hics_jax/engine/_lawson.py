@@ -65,13 +65,25 @@ class Lawson4(diffrax.AbstractSolver):
         (True, 'lawson4')
     """
 
+    # ``(A, E, E₂, h)`` computed before the solve (:meth:`with_propagators`), so that they are
+    # constants of the step loop rather than part of its state: a reverse pass then stores
+    # the state alone at each checkpoint, not three 14×14 matrices beside it.
+    propagators: tuple | None = None
+
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
+
+    def with_propagators(self, args, h) -> Lawson4:
+        """This solver with its propagators for steps of length ``h`` computed now."""
+        a = _linear_part(args)
+        return Lawson4(propagators=(a, *_propagators(a, h), h))
 
     def order(self, terms):
         return 4
 
     def init(self, terms, t0, t1, y0, args):
+        if self.propagators is not None:
+            return None
         h = t1 - t0
         a = _linear_part(args)
         e, e2 = _propagators(a, h)
@@ -79,7 +91,7 @@ class Lawson4(diffrax.AbstractSolver):
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del made_jump
-        a, e_ref, e2_ref, h_ref = solver_state
+        a, e_ref, e2_ref, h_ref = solver_state if self.propagators is None else self.propagators
         h = t1 - t0
         same = jnp.abs(h - h_ref) <= 1e-9 * jnp.abs(h_ref)
         e, e2 = jax.lax.cond(same, lambda: (e_ref, e2_ref), lambda: _propagators(a, h))

@@ -41,7 +41,8 @@ from ..inputs._profile import RoadProfile, load_profile
 from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
-from ._accuracy import StepChoice, choose_step, pilot_batch
+from ._accuracy import StepChoice, choose_step, pilot_batch, whole_step
+from ._lawson import Lawson4
 from ._mappings import release_if_crowded
 from ._metrics import (
     OUTPUTS,
@@ -390,9 +391,12 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
     if st.n_save:
         ts = jnp.linspace(0.0, st.duration, st.n_save, dtype=dtype)
         subs.append(diffrax.SubSaveAt(ts=ts, fn=record))
+    solver = cfg.solver()
+    if isinstance(solver, Lawson4) and dt0 is not None and not cfg.adaptive:
+        solver = solver.with_propagators(args, jnp.asarray(dt0, dtype))
     return diffrax.diffeqsolve(
         term,
-        _Tracked(cfg.solver()),
+        _Tracked(solver),
         t0=jnp.zeros((), dtype),
         t1=jnp.asarray(st.duration, dtype),
         dt0=jnp.asarray(cfg.first_step if dt0 is None else dt0, dtype),
@@ -466,8 +470,9 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
         dt = jnp.maximum(dt, jnp.asarray(cfg.dt_min, dt.dtype))
     else:
         # A step the user fixed beyond the stability bound would give finite but wrong
-        # numbers: flag the seeds instead of returning them.
-        dt = jnp.asarray(cfg.dt, dtype)
+        # numbers: flag the seeds instead of returning them. Rounded down to whole steps,
+        # so that every step has the same length (see whole_step).
+        dt = jnp.asarray(whole_step(cfg.dt, st.duration), dtype)
         if cfg.stability_limit is None:  # a diffrax solver object: its region is not known
             too_stiff = jnp.zeros((), bool)
         else:
