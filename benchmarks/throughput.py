@@ -442,7 +442,8 @@ CONFIGS = {
                   ref_seeds=[0], scipy_dur=1.0, scipy_seeds=1, ladder=False,
                   grad_seeds=64, grad_dur=1.0, mem=(2_000, 2.0), var_batches=[256],
                   var_dur=2.0, acc_seeds=4),
-    "smoke": dict(batches=[1, 4], dur={1: 0.5, 4: 0.5}, repeats=1, ref_seeds=None,
+    # one batch: each batch size compiles every ladder rung again, on 1 and 2 devices
+    "smoke": dict(batches=[4], dur={4: 0.5}, repeats=1, ref_seeds=None,
                   scipy_dur=0.2, scipy_seeds=1, ladder=False, grad_seeds=4, grad_dur=0.2,
                   mem=(64, 0.2), var_batches=[4], var_dur=0.5, acc_seeds=2),
 }

@@ -169,6 +169,8 @@ def test_a_stored_step_spares_another_process_the_pilot(passive, tmp_path, monke
         again = h.simulate(passive, SHORT, 2, devices=1)
         assert again.step == first.step
         np.testing.assert_array_equal(again.metrics["pitch_rms"], first.metrics["pitch_rms"])
+        # time histories do not change the dynamics: the same step, no pilot of their own
+        assert h.simulate(passive, SHORT, 2, devices=1, n_save=11).step == first.step
         # a damaged store is no store: the pilot measures again
         (tmp_path / "steps.json").write_text("{not json")
         A._CACHE.clear()

@@ -21,6 +21,7 @@ method's stability bound times the safety factor, at most :data:`PILOT_START`.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from functools import lru_cache
@@ -257,7 +258,10 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     # Whole steps over the run, so that every step is the same (a clipped last step would
     # cost Lawson RK4 its propagators' recomputation).
     h0 = whole_step(min(PILOT_START, h_stable), float(cfg.duration))
-    key = (_digest((setup, man)), cfg, int(master_seed))
+    # Saving time histories does not change the dynamics: a run with histories takes the
+    # step of the same run without them (so its histories belong to those metrics), and
+    # does not pilot again.
+    key = (_digest((setup, man)), dataclasses.replace(cfg, n_save=0), int(master_seed))
     if key in _CACHE:
         return _CACHE[key]
     skey = _store_key(key)
