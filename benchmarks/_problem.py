@@ -7,7 +7,7 @@ field by hand:
 
 - the 7-DOF equations ``M q'' = -K q - Dᵀ Pᵀ f_D(P D q') + Eᵀ(k_t y + c_t (y' - x_w')) + Q``;
 - the smooth damper law of ``hics_jax.models._damper.damper_force_smooth`` (λ = 1 form:
-  three square roots per element);
+  three square roots per element), or the linear law ``C_D v`` (``bs19-passive-linear``);
 - the cubic-Hermite road interpolation of ``hics_jax.inputs.road_eval`` (front wheels at
   ``s + wheelbase``, rear at ``s``, ``s = v t``);
 - the metrics accumulated online as 30 extra states, ``∫ (o - o_ref) dt`` and
@@ -90,13 +90,16 @@ def export_model(setup_name: str, speed: float = 25.0, duration: float = 24.0) -
                 float(d.knee),
                 float(d.high_speed_ratio),
                 float(d.smoothing),
+                1.0 if d.law == "linear" else 0.0,
             ]
             for d in model.dampers
         ]
     )
     for d in model.dampers:
-        if d.law != "smooth" or float(d.progressivity) != 1.0:
-            raise NotImplementedError("the peers implement the smooth λ = 1 damper law only")
+        if d.law not in ("smooth", "linear") or (
+                d.law == "smooth" and float(d.progressivity) != 1.0):
+            raise NotImplementedError("the peers implement the smooth λ = 1 damper law and "
+                                      "the linear one only")
     loads = np.asarray(generalized_loads(veh, speed, 0.0, 0.0))
     wheelbase = float(veh.wheelbase)
     D, P = np.asarray(model.D), np.asarray(model.P)
@@ -109,7 +112,8 @@ def export_model(setup_name: str, speed: float = 25.0, duration: float = 24.0) -
         "K": np.asarray(model.K),
         "k_tyre": np.asarray(model.k_tyre),
         "c_tyre": np.asarray(model.c_tyre),
-        "damper": damp,  # rows: rate C_D, asymmetry e, knee l, ratio r, smoothing eps
+        # rows: rate C_D, asymmetry e, knee l, ratio r, smoothing eps, 1 for the linear law
+        "damper": damp,
         "loads": loads,
         "wheelbase": wheelbase,
         "speed": float(speed),
@@ -194,7 +198,7 @@ def _damper_np(dp, v):
     psi = v / r + (1.0 - 1.0 / r) * clip
     comp = 0.5 + 0.5 * v / np.sqrt(v * v + e2)
     g = 1.0 - e
-    return rate * (g * comp + (1.0 - comp) / g) * psi
+    return np.where(dp[:, 5] > 0.5, rate * v, rate * (g * comp + (1.0 - comp) / g) * psi)
 
 
 def _outputs_np(prob, q, qd, y, yr):
@@ -301,6 +305,9 @@ def numba_kernel():
             for k in range(7):
                 ev += PD[i, k] * x[7 + k]
             rate = dp[i, 0]
+            if dp[i, 5] > 0.5:  # the linear law: C_D v
+                fe[i] = rate * ev
+                continue
             g = 1.0 - dp[i, 1]
             knee = dp[i, 2]
             r = dp[i, 3]

@@ -96,20 +96,22 @@ def test_ladder_rungs_match_engine_short():
 
 
 def test_peers_match_engine_short():
-    """The NumPy and Numba vector fields are the engine's (0.5 s, 2 seeds, both models)."""
+    """The NumPy and Numba vector fields are the engine's (0.5 s, 2 seeds, both models, and
+    the linear damper law)."""
     sys.path.insert(0, str(HERE))
     import _problem as P
     import numpy as np
 
     import hics_jax as h
 
-    for name in ("bs19-passive", "bs19-his"):
+    for name in ("bs19-passive", "bs19-his", "bs19-passive-linear"):
         prob = P.export_model(name, duration=0.5)
         road = P.export_roads(prob, [0, 1])
         e = P.engine_metrics(h.simulate(P.bench_setup(name), h.ConstantSpeed(duration=0.5),
                                         seeds=2, devices=1, solver=a_priori()))
         # Same RK4 on the same uniform steps: rounding only (3e-12 worst, a std metric). The
-        # HIS step does not divide 0.5 s, so this also checks the step rule matches diffrax's.
+        # HIS's stable step does not divide 0.5 s, so this also checks that both take whole
+        # steps of the duration.
         assert np.max(np.abs(P.numba_run(prob, road) / e - 1)) < 1e-10
         sp, _ = P.scipy_seed(prob, road, 0, 1e-9)
         assert np.max(np.abs(sp / e[0] - 1)[P.RMS_COLS]) < 1e-4

@@ -248,13 +248,15 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     if solver.adaptive:
         return StepChoice(None, None, "adaptive", solver.metric_tol)
     if solver.dt is not None:
-        return StepChoice(float(solver.dt), None, "fixed", solver.metric_tol)
+        return StepChoice(whole_step(float(solver.dt), float(cfg.duration)), None, "fixed",
+                          solver.metric_tol)
     if solver.stability_limit is None:  # lawson4: no explicit bound; the pilot finds it
         h_stable = np.inf
     else:
         h_stable = solver.safety * float(stability_bound(build_model(setup), solver))
     if solver.metric_tol is None:
-        return StepChoice(min(solver.dt_max, h_stable), None, "a-priori", None)
+        return StepChoice(whole_step(min(solver.dt_max, h_stable), float(cfg.duration)), None,
+                          "a-priori", None)
     # Whole steps over the run, so that every step is the same (a clipped last step would
     # cost Lawson RK4 its propagators' recomputation).
     h0 = whole_step(min(PILOT_START, h_stable), float(cfg.duration))
