@@ -468,7 +468,7 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
         dt = stable_step(model, cfg)
         too_stiff = dt < cfg.dt_min  # the step budget is sized for dt_min: flag, don't crawl
         dt = jnp.maximum(dt, jnp.asarray(cfg.dt_min, dt.dtype))
-        dt = st.duration / jnp.ceil(st.duration / dt)  # whole steps, as whole_step
+        dt = st.duration / jnp.ceil(st.duration / dt - 1e-9)  # whole steps, as whole_step
     else:
         # A step the user fixed beyond the stability bound would give finite but wrong
         # numbers: flag the seeds instead of returning them. Rounded down to whole steps,
