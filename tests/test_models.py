@@ -201,3 +201,23 @@ def test_batch_last_dynamics_equal_per_seed(name, request):
                       in_axes=1, out_axes=1)(q, qd, y, yr)
     np.testing.assert_allclose(np.asarray(acc), np.asarray(one), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(np.asarray(tl), np.asarray(one_tl), rtol=1e-13, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["passive", "his"])
+def test_element_forces_of_one_law_equal_each_damper_alone(name, request):
+    # element_forces evaluates four dampers of one law as one stacked call: each row must be
+    # that damper's own force, bitwise, and dampers of different laws take the row-by-row path.
+    setup = request.getfixturevalue(name)
+    e_dot = jnp.asarray(np.random.default_rng(3).normal(scale=0.3, size=(4, 5)))
+
+    def each(model):
+        return np.stack([np.asarray(models.damper_force(d, e_dot[i]))
+                         for i, d in enumerate(model.dampers)])
+
+    model = models.build_model(setup)
+    np.testing.assert_array_equal(np.asarray(models.element_forces(model, e_dot)), each(model))
+    other = "linear" if model.dampers[0].law != "linear" else "smooth"
+    first = models.build_model(with_damper_law(setup, other)).dampers[0]
+    mixed = eqx.tree_at(lambda m: m.dampers, model, (first, *model.dampers[1:]))
+    assert mixed.dampers[0].law != mixed.dampers[1].law
+    np.testing.assert_array_equal(np.asarray(models.element_forces(mixed, e_dot)), each(mixed))

@@ -99,3 +99,41 @@ def test_implicit_kvaerno5_runs_through_the_engine_wrapper(his_runs, his):
     res = h.simulate(his, SC, 2, solver=cfg)
     assert res.ok.all()
     assert worst(res, ref) < 1e-3
+
+
+def test_lawson_with_precomputed_propagators_fails_a_step_of_another_length(his):
+    # The propagators of a fixed-step solve are computed once, for whole steps; a step of any
+    # other length would apply the wrong exponentials, so it must fail, never pass silently.
+    import diffrax
+
+    from hics_jax.engine._lawson import Lawson4
+    from hics_jax.models import build_model
+
+    model = build_model(his)
+    term = diffrax.ODETerm(lambda t, y, args: jax.tree_util.tree_map(jnp.zeros_like, y))
+    y0 = (jnp.ones(14), jnp.zeros(2), jnp.zeros(1))
+    h0 = jnp.asarray(0.004)
+    fixed = Lawson4().with_propagators((model,), h0)
+
+    def result(solver, h):
+        state = solver.init(term, 0.0, h, y0, (model,))
+        return solver.step(term, jnp.asarray(0.0), h, y0, (model,), state, False)[-1]
+
+    assert result(fixed, h0) == diffrax.RESULTS.successful
+    assert result(fixed, jnp.asarray(0.005)) != diffrax.RESULTS.successful
+    assert result(Lawson4(), jnp.asarray(0.005)) == diffrax.RESULTS.successful
+
+
+def test_a_driver_step_is_rounded_down_to_whole_steps(his):
+    # A traced step that does not divide the duration runs as the next whole step, like a
+    # user's dt: every step then has the length the Lawson propagators were computed for.
+    from hics_jax.engine import BatchConfig, prepare, solve_batch
+
+    setup, trace = prepare(his, SC)
+    cfg = BatchConfig.for_trace(trace, solver=h.SolverConfig(method="lawson4"))
+    run = eqx.filter_jit(lambda s, dt: solve_batch(s, trace, jnp.arange(2), jnp.asarray(0), cfg,
+                                                   step=dt))
+    odd, whole = run(setup, jnp.asarray(0.0049)), run(setup, jnp.asarray(0.5 / 103))
+    assert odd.status.tolist() == [0, 0] and odd.num_steps.tolist() == [103, 103]
+    for k in INTEGRALS:
+        np.testing.assert_array_equal(odd.metrics[k], whole.metrics[k])

@@ -93,8 +93,21 @@ class Lawson4(diffrax.AbstractSolver):
         del made_jump
         a, e_ref, e2_ref, h_ref = solver_state if self.propagators is None else self.propagators
         h = t1 - t0
-        same = jnp.abs(h - h_ref) <= 1e-9 * jnp.abs(h_ref)
-        e, e2 = jax.lax.cond(same, lambda: (e_ref, e2_ref), lambda: _propagators(a, h))
+        # Whole steps differ only by the rounding of t0 and t1: a few ulps of t1 (in float32
+        # at t = 24 s, 1e-4 of a step), which no propagator needs to be recomputed for.
+        eps = jnp.finfo(h.dtype).eps
+        slack = jnp.maximum(1e-9 * jnp.abs(h_ref), 8 * eps * (jnp.abs(t1) + jnp.abs(h_ref)))
+        same = jnp.abs(h - h_ref) <= slack
+        if self.propagators is None:
+            e, e2 = jax.lax.cond(same, lambda: (e_ref, e2_ref), lambda: _propagators(a, h))
+            result = diffrax.RESULTS.successful
+        else:
+            # Precomputed for whole steps, which every step then is: no second pair of
+            # exponentials in the loop (expm is a large program to compile). A step of
+            # another length would be wrong, so it fails the solve rather than pass.
+            e, e2 = e_ref, e2_ref
+            result = diffrax.RESULTS.where(
+                same, diffrax.RESULTS.successful, diffrax.RESULTS.internal_error)
         half = 0.5 * h
         x0, acc0, tr0 = y0
 
@@ -114,7 +127,7 @@ class Lawson4(diffrax.AbstractSolver):
         acc1 = acc0 + (h / 6.0) * (q1 + 2.0 * (q2 + q3) + q4)
         tr1 = tr0 + (h / 6.0) * (r1 + 2.0 * (r2 + r3) + r4)
         y1 = (x1, acc1, tr1)
-        return y1, None, dict(y0=y0, y1=y1), solver_state, diffrax.RESULTS.successful
+        return y1, None, dict(y0=y0, y1=y1), solver_state, result
 
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)

@@ -458,6 +458,7 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
         # The driver's accuracy-chosen step (engine/_accuracy.py), a dynamic argument so
         # every setup and step share one compiled function; still checked for stability.
         dt = jnp.asarray(step, dtype)
+        dt = st.duration / jnp.ceil(st.duration / dt - 1e-9)  # whole steps, as whole_step
         too_stiff = dt < cfg.dt_min
         if cfg.stability_limit is not None:
             too_stiff |= dt > stability_bound(model, cfg)

@@ -190,7 +190,17 @@ def element_forces(model: CarModel, e_dot: Float[Array, "4 ..."]) -> Float[Array
         >>> bool(f[0] > 0), float(f[2]), bool(f[3] < 0)
         (True, 0.0, True)
     """
-    return jnp.stack([damper_force(d, e_dot[i]) for i, d in enumerate(model.dampers)])
+    first = model.dampers[0]
+    same = all((d.law, d.progressivity) == (first.law, first.progressivity)
+               for d in model.dampers)
+    if not same:
+        return jnp.stack([damper_force(d, e_dot[i]) for i, d in enumerate(model.dampers)])
+    # One law, so one evaluation over all four rows with the parameters stacked as a column:
+    # the same arithmetic per element as four separate calls, a quarter of the program
+    # (each call is traced at every stage of every step, and gradients trace it again).
+    stacked = jax.tree_util.tree_map(
+        lambda *xs: _lift(jnp.stack(xs), e_dot), *model.dampers)
+    return damper_force(stacked, e_dot)
 
 
 def acceleration(
@@ -403,9 +413,12 @@ def static_equilibrium(
     def force(x):
         return acceleration(model, x, zero_q, road, zero_y, loads) * model.mass
 
-    for _ in range(8):
-        q = q + solve_stiffness(-jax.jacfwd(force)(q), force(q))
-    return q
+    def newton(_, x):
+        return x + solve_stiffness(-jax.jacfwd(force)(x), force(x))
+
+    # A loop, not eight written-out steps: each holds a Jacobian of the whole model, and
+    # unrolled they were 40% of a solve's compiled program.
+    return jax.lax.fori_loop(0, 8, newton, q)
 
 
 def solve_stiffness(a: Float[Array, "n n"], b: Float[Array, " n"]) -> Float[Array, " n"]:
