@@ -22,11 +22,13 @@ itself. One step, with ``E = exp(A h)`` and ``E₂ = exp(A h/2)``:
 
 The metric integrals and the tracking state (no linear part) take the plain RK4 weights at
 the same stages. ``E`` and ``E₂`` are two 14×14 matrices per setup, computed once per solve
-(``init``) and shared by every seed of the batch, so each product is one ``(14, 14) @ (14, B)``
-GEMM. A step of another length (a clipped last step) recomputes them. The method is fourth
-order for smooth ``g``, exact for a linear model without forcing, and differentiable
-(``expm`` has a JVP), so it plugs into ``diffeqsolve`` with its adjoints like any diffrax
-solver.
+and shared by every seed of the batch, so each product is one ``(14, 14) @ (14, B)`` GEMM.
+The engine computes them before the loop for its whole steps
+(:meth:`Lawson4.with_propagators`), and a step of another length then fails the solve; a
+bare ``Lawson4()`` computes them in ``init`` and recomputes them for a step of another
+length (a clipped last step). The method is fourth order for smooth ``g``, exact for a
+linear model without forcing, and differentiable (``expm`` has a JVP), so it plugs into
+``diffeqsolve`` with its adjoints like any diffrax solver.
 """
 
 from __future__ import annotations

@@ -12,23 +12,28 @@ from ._solver import SolverConfig
 
 def _steepest_slopes(model) -> Array:
     """Each element damper's largest dF/dv over its working range, over its rate ``C_D``."""
-    from ..models import damper_force
+    from ..models import element_forces
 
-    factors = []
-    for d in model.dampers:
-        if d.law == "linear":
-            factors.append(jnp.ones((), d.rate.dtype))
-            continue
-        dt = d.rate.dtype
-        span = jnp.maximum(4.0 * d.knee, 1.0)
-        v = jnp.concatenate([
-            span * jnp.linspace(-1.0, 1.0, 129, dtype=dt),
-            d.smoothing * jnp.linspace(-3.0, 3.0, 25, dtype=dt),
-            jnp.stack([-d.knee, d.knee]),
-        ])
-        slope = jax.vmap(jax.grad(lambda x, d=d: damper_force(d, x)))(v)
-        factors.append(jnp.max(jnp.abs(slope)) / jnp.maximum(d.rate, 1e-30))
-    return jnp.stack(factors)
+    dampers = model.dampers
+    if all(d.law == "linear" for d in dampers):
+        return jnp.ones(4, dampers[0].rate.dtype)
+    dt = dampers[0].rate.dtype
+    # 129 points over ±max(4 l, 1) m/s, 25 over ±3 ε about zero, and both knees, per damper
+    span = jnp.stack([jnp.maximum(4.0 * d.knee, 1.0) for d in dampers])[:, None]
+    eps = jnp.stack([d.smoothing for d in dampers])[:, None]
+    knee = jnp.stack([d.knee for d in dampers])[:, None]
+    v = jnp.concatenate([
+        span * jnp.linspace(-1.0, 1.0, 129, dtype=dt)[None, :],
+        eps * jnp.linspace(-3.0, 3.0, 25, dtype=dt)[None, :],
+        jnp.concatenate([-knee, knee], axis=1),
+    ], axis=1)  # (4, 156)
+    # Each law is elementwise in v, so a JVP along ones is the slope at every point; row i
+    # runs through damper i (one stacked evaluation when the four share a law).
+    slopes = jax.jvp(lambda x: element_forces(model, x), (v,), (jnp.ones_like(v),))[1]
+    rates = jnp.stack([jnp.maximum(d.rate, 1e-30) for d in dampers])
+    factors = jnp.max(jnp.abs(slopes), axis=1) / rates
+    linear = jnp.asarray([d.law == "linear" for d in dampers])
+    return jnp.where(linear, 1.0, factors)
 
 
 def stability_bound(model, cfg: SolverConfig) -> Array:
