@@ -13,6 +13,7 @@ from hics_jax.study import compare_setups
 RUN = ["--duration", "0.5", "--seeds", "3"]
 
 
+@pytest.mark.slow
 def test_a_setup_against_itself_differs_by_exactly_nothing(capsys):
     assert main(["compare", "bs19-his", "bs19-his", *RUN, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
@@ -27,6 +28,7 @@ def test_a_setup_against_itself_differs_by_exactly_nothing(capsys):
         assert m["verdict"] == "equal within the threshold", name
 
 
+@pytest.mark.slow
 def test_intervals_are_the_paired_ones(passive, his):
     c = compare_setups(passive, his, h.ConstantSpeed(duration=0.5), 3, metrics=("pitch_std",))
     a = np.asarray(c.a.metrics["pitch_std"])
@@ -55,9 +57,16 @@ def test_verdicts_read_the_ratio_against_the_threshold():
         "equal within the threshold"
 
 
-def test_different_vehicles_are_refused(tmp_path, capsys):
-    # a setup on another vehicle file: the same car with a heavier driver
+def test_different_vehicles_are_refused(tmp_path, capsys, monkeypatch):
     from hics_jax._config import config_dir
+    from hics_jax.study import _compare
+
+    def no_solve(*_args, **_kwargs):
+        raise AssertionError("solved before the input was checked")
+
+    # Each refusal below comes before anything is solved.
+    monkeypatch.setattr(_compare, "simulate_setups", no_solve)
+    # a setup on another vehicle file: the same car with a heavier driver
 
     heavy = tmp_path / "heavy.toml"
 

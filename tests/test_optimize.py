@@ -53,6 +53,7 @@ def _replace(setup, **kw):
     ("bs19-passive", ("k_f", "c_r", "arb_f")),
     ("bs19-his", ("k_b", "c_p")),
 ])
+@pytest.mark.slow
 def test_gradient_through_solve_matches_central_differences(name, free):
     setup = h.load_setup(name)
     base = get_values(setup, free)
@@ -82,6 +83,7 @@ def trained(passive):
                     config=TrainConfig(steps=8, lr=0.08, **SMALL), progress=False)
 
 
+@pytest.mark.slow
 def test_optimisation_lowers_objective_on_train_and_held_out(trained):
     r = trained.as_json()
     assert r["initial"]["train"]["objective"] == pytest.approx(1.0, abs=1e-12)
@@ -98,12 +100,14 @@ def test_optimisation_lowers_objective_on_train_and_held_out(trained):
     assert len(vals) == 1 + 8 // 2 and vals[0] == pytest.approx(1.0, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_parameters_stay_positive_and_inside_the_bounds(trained):
     for p in trained.as_json()["parameters"].values():
         assert 0 < p["final"]
         assert p["initial"] / 4 * (1 - 1e-9) <= p["final"] <= p["initial"] * 4 * (1 + 1e-9)
 
 
+@pytest.mark.slow
 def test_resume_continues_exactly(passive, tmp_path):
     ck = tmp_path / "ck.json"
     kw = dict(problem=PROBLEM, progress=False, checkpoint=ck)
@@ -123,6 +127,7 @@ def test_resume_continues_exactly(passive, tmp_path):
         optimize(passive, ("k_f",), config=TrainConfig(steps=4, **SMALL), resume=True, **kw)
 
 
+@pytest.mark.slow
 def test_random_search_never_returns_worse_than_baseline_on_train(passive):
     r = random_search(passive, ("k_f", "c_f"), samples=2, problem=PROBLEM,
                       config=TrainConfig(**SMALL), progress=False).as_json()
@@ -130,6 +135,7 @@ def test_random_search_never_returns_worse_than_baseline_on_train(passive):
     assert len(r["history"]) == 3
 
 
+@pytest.mark.slow
 def test_random_search_counts_and_never_picks_a_diverging_draw(passive):
     # k_f up to 1e16 N/m: with search seed 0 one of the three draws fails on every training
     # seed. It must be counted, and it must not win with the 0 that an all-failed mean used
@@ -145,6 +151,7 @@ def test_random_search_counts_and_never_picks_a_diverging_draw(passive):
 
 # --- objective and constraints ------------------------------------------------------------
 
+@pytest.mark.slow
 def test_terms_are_nan_when_every_seed_failed(passive):
     res = h.simulate(passive, PROBLEM.scenarios[0], SEEDS, chunk_size=len(SEEDS))
     t = terms_from_metrics(res.metrics, jnp.zeros(len(SEEDS), bool), passive.vehicle)
@@ -160,6 +167,7 @@ def test_static_wheel_loads_sum_to_the_weight(passive):
     assert float(fz[2]) > float(fz[0])  # CG nearer the rear axle: a1 > a2
 
 
+@pytest.mark.slow
 def test_constraint_values_respond_the_right_way(passive, his):
     rg0 = float(roll_gradient(passive))
     # 0.595 deg/g without the body weight's roll moment; with it (docs/models.md §9.4) 0.600
@@ -182,6 +190,7 @@ def test_constraint_values_respond_the_right_way(passive, his):
     assert rg0 > 0
 
 
+@pytest.mark.slow
 def test_penalty_and_report_are_honest(passive):
     ok = Limits()
     assert float(penalty(passive, ok)) == 0.0
@@ -248,6 +257,7 @@ def test_written_setup_loads_back_identically(name, tmp_path):
 
 # --- CLI ---------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_cli_writes_a_setup_that_simulate_and_modes_accept(tmp_path, capsys):
     out, rep = tmp_path / "BEST.toml", tmp_path / "report"
     rc = main(["optimize", "bs19-passive", "--free", "k_f,c_f,arb_r", "--seeds", "2",
@@ -278,7 +288,14 @@ def test_cli_bad_free_name_is_exit_2_with_one_line(capsys):
     assert rc == 2 and "\n" not in err and "'k_f'" in err and "--free" in err
 
 
-def test_cli_config_table_is_checked(tmp_path, capsys):
+def test_cli_config_table_is_checked(tmp_path, capsys, monkeypatch):
+    from hics_jax.optimize import _train
+
+    def no_solve(*_args):
+        raise AssertionError("the baseline was solved before the config was checked")
+
+    # Bad input is refused before any solve is built: none is reached here.
+    monkeypatch.setattr(_train, "_make_evaluator", no_solve)
     cfg = tmp_path / "opt.toml"
     cfg.write_text('[optimize]\nfree = ["k_f"]\nstpes = 3\n')
     assert main(["optimize", "bs19-passive", "--config", str(cfg), "--json"]) == 2

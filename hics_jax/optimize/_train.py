@@ -397,8 +397,9 @@ def optimize(
     cfg = config or TrainConfig()
     free = parse_free(free if free is None or isinstance(free, str) else list(free),
                       setup.model)
+    # Bounds are checked before the baseline's solves compile: a bad table costs no time.
+    lo, hi = log_bounds(get_values(setup, free), bounds or {}, cfg.bound_factor)
     ev = _make_evaluator(setup, free, problem, weights, limits, cfg, objective, laptime)
-    lo, hi = log_bounds(ev.base, bounds or {}, cfg.bound_factor)
     opt = make_optimizer(cfg.lr, cfg.clip_norm)
     theta = zero_params(ev.base)
     fp = _fingerprint(setup, free, problem, weights, limits, cfg, objective, laptime)
@@ -565,8 +566,9 @@ def random_search(
         raise InputError(f"samples: must be a positive integer, got {samples!r}")
     free = parse_free(free if free is None or isinstance(free, str) else list(free),
                       setup.model)
+    # Bounds are checked before the baseline's solves compile: a bad table costs no time.
+    lo, hi = log_bounds(get_values(setup, free), bounds or {}, cfg.bound_factor)
     ev = _make_evaluator(setup, free, problem, weights, limits, cfg, objective, laptime)
-    lo, hi = log_bounds(ev.base, bounds or {}, cfg.bound_factor)
     if any(not np.all(np.isfinite(np.asarray(lo[n]))) or not np.all(np.isfinite(
             np.asarray(hi[n]))) for n in lo):
         raise InputError("random search: every free parameter needs finite bounds")

@@ -16,7 +16,7 @@ import numpy as np
 from .. import _stats
 from .._errors import InputError
 from .._setup import Setup
-from ..engine import Results, RoadSpec, SolverConfig, simulate_setups
+from ..engine import METRICS, Results, RoadSpec, SolverConfig, simulate_setups
 
 
 @dataclass(frozen=True)
@@ -112,13 +112,14 @@ def compare_setups(
     if not (isinstance(threshold, int | float) and 0 < threshold < 1):
         raise InputError(f"threshold: must lie in (0, 1), got {threshold!r}")
     _same_vehicle(a, b)
+    # Every run carries every metric, so a bad name is refused before anything is solved.
+    unknown = [n for n in (metrics or ()) if n not in METRICS]
+    if unknown:
+        raise InputError(f"metrics: unknown metric {unknown[0]!r}")
     kw = dict(master_seed=master_seed, road=road, solver=solver, progress=progress)
     # One road generation per chunk serves both setups (they drive the same seeds).
     ra, rb = simulate_setups([a, b], scenario, seeds, **kw)
     names = tuple(ra.metrics) if metrics is None else tuple(metrics)
-    unknown = [n for n in names if n not in ra.metrics]
-    if unknown:
-        raise InputError(f"metrics: unknown metric {unknown[0]!r}")
     both = ra.ok & rb.ok
     if both.sum() < 2:
         raise InputError(
