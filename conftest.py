@@ -15,6 +15,9 @@ os.environ.setdefault("EQX_ON_ERROR", "nan")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                       str(Path(tempfile.gettempdir()) / f"hics-jax-test-cache-{os.getuid()}"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# The tests' programs are small and run briefly, so building them is most of their time: XLA's
+# cheaper build (no LLVM -O2) halves that for little run time. The numbers are the same.
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 import jax
 
@@ -92,8 +95,33 @@ def his():
 # is a group of its own.
 
 
+# Doctests that compile a solve, an optimisation or a lap of their own: the slow tier, with
+# the tests marked ``slow`` (see tests/README.md for the two tiers).
+SLOW_DOCTESTS = frozenset({
+    "hics_jax.engine._simulate.RoadSpec",
+    "hics_jax.engine._simulate.make_roads",
+    "hics_jax.engine._simulate.simulate",
+    "hics_jax.engine._simulate.simulate_setups",
+    "hics_jax.engine._simulate.solve_batch",
+    "hics_jax.engine._lawson.Lawson4",
+    "hics_jax.inputs._classify.plot_classification",
+    "hics_jax.laptime._lapsim.build_mesh",
+    "hics_jax.laptime._lapsim.run_lap",
+    "hics_jax.optimize._objective.evaluate_terms",
+    "hics_jax.optimize._objective.terms_from_metrics",
+    "hics_jax.optimize._train.OptimizeResult",
+    "hics_jax.optimize._train.optimize",
+    "hics_jax.optimize._train.random_search",
+    "hics_jax.response._transient.event_response",
+    "hics_jax.response._transient.plot_event_response",
+    "hics_jax.sweep._run.assemble",
+})
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
+        if item.nodeid.rsplit("::", 1)[-1] in SLOW_DOCTESTS:
+            item.add_marker(pytest.mark.slow)
         if item.get_closest_marker("xdist_group"):
             continue
         group = item.nodeid.split("::", 1)[0]

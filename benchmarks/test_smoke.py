@@ -67,6 +67,7 @@ def test_throughput_smoke(tmp_path):
     assert "speedup_over_before" in summary["models"]["bs19-passive"]
 
 
+@pytest.mark.slow
 def test_ladder_rungs_match_engine_short():
     """Every rung of the before/after ladder gives the engine's metrics (0.2 s, 3 seeds, 1 dev).
 
@@ -95,6 +96,7 @@ def test_ladder_rungs_match_engine_short():
             assert np.max(err) < REASSOC_ALL, (name, rung)
 
 
+@pytest.mark.slow
 def test_peers_match_engine_short():
     """The NumPy and Numba vector fields are the engine's (0.5 s, 2 seeds, both models, and
     the linear damper law)."""

@@ -113,6 +113,7 @@ STOPS = hics_jax.TravelStops.symmetric(gap_bump=0.01, rate_bump=2e5, gap_droop=0
 @pytest.mark.parametrize(("name", "tyre"), [("passive", UNI_EXACT), ("his", UNI_SMOOTH),
                                             ("his", hics_jax.Tyre())],
                          ids=["passive-exact", "his-smooth", "his-linear"])
+@pytest.mark.slow
 def test_contact_stops_and_tyre_damping_never_create_energy(name, tyre, request):
     """dE/dt of the stored energy (springs, ARBs or units, contact-law tyres, stops, gravity
     in roll and pitch) is 0 with every damper off, and <= 0 with dampers and c_t on."""
@@ -145,6 +146,7 @@ def _rk4(f, x0, dt, n):
     return jnp.concatenate([x0[None], xs])
 
 
+@pytest.mark.slow
 def test_lifted_wheel_flies_under_its_spring_and_weight_and_lands(passive):
     """The road under FL drops by h at t = 0 under a body held still (huge mass): the wheel
     flies under its own spring's preload and weight, ``m x'' = -k x - F0``, so
@@ -194,6 +196,7 @@ def test_lifted_wheel_flies_under_its_spring_and_weight_and_lands(passive):
 # --- travel stops ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", ["passive", "his"])
+@pytest.mark.slow
 def test_stops_idle_inside_their_gap_and_equilibrium_on_a_stop(name, request):
     setup = request.getfixturevalue(name)
     stopped = eqx.tree_at(lambda s: s.stops, setup, STOPS, is_leaf=lambda x: x is None)

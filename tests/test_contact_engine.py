@@ -31,6 +31,7 @@ def rough_runs():
             for c in ("linear", "unilateral")}
 
 
+@pytest.mark.slow
 def test_contact_metrics_every_run_and_unilateral_never_negative(rough_runs):
     assert set(CONTACT_METRICS) <= set(METRICS)
     uni, lin = rough_runs["unilateral"], rough_runs["linear"]

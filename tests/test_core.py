@@ -14,7 +14,9 @@ import hics_jax as h
 from hics_jax.engine import BatchConfig, solve_batch
 from hics_jax.engine import _simulate as S
 
-SHORT = h.ConstantSpeed(duration=0.5)
+# 1 s, 2 seeds of the passive car: the fast tier's one compiled solve, shared with
+# tests/test_engine.py and the doctests (see conftest.py).
+SHORT = h.ConstantSpeed(duration=1.0)
 
 
 def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
@@ -62,6 +64,7 @@ def test_renamed_setup_does_not_recompile(passive):
     assert np.all(rough.metrics["pitch_rms"] > first.metrics["pitch_rms"])
 
 
+@pytest.mark.slow
 def test_solve_batch_is_pure_under_jit_vmap_and_grad(passive):
     trace = SHORT.trace()
     # the a-priori step on both sides: the core under a trace has no values for a pilot
@@ -89,6 +92,7 @@ def test_solve_batch_is_pure_under_jit_vmap_and_grad(passive):
     assert float(g) == pytest.approx(float(fd), rel=1e-4)
 
 
+@pytest.mark.slow
 def test_solver_config_takes_diffrax_objects(passive):
     named = h.simulate(passive, SHORT, 2, solver=h.SolverConfig(method="tsit5", rtol=1e-9,
                                                                atol=1e-11))
@@ -109,6 +113,7 @@ def test_solver_config_takes_diffrax_objects(passive):
         h.SolverConfig(controller="pid")
 
 
+@pytest.mark.slow
 def test_grad_through_a_lap_matches_finite_differences(passive, tmp_path):
     track = tmp_path / "short.toml"
     track.write_text('name = "short"\nstart = "flying"\n'
@@ -149,6 +154,7 @@ def test_cli_cache_dir_follows_the_environment(monkeypatch, tmp_path):
     assert cache_dir() == str(tmp_path / "xdg" / "hics_jax" / "xla")
 
 
+@pytest.mark.slow
 def test_a_stored_step_spares_another_process_the_pilot(passive, tmp_path, monkeypatch):
     """The CLI keeps the pilot's choices on disk: a second process (here: the in-process
     memory cleared) takes the same step without a pilot, and the same numbers."""

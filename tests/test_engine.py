@@ -22,6 +22,9 @@ REFERENCE = h.SolverConfig(method="dopri8", rtol=1e-11, atol=1e-13, dt=1e-4,
 
 
 LAWSON = h.SolverConfig(method="lawson4", dt=4e-3)
+# 1 s of the passive car on up to 4 seeds: the fast tier's one compiled solve, shared with
+# tests/test_core.py and the doctests.
+ONE_SECOND = h.ConstantSpeed(duration=1.0)
 
 
 def stack(res, keys=METRICS):
@@ -51,6 +54,7 @@ def default_runs(passive, his):
 
 
 @pytest.mark.parametrize("model", ["passive", "his"])
+@pytest.mark.slow
 def test_default_solver_matches_tight_reference(model, default_runs, passive, his):
     setup = passive if model == "passive" else his
     ref = h.simulate(setup, SHORT, 3, solver=REFERENCE)
@@ -69,6 +73,7 @@ def test_default_solver_matches_tight_reference(model, default_runs, passive, hi
     assert default_runs[model].solver == ("lawson4" if model == "his" else "rk4")
 
 
+@pytest.mark.slow
 def test_per_seed_results_independent_of_chunking(passive):
     full = h.simulate(passive, SHORT, 5, chunk_size=5)
     chunked = h.simulate(passive, SHORT, 5, chunk_size=2)
@@ -77,6 +82,7 @@ def test_per_seed_results_independent_of_chunking(passive):
     np.testing.assert_allclose(stack(full)[:, 3], stack(alone)[:, 0], rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 def test_adaptive_solver_per_seed_independent_of_batch(his):
     cfg = h.SolverConfig(method="tsit5", rtol=1e-5, atol=1e-8)
     a = h.simulate(his, h.ConstantSpeed(duration=1.0), 4, solver=cfg, chunk_size=4)
@@ -88,6 +94,7 @@ def test_adaptive_solver_per_seed_independent_of_batch(his):
                                rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
     code = (
         "import json, numpy as np, hics_jax as h, jax\n"
@@ -107,6 +114,7 @@ def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
         np.testing.assert_allclose(two[k], np.asarray(one.metrics[k]), rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 def test_float32_matches_float64(default_runs, his):
     r32 = h.simulate(his, SHORT, 3, dtype=jnp.float32)
     assert r32.metrics["bounce_rms"].dtype == jnp.float32
@@ -115,6 +123,7 @@ def test_float32_matches_float64(default_runs, his):
     check_contact_metrics(r32, default_runs["his"])
 
 
+@pytest.mark.slow
 def test_diverging_setup_is_flagged_not_nan(passive):
     # An absurd tyre rate makes the fixed-step solve blow up; an adaptive one runs out of steps.
     wild = eqx.tree_at(lambda s: s.vehicle.k_tf, passive, jnp.asarray(1e13))
@@ -131,7 +140,7 @@ def test_diverging_setup_is_flagged_not_nan(passive):
 
 
 def test_good_seeds_kept_when_others_fail(passive):
-    res = h.simulate(passive, SHORT, 3)
+    res = h.simulate(passive, ONE_SECOND, 3)
     bad = h.Results(**{**res.__dict__, "status": np.array([0, 1, 0], np.int32)})
     agg = bad.aggregate()["bounce_rms"]
     vals = np.asarray(res.metrics["bounce_rms"])[[0, 2]]
@@ -140,7 +149,7 @@ def test_good_seeds_kept_when_others_fail(passive):
 
 
 def test_results_dataset_roundtrip(passive, tmp_path):
-    res = h.simulate(passive, SHORT, 2)
+    res = h.simulate(passive, ONE_SECOND, 2)
     ds = res.to_dataset()
     assert set(METRICS) <= set(ds.data_vars) and "status" in ds
     assert ds["roll_rms"].attrs["units"] == "rad"
@@ -149,6 +158,7 @@ def test_results_dataset_roundtrip(passive, tmp_path):
     assert back.scenario == res.scenario
 
 
+@pytest.mark.slow
 def test_gradient_through_solve_matches_finite_differences(his):
     sc = h.ConstantSpeed(duration=1.0)
 

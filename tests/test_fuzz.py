@@ -200,6 +200,7 @@ def passive_base() -> dict:
 
 @SETTINGS
 @given(data=st.data())
+@pytest.mark.slow
 def test_setup_and_vehicle_files(tmp_path, capsys, data):
     d, touched = data.draw(mutated(passive_base()))
     check(tmp_path, capsys, hics_jax.load_setup, lambda p: ["modes", str(p)], dump(d), touched,
@@ -208,6 +209,7 @@ def test_setup_and_vehicle_files(tmp_path, capsys, data):
 
 @SETTINGS
 @given(data=st.data())
+@pytest.mark.slow
 def test_track_files(tmp_path, capsys, data):
     base = tomllib.loads((CFG / "tracks" / "fs-paper.toml").read_text())
     d, touched = data.draw(mutated(base))
@@ -233,6 +235,7 @@ def test_study_files(tmp_path, capsys, data):
 @settings(max_examples=30, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=st.text(max_size=200))
+@pytest.mark.slow
 def test_random_text_is_refused_cleanly(tmp_path, capsys, text):
     for load, argv, physical in (
             (hics_jax.load_setup, lambda p: ["modes", str(p)], physical_setup),

@@ -27,6 +27,10 @@ from hics_jax.laptime import (
 )
 from hics_jax.laptime._coupling import ZERO
 
+# Every case runs the ride over a lap (a compiled solve of its own), so the module is in the
+# slow tier.
+pytestmark = pytest.mark.slow
+
 SHORT = """
 name = "short"
 start = "standing"
@@ -114,7 +118,6 @@ def test_pdy2_zero_keeps_the_base_lap(passive, track):
     assert jax.tree_util.tree_all(jax.tree_util.tree_map(lambda a, b: bool(a == b), car, car0))
 
 
-@pytest.mark.slow
 def test_the_gradient_agrees_with_finite_differences(passive, track, coupled):
     """d mean lap time / d k_f with the converged trace held, against central differences."""
 
@@ -168,7 +171,6 @@ def test_cli_laptime_and_compare_lap_time(track, capsys):
     assert rc == 0 and m["diff_mean"] == 0.0 and m["diff_ci95"] == [0.0, 0.0]
 
 
-@pytest.mark.slow
 def test_a_rougher_road_costs_time_monotonically(passive, track):
     """ISO class A < B < C: each step's paired lap-time cost lies beyond its 95% interval."""
     from hics_jax import _stats
@@ -182,7 +184,6 @@ def test_a_rougher_road_costs_time_monotonically(passive, track):
         assert d.lo > 0, (lo, hi, d)
 
 
-@pytest.mark.slow
 def test_optimize_for_lap_time(passive, track, capsys):
     """``optimize(objective="laptime")``: the baseline scores 1, the held gradient is the FD
     test's, the steps go downhill on the training seeds, the best is never worse held-out, and

@@ -132,6 +132,7 @@ Y0 = jnp.array([0.01, 0.004, -0.003, 0.002, -0.004, 0.003, 0.001,
 
 
 @pytest.mark.parametrize("name", ["passive", "his"])
+@pytest.mark.slow
 def test_undamped_energy_is_conserved(name, request):
     model = models.build_model(undamped(request.getfixturevalue(name)))
     _, e = _trajectory(model, Y0)
@@ -140,6 +141,7 @@ def test_undamped_energy_is_conserved(name, request):
 
 @pytest.mark.parametrize("name", ["passive", "his"])
 @pytest.mark.parametrize("law", ["smooth", "exact"])
+@pytest.mark.slow
 def test_damped_energy_dissipates(name, law, request):
     # The dampers' power balance on linear tyres (whose potential is ½ k_t x² inside K); the
     # contact law's own passivity is tested in tests/test_contact.py.

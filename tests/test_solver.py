@@ -124,6 +124,7 @@ def test_lawson_with_precomputed_propagators_fails_a_step_of_another_length(his)
     assert result(Lawson4(), jnp.asarray(0.005)) == diffrax.RESULTS.successful
 
 
+@pytest.mark.slow
 def test_a_driver_step_is_rounded_down_to_whole_steps(his):
     # A traced step that does not divide the duration runs as the next whole step, like a
     # user's dt: every step then has the length the Lawson propagators were computed for.

@@ -11,6 +11,7 @@ SCENARIO = h.ConstantSpeed(speed=25.0, duration=4.0)
 
 
 @pytest.mark.parametrize("name", ["bs19-passive-linear", "bs19-his-linear"])
+@pytest.mark.slow
 def test_monte_carlo_mean_converges_to_spectral(name):
     setup = h.load_setup(name)
     pred = spectral_prediction(setup, SCENARIO)

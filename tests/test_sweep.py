@@ -63,6 +63,7 @@ def reference(tmp_path_factory):
     return study, tmp / "out" / "results.nc"
 
 
+@pytest.mark.slow
 def test_layout_and_dims(reference):
     _, path = reference
     ds = load(path)
@@ -74,6 +75,7 @@ def test_layout_and_dims(reference):
     assert not np.allclose(b[:, 0, 0], b[:, 0, 1])
 
 
+@pytest.mark.slow
 def test_assemble_rebuilds_the_results_from_the_chunk_files(reference, tmp_path):
     study, ref = reference
     out = tmp_path / "out"
@@ -83,6 +85,7 @@ def test_assemble_rebuilds_the_results_from_the_chunk_files(reference, tmp_path)
     xr.testing.assert_identical(load(out / "results.nc"), load(ref))
 
 
+@pytest.mark.slow
 def test_refuses_to_overwrite_and_checks_resume_digest(reference, tmp_path, capsys):
     study, path = reference
     out = str(path.parent)
@@ -94,6 +97,7 @@ def test_refuses_to_overwrite_and_checks_resume_digest(reference, tmp_path, caps
     assert "study changed since the sweep started (chunk_size: 2 -> 3)" in err[1]
 
 
+@pytest.mark.slow
 def test_sigkill_then_resume_is_bitwise_identical(reference, tmp_path):
     study, ref_path = reference
     out = tmp_path / "killed"
@@ -118,6 +122,7 @@ def test_sigkill_then_resume_is_bitwise_identical(reference, tmp_path):
     assert (out / "results.nc").read_bytes() == ref_path.read_bytes()
 
 
+@pytest.mark.slow
 def test_chunk_size_does_not_change_per_seed_results(reference, tmp_path):
     _, ref_path = reference
     study = write(tmp_path, STUDY.format(chunk=5))
@@ -133,6 +138,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_processes_on_localhost_equal_one(reference, tmp_path):
     study, ref_path = reference
     out = tmp_path / "mp"
@@ -153,6 +159,7 @@ def test_two_processes_on_localhost_equal_one(reference, tmp_path):
     assert (out / "results.nc").read_bytes() == ref_path.read_bytes()
 
 
+@pytest.mark.slow
 def test_diverging_point_is_flagged_and_sweep_goes_on(tmp_path, capsys):
     text = """
 name = "wild"
@@ -202,6 +209,7 @@ def tiny(tmp_path_factory):
     return tmp, study, (tmp / "ref" / "results.nc").read_bytes()
 
 
+@pytest.mark.slow
 def test_resume_refuses_a_setup_edited_since_the_sweep_started(tiny, tmp_path, capsys):
     tmp, study, _ = tiny
     out = tmp_path / "o"
@@ -223,6 +231,7 @@ def test_resume_refuses_a_setup_edited_since_the_sweep_started(tiny, tmp_path, c
     assert json.loads(capsys.readouterr().out)["units_computed"] == 0
 
 
+@pytest.mark.slow
 def test_digest_hashes_contents_not_paths(tiny, tmp_path):
     tmp, study, _ = tiny
     # The same car under another path is the same study ...
@@ -245,6 +254,7 @@ def test_digest_hashes_contents_not_paths(tiny, tmp_path):
     assert load_study(moved).digest != same_vehicle
 
 
+@pytest.mark.slow
 def test_full_disk_stops_keeps_finished_chunks_and_resumes_bitwise(
         tiny, tmp_path, monkeypatch, capsys):
     import errno
@@ -277,6 +287,7 @@ def test_full_disk_stops_keeps_finished_chunks_and_resumes_bitwise(
     assert (out / "results.nc").read_bytes() == ref
 
 
+@pytest.mark.slow
 def test_killed_during_assembly_resumes(tiny, tmp_path, monkeypatch, capsys):
     _, study, ref = tiny
     out = tmp_path / "o"
@@ -328,6 +339,7 @@ c_r = [1000, 3000]
     assert not np.array_equal(other.points, s.points)
 
 
+@pytest.mark.slow
 def test_full_disk_during_assembly_stops_cleanly_and_resumes(tiny, tmp_path, monkeypatch, capsys):
     import errno
 

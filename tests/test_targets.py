@@ -59,6 +59,7 @@ def test_target_dampings_are_eq30_per_mode():
     assert c_r == pytest.approx(T.ZETA_TARGET * 2 * np.sqrt(k_r * m_roll), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_shipped_tomls_are_what_the_functions_derive(derived):
     for name, (base, _, keys, _) in T.DERIVED.items():
         assert name in BUILTIN_SETUPS

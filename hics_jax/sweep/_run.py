@@ -183,7 +183,7 @@ def run_sweep(
         ... chunk_size = 1
         ... [[scenario]]
         ... type = "constant"
-        ... duration = "0.5 s"
+        ... duration = "1 s"
         ... [grid]
         ... k_f = ["6 N/mm", "8 N/mm"]
         ... ''')
@@ -261,7 +261,7 @@ def assemble(study: SweepStudy, out: str | Path) -> dict:
         ... chunk_size = 1
         ... [[scenario]]
         ... type = "constant"
-        ... duration = "0.5 s"
+        ... duration = "1 s"
         ... ''')
         >>> study = load_study(d / "study.toml")
         >>> _ = run_sweep(study, d / "out", progress=False)
