@@ -303,4 +303,19 @@ def whole_step(h: float, duration: float) -> float:
         >>> whole_step(0.0049, 6.0), whole_step(0.004, 6.0)
         (0.004897959183673469, 0.004)
     """
-    return float(duration / np.ceil(duration / h - 1e-9))
+    return float(duration / np.ceil(duration / h - WHOLE_STEP_SLACK))
+
+
+# A step within this fraction of a step of dividing the duration already counts as whole.
+WHOLE_STEP_SLACK = 1e-9
+
+
+def whole_step_traced(h: jax.Array, duration: float) -> jax.Array:
+    """:func:`whole_step` of a traced step, inside a compiled solve.
+
+    Example:
+        >>> import jax, jax.numpy as jnp
+        >>> float(jax.jit(whole_step_traced, static_argnums=1)(jnp.asarray(0.004), 6.0))
+        0.004
+    """
+    return duration / jnp.ceil(duration / h - WHOLE_STEP_SLACK)

@@ -41,7 +41,7 @@ from ..inputs._profile import RoadProfile, load_profile
 from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
-from ._accuracy import StepChoice, choose_step, pilot_batch, whole_step
+from ._accuracy import StepChoice, choose_step, pilot_batch, whole_step, whole_step_traced
 from ._lawson import Lawson4
 from ._mappings import release_if_crowded
 from ._metrics import (
@@ -458,7 +458,7 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
         # The driver's accuracy-chosen step (engine/_accuracy.py), a dynamic argument so
         # every setup and step share one compiled function; still checked for stability.
         dt = jnp.asarray(step, dtype)
-        dt = st.duration / jnp.ceil(st.duration / dt - 1e-9)  # whole steps, as whole_step
+        dt = whole_step_traced(dt, st.duration)
         too_stiff = dt < cfg.dt_min
         if cfg.stability_limit is not None:
             too_stiff |= dt > stability_bound(model, cfg)
@@ -469,7 +469,7 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
         dt = stable_step(model, cfg)
         too_stiff = dt < cfg.dt_min  # the step budget is sized for dt_min: flag, don't crawl
         dt = jnp.maximum(dt, jnp.asarray(cfg.dt_min, dt.dtype))
-        dt = st.duration / jnp.ceil(st.duration / dt - 1e-9)  # whole steps, as whole_step
+        dt = whole_step_traced(dt, st.duration)
     else:
         # A step the user fixed beyond the stability bound would give finite but wrong
         # numbers: flag the seeds instead of returning them. Rounded down to whole steps,
