@@ -16,7 +16,8 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                       str(Path(tempfile.gettempdir()) / f"hics-jax-test-cache-{os.getuid()}"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 # The tests' programs are small and run briefly, so building them is most of their time: XLA's
-# cheaper build (no LLVM -O2) halves that for little run time. The numbers are the same.
+# cheaper build (no LLVM -O2) takes a quarter less. Metrics agree with the default build to
+# rounding (1e-12 relative); every process of the run builds alike, so bitwise checks hold.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 import jax
