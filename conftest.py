@@ -97,15 +97,16 @@ def his():
 
 
 # Doctests that compile a solve, an optimisation or a lap of their own: the slow tier, with
-# the tests marked ``slow`` (see tests/README.md for the two tiers).
+# the tests marked ``slow`` (the README's "Run the test suite" describes the two tiers).
 SLOW_DOCTESTS = frozenset({
+    "hics_jax.engine._lawson.Lawson4",
     "hics_jax.engine._simulate.RoadSpec",
     "hics_jax.engine._simulate.make_roads",
     "hics_jax.engine._simulate.simulate",
     "hics_jax.engine._simulate.simulate_setups",
     "hics_jax.engine._simulate.solve_batch",
-    "hics_jax.engine._lawson.Lawson4",
     "hics_jax.inputs._classify.plot_classification",
+    "hics_jax.inputs._plots.plot_lap",
     "hics_jax.laptime._lapsim.build_mesh",
     "hics_jax.laptime._lapsim.run_lap",
     "hics_jax.optimize._objective.evaluate_terms",
@@ -115,8 +116,16 @@ SLOW_DOCTESTS = frozenset({
     "hics_jax.optimize._train.random_search",
     "hics_jax.response._transient.event_response",
     "hics_jax.response._transient.plot_event_response",
+    "hics_jax.study._compare.compare_setups",
+    "hics_jax.study._targets.derived_toml",
+    "hics_jax.study._targets.his_matched",
     "hics_jax.sweep._run.assemble",
+    "hics_jax.sweep._run.run_sweep",
 })
+
+
+# Modules whose fast tests run the same compiled solve share a worker, so it is built once.
+SHARED_GROUPS = {"tests/test_core.py": "tests/test_engine.py"}
 
 
 def pytest_collection_modifyitems(config, items):
@@ -126,6 +135,7 @@ def pytest_collection_modifyitems(config, items):
         if item.get_closest_marker("xdist_group"):
             continue
         group = item.nodeid.split("::", 1)[0]
+        group = SHARED_GROUPS.get(group, group)
         if group == "tests/test_notebooks.py" and "[" in item.nodeid:
             stem = item.nodeid.rsplit("[", 1)[1].rstrip("]")
             group = f"notebook {stem}"

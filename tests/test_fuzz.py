@@ -224,6 +224,7 @@ STUDY = {"name": "f", "setups": ["bs19-his"], "seeds": 3, "chunk_size": 2,
 
 @SETTINGS
 @given(data=st.data())
+@pytest.mark.slow
 def test_study_files(tmp_path, capsys, data):
     d, touched = data.draw(mutated(STUDY))
     # Only the refusals go through the CLI: a valid study would start a real sweep.

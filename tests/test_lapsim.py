@@ -362,6 +362,7 @@ def test_trace_from_arrays_checks():
         trace_from_arrays([0, 1, 1], [1, 1, 1], [0, 0, 0], [0, 0, 0])
 
 
+@pytest.mark.slow
 def test_cli_lap(tmp_path, capsys, fs_lap):
     out = tmp_path / "trace.csv"
     rc = main(["lap", "bs19-passive", "--track", "fs-paper", "--out", str(out), "--plot",

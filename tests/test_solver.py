@@ -101,6 +101,7 @@ def test_implicit_kvaerno5_runs_through_the_engine_wrapper(his_runs, his):
     assert worst(res, ref) < 1e-3
 
 
+@pytest.mark.slow
 def test_lawson_with_precomputed_propagators_fails_a_step_of_another_length(his):
     # The propagators of a fixed-step solve are computed once, for whole steps; a step of any
     # other length would apply the wrong exponentials, so it must fail, never pass silently.
