@@ -183,3 +183,15 @@ def test_compiled_programs_are_freed_when_the_process_is_crowded():
         return
     assert release_if_crowded(0.0) is True
     assert f._cache_size() == 0
+
+
+def test_every_slow_doctest_named_in_conftest_exists():
+    # A misspelt name would silently leave a compiling doctest in the fast tier.
+    import importlib
+
+    import conftest
+
+    for name in conftest.SLOW_DOCTESTS:
+        module, attr = name.rsplit(".", 1)
+        obj = getattr(importlib.import_module(module), attr)
+        assert ">>>" in (obj.__doc__ or ""), name
