@@ -90,12 +90,6 @@ def his():
     return hics_jax.load_setup("bs19-his")
 
 
-# Tests that share compiled functions or expensive module fixtures run on one xdist worker
-# (``--dist loadgroup``): one group per module, so a module fixture is built once and its
-# compiled solves stay in memory for the module's next test. Each notebook (its own kernel)
-# is a group of its own.
-
-
 # Doctests that compile a solve, an optimisation or a lap of their own: the slow tier, with
 # the tests marked ``slow`` (the README's "Run the test suite" describes the two tiers).
 SLOW_DOCTESTS = frozenset({
@@ -124,7 +118,11 @@ SLOW_DOCTESTS = frozenset({
 })
 
 
-# Modules whose fast tests run the same compiled solve share a worker, so it is built once.
+# Tests that share compiled functions or expensive module fixtures run on one xdist worker
+# (``--dist loadgroup``): one group per module, so a module fixture is built once and its
+# compiled solves stay in memory for the module's next test. Each notebook (its own kernel)
+# is a group of its own. Modules whose fast tests run the same compiled solve share a
+# worker, so it is built once.
 SHARED_GROUPS = {"tests/test_core.py": "tests/test_engine.py"}
 
 

@@ -292,6 +292,10 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     return c
 
 
+# A step within this fraction of a step of dividing the duration already counts as whole.
+WHOLE_STEP_SLACK = 1e-9
+
+
 def whole_step(h: float, duration: float) -> float:
     """The step at or below ``h`` that divides ``duration`` into whole steps.
 
@@ -305,9 +309,6 @@ def whole_step(h: float, duration: float) -> float:
     """
     return float(duration / np.ceil(duration / h - WHOLE_STEP_SLACK))
 
-
-# A step within this fraction of a step of dividing the duration already counts as whole.
-WHOLE_STEP_SLACK = 1e-9
 
 
 def whole_step_traced(h: jax.Array, duration: float) -> jax.Array:

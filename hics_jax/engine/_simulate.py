@@ -41,7 +41,14 @@ from ..inputs._profile import RoadProfile, load_profile
 from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, generalized_loads, static_equilibrium
-from ._accuracy import StepChoice, choose_step, pilot_batch, whole_step, whole_step_traced
+from ._accuracy import (
+    WHOLE_STEP_SLACK,
+    StepChoice,
+    choose_step,
+    pilot_batch,
+    whole_step,
+    whole_step_traced,
+)
 from ._lawson import Lawson4
 from ._mappings import release_if_crowded
 from ._metrics import (
@@ -382,7 +389,7 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
         # A driver-chosen fixed step: size the loop for it (``max_steps`` also sizes the
         # reverse pass's checkpoints), with the step's concrete value if it has one.
         try:
-            max_steps = math.ceil(st.duration / float(dt0) - 1e-9) + 1
+            max_steps = math.ceil(st.duration / float(dt0) - WHOLE_STEP_SLACK) + 1
         except (TypeError, jax.errors.ConcretizationTypeError):
             max_steps = cfg.max_steps(st.duration)
     else:
