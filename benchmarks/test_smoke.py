@@ -117,3 +117,23 @@ def test_peers_match_engine_short():
         assert np.max(np.abs(P.numba_run(prob, road) / e - 1)) < 1e-10
         sp, _ = P.scipy_seed(prob, road, 0, 1e-9)
         assert np.max(np.abs(sp / e[0] - 1)[P.RMS_COLS]) < 1e-4
+
+
+@pytest.mark.slow
+def test_road_read_is_consistent_in_the_optimised_build():
+    """A road read at ``s`` within an ulp of a node gives the node's value in every program.
+
+    XLA duplicates the scalar chain ``t -> s -> floor(s/dx)`` into the fusion that slices the
+    node table and into the one that forms the Hermite offset, and LLVM contracts each copy
+    into FMAs its own way; the offset must therefore come from the sliced index, not from a
+    second ``floor``. ``linear_propagator.py --perturb`` is a program where the two copies
+    disagreed at t = 1 s (the rear wheels on node 500): a 1e-15 nudge of one input then moved
+    the metrics by 3e-3. Run in the default (optimised) build, which the tests' conftest
+    otherwise turns off.
+    """
+    env = os.environ | {"JAX_DISABLE_MOST_OPTIMIZATIONS": "0"}
+    run = subprocess.run(
+        [sys.executable, str(HERE / "linear_propagator.py"), "--perturb", "--duration", "2"],
+        capture_output=True, text=True, env=env, timeout=600, check=True)
+    got = json.loads(run.stdout)["perturbed_vs_plain"]
+    assert got["integrals"] < 1e-12 and got["contact"] < 1e-10, got

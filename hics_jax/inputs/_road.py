@@ -375,10 +375,18 @@ def road_eval(road: Road, s: Float[ArrayLike, ""]) -> tuple[Float[Array, "2"], F
 
 
 def _cell(s: Array, s0: float, dx: float, n_points: int) -> tuple[Array, Array]:
-    """Index of the grid cell holding ``s`` (wrapped on the period) and the offset in it."""
+    """Index of the grid cell holding ``s`` (wrapped on the period) and the offset in it.
+
+    The offset is taken from the index itself, not from a second ``floor(u)``: XLA may
+    recompute ``s`` in the fusion that slices the nodes and again in the one that forms
+    ``tau``, each contracted into FMAs its own way, and for ``s`` within an ulp of a node two
+    ``floor`` s can then differ by one, reading the road a whole cell away. From the index,
+    ``tau`` is at worst an ulp outside ``[0, 1]``, where the Hermite cubic is still right.
+    """
     u = (s - s0) / dx
-    cell = jnp.floor(u)
-    return jnp.mod(cell.astype(jnp.int32), n_points), u - cell  # tau in [0, 1)
+    i0 = jnp.mod(jnp.floor(u).astype(jnp.int32), n_points)
+    tau = u - i0.astype(u.dtype)
+    return i0, tau - n_points * jnp.round(tau / n_points)  # undo the wrap: tau in [0, 1)
 
 
 def _hermite(tau, h0, m0, h1, m1, dx):
