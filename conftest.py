@@ -94,6 +94,7 @@ def his():
 # the tests marked ``slow`` (the README's "Run the test suite" describes the two tiers).
 SLOW_DOCTESTS = frozenset({
     "hics_jax.engine._lawson.Lawson4",
+    "hics_jax.engine._linear_rk4.LinearRK4",
     "hics_jax.engine._simulate.RoadSpec",
     "hics_jax.engine._simulate.make_roads",
     "hics_jax.engine._simulate.simulate",

@@ -74,14 +74,19 @@ def test_bilateral_contact_loss_near_the_spectral_gaussian_prediction():
     """For the bilateral linear car the tyre load is a stationary sum of random-phase
     sinusoids: P(lifted) ≈ Φ(-(F0 + mean) / σ) with σ from the spectral prediction. The road's
     fixed amplitudes make its tails a little lighter than Gaussian (kurtosis below 3), so the
-    Monte Carlo fraction sits slightly below, within 10 %."""
+    Monte Carlo fraction sits slightly below, within 10 %.
+
+    At a 2 ms step: the default step is chosen for the RMS/std metrics, and at its 6-8 ms the
+    lifted time, interpolated linearly between step ends, reads 3-5 % low on this road
+    (docs/solver.md), which would blur the comparison."""
     from scipy.stats import norm
 
     from hics_jax.engine import spectral_prediction
 
     setup = hics_jax.load_setup("bs19-passive-linear")
     sc = hics_jax.ConstantSpeed(duration=8.0)
-    res = hics_jax.simulate(setup, sc, seeds=16, road=ROUGH)
+    res = hics_jax.simulate(setup, sc, seeds=16, road=ROUGH,
+                            solver=hics_jax.SolverConfig(dt=2e-3))
     pred = spectral_prediction(setup, sc, ROUGH)
     f0 = np.asarray(hics_jax.models.build_model(setup).static_load)
     for i, w in enumerate(("FL", "RL")):

@@ -49,15 +49,23 @@ def check_contact_metrics(got, want):
 
 
 @pytest.fixture(scope="module")
-def default_runs(passive, his):
-    return {m: h.simulate(s, SHORT, 3) for m, s in (("passive", passive), ("his", his))}
+def default_setups(passive, his):
+    return {"passive": passive, "his": his,
+            "passive-linear": h.load_setup("bs19-passive-linear")}
 
 
-@pytest.mark.parametrize("model", ["passive", "his"])
+@pytest.fixture(scope="module")
+def default_runs(default_setups):
+    return {m: h.simulate(s, SHORT, 3) for m, s in default_setups.items()}
+
+
+DEFAULT_METHOD = {"passive": "rk4", "his": "lawson4", "passive-linear": "linear-rk4"}
+
+
+@pytest.mark.parametrize("model", ["passive", "his", "passive-linear"])
 @pytest.mark.slow
-def test_default_solver_matches_tight_reference(model, default_runs, passive, his):
-    setup = passive if model == "passive" else his
-    ref = h.simulate(setup, SHORT, 3, solver=REFERENCE)
+def test_default_solver_matches_tight_reference(model, default_runs, default_setups):
+    ref = h.simulate(default_setups[model], SHORT, 3, solver=REFERENCE)
     err = np.abs(stack(default_runs[model], INTEGRALS) / stack(ref, INTEGRALS) - 1)
     check_contact_metrics(default_runs[model], ref)
     assert err.max() < 1e-3, f"worst metric error {err.max():.2e} (bar: 0.1%, docs/solver.md)"
@@ -67,10 +75,11 @@ def test_default_solver_matches_tight_reference(model, default_runs, passive, hi
     step = default_runs[model].step
     assert step["rule"] == "pilot" and step["tolerance"] == 1e-3
     assert err.max() <= step["error"] * 1.2 + 1e-9 and step["error"] <= 0.7e-3
-    # Both above the old fixed 2 ms cap; the HIS on Lawson RK4, which its stiffness
-    # (RK4 stable below 0.8 ms) does not hold back.
+    # All above the old fixed 2 ms cap; the HIS on Lawson RK4, which its stiffness (RK4
+    # stable below 0.8 ms) does not hold back; the exactly linear car on RK4 in propagator
+    # form.
     assert step["step"] > 2e-3
-    assert default_runs[model].solver == ("lawson4" if model == "his" else "rk4")
+    assert default_runs[model].solver == DEFAULT_METHOD[model]
 
 
 @pytest.mark.slow

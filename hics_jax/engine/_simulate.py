@@ -32,15 +32,12 @@ from ..inputs import (
     RoadBatch,
     iso8608_road,
     road_batch,
-    road_batch_eval,
-    road_eval,
-    trace_eval,
 )
 from ..inputs._events import RoadEvent, check_road_inputs, compose_road
 from ..inputs._profile import RoadProfile, load_profile
 from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
-from ..models import acceleration, build_model, generalized_loads, static_equilibrium
+from ..models import acceleration, build_model, static_equilibrium
 from ._accuracy import (
     WHOLE_STEP_SLACK,
     StepChoice,
@@ -49,7 +46,9 @@ from ._accuracy import (
     whole_step,
     whole_step_traced,
 )
+from ._excitation import excitation as _excitation
 from ._lawson import Lawson4
+from ._linear_rk4 import LinearRK4, is_exactly_linear
 from ._mappings import release_if_crowded
 from ._metrics import (
     OUTPUTS,
@@ -183,19 +182,6 @@ class BatchConfig:
 
 
 _Static = BatchConfig  # the benchmarks' name for it
-
-
-def _excitation(vehicle, man: LapTrace, road: Road | RoadBatch, t):
-    """Road under the four wheels, its rate, and the loads: ``(4,)`` per road, batch last."""
-    s, v, a_long, a_lat = trace_eval(man, t)
-    at = road_batch_eval if isinstance(road, RoadBatch) else road_eval
-    # Rear wheels at s, front wheels one wheelbase ahead (docs/conventions.md): the rear sees
-    # the same road wheelbase/v later, and the right delay in a lap with varying v.
-    hf, sf = at(road, s + vehicle.wheelbase)
-    hr, sr = at(road, s)
-    y = jnp.concatenate([hf, hr])
-    y_rate = v * jnp.concatenate([sf, sr])
-    return y, y_rate, generalized_loads(vehicle, v, a_lat, a_long)
 
 
 def _vector_field(t, state, args):
@@ -401,9 +387,14 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
     solver = cfg.solver()
     if isinstance(solver, Lawson4) and dt0 is not None and not cfg.adaptive:
         solver = solver.with_propagators(args, jnp.asarray(dt0, dtype))
+    if isinstance(solver, LinearRK4):  # it tracks the contact itself
+        if dt0 is not None and not cfg.adaptive:
+            solver = solver.with_maps(args, jnp.asarray(dt0, dtype))
+    else:
+        solver = _Tracked(solver)
     return diffrax.diffeqsolve(
         term,
-        _Tracked(solver),
+        solver,
         t0=jnp.zeros((), dtype),
         t1=jnp.asarray(st.duration, dtype),
         dt0=jnp.asarray(cfg.first_step if dt0 is None else dt0, dtype),
@@ -792,6 +783,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
     jobs, choices = [], []
     for i, (setup, setup_c, man, cfg) in enumerate(runs):
         anon = _anonymous(setup_c, man)
+        _check_linear(setup_c, cfg.solver)
         if traced:  # no values to run a pilot on: the a-priori rule, inside the trace
             choice = StepChoice(None, None, "fixed" if cfg.solver.dt else (
                 "adaptive" if cfg.solver.adaptive else "a-priori"), cfg.solver.metric_tol)
@@ -835,15 +827,35 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
 
 
 def resolve_method(setup: Setup, cfg: SolverConfig) -> SolverConfig:
-    """``method="auto"`` made concrete for a setup: RK4, or Lawson RK4 where RK4's stable
-    step (``safety`` times the bound) falls below ``STIFF_STEP`` (the HIS)."""
+    """``method="auto"`` made concrete for a setup: RK4; Lawson RK4 where RK4's stable step
+    (``safety`` times the bound) falls below ``STIFF_STEP`` (the HIS); and RK4 in propagator
+    form (``"linear-rk4"``) for an exactly linear setup that is not stiff.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.engine._simulate import resolve_method
+        >>> [resolve_method(hics_jax.load_setup(n), hics_jax.SolverConfig()).method
+        ...  for n in ("bs19-passive", "bs19-passive-linear", "bs19-his")]
+        ['rk4', 'linear-rk4', 'lawson4']
+    """
+    model = build_model(setup)
     if cfg.method != "auto":
         return cfg
     from ._solver import STIFF_STEP
 
     rk4 = dataclasses.replace(cfg, method="rk4")
-    stiff = cfg.safety * float(stability_bound(build_model(setup), rk4)) < STIFF_STEP
-    return dataclasses.replace(cfg, method="lawson4") if stiff else rk4
+    if cfg.safety * float(stability_bound(model, rk4)) < STIFF_STEP:
+        return dataclasses.replace(cfg, method="lawson4")
+    return dataclasses.replace(cfg, method="linear-rk4") if is_exactly_linear(model) else rk4
+
+
+def _check_linear(setup: Setup, cfg: SolverConfig) -> None:
+    """Refuse ``linear-rk4`` for a setup that is not exactly linear (a static property, so
+    this holds for a traced setup too)."""
+    if cfg.method == "linear-rk4" and not is_exactly_linear(build_model(setup)):
+        raise InputError(
+            f"solver: linear-rk4 takes exactly linear setups only (linear dampers, linear "
+            f"tyres, no travel stops); {setup.name} is not (use rk4 or auto)")
 
 
 def _check_forced_step(setup: Setup, cfg: SolverConfig) -> None:

@@ -23,6 +23,7 @@ ADAPTIVE = {
 FIXED = {
     "rk4": None,  # classic RK4, _RK4 below
     "lawson4": None,  # Lawson RK4 on the setup's linearisation, engine/_lawson.py
+    "linear-rk4": None,  # RK4 as one product a step, exactly linear setups: _linear_rk4.py
     "heun": diffrax.Heun,
     "midpoint": diffrax.Midpoint,
     "ralston": diffrax.Ralston,
@@ -32,8 +33,8 @@ FIXED = {
 # passive cars is 3-6 ms): the setup is stiff, and Lawson RK4 takes over under "auto".
 STIFF_STEP = 2e-3
 # Where each fixed-step method's stability region meets the negative real axis (|h λ|).
-STABILITY_LIMIT = {"rk4": 2.785, "heun": 2.0, "midpoint": 2.0, "ralston": 2.0,
-                   "tsit5-fixed": 3.5}
+STABILITY_LIMIT = {"rk4": 2.785, "linear-rk4": 2.785, "heun": 2.0, "midpoint": 2.0,
+                   "ralston": 2.0, "tsit5-fixed": 3.5}
 
 
 def _axpy(y, h, k):
@@ -82,13 +83,14 @@ class SolverConfig:
     """How each seed is integrated: a method by name, or diffrax objects.
 
     Attributes:
-        method: ``"auto"`` (default: ``"rk4"``, or ``"lawson4"`` for a setup whose RK4 step
-            would be held by stability below :data:`STIFF_STEP`, like the HIS), a name —
-            ``"tsit5"``, ``"dopri5"``, ``"dopri8"``, ``"bosh3"``, ``"kvaerno5"``,
+        method: ``"auto"`` (default: ``"rk4"``; ``"lawson4"`` for a setup whose RK4 step
+            would be held by stability below :data:`STIFF_STEP`, like the HIS; and
+            ``"linear-rk4"`` for an exactly linear one, like ``bs19-passive-linear``), a
+            name — ``"tsit5"``, ``"dopri5"``, ``"dopri8"``, ``"bosh3"``, ``"kvaerno5"``,
             ``"kvaerno3"`` (adaptive, PID step control) or ``"rk4"``, ``"heun"``,
-            ``"midpoint"``, ``"ralston"``, ``"tsit5-fixed"``, ``"lawson4"`` (fixed step
-            ``dt``) — or any
-            ``diffrax.AbstractSolver`` instance.
+            ``"midpoint"``, ``"ralston"``, ``"tsit5-fixed"``, ``"lawson4"``,
+            ``"linear-rk4"`` (fixed step ``dt``; the last for exactly linear setups only)
+            — or any ``diffrax.AbstractSolver`` instance.
         controller: a ``diffrax.AbstractStepSizeController`` to use instead of the method's
             default (PID for the adaptive names, constant steps otherwise). A solver object
             without a controller, or with ``diffrax.ConstantStepSize()``, takes fixed steps
@@ -195,6 +197,10 @@ class SolverConfig:
             from ._lawson import Lawson4
 
             return Lawson4()
+        if self.method == "linear-rk4":
+            from ._linear_rk4 import LinearRK4
+
+            return LinearRK4()
         cls = ADAPTIVE.get(self.method) or FIXED[self.method]
         if self.method.startswith("kvaerno"):
             return cls(root_finder=diffrax.VeryChord(rtol=self.rtol, atol=self.atol))

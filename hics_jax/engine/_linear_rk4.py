@@ -1,0 +1,173 @@
+"""Classic RK4 in propagator form, for a setup whose equations of motion are exactly linear.
+
+With linear dampers, bilateral linear tyres and no travel stops the 14 states obey
+
+    x' = A x + B u(t) + L(t),    u = [y, y'] (road heights and rates), L = M⁻¹ Q (the loads),
+
+with ``A`` and ``B`` from :func:`~hics_jax.models.state_space`. One classic RK4 step reads the
+inputs at ``t``, ``t + h/2`` and ``t + h`` only, and is linear in all of them, so it collapses
+to one product per step,
+
+    x⁺ = Pₓ x + P_u [u(t), u(t+h/2), u(t+h)] + P_L [L(t), L(t+h/2), L(t+h)],
+
+with ``Pₓ = I + hA + (hA)²/2 + (hA)³/6 + (hA)⁴/24`` and ``P_u``, ``P_L`` the same stage sums
+applied to the inputs (:func:`rk4_maps`). The states are RK4's to rounding, and so are its
+stability region (the engine's stability bound holds unchanged) and its order. The matrices
+depend on the setup and the step only, so a batch shares them: each step is one
+``(14, 38) @ (38, B)`` GEMM instead of four evaluations of the vector field.
+
+The metric integrals are taken by the trapezoid rule on the step-end outputs, not at RK4's
+four stages: 15 outputs a step instead of 60. For a stationary response the trapezoid rule
+on a uniform grid is exact but for its end corrections, and on the paper's passive-linear
+car it is as accurate as RK4's own quadrature at the steps that matter (docs/solver.md),
+so the engine's step pilot picks the same or a larger step. The contact tracking is folded
+into the step from its end state, as the engine does for every method.
+
+The solver is a diffrax ``AbstractSolver``; :meth:`LinearRK4.with_maps` precomputes the maps
+for whole steps of one length (what the engine takes), and a bare ``LinearRK4()`` computes
+them in ``init``. Everything is differentiable in the setup.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import diffrax
+import jax
+import jax.numpy as jnp
+
+from ..models import CarModel, state_space
+from ._excitation import excitation
+from ._metrics import contact_observation, outputs, track_step
+
+N_INPUTS = 8  # u = [y (4), y' (4)]
+N_LOADS = 7
+
+
+def is_exactly_linear(model: CarModel) -> bool:
+    """Whether ``model``'s equations of motion are affine in the state and the inputs:
+    linear dampers, bilateral linear tyres, no travel stops (a static property of the setup).
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import build_model
+        >>> [is_exactly_linear(build_model(hics_jax.load_setup(n)))
+        ...  for n in ("bs19-passive-linear", "bs19-passive")]
+        [True, False]
+    """
+    return (model.tyre.contact == "linear" and model.stops is None
+            and all(d.law == "linear" for d in model.dampers))
+
+
+def rk4_maps(a, b, h):
+    """``(Pₓ, P_v)`` of one RK4 step of ``x' = A x + B v(t)``, with ``v`` read at ``t``,
+    ``t + h/2`` and ``t + h``: ``x⁺ = Pₓ x + P_v [v(t), v(t+h/2), v(t+h)]``.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> a, b = jnp.array([[-2.0]]), jnp.array([[1.0]])
+        >>> px, pv = rk4_maps(a, b, 0.1)
+        >>> round(float(px[0, 0]), 8)  # 1 - 0.2 + 0.02 - 0.004/3 + 0.0002/3
+        0.81873333
+        >>> float(px[0, 0] * 0.5 + pv.sum())  # x = 1/2 is the steady state under v = 1
+        0.5
+    """
+    n, m = b.shape
+    eye = jnp.eye(n, dtype=a.dtype)
+    zero = jnp.zeros_like(b)
+    # which input each stage reads: t, t + h/2, t + h/2, t + h
+    reads = [jnp.concatenate([b if j == k else zero for j in range(3)], axis=1)
+             for k in (0, 1, 1, 2)]
+    stage_x, stage_v = eye, jnp.zeros((n, 3 * m), a.dtype)
+    sum_x, sum_v = jnp.zeros_like(eye), jnp.zeros_like(stage_v)
+    for read, frac, weight in zip(reads, (0.5, 0.5, 1.0, None), (1.0, 2.0, 2.0, 1.0),
+                                  strict=True):
+        kx, kv = a @ stage_x, a @ stage_v + read
+        sum_x, sum_v = sum_x + weight * kx, sum_v + weight * kv
+        if frac is not None:
+            stage_x, stage_v = eye + (frac * h) * kx, (frac * h) * kv
+    return eye + (h / 6.0) * sum_x, (h / 6.0) * sum_v
+
+
+def step_maps(model: CarModel, h):
+    """The setup's ``(W_x, W_L)`` for steps of length ``h``: ``x⁺ = W_x [x, u0, uh, u1] +
+    W_L [L0, Lh, L1]`` (14 × 38 and 14 × 21)."""
+    a, b_y, b_v = state_space(model)
+    to_rate = jnp.concatenate([jnp.zeros((7, N_LOADS), a.dtype), jnp.diag(1.0 / model.mass)])
+    b = jnp.concatenate([b_y, b_v, to_rate], axis=1)
+    px, pv = rk4_maps(a, b, h)
+    per = N_INPUTS + N_LOADS
+    road = [j for k in range(3) for j in range(k * per, k * per + N_INPUTS)]
+    loads = [j for k in range(3) for j in range(k * per + N_INPUTS, (k + 1) * per)]
+    return jnp.concatenate([px, pv[:, jnp.array(road)]], axis=1), pv[:, jnp.array(loads)]
+
+
+def _times(w, z):
+    return jnp.tensordot(w, z, axes=1)
+
+
+class LinearRK4(diffrax.AbstractSolver):
+    """RK4 in propagator form for an exactly linear setup, on the engine's state
+    ``(x, integrals, tracking)`` (module doc). ``args`` are the engine's
+    ``(model, vehicle, trace, road, o_ref)``.
+
+    Example:
+        >>> import hics_jax
+        >>> res = hics_jax.simulate(hics_jax.load_setup("bs19-passive-linear"),
+        ...                         hics_jax.ConstantSpeed(duration=0.5), seeds=2,
+        ...                         solver=hics_jax.SolverConfig(method="linear-rk4", dt=4e-3))
+        >>> bool(res.ok.all()), res.solver
+        (True, 'linear-rk4')
+    """
+
+    # ``(W_x, W_L, h)`` computed before the solve, so that the step loop holds them as
+    # constants and a reverse pass checkpoints the state alone.
+    maps: tuple | None = None
+
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
+
+    def with_maps(self, args, h) -> LinearRK4:
+        """This solver with its maps for steps of length ``h`` computed now."""
+        return LinearRK4(maps=(*step_maps(args[0], h), h))
+
+    def order(self, terms):
+        return 4
+
+    def init(self, terms, t0, t1, y0, args):
+        if self.maps is not None:
+            return None
+        h = t1 - t0
+        return (*step_maps(args[0], h), h)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del made_jump
+        w_x, w_l, h_ref = solver_state if self.maps is None else self.maps
+        model, vehicle, trace, road, ref = args
+        h = t1 - t0
+        # As in Lawson4: whole steps differ from h_ref by the rounding of t0 and t1 only.
+        eps = jnp.finfo(h.dtype).eps
+        slack = jnp.maximum(1e-9 * jnp.abs(h_ref), 8 * eps * (jnp.abs(t1) + jnp.abs(h_ref)))
+        same = jnp.abs(h - h_ref) <= slack
+        if self.maps is None:
+            w_x, w_l = jax.lax.cond(same, lambda: (w_x, w_l), lambda: step_maps(model, h))
+            result = diffrax.RESULTS.successful
+        else:
+            result = diffrax.RESULTS.where(
+                same, diffrax.RESULTS.successful, diffrax.RESULTS.internal_error)
+        x0, acc0, tr0 = y0
+        y0_road, r0, l0 = excitation(vehicle, trace, road, t0)
+        yh, rh, lh = excitation(vehicle, trace, road, t0 + 0.5 * h)
+        y1, r1, l1 = excitation(vehicle, trace, road, t1)
+        z = jnp.concatenate([x0, y0_road, r0, yh, rh, y1, r1])
+        forced = _times(w_l, jnp.concatenate([l0, lh, l1]))  # shared by the batch
+        x1 = _times(w_x, z) + forced.reshape(forced.shape + (1,) * (z.ndim - 1))
+        o0 = outputs(model, x0[:7], x0[7:], y0_road, r0) - ref
+        o1 = outputs(model, x1[:7], x1[7:], y1, r1) - ref
+        acc1 = acc0 + (0.5 * h) * jnp.stack([o0 + o1, o0 * o0 + o1 * o1])
+        tr1 = track_step(tr0, contact_observation(model, x1[:7], x1[7:], y1, r1), h)
+        y1_state = (x1, acc1, tr1)
+        return y1_state, None, dict(y0=y0, y1=y1_state), solver_state, result
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
