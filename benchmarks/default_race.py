@@ -4,7 +4,8 @@
         python benchmarks/default_race.py [--seeds 256] [--duration 24] [--models ...]
 
 For each model: the first ``simulate`` (compile, step pilot, solve) and a second one of the
-same case (compiled, step remembered) are timed apart; seeds/s is the second's. The
+same case (compiled, step remembered) are timed apart; seeds/s is the second's, and the
+second's roads and solve are also timed apart (``roads_s``, ``solve_s``). The
 gradient cost is ``value_and_grad`` of a mean metric with respect to two setup parameters
 over the forward pass, both jitted on one device at the step the default chose (timed after
 a warm-up call, ``block_until_ready``). Prints JSON; benchmarks/README.md reads it.
@@ -54,6 +55,38 @@ def numba_peer(name: str, seeds: int, duration: float) -> dict:
             "threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count()))}
 
 
+def roads_and_solve(setup, sc, seeds: int, res, chunk: int = 256) -> dict:
+    """The second call's two parts timed apart, with the driver's own compiled functions and
+    chunks (every device): generating the roads, and solving on them. The Numba peer is
+    handed its roads, so its seeds/s compares with the solve's."""
+    import dataclasses
+
+    from hics_jax.engine import _simulate as S
+
+    setup_c, trace = S.prepare(setup, sc)
+    cfg = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig())
+    cfg = dataclasses.replace(cfg, solver=S.resolve_method(setup_c, cfg.solver))
+    n_dev = len(jax.local_devices())
+    chunk = max(n_dev, min(chunk, seeds) // n_dev * n_dev)
+    make = S._compiled_roads(S._road_key(cfg), n_dev, jnp.float64)
+    solve = S._compiled(cfg, n_dev)
+    anon = S._anonymous(setup_c, trace)
+    step = jnp.asarray(res.step["step"])
+    ms = jnp.asarray(0, jnp.int64)
+    idx = [jnp.arange(c, c + chunk) for c in range(0, seeds, chunk)]
+    jax.block_until_ready(solve(*anon, make(idx[0], ms), step))  # compiled already: a check
+    t = time.perf_counter()
+    roads = [jax.block_until_ready(make(i, ms)) for i in idx]
+    t_roads = time.perf_counter() - t
+    t = time.perf_counter()
+    for r in roads:
+        jax.block_until_ready(solve(*anon, r, step))
+    t_solve = time.perf_counter() - t
+    n = chunk * len(idx)
+    return {"roads_s": t_roads, "solve_s": t_solve, "solve_seeds_per_s": n / t_solve,
+            "chunk": chunk}
+
+
 def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = False,
          bench: bool = False) -> dict:
     if bench:
@@ -68,6 +101,7 @@ def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = 
     out = {"solver": res.solver, "step": res.step, "first_call_s": first,
            "second_call_s": second, "seeds_per_s": seeds / second, "seeds": seeds,
            "devices": len(jax.local_devices())}
+    out |= roads_and_solve(setup, sc, seeds, res)
     print(json.dumps({name: out}), flush=True)
     if numba:
         out["numba"] = numba_peer(name, seeds, duration)
