@@ -156,18 +156,19 @@ class LinearRK4(diffrax.AbstractSolver):
             result = diffrax.RESULTS.where(
                 same, diffrax.RESULTS.successful, diffrax.RESULTS.internal_error)
         x0, acc0, tr0 = y0
-        y0_road, r0, l0 = excitation(vehicle, trace, road, t0)
-        yh, rh, lh = excitation(vehicle, trace, road, t0 + 0.5 * h)
-        y1, r1, l1 = excitation(vehicle, trace, road, t1)
-        z = jnp.concatenate([x0, y0_road, r0, yh, rh, y1, r1])
-        forced = _times(w_l, jnp.concatenate([l0, lh, l1]))  # shared by the batch
+        # the road under the wheels, its rate and the loads at t0, the midpoint and t1
+        road0, rate0, load0 = excitation(vehicle, trace, road, t0)
+        road_h, rate_h, load_h = excitation(vehicle, trace, road, t0 + 0.5 * h)
+        road1, rate1, load1 = excitation(vehicle, trace, road, t1)
+        z = jnp.concatenate([x0, road0, rate0, road_h, rate_h, road1, rate1])
+        forced = _times(w_l, jnp.concatenate([load0, load_h, load1]))  # shared by the batch
         x1 = _times(w_x, z) + forced.reshape(forced.shape + (1,) * (z.ndim - 1))
-        o0 = outputs(model, x0[:7], x0[7:], y0_road, r0) - ref
-        o1 = outputs(model, x1[:7], x1[7:], y1, r1) - ref
+        o0 = outputs(model, x0[:7], x0[7:], road0, rate0) - ref
+        o1 = outputs(model, x1[:7], x1[7:], road1, rate1) - ref
         acc1 = acc0 + (0.5 * h) * jnp.stack([o0 + o1, o0 * o0 + o1 * o1])
-        tr1 = track_step(tr0, contact_observation(model, x1[:7], x1[7:], y1, r1), h)
-        y1_state = (x1, acc1, tr1)
-        return y1_state, None, dict(y0=y0, y1=y1_state), solver_state, result
+        tr1 = track_step(tr0, contact_observation(model, x1[:7], x1[7:], road1, rate1), h)
+        y1 = (x1, acc1, tr1)
+        return y1, None, dict(y0=y0, y1=y1), solver_state, result
 
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)

@@ -838,11 +838,11 @@ def resolve_method(setup: Setup, cfg: SolverConfig) -> SolverConfig:
         ...  for n in ("bs19-passive", "bs19-passive-linear", "bs19-his")]
         ['rk4', 'linear-rk4', 'lawson4']
     """
-    model = build_model(setup)
     if cfg.method != "auto":
         return cfg
     from ._solver import STIFF_STEP
 
+    model = build_model(setup)
     rk4 = dataclasses.replace(cfg, method="rk4")
     if cfg.safety * float(stability_bound(model, rk4)) < STIFF_STEP:
         return dataclasses.replace(cfg, method="lawson4")
