@@ -39,6 +39,8 @@ import diffrax
 import jax
 import jax.numpy as jnp
 
+from ._step_constants import same_step, step_constants
+
 
 def _linear_part(args):
     from ..models import state_space
@@ -95,21 +97,11 @@ class Lawson4(diffrax.AbstractSolver):
         del made_jump
         a, e_ref, e2_ref, h_ref = solver_state if self.propagators is None else self.propagators
         h = t1 - t0
-        # Whole steps differ only by the rounding of t0 and t1: a few ulps of t1 (in float32
-        # at t = 24 s, 1e-4 of a step), which no propagator needs to be recomputed for.
-        eps = jnp.finfo(h.dtype).eps
-        slack = jnp.maximum(1e-9 * jnp.abs(h_ref), 8 * eps * (jnp.abs(t1) + jnp.abs(h_ref)))
-        same = jnp.abs(h - h_ref) <= slack
-        if self.propagators is None:
-            e, e2 = jax.lax.cond(same, lambda: (e_ref, e2_ref), lambda: _propagators(a, h))
-            result = diffrax.RESULTS.successful
-        else:
-            # Precomputed for whole steps, which every step then is: no second pair of
-            # exponentials in the loop (expm is a large program to compile). A step of
-            # another length would be wrong, so it fails the solve rather than pass.
-            e, e2 = e_ref, e2_ref
-            result = diffrax.RESULTS.where(
-                same, diffrax.RESULTS.successful, diffrax.RESULTS.internal_error)
+        # Precomputed for the engine's whole steps: no second pair of exponentials in the
+        # loop (expm is a large program to compile).
+        (e, e2), result = step_constants(
+            (e_ref, e2_ref), same_step(h, h_ref, t1), lambda: _propagators(a, h),
+            precomputed=self.propagators is not None)
         half = 0.5 * h
         x0, acc0, tr0 = y0
 

@@ -33,12 +33,12 @@ from __future__ import annotations
 from typing import ClassVar
 
 import diffrax
-import jax
 import jax.numpy as jnp
 
 from ..models import CarModel, state_space
 from ._excitation import excitation
 from ._metrics import contact_observation, outputs, track_step
+from ._step_constants import same_step, step_constants
 
 N_INPUTS = 8  # u = [y (4), y' (4)]
 N_LOADS = 7
@@ -145,16 +145,9 @@ class LinearRK4(diffrax.AbstractSolver):
         w_x, w_l, h_ref = solver_state if self.maps is None else self.maps
         model, vehicle, trace, road, ref = args
         h = t1 - t0
-        # As in Lawson4: whole steps differ from h_ref by the rounding of t0 and t1 only.
-        eps = jnp.finfo(h.dtype).eps
-        slack = jnp.maximum(1e-9 * jnp.abs(h_ref), 8 * eps * (jnp.abs(t1) + jnp.abs(h_ref)))
-        same = jnp.abs(h - h_ref) <= slack
-        if self.maps is None:
-            w_x, w_l = jax.lax.cond(same, lambda: (w_x, w_l), lambda: step_maps(model, h))
-            result = diffrax.RESULTS.successful
-        else:
-            result = diffrax.RESULTS.where(
-                same, diffrax.RESULTS.successful, diffrax.RESULTS.internal_error)
+        (w_x, w_l), result = step_constants(
+            (w_x, w_l), same_step(h, h_ref, t1), lambda: step_maps(model, h),
+            precomputed=self.maps is not None)
         x0, acc0, tr0 = y0
         # the road under the wheels, its rate and the loads at t0, the midpoint and t1
         road0, rate0, load0 = excitation(vehicle, trace, road, t0)
