@@ -103,3 +103,29 @@ def test_gradient_through_linear_rk4_matches_finite_differences(linear):
     fd = (mean_bounce(k0 + eps) - mean_bounce(k0 - eps)) / (2 * eps)
     assert float(g) != 0.0
     np.testing.assert_allclose(float(g), float(fd), rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_auto_under_a_trace_takes_linear_rk4_for_the_linear_car(linear):
+    """Linearity is structural, so ``auto`` knows it under ``jax.grad`` too: the gradient is
+    that of ``linear-rk4`` at the a-priori step, the same stability rule as RK4's."""
+    from functools import partial
+
+    from hics_jax.engine._stability import stable_step
+
+    sc = h.ConstantSpeed(duration=1.0)
+    seen = []
+
+    def mean_bounce(k_f, solver):
+        s = eqx.tree_at(lambda x: x.suspension.k_f, linear, k_f)
+        res = h.simulate(s, sc, 2, solver=solver)
+        seen.append(res.solver)
+        return jnp.mean(res.metrics["bounce_rms"])
+
+    k0 = jnp.asarray(linear.suspension.k_f)
+    g_auto = jax.grad(partial(mean_bounce, solver=h.SolverConfig()))(k0)
+    dt = float(stable_step(build_model(linear), h.SolverConfig(method="linear-rk4")))
+    pinned = h.SolverConfig(method="linear-rk4", dt=dt)
+    g_pinned = jax.grad(partial(mean_bounce, solver=pinned))(k0)
+    assert seen == ["linear-rk4", "linear-rk4"]
+    np.testing.assert_allclose(float(g_auto), float(g_pinned), rtol=1e-9)

@@ -785,6 +785,11 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         anon = _anonymous(setup_c, man)
         _check_linear(setup_c, cfg.solver)
         if traced:  # no values to run a pilot on: the a-priori rule, inside the trace
+            if cfg.solver.method == "auto" and is_exactly_linear(build_model(setup_c)):
+                # linearity is structural, so it is known under a trace too (stiffness is
+                # not; the a-priori rule keeps either method stable, with RK4's region)
+                cfg = dataclasses.replace(
+                    cfg, solver=dataclasses.replace(cfg.solver, method="linear-rk4"))
             choice = StepChoice(None, None, "fixed" if cfg.solver.dt else (
                 "adaptive" if cfg.solver.adaptive else "a-priori"), cfg.solver.metric_tol)
         else:
