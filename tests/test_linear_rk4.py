@@ -129,3 +129,36 @@ def test_auto_under_a_trace_takes_linear_rk4_for_the_linear_car(linear):
     g_pinned = jax.grad(partial(mean_bounce, solver=pinned))(k0)
     assert seen == ["linear-rk4", "linear-rk4"]
     np.testing.assert_allclose(float(g_auto), float(g_pinned), rtol=1e-9)
+
+
+@pytest.mark.slow
+def test_precomputed_maps_fail_a_step_of_another_length_and_a_bare_solver_recomputes(linear):
+    """The engine's maps are for its whole steps: a step of another length must fail, never
+    apply the wrong matrices; a bare ``LinearRK4()`` recomputes them for that step instead."""
+    import diffrax
+
+    from hics_jax.engine import BatchConfig, make_roads, prepare, track_start
+    from hics_jax.engine import _simulate as S
+    from hics_jax.engine._linear_rk4 import LinearRK4
+
+    setup, trace = prepare(linear, h.ConstantSpeed(duration=1.0))
+    cfg = BatchConfig.for_trace(trace, solver=h.SolverConfig(method="linear-rk4"))
+    table = make_roads(jnp.arange(2), jnp.asarray(0), cfg)
+    model = build_model(setup)
+    x0, ref = S._initial_batch(model, setup.vehicle, trace, table)
+    args = (model, setup.vehicle, trace, table, ref)
+    y0 = (x0, jnp.zeros((2, 15, 2)), track_start(S._observe(jnp.zeros(()), x0, args)))
+    term = diffrax.ODETerm(S._vector_field)
+    h4, h5 = jnp.asarray(0.004), jnp.asarray(0.005)
+
+    def step(solver, h):
+        state = solver.init(term, jnp.asarray(0.0), h, y0, args)
+        return solver.step(term, jnp.asarray(0.0), h, y0, args, state, False)
+
+    fixed = LinearRK4().with_maps(args, h4)
+    assert step(fixed, h4)[-1] == diffrax.RESULTS.successful
+    assert step(fixed, h5)[-1] != diffrax.RESULTS.successful
+    bare, pinned = step(LinearRK4(), h5), step(LinearRK4().with_maps(args, h5), h5)
+    assert bare[-1] == diffrax.RESULTS.successful
+    np.testing.assert_array_equal(bare[0][0], pinned[0][0])
+    assert not np.allclose(bare[0][0], step(fixed, h5)[0][0])  # the h4 maps would be wrong
