@@ -19,6 +19,12 @@ os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 # cheaper build (no LLVM -O2) takes a quarter less. Metrics agree with the default build to
 # rounding (1e-12 relative); every process of the run builds alike, so bitwise checks hold.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+# XLA's classic CPU emitters, which the library asks for in its own programs
+# (hics_jax/_xla.py): the tests' own jits and every subprocess build the same way. They halve
+# the build time of a solve against the newer emitters.
+if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
 
 import jax
 

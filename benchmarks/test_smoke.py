@@ -32,7 +32,8 @@ def a_priori():
 @pytest.mark.slow
 def test_throughput_smoke(tmp_path):
     out = tmp_path / "smoke.json"
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
+    env = {**os.environ, "XLA_FLAGS": flags.strip()}
     r = subprocess.run(
         [sys.executable, str(HERE / "throughput.py"), "--smoke", "--models", "bs19-passive",
          "--skip", "memory", "--out", str(out)],

@@ -1,5 +1,6 @@
 """Small shared builders for tests (kept out of conftest so tests can import them)."""
 
+import os
 from pathlib import Path
 
 import equinox as eqx
@@ -69,3 +70,8 @@ def execute_notebook(path, cwd) -> None:
     first = next(c for c in nb.cells if c.cell_type == "code")
     text = "".join(o.get("text", "") for o in first.outputs if o.get("output_type") == "stream")
     assert "SMALL" in text, text
+
+
+def xla_flags_with_devices(n: int) -> str:
+    """This run's ``XLA_FLAGS`` (the suite's build options) with ``n`` host CPU devices."""
+    return f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={n}".strip()

@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import xla_flags_with_devices
 
 import hics_jax as h
 from hics_jax.cli import main
@@ -113,7 +114,7 @@ def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
         " chunk_size=4)\n"
         "print(json.dumps({k: np.asarray(v).tolist() for k, v in r.metrics.items()}))\n"
     )
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+    env = dict(os.environ, XLA_FLAGS=xla_flags_with_devices(2),
                JAX_PLATFORMS="cpu")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          check=True, timeout=600)
@@ -255,7 +256,7 @@ def test_large_chunk_on_two_devices_does_not_deadlock():
         "               chunk_size=4096, progress=False, solver=h.SolverConfig(metric_tol=None))\n"
         "print(len(jax.devices()), bool(r.ok.all()))\n"
     )
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    env = dict(os.environ, XLA_FLAGS=xla_flags_with_devices(2))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=240)
     assert out.returncode == 0, out.stderr[-2000:]

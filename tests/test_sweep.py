@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from helpers import xla_flags_with_devices
 
 from hics_jax.cli import main
 from hics_jax.sweep import assemble, load_study
@@ -38,7 +39,7 @@ def write(tmp: Path, text: str, name="study.toml") -> Path:
 
 
 def env_one_device():
-    return dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1",
+    return dict(os.environ, XLA_FLAGS=xla_flags_with_devices(1),
                 JAX_PLATFORMS="cpu")
 
 

@@ -26,6 +26,7 @@ from .._concrete import concrete_float
 from .._errors import InputError
 from .._precision import run_dtype
 from .._setup import Setup
+from .._xla import filter_jit, jit
 from ..inputs import (
     LapTrace,
     Road,
@@ -590,11 +591,11 @@ def _compiled_solve(st: BatchConfig, n_devices: int):
         return solve_batch(setup, man, None, None, st, roads=roads, step=step)
 
     if n_devices <= 1:
-        return eqx.filter_jit(solve_chunk)
+        return filter_jit(solve_chunk)
     from jax.sharding import PartitionSpec
 
     rep, shard = PartitionSpec(), PartitionSpec("seeds")
-    return eqx.filter_jit(
+    return filter_jit(
         _sharded(solve_chunk, n_devices, (rep, rep, _road_specs(st), rep), shard))
 
 
@@ -607,11 +608,11 @@ def _compiled_roads(st: BatchConfig, n_devices: int, dtype):
         return make_roads(idx, ms, st, dtype)
 
     if n_devices <= 1:
-        return jax.jit(generate_roads)
+        return jit(generate_roads)
     from jax.sharding import PartitionSpec
 
     specs = (PartitionSpec("seeds"), PartitionSpec())
-    return jax.jit(_sharded(generate_roads, n_devices, specs, _road_specs(st)))
+    return jit(_sharded(generate_roads, n_devices, specs, _road_specs(st)))
 
 
 def _road_key(st: BatchConfig) -> BatchConfig:

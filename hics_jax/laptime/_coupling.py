@@ -42,6 +42,7 @@ from .._concrete import concrete_float
 from .._errors import InputError
 from .._precision import run_dtype
 from .._setup import LapTimeParams, Setup
+from .._xla import filter_jit
 from ..engine import BatchConfig, RoadSpec, SolverConfig, solve_batch
 from ..inputs import LapTrace
 from ..inputs._track import Track, load_track
@@ -180,7 +181,7 @@ def _ride_solve(batch: BatchConfig):
         out = solve_batch(setup, trace, None, None, batch, roads=roads)
         return out.histories, out.status
 
-    return eqx.filter_jit(run)
+    return filter_jit(run)
 
 
 def _anonymous(setup: Setup) -> Setup:
@@ -227,7 +228,7 @@ class RideOnLap(eqx.Module):
     lifted_share: Float[Array, " B"]
 
 
-@eqx.filter_jit
+@filter_jit
 def ride_on_lap(setup: Setup, params: LapTimeParams, car: LapCar, hist, trace_s_at_save,
                 v_at_save, mesh: LapMesh, n_avg: int) -> RideOnLap:
     """Turn saved ride outputs ``(B, S, 19)`` into the lap's per-interval inputs."""
@@ -296,7 +297,7 @@ def _lap_inputs(car: LapCar, params: LapTimeParams, ride: RideOnLap, off: tuple[
     return aero, dgrip
 
 
-@eqx.filter_jit
+@filter_jit
 def _one_lap(car: LapCar, mesh: LapMesh, aero, dgrip):
     return run_lap(car, mesh, aero, dgrip)
 

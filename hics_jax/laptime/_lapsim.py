@@ -32,6 +32,7 @@ from .._concrete import concrete_float
 from .._constants import GRAVITY
 from .._errors import InputError
 from .._setup import Scalar, Vehicle
+from .._xla import filter_jit
 from ..inputs._lapsim import _V_CAP, _V_EPS, clothoid_curvature
 from ..inputs._track import Track, load_track
 
@@ -325,7 +326,7 @@ def run_lap(car: LapCar, mesh: LapMesh, aero=None, dgrip=None) -> Lap:
                t_mesh=jnp.interp(s, sg, t_new), raw=raw)
 
 
-@eqx.filter_jit
+@filter_jit
 def _lap_time_jit(car: LapCar, mesh: LapMesh):
     return run_lap(car, mesh).lap_time
 

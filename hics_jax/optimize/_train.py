@@ -32,6 +32,7 @@ import optax
 from .._errors import InputError
 from .._io import atomic_write_text
 from .._setup import Setup
+from .._xla import jit
 from ..laptime import LapTimeConfig
 from ._constraints import Limits, constraint_report, penalty
 from ._laptime import OBJECTIVES, LapTimeEvaluator
@@ -253,7 +254,7 @@ def _loss(theta, base, setup, traces, norm_train, seeds, statics):
 # One compiled training step per problem shape, shared by every run and resume in a process:
 # an eager grad would re-trace the whole solve at every step. The traces are arguments, built
 # once from the baseline outside the jit (the optimiser never frees the vehicle).
-_train_step = jax.jit(jax.value_and_grad(_loss, has_aux=True), static_argnums=(6,))
+_train_step = jit(jax.value_and_grad(_loss, has_aux=True), static_argnums=(6,))
 
 
 class _Evaluator:

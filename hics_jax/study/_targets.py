@@ -30,7 +30,6 @@ import math
 import textwrap
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
@@ -41,6 +40,7 @@ from .._constants import GRAVITY
 from .._errors import InputError
 from .._io import atomic_write_text
 from .._setup import Setup
+from .._xla import jit
 from ..models import build_model, generalized_loads, modes, static_equilibrium
 from ..optimize._constraints import RAD2DEG, roll_gradient
 
@@ -90,7 +90,7 @@ def _gradients_eager(setup: Setup) -> tuple[Array, Array]:
 
 
 # Compiled once per setup structure: the solves evaluate both gradients hundreds of times.
-_gradients = jax.jit(_gradients_eager)
+_gradients = jit(_gradients_eager)
 
 
 def gradients(setup: Setup) -> tuple[float, float]:

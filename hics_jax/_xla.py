@@ -1,0 +1,99 @@
+"""How the library's programs are built by XLA: one option, set per program, never per process.
+
+On CPU, XLA's newer fusion emitters take about twice as long to build this engine's programs
+as its classic emitters, and the programs they build run 1.4-1.9x slower (a 14-state car
+over rows of seeds is many small elementwise fusions; ``benchmarks/README.md`` has the
+numbers). So every program the library compiles asks for the classic emitters through
+``jax.jit``'s ``compiler_options``, which changes nothing for the user's own programs.
+
+- A user's ``XLA_FLAGS`` that sets the same option wins: the library then asks for nothing.
+- A backend that is not the CPU, or a jaxlib that no longer knows the option, gets nothing.
+- The choice is made at the first compile, not at import, so importing ``hics_jax`` still
+  starts no JAX backend.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from collections.abc import Callable
+from typing import Any
+
+import equinox as eqx
+import jax
+import numpy as np
+
+CPU_OPTION = "xla_cpu_use_fusion_emitters"
+
+
+@functools.cache
+def compiler_options() -> dict[str, Any]:
+    """The XLA options the library's programs are built with on this backend.
+
+    Returns:
+        ``{"xla_cpu_use_fusion_emitters": False}`` on a CPU backend whose jaxlib knows the
+        option, unless ``XLA_FLAGS`` sets it; else ``{}``.
+
+    Example:
+        >>> compiler_options() in ({}, {"xla_cpu_use_fusion_emitters": False})
+        True
+    """
+    if CPU_OPTION in os.environ.get("XLA_FLAGS", ""):
+        return {}
+    if jax.default_backend() != "cpu":
+        return {}
+    options = {CPU_OPTION: False}
+    try:  # a jaxlib without the option refuses it by name: build without it then
+        jax.jit(lambda x: x, compiler_options=options).lower(np.float32(0)).compile()
+    except Exception:  # any refusal means the same: not supported here
+        return {}
+    return options
+
+
+class _LazyJit:
+    """A jitted function whose compiler options are read at its first use, not at import."""
+
+    def __init__(self, make: Callable, fun: Callable, kwargs: dict[str, Any]):
+        self._make, self._fun, self._kwargs = make, fun, kwargs
+        self._jitted = None
+        functools.update_wrapper(self, fun)
+
+    def _get(self):
+        if self._jitted is None:
+            self._jitted = self._make(self._fun, compiler_options=compiler_options(),
+                                      **self._kwargs)
+        return self._jitted
+
+    def __call__(self, *args, **kwargs):
+        return self._get()(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        return self._get().lower(*args, **kwargs)
+
+
+def jit(fun: Callable, **kwargs) -> Callable:
+    """``jax.jit`` with the library's :func:`compiler_options`.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> double = jit(lambda x: 2 * x)
+        >>> double(jnp.arange(3)).tolist()
+        [0, 2, 4]
+    """
+    return _LazyJit(jax.jit, fun, kwargs)
+
+
+def filter_jit(fun: Callable | None = None, **kwargs) -> Callable:
+    """``equinox.filter_jit`` with the library's :func:`compiler_options`; a decorator too.
+
+    Example:
+        >>> import jax.numpy as jnp
+        >>> @filter_jit
+        ... def scale(x, factor: int):  # the int is static, as in equinox
+        ...     return factor * x
+        >>> scale(jnp.arange(3), 3).tolist()
+        [0, 3, 6]
+    """
+    if fun is None:
+        return functools.partial(filter_jit, **kwargs)
+    return _LazyJit(eqx.filter_jit, fun, kwargs)
