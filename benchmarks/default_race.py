@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 import hics_jax as h
-from hics_jax.engine import BatchConfig, prepare, solve_batch
+from hics_jax.engine import BatchConfig, compiler_options, prepare, solve_batch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -121,8 +121,9 @@ def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = 
         return jnp.mean(solve_batch(s, trace, idx, ms, cfg).metrics["pitch_std"])
 
     p0 = where(s_c)
-    fwd = jax.jit(f)
-    vg = jax.jit(jax.value_and_grad(f))
+    # built as the library builds its programs (the optimiser's step is one of them)
+    fwd = jax.jit(f, compiler_options=compiler_options())
+    vg = jax.jit(jax.value_and_grad(f), compiler_options=compiler_options())
     for fn in (fwd, vg):
         _timed(fn, p0)
     t_f = min(_timed(fwd, p0)[1] for _ in range(3))

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 import hics_jax as h
-from hics_jax.engine import BatchConfig, prepare, solve_batch
+from hics_jax.engine import BatchConfig, compiler_options, prepare, solve_batch
 from hics_jax.engine._accuracy import whole_step
 
 
@@ -68,7 +68,10 @@ def main() -> None:
             s = eqx.tree_at(where, s_c, p)
             return jnp.mean(solve_batch(s, trace, idx, ms, cfg).metrics["pitch_std"])
 
-        fwd, vg = jax.jit(f), jax.jit(jax.value_and_grad(f))
+        # built as the library builds its programs (hics_jax/_xla.py)
+        opts = compiler_options()
+        fwd = jax.jit(f, compiler_options=opts)
+        vg = jax.jit(jax.value_and_grad(f), compiler_options=opts)
         _time(fwd, p0), _time(vg, p0)
         tf = tg = float("inf")
         for _ in range(7):  # interleaved, so a change of load hits both alike

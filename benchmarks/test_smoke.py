@@ -56,8 +56,13 @@ def test_throughput_smoke(tmp_path):
 
     lad = m["ladder"]
     agree = lad["agreement_vs_engine"]
-    for b in lad["batches"]:  # each rung on 1 and 2 devices (and the check on 1)
+    # Every rung of the before/after ladder gives the engine's metrics at its a-priori step:
+    # they differ only in how the same arithmetic is laid out (per-seed vs shared road
+    # lookup, (B, 14) vs (14, B), tableau vs unrolled RK4), so to reassociation, a few ulps;
+    # a real change (step, road, formula) would be off by far more than the bound.
+    for b in lad["batches"]:  # each rung on 1 and 2 devices, and the check on 1
         assert {f"{k} {nd}dev@{b}" for k in EV.RUNGS for nd in (1, 2)} <= set(agree)
+        assert {f"{k} 1dev@{b}" for k in EV.CHECK} <= set(agree)
     for k, v in agree.items():
         assert v["max_rms"] < REASSOC_RMS and v["max_all"] < REASSOC_ALL, (k, v)
     for row in lad["batches"].values():
@@ -66,35 +71,6 @@ def test_throughput_smoke(tmp_path):
     summary = json.loads(r.stdout)
     assert "ratios_median" in summary["models"]["bs19-passive"]
     assert "speedup_over_before" in summary["models"]["bs19-passive"]
-
-
-@pytest.mark.slow
-def test_ladder_rungs_match_engine_short():
-    """Every rung of the before/after ladder gives the engine's metrics (0.2 s, 3 seeds, 1 dev).
-
-    The rungs differ from the engine only in how the same arithmetic is laid out (per-seed vs
-    shared road lookup, (B, 14) vs (14, B), tableau vs unrolled RK4), so they agree to
-    floating-point reassociation, a few ulps: a real change (step, road, formula) would be
-    off by far more than the bound.
-    """
-    sys.path.insert(0, str(HERE))
-    import _problem as P
-    import engine_variants as EV
-    import numpy as np
-
-    import hics_jax as h
-
-    # One model: the rungs share the model's vector field, so the second model added only
-    # compile time (the peers' test below covers both vector fields).
-    for name in ("bs19-passive",):
-        e = P.engine_metrics(h.simulate(P.bench_setup(name), h.ConstantSpeed(duration=0.2),
-                                        seeds=3, devices=1, progress=False,
-                                        solver=a_priori()))
-        for rung in (*EV.RUNGS, *EV.CHECK):
-            m = np.asarray(EV.variant_fn(name, 0.2, devices=1, rung=rung)(np.arange(3)))
-            err = np.abs(m / e - 1)
-            assert np.max(err[:, P.RMS_COLS]) < REASSOC_RMS, (name, rung)
-            assert np.max(err) < REASSOC_ALL, (name, rung)
 
 
 @pytest.mark.slow
@@ -130,9 +106,11 @@ def test_road_read_is_consistent_in_the_optimised_build():
     second ``floor``. ``linear_propagator.py --perturb`` is a program where the two copies
     disagreed at t = 1 s (the rear wheels on node 500): a 1e-15 nudge of one input then moved
     the metrics by 3e-3. Run in the default (optimised) build, which the tests' conftest
-    otherwise turns off.
+    otherwise turns off, with XLA's default (newer) CPU emitters, which built the program
+    that showed it; the library asks for the classic ones (hics_jax/_xla.py), a user can
+    opt out.
     """
-    env = os.environ | {"JAX_DISABLE_MOST_OPTIMIZATIONS": "0"}
+    env = os.environ | {"JAX_DISABLE_MOST_OPTIMIZATIONS": "0", "XLA_FLAGS": ""}
     run = subprocess.run(
         [sys.executable, str(HERE / "linear_propagator.py"), "--perturb", "--duration", "2"],
         capture_output=True, text=True, env=env, timeout=600, check=True)

@@ -1,6 +1,7 @@
 """The engine's pure core and its driver: jit keys, transformations, solver objects, x64."""
 
 import dataclasses
+import os
 import subprocess
 import sys
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 import hics_jax as h
+from hics_jax import _xla as hics_jax_xla
 from hics_jax.engine import BatchConfig, solve_batch
 from hics_jax.engine import _simulate as S
 
@@ -32,6 +34,40 @@ def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
     x64, message = out.stdout.strip().splitlines()
     assert x64 == "False"
     assert "enable_x64" in message and "float32" in message
+
+
+def _compiler_options_in_a_fresh_process(xla_flags: str | None) -> str:
+    code = (
+        "import hics_jax.engine, hics_jax.laptime, hics_jax.optimize, hics_jax.study\n"
+        "import hics_jax._xla as x\n"
+        "from jax._src import xla_bridge\n"
+        "assert not xla_bridge._backends, 'importing the library started a backend'\n"
+        "print(x.compiler_options())\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    if xla_flags is not None:
+        env["XLA_FLAGS"] = xla_flags
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env=env)
+    return out.stdout.strip()
+
+
+def test_library_programs_ask_for_the_classic_cpu_emitters_unless_the_user_says():
+    assert _compiler_options_in_a_fresh_process(None) == "{'xla_cpu_use_fusion_emitters': False}"
+    assert _compiler_options_in_a_fresh_process("--xla_cpu_use_fusion_emitters=true") == "{}"
+
+
+def test_library_jit_reads_its_options_at_first_use_not_at_import():
+    made = []
+
+    def make(fun, **kwargs):
+        made.append(kwargs)
+        return fun
+
+    lazy = hics_jax_xla._LazyJit(make, lambda x: x + 1, {"static_argnums": ()})
+    assert made == []  # nothing built (no backend started) until the first call
+    assert lazy(1) == 2 and lazy(2) == 3
+    assert made == [{"compiler_options": hics_jax_xla.compiler_options(), "static_argnums": ()}]
 
 
 _TRACES: list[str] = []  # traces of the engine's chunk solve (engine/_simulate.py)

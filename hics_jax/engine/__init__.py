@@ -1,5 +1,6 @@
 """The batched engine: diffrax solves over road seeds, online metrics, results, spectra."""
 
+from .._xla import compiler_options
 from ._metrics import (
     CONTACT_METRICS,
     METRICS,
@@ -44,6 +45,7 @@ __all__ = [
     "Results",
     "RoadSpec",
     "SolverConfig",
+    "compiler_options",
     "contact_observation",
     "finalize",
     "finalize_tracking",

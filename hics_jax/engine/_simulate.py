@@ -26,7 +26,7 @@ from .._concrete import concrete_float
 from .._errors import InputError
 from .._precision import run_dtype
 from .._setup import Setup
-from .._xla import filter_jit, jit
+from .._xla import filter_jit
 from ..inputs import (
     LapTrace,
     Road,
@@ -521,6 +521,8 @@ def solve_batch(
     No devices, chunks, progress or Python-side checks: a pure function of its array
     arguments for a fixed ``config``, so it can be wrapped in ``jax.jit``, ``jax.vmap``,
     ``jax.grad`` or ``shard_map`` as a caller needs. :func:`simulate` is the driver over it.
+    To build it as the engine builds its own programs (about twice as fast to compile on a
+    CPU, and faster to run), pass ``compiler_options=compiler_options()`` to ``jax.jit``.
 
     Args:
         setup: the car, already in the run's dtype.
@@ -539,7 +541,9 @@ def solve_batch(
         >>> setup = hics_jax.load_setup("bs19-passive")
         >>> trace = hics_jax.ConstantSpeed(duration=0.5).trace()
         >>> cfg = BatchConfig.for_trace(trace)
-        >>> run = jax.jit(lambda s, i: solve_batch(s, trace, i, jnp.asarray(0), cfg))
+        >>> from hics_jax.engine import compiler_options
+        >>> run = jax.jit(lambda s, i: solve_batch(s, trace, i, jnp.asarray(0), cfg),
+        ...               compiler_options=compiler_options())
         >>> out = run(setup, jnp.arange(3))
         >>> out.metrics["bounce_rms"].shape, out.status.tolist()
         ((3,), [0, 0, 0])
@@ -607,12 +611,15 @@ def _compiled_roads(st: BatchConfig, n_devices: int, dtype):
     def generate_roads(idx, ms):
         return make_roads(idx, ms, st, dtype)
 
+    # Plain jax.jit, XLA's default emitters: unlike the solves, the road generator (FFTs and
+    # a memory-bound layout change) runs 15% faster with them than with the classic ones
+    # (2048 paper-case roads over 2 devices: 1.01 against 1.17 s).
     if n_devices <= 1:
-        return jit(generate_roads)
+        return jax.jit(generate_roads)
     from jax.sharding import PartitionSpec
 
     specs = (PartitionSpec("seeds"), PartitionSpec())
-    return jit(_sharded(generate_roads, n_devices, specs, _road_specs(st)))
+    return jax.jit(_sharded(generate_roads, n_devices, specs, _road_specs(st)))
 
 
 def _road_key(st: BatchConfig) -> BatchConfig:
