@@ -25,6 +25,7 @@ from jaxtyping import Array, Float
 
 from .._constants import GRAVITY
 from .._setup import Setup
+from .._xla import filter_jit
 from ..models import build_model, generalized_loads, static_equilibrium
 
 RAD2DEG = 180.0 / 3.141592653589793
@@ -96,6 +97,14 @@ def aero_ride_height_change(setup: Setup, speed: float = 25.0) -> Float[Array, "
     return -jnp.stack([front, rear])
 
 
+# Compiled: the optimiser evaluates the constraints outside its compiled step too (each
+# validation, report and lap-time step), where op-by-op dispatch of the two Newton solves
+# cost a third of a second a call.
+@filter_jit
+def _constraint_arrays(setup: Setup, aero_speed: float) -> tuple[Array, Array]:
+    return roll_gradient(setup), aero_ride_height_change(setup, aero_speed)
+
+
 def constraint_values(setup: Setup, limits: Limits) -> dict[str, Array]:
     """``{"roll_gradient_deg_per_g", "ride_height_front_m", "ride_height_rear_m"}``.
 
@@ -108,9 +117,9 @@ def constraint_values(setup: Setup, limits: Limits) -> dict[str, Array]:
         >>> round(float(rg), 3), round(float(front) * 1e3, 1)  # deg/g, mm (body weight's moment in)
         (0.6, 36.6)
     """
-    rh = aero_ride_height_change(setup, limits.aero_speed)
+    rg, rh = _constraint_arrays(setup, float(limits.aero_speed))
     return {
-        "roll_gradient_deg_per_g": roll_gradient(setup),
+        "roll_gradient_deg_per_g": rg,
         "ride_height_front_m": rh[0],
         "ride_height_rear_m": rh[1],
     }
