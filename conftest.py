@@ -15,6 +15,10 @@ os.environ.setdefault("EQX_ON_ERROR", "nan")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                       str(Path(tempfile.gettempdir()) / f"hics-jax-test-cache-{os.getuid()}"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# The benchmarks' Numba peer (benchmarks/_problem.py), compiled in a test and again in the
+# smoke run's subprocess: cached on disk beside the XLA cache, it is built once per run.
+os.environ.setdefault("HICS_NUMBA_CACHE", "1")
+os.environ.setdefault("NUMBA_CACHE_DIR", os.environ["JAX_COMPILATION_CACHE_DIR"] + "-numba")
 # The tests' programs are small and run briefly, so building them is most of their time: XLA's
 # cheaper build (no LLVM -O2) takes a quarter less. Metrics agree with the default build to
 # rounding (1e-12 relative); every process of the run builds alike, so bitwise checks hold.

@@ -22,6 +22,7 @@ fixed RK4 step as the engine's automatic step for each model.
 from __future__ import annotations
 
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -253,156 +254,169 @@ def scipy_seed(prob, road, j, rtol, atol_scale=1e-3, duration=None, method="RK45
 
 
 _NUMBA = {}
+# Off for the benchmarks, which time the peer's compile; the test suite switches it on
+# (conftest.py), so that the test and the smoke run's subprocess compile the kernel once
+# between them (30 s each on 2 cores, with parallel=True).
+_NUMBA_CACHE = os.environ.get("HICS_NUMBA_CACHE", "0") == "1"
+
+
+def _field(t, x, dx_out, dacc, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
+           v, wb, ed, fe):
+    # road: front wheels at s + wb, rear at s (cubic Hermite, both tracks)
+    s = v * t
+    y0 = y1 = y2 = y3 = 0.0
+    r0 = r1 = r2 = r3 = 0.0
+    for axle in range(2):
+        u = (s + wb if axle == 0 else s) / dxr
+        cell = math.floor(u)
+        tau = u - cell
+        i0 = int(cell) % n
+        i1 = (i0 + 1) % n
+        t2 = tau * tau
+        t3 = t2 * tau
+        a0 = 2.0 * t3 - 3.0 * t2 + 1.0
+        a1 = t3 - 2.0 * t2 + tau
+        a2 = 3.0 * t2 - 2.0 * t3
+        a3 = t3 - t2
+        b0 = 6.0 * t2 - 6.0 * tau
+        b1 = 3.0 * t2 - 4.0 * tau + 1.0
+        b2 = 3.0 * t2 - 2.0 * tau
+        for tr in range(2):
+            h0 = hts[tr, i0]
+            h1 = hts[tr, i1]
+            m0 = slp[tr, i0] * dxr
+            m1 = slp[tr, i1] * dxr
+            hh = a0 * h0 + a1 * m0 + a2 * h1 + a3 * m1
+            dh = (b0 * (h0 - h1) + b1 * m0 + b2 * m1) / dxr * v
+            w = 2 * axle + tr
+            if w == 0:
+                y0, r0 = hh, dh
+            elif w == 1:
+                y1, r1 = hh, dh
+            elif w == 2:
+                y2, r2 = hh, dh
+            else:
+                y3, r3 = hh, dh
+    # dampers at the elements, e' = (P D) q'
+    for i in range(4):
+        ev = 0.0
+        for k in range(7):
+            ev += PD[i, k] * x[7 + k]
+        rate = dp[i, 0]
+        if dp[i, 5] > 0.5:  # the linear law: C_D v
+            fe[i] = rate * ev
+            continue
+        g = 1.0 - dp[i, 1]
+        knee = dp[i, 2]
+        r = dp[i, 3]
+        e2 = dp[i, 4] * dp[i, 4]
+        clip = 0.5 * (math.sqrt((ev + knee) ** 2 + e2) - math.sqrt((ev - knee) ** 2 + e2))
+        psi = ev / r + (1.0 - 1.0 / r) * clip
+        comp = 0.5 + 0.5 * ev / math.sqrt(ev * ev + e2)
+        fe[i] = rate * (g * comp + (1.0 - comp) / g) * psi
+    for k in range(7):
+        f = loads[k]
+        for j in range(7):
+            f -= K[k, j] * x[j]
+        for i in range(4):
+            f -= PD[i, k] * fe[i]
+        ed[k] = f
+    yy = (y0, y1, y2, y3)
+    rr = (r0, r1, r2, r3)
+    for w in range(4):
+        ed[3 + w] += kt[w] * yy[w] + ct[w] * (rr[w] - x[10 + w])
+    for k in range(7):
+        dx_out[k] = x[7 + k]
+        dx_out[7 + k] = ed[k] * minv[k]
+    # outputs minus ref, and their squares
+    for k in range(3):
+        d = x[k] - ref[k]
+        dacc[k] = d
+        dacc[15 + k] = d * d
+    for w in range(4):
+        qw = x[3 + w]
+        d1 = qw - yy[w] - ref[3 + w]
+        d2 = qw - ref[7 + w]
+        d3 = kt[w] * (yy[w] - qw) + ct[w] * (rr[w] - x[10 + w]) - ref[11 + w]
+        dacc[3 + w] = d1
+        dacc[18 + w] = d1 * d1
+        dacc[7 + w] = d2
+        dacc[22 + w] = d2 * d2
+        dacc[11 + w] = d3
+        dacc[26 + w] = d3 * d3
+
+def _run(heights, slopes, dxr, x0, refs, PD, K, minv, kt, ct, loads, dp, v, wb, dt, T):
+    ns = heights.shape[0]
+    n = heights.shape[2]
+    acc_out = np.zeros((ns, 30))
+    nsteps = math.ceil(T / dt - 1e-12)
+    # diffrax's ConstantStepSize splits [0, T] into nsteps equal steps (T / nsteps <= dt)
+    # rather than dt steps and a short last one; do the same, or the two differ by their
+    # truncation errors (~1e-7 on the HIS at 24 s) instead of by rounding.
+    hstep = T / nsteps
+    for sidx in _prange(ns):
+        hts = heights[sidx]
+        slp = slopes[sidx]
+        ref = refs[sidx]
+        x = x0[sidx].copy()
+        acc = np.zeros(30)
+        xs = np.empty(14)
+        k1 = np.empty(14)
+        k2 = np.empty(14)
+        k3 = np.empty(14)
+        k4 = np.empty(14)
+        a1 = np.empty(30)
+        a2 = np.empty(30)
+        a3 = np.empty(30)
+        a4 = np.empty(30)
+        ed = np.empty(7)
+        fe = np.empty(4)
+        t = 0.0
+        for step in range(nsteps):
+            half = 0.5 * hstep
+            _field_nb(t, x, k1, a1, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
+                   v, wb, ed, fe)
+            for i in range(14):
+                xs[i] = x[i] + half * k1[i]
+            _field_nb(t + half, xs, k2, a2, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
+                   loads, dp, v, wb, ed, fe)
+            for i in range(14):
+                xs[i] = x[i] + half * k2[i]
+            _field_nb(t + half, xs, k3, a3, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
+                   loads, dp, v, wb, ed, fe)
+            for i in range(14):
+                xs[i] = x[i] + hstep * k3[i]
+            _field_nb(t + hstep, xs, k4, a4, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
+                   loads, dp, v, wb, ed, fe)
+            c = hstep / 6.0
+            for i in range(14):
+                x[i] += c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+            for i in range(30):
+                acc[i] += c * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i])
+            t = (step + 1) * hstep
+        for i in range(30):
+            acc_out[sidx, i] = acc[i]
+    return acc_out
 
 
 def numba_kernel():
-    """Compile (once) and return the Numba RK4 kernel."""
+    """Compile (once) and return the Numba RK4 kernel (module-level functions, so that a
+    cached compile is found again by another process)."""
     if "k" in _NUMBA:
         return _NUMBA["k"]
     import numba as nb
 
-    @nb.njit(inline="always", fastmath=False, cache=False)
-    def _field(t, x, dx_out, dacc, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
-               v, wb, ed, fe):
-        # road: front wheels at s + wb, rear at s (cubic Hermite, both tracks)
-        s = v * t
-        y0 = y1 = y2 = y3 = 0.0
-        r0 = r1 = r2 = r3 = 0.0
-        for axle in range(2):
-            u = (s + wb if axle == 0 else s) / dxr
-            cell = math.floor(u)
-            tau = u - cell
-            i0 = int(cell) % n
-            i1 = (i0 + 1) % n
-            t2 = tau * tau
-            t3 = t2 * tau
-            a0 = 2.0 * t3 - 3.0 * t2 + 1.0
-            a1 = t3 - 2.0 * t2 + tau
-            a2 = 3.0 * t2 - 2.0 * t3
-            a3 = t3 - t2
-            b0 = 6.0 * t2 - 6.0 * tau
-            b1 = 3.0 * t2 - 4.0 * tau + 1.0
-            b2 = 3.0 * t2 - 2.0 * tau
-            for tr in range(2):
-                h0 = hts[tr, i0]
-                h1 = hts[tr, i1]
-                m0 = slp[tr, i0] * dxr
-                m1 = slp[tr, i1] * dxr
-                hh = a0 * h0 + a1 * m0 + a2 * h1 + a3 * m1
-                dh = (b0 * (h0 - h1) + b1 * m0 + b2 * m1) / dxr * v
-                w = 2 * axle + tr
-                if w == 0:
-                    y0, r0 = hh, dh
-                elif w == 1:
-                    y1, r1 = hh, dh
-                elif w == 2:
-                    y2, r2 = hh, dh
-                else:
-                    y3, r3 = hh, dh
-        # dampers at the elements, e' = (P D) q'
-        for i in range(4):
-            ev = 0.0
-            for k in range(7):
-                ev += PD[i, k] * x[7 + k]
-            rate = dp[i, 0]
-            if dp[i, 5] > 0.5:  # the linear law: C_D v
-                fe[i] = rate * ev
-                continue
-            g = 1.0 - dp[i, 1]
-            knee = dp[i, 2]
-            r = dp[i, 3]
-            e2 = dp[i, 4] * dp[i, 4]
-            clip = 0.5 * (math.sqrt((ev + knee) ** 2 + e2) - math.sqrt((ev - knee) ** 2 + e2))
-            psi = ev / r + (1.0 - 1.0 / r) * clip
-            comp = 0.5 + 0.5 * ev / math.sqrt(ev * ev + e2)
-            fe[i] = rate * (g * comp + (1.0 - comp) / g) * psi
-        for k in range(7):
-            f = loads[k]
-            for j in range(7):
-                f -= K[k, j] * x[j]
-            for i in range(4):
-                f -= PD[i, k] * fe[i]
-            ed[k] = f
-        yy = (y0, y1, y2, y3)
-        rr = (r0, r1, r2, r3)
-        for w in range(4):
-            ed[3 + w] += kt[w] * yy[w] + ct[w] * (rr[w] - x[10 + w])
-        for k in range(7):
-            dx_out[k] = x[7 + k]
-            dx_out[7 + k] = ed[k] * minv[k]
-        # outputs minus ref, and their squares
-        for k in range(3):
-            d = x[k] - ref[k]
-            dacc[k] = d
-            dacc[15 + k] = d * d
-        for w in range(4):
-            qw = x[3 + w]
-            d1 = qw - yy[w] - ref[3 + w]
-            d2 = qw - ref[7 + w]
-            d3 = kt[w] * (yy[w] - qw) + ct[w] * (rr[w] - x[10 + w]) - ref[11 + w]
-            dacc[3 + w] = d1
-            dacc[18 + w] = d1 * d1
-            dacc[7 + w] = d2
-            dacc[22 + w] = d2 * d2
-            dacc[11 + w] = d3
-            dacc[26 + w] = d3 * d3
+    global _field_nb, _prange
+    _prange = nb.prange
+    _field_nb = nb.njit(inline="always", fastmath=False, cache=_NUMBA_CACHE)(_field)
+    _NUMBA["k"] = nb.njit(parallel=True, fastmath=False, cache=_NUMBA_CACHE)(_run)
+    return _NUMBA["k"]
 
-    @nb.njit(parallel=True, fastmath=False, cache=False)
-    def run(heights, slopes, dxr, x0, refs, PD, K, minv, kt, ct, loads, dp, v, wb, dt, T):
-        ns = heights.shape[0]
-        n = heights.shape[2]
-        acc_out = np.zeros((ns, 30))
-        nsteps = math.ceil(T / dt - 1e-12)
-        # diffrax's ConstantStepSize splits [0, T] into nsteps equal steps (T / nsteps <= dt)
-        # rather than dt steps and a short last one; do the same, or the two differ by their
-        # truncation errors (~1e-7 on the HIS at 24 s) instead of by rounding.
-        hstep = T / nsteps
-        for sidx in nb.prange(ns):
-            hts = heights[sidx]
-            slp = slopes[sidx]
-            ref = refs[sidx]
-            x = x0[sidx].copy()
-            acc = np.zeros(30)
-            xs = np.empty(14)
-            k1 = np.empty(14)
-            k2 = np.empty(14)
-            k3 = np.empty(14)
-            k4 = np.empty(14)
-            a1 = np.empty(30)
-            a2 = np.empty(30)
-            a3 = np.empty(30)
-            a4 = np.empty(30)
-            ed = np.empty(7)
-            fe = np.empty(4)
-            t = 0.0
-            for step in range(nsteps):
-                half = 0.5 * hstep
-                _field(t, x, k1, a1, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
-                       v, wb, ed, fe)
-                for i in range(14):
-                    xs[i] = x[i] + half * k1[i]
-                _field(t + half, xs, k2, a2, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                       loads, dp, v, wb, ed, fe)
-                for i in range(14):
-                    xs[i] = x[i] + half * k2[i]
-                _field(t + half, xs, k3, a3, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                       loads, dp, v, wb, ed, fe)
-                for i in range(14):
-                    xs[i] = x[i] + hstep * k3[i]
-                _field(t + hstep, xs, k4, a4, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                       loads, dp, v, wb, ed, fe)
-                c = hstep / 6.0
-                for i in range(14):
-                    x[i] += c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-                for i in range(30):
-                    acc[i] += c * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i])
-                t = (step + 1) * hstep
-            for i in range(30):
-                acc_out[sidx, i] = acc[i]
-        return acc_out
 
-    _NUMBA["k"] = run
-    return run
+# Globals of _run that Numba resolves when it compiles it (set by numba_kernel, so that
+# importing this module does not import numba): the jitted _field, and numba.prange.
+_field_nb = None
+_prange = range
 
 
 def numba_run(prob: dict, road: dict, dt: float | None = None, duration: float | None = None,

@@ -1,7 +1,6 @@
 """The engine's pure core and its driver: jit keys, transformations, solver objects, x64."""
 
 import dataclasses
-import os
 import subprocess
 import sys
 
@@ -24,6 +23,9 @@ SHORT = h.ConstantSpeed(duration=1.0)
 def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
     code = (
         "import jax, hics_jax as h\n"
+        "import hics_jax.engine, hics_jax.laptime, hics_jax.optimize, hics_jax.study\n"
+        "from jax._src import xla_bridge\n"
+        "print(not xla_bridge._backends)\n"  # no backend started: its options are still open
         "print(jax.config.jax_enable_x64)\n"
         "s = h.load_setup('bs19-passive')\n"
         "try:\n    h.simulate(s, h.ConstantSpeed(duration=0.1), 1)\n"
@@ -31,30 +33,17 @@ def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
-    x64, message = out.stdout.strip().splitlines()
-    assert x64 == "False"
+    no_backend, x64, message = out.stdout.strip().splitlines()
+    assert no_backend == "True" and x64 == "False"
     assert "enable_x64" in message and "float32" in message
 
 
-def _compiler_options_in_a_fresh_process(xla_flags: str | None) -> str:
-    code = (
-        "import hics_jax.engine, hics_jax.laptime, hics_jax.optimize, hics_jax.study\n"
-        "import hics_jax._xla as x\n"
-        "from jax._src import xla_bridge\n"
-        "assert not xla_bridge._backends, 'importing the library started a backend'\n"
-        "print(x.compiler_options())\n"
-    )
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    if xla_flags is not None:
-        env["XLA_FLAGS"] = xla_flags
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, env=env)
-    return out.stdout.strip()
-
-
-def test_library_programs_ask_for_the_classic_cpu_emitters_unless_the_user_says():
-    assert _compiler_options_in_a_fresh_process(None) == "{'xla_cpu_use_fusion_emitters': False}"
-    assert _compiler_options_in_a_fresh_process("--xla_cpu_use_fusion_emitters=true") == "{}"
+def test_library_programs_ask_for_the_classic_cpu_emitters_unless_the_user_says(monkeypatch):
+    choose = hics_jax_xla.compiler_options.__wrapped__  # uncached: it reads XLA_FLAGS again
+    monkeypatch.delenv("XLA_FLAGS")
+    assert choose() == {"xla_cpu_use_fusion_emitters": False}
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")
+    assert choose() == {}
 
 
 def test_library_jit_reads_its_options_at_first_use_not_at_import():
