@@ -39,6 +39,7 @@ import numpy as np
 import hics_jax as h
 from hics_jax.engine import (
     CONTACT_METRICS,
+    METRICS,
     BatchConfig,
     contact_observation,
     finalize,
@@ -194,8 +195,7 @@ def main() -> None:
     h_step = args.duration / n_steps
     engine = eqx.filter_jit(lambda s, m, r: solve_batch(s, m, None, None, cfg, roads=r,
                                                         step=jnp.asarray(h_step)).metrics)
-    integrals = [k for k in engine(setup_c, trace, make_roads(jnp.arange(2), jnp.asarray(0), cfg))
-                 if k not in CONTACT_METRICS]
+    integrals = [k for k in METRICS if k not in CONTACT_METRICS]
     report = {"setup": setup.name, "duration": args.duration, "step": h_step, "steps": n_steps,
               "device": str(jax.devices()[0]), "rows": []}
     if args.perturb:
