@@ -1,10 +1,12 @@
 """How the library's programs are built by XLA: one option, set per program, never per process.
 
-On CPU, XLA's newer fusion emitters take about twice as long to build this engine's programs
-as its classic emitters, and the programs they build run 1.4-1.9x slower (a 14-state car
-over rows of seeds is many small elementwise fusions; ``benchmarks/README.md`` has the
-numbers). So every program the library compiles asks for the classic emitters through
-``jax.jit``'s ``compiler_options``, which changes nothing for the user's own programs.
+On CPU, XLA's newer fusion emitters take 1.3-1.8x as long to build this engine's solves as
+its classic emitters, and the solves they build run 1.3-1.6x slower (a 14-state car over
+rows of seeds is many small elementwise fusions; ``benchmarks/xla_emitters.py`` measures it,
+``benchmarks/README.md`` has the numbers). So every solve-like program the library compiles
+asks for the classic emitters through ``jax.jit``'s ``compiler_options``, which changes
+nothing for the user's own programs. (Its road generator, FFTs and a layout change, keeps
+XLA's default emitters, which ran it faster.)
 
 - A user's ``XLA_FLAGS`` that sets the same option wins: the library then asks for nothing.
 - A backend that is not the CPU, or a jaxlib that no longer knows the option, gets nothing.

@@ -521,8 +521,8 @@ def solve_batch(
     No devices, chunks, progress or Python-side checks: a pure function of its array
     arguments for a fixed ``config``, so it can be wrapped in ``jax.jit``, ``jax.vmap``,
     ``jax.grad`` or ``shard_map`` as a caller needs. :func:`simulate` is the driver over it.
-    To build it as the engine builds its own programs (about twice as fast to compile on a
-    CPU, and faster to run), pass ``compiler_options=compiler_options()`` to ``jax.jit``.
+    To build it as the engine builds its own solves (faster to compile and to run on a CPU),
+    pass ``compiler_options=compiler_options()`` to ``jax.jit``.
 
     Args:
         setup: the car, already in the run's dtype.
