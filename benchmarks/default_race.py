@@ -8,7 +8,8 @@ same case (compiled, step remembered) are timed apart; seeds/s is the second's, 
 second's roads and solve are also timed apart (``roads_s``, ``solve_s``). The
 gradient cost is ``value_and_grad`` of a mean metric with respect to two setup parameters
 over the forward pass, both jitted on one device at the step the default chose (timed after
-a warm-up call, ``block_until_ready``). Prints JSON; benchmarks/README.md reads it.
+a warm-up call, ``block_until_ready``; 7 interleaved repeats, best of each). Prints JSON;
+benchmarks/README.md reads it.
 """
 
 from __future__ import annotations
@@ -126,8 +127,9 @@ def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = 
     vg = jax.jit(jax.value_and_grad(f), compiler_options=compiler_options())
     for fn in (fwd, vg):
         _timed(fn, p0)
-    t_f = min(_timed(fwd, p0)[1] for _ in range(3))
-    t_g = min(_timed(vg, p0)[1] for _ in range(3))
+    t_f = t_g = float("inf")
+    for _ in range(7):  # interleaved, so that a change of the box's load hits both alike
+        t_f, t_g = min(t_f, _timed(fwd, p0)[1]), min(t_g, _timed(vg, p0)[1])
     out |= {"grad_seeds": grad_seeds, "forward_s": t_f, "value_and_grad_s": t_g,
             "grad_over_forward": t_g / t_f}
     return out
