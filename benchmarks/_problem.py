@@ -375,19 +375,19 @@ def _run(heights, slopes, dxr, x0, refs, PD, K, minv, kt, ct, loads, dp, v, wb, 
         for step in range(nsteps):
             half = 0.5 * hstep
             _field_nb(t, x, k1, a1, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
-                   v, wb, ed, fe)
+                      v, wb, ed, fe)
             for i in range(14):
                 xs[i] = x[i] + half * k1[i]
             _field_nb(t + half, xs, k2, a2, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                   loads, dp, v, wb, ed, fe)
+                      loads, dp, v, wb, ed, fe)
             for i in range(14):
                 xs[i] = x[i] + half * k2[i]
             _field_nb(t + half, xs, k3, a3, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                   loads, dp, v, wb, ed, fe)
+                      loads, dp, v, wb, ed, fe)
             for i in range(14):
                 xs[i] = x[i] + hstep * k3[i]
             _field_nb(t + hstep, xs, k4, a4, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                   loads, dp, v, wb, ed, fe)
+                      loads, dp, v, wb, ed, fe)
             c = hstep / 6.0
             for i in range(14):
                 x[i] += c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])

@@ -69,9 +69,6 @@ class _LazyJit:
     def __call__(self, *args, **kwargs):
         return self._get()(*args, **kwargs)
 
-    def lower(self, *args, **kwargs):
-        return self._get().lower(*args, **kwargs)
-
 
 def jit(fun: Callable, **kwargs) -> Callable:
     """``jax.jit`` with the library's :func:`compiler_options`.
@@ -85,7 +82,7 @@ def jit(fun: Callable, **kwargs) -> Callable:
     return _LazyJit(jax.jit, fun, kwargs)
 
 
-def filter_jit(fun: Callable | None = None, **kwargs) -> Callable:
+def filter_jit(fun: Callable, **kwargs) -> Callable:
     """``equinox.filter_jit`` with the library's :func:`compiler_options`; a decorator too.
 
     Example:
@@ -96,6 +93,4 @@ def filter_jit(fun: Callable | None = None, **kwargs) -> Callable:
         >>> scale(jnp.arange(3), 3).tolist()
         [0, 3, 6]
     """
-    if fun is None:
-        return functools.partial(filter_jit, **kwargs)
     return _LazyJit(eqx.filter_jit, fun, kwargs)
