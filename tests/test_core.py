@@ -59,6 +59,28 @@ def test_library_jit_reads_its_options_at_first_use_not_at_import():
     assert made == [{"compiler_options": hics_jax_xla.compiler_options(), "static_argnums": ()}]
 
 
+@pytest.mark.parametrize(("name", "method"), [("bs19-passive", "rk4"), ("bs19-his", "lawson4")])
+def test_the_vector_field_is_traced_once_per_program(name, method, monkeypatch):
+    # The RK4 stages, the initial state, the contact tracking and the saved outputs each
+    # call the car's dynamics: a nested jit traces them once (XLA inlines it, so the
+    # program is unchanged; only the trace is cheaper).
+    calls = []
+    real = S.acceleration
+
+    def counted(*args):
+        calls.append(1)
+        return real(*args)
+
+    monkeypatch.setattr(S, "acceleration", counted)
+    setup, trace = S.prepare(h.load_setup(name), SHORT)
+    cfg = BatchConfig.for_trace(trace, None, h.SolverConfig(method=method, metric_tol=None))
+    seeds = jnp.arange(7)  # a batch no other test traces, so that nothing is cached yet
+    jax.jit(lambda s: solve_batch(s, trace, seeds, jnp.asarray(0), cfg)).trace(setup)
+    # once, and once more in diffrax's shape probe of the step (an eval_shape of its own);
+    # each stage traced it anew before: 9 times for RK4, 13 for Lawson RK4
+    assert len(calls) <= 2
+
+
 _TRACES: list[str] = []  # traces of the engine's chunk solve (engine/_simulate.py)
 
 

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax.numpy as jnp
 
 from ..inputs import LapTrace, Road, RoadBatch, road_batch_eval, road_eval, trace_eval
 from ..models import generalized_loads
 
 
+@eqx.filter_jit  # traced once per program, however many stages read it (_simulate.py)
 def excitation(vehicle, man: LapTrace, road: Road | RoadBatch, t):
     """Road under the four wheels, its rate, and the loads: ``(4,)`` per road, batch last."""
     s, v, a_long, a_lat = trace_eval(man, t)

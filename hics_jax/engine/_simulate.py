@@ -185,6 +185,11 @@ class BatchConfig:
 _Static = BatchConfig  # the benchmarks' name for it
 
 
+# The vector field and the contact observation are each traced once per program and reused
+# by every stage, the initial state and the saved outputs (4-13 calls a step function):
+# XLA inlines a nested jit, so the compiled program is the same, and tracing a solve takes
+# about half as long (a gradient's, a third).
+@eqx.filter_jit
 def _vector_field(t, state, args):
     """The 14 states and the metric integrands; one seed, or a batch (batch-last axes).
 
@@ -200,6 +205,7 @@ def _vector_field(t, state, args):
     return jnp.concatenate([qd, qdd]), jnp.stack([dev, dev * dev]), jnp.zeros_like(track)
 
 
+@eqx.filter_jit
 def _observe(t, x, args):
     """The contact observation of :func:`~hics_jax.engine.contact_observation` at ``t``."""
     model, vehicle, man, road, _ = args
