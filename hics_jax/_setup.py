@@ -473,6 +473,22 @@ class Setup(eqx.Module):
     def model(self) -> Literal["passive", "his"]:
         return "his" if isinstance(self.suspension, HISuspension) else "passive"
 
+    def nameless(self) -> Setup:
+        """The same setup under the default names. Names are static fields, so they would key
+        a compiled program, and the physics never reads them: two setups equal but for their
+        names share one program this way.
+
+        Example:
+            >>> import hics_jax
+            >>> s = hics_jax.load_setup("bs19-passive").nameless()
+            >>> s.name, s.vehicle.name
+            ('setup', 'vehicle')
+        """
+        import dataclasses
+
+        vehicle = dataclasses.replace(self.vehicle, name="vehicle")
+        return dataclasses.replace(self, vehicle=vehicle, name="setup")
+
     def astype(self, dtype) -> Setup:
         """The same setup with every float leaf cast to ``dtype`` (e.g. ``jnp.float32``)."""
         import jax

@@ -81,6 +81,41 @@ def test_the_vector_field_is_traced_once_per_program(name, method, monkeypatch):
     assert len(calls) <= 2
 
 
+def test_driver_checks_compile_one_program_per_model_not_a_hundred():
+    # The driver's method choice and stability checks run before any solve. Built op by op,
+    # the model and its linearisation cost a fresh process about a hundred one-op programs
+    # (3 s); now they are one program per model structure. A fresh process, so that no
+    # earlier test has compiled them.
+    code = (
+        "import jax, hics_jax as h\n"
+        "h.enable_x64()\n"
+        "from hics_jax.engine._simulate import resolve_method\n"
+        "n = []\n"
+        "jax.monitoring.register_event_duration_secs_listener(\n"
+        "    lambda e, s, **k: n.append(e) if e.endswith('backend_compile_duration') else None)\n"
+        "m = [resolve_method(h.load_setup(x), h.SolverConfig()).method\n"
+        "     for x in ('bs19-passive', 'bs19-his', 'bs19-passive-linear')]\n"
+        "print(m, len(n))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    methods, _, count = out.stdout.strip().rpartition(" ")
+    assert methods == "['rk4', 'lawson4', 'linear-rk4']"
+    assert int(count) <= 6, count  # the three models' programs, and a few conversions
+
+
+def test_the_driver_stability_bound_is_the_models():
+    from hics_jax.engine._stability import setup_stability_bound, stability_bound
+    from hics_jax.models import build_model
+
+    for name in ("bs19-passive", "bs19-his"):
+        s = h.load_setup(name)
+        for cfg in (h.SolverConfig(method="rk4"), h.SolverConfig(method="heun")):
+            # one compiled program against the op-by-op one: reassociation only
+            np.testing.assert_allclose(setup_stability_bound(s, cfg),
+                                       float(stability_bound(build_model(s), cfg)), rtol=1e-13)
+
+
 _TRACES: list[str] = []  # traces of the engine's chunk solve (engine/_simulate.py)
 
 

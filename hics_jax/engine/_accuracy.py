@@ -241,8 +241,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     the same case (more seeds, another chunking) takes the same step without a pilot.
     ``chunk`` is the run's chunk size (see :func:`pilot_seeds`).
     """
-    from ..models import build_model
-    from ._stability import stability_bound
+    from ._stability import setup_stability_bound
 
     solver = cfg.solver
     if solver.adaptive:
@@ -253,7 +252,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     if solver.stability_limit is None:  # lawson4: no explicit bound; the pilot finds it
         h_stable = np.inf
     else:
-        h_stable = solver.safety * float(stability_bound(build_model(setup), solver))
+        h_stable = solver.safety * float(setup_stability_bound(setup, solver))
     if solver.metric_tol is None:
         return StepChoice(whole_step(min(solver.dt_max, h_stable), float(cfg.duration)), None,
                           "a-priori", None)

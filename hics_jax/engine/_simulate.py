@@ -62,7 +62,7 @@ from ._metrics import (
 )
 from ._results import Results
 from ._solver import SolverConfig
-from ._stability import stability_bound, stable_step
+from ._stability import setup_stability_bound, stability_bound, stable_step
 
 STATUS_OK = 0
 STATUS_SOLVER_FAILED = 1
@@ -650,9 +650,7 @@ def _anonymous(setup: Setup, trace: LapTrace) -> tuple[Setup, LapTrace]:
     Two setups equal but for their name then share one compiled function (a sweep over TOML
     variants of one model compiles once).
     """
-    vehicle = dataclasses.replace(setup.vehicle, name="vehicle")
-    return (dataclasses.replace(setup, vehicle=vehicle, name="setup"),
-            dataclasses.replace(trace, name="trace"))
+    return setup.nameless(), dataclasses.replace(trace, name="trace")
 
 
 def _seed_array(seeds) -> np.ndarray:
@@ -799,7 +797,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         anon = _anonymous(setup_c, man)
         _check_linear(setup_c, cfg.solver)
         if traced:  # no values to run a pilot on: the a-priori rule, inside the trace
-            if cfg.solver.method == "auto" and is_exactly_linear(build_model(setup_c)):
+            if cfg.solver.method == "auto" and is_exactly_linear(_structure(setup_c)):
                 # linearity is structural, so it is known under a trace too (stiffness is
                 # not; the a-priori rule keeps either method stable, with RK4's region)
                 cfg = dataclasses.replace(
@@ -845,6 +843,12 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
     return results
 
 
+def _structure(setup: Setup):
+    """The setup's model with shapes for arrays: enough for its static structure (contact
+    law, damper laws, stops) without computing it."""
+    return eqx.filter_eval_shape(build_model, setup)
+
+
 def resolve_method(setup: Setup, cfg: SolverConfig) -> SolverConfig:
     """``method="auto"`` made concrete for a setup: RK4; Lawson RK4 where RK4's stable step
     (``safety`` times the bound) falls below ``STIFF_STEP`` (the HIS); and RK4 in propagator
@@ -861,17 +865,17 @@ def resolve_method(setup: Setup, cfg: SolverConfig) -> SolverConfig:
         return cfg
     from ._solver import STIFF_STEP
 
-    model = build_model(setup)
     rk4 = dataclasses.replace(cfg, method="rk4")
-    if cfg.safety * float(stability_bound(model, rk4)) < STIFF_STEP:
+    if cfg.safety * float(setup_stability_bound(setup, rk4)) < STIFF_STEP:
         return dataclasses.replace(cfg, method="lawson4")
-    return dataclasses.replace(cfg, method="linear-rk4") if is_exactly_linear(model) else rk4
+    linear = is_exactly_linear(_structure(setup))
+    return dataclasses.replace(cfg, method="linear-rk4") if linear else rk4
 
 
 def _check_linear(setup: Setup, cfg: SolverConfig) -> None:
     """Refuse ``linear-rk4`` for a setup that is not exactly linear (a static property, so
     this holds for a traced setup too)."""
-    if cfg.method == "linear-rk4" and not is_exactly_linear(build_model(setup)):
+    if cfg.method == "linear-rk4" and not is_exactly_linear(_structure(setup)):
         raise InputError(
             f"solver: linear-rk4 takes exactly linear setups only (linear dampers, linear "
             f"tyres, no travel stops); {setup.name} is not (use rk4 or auto)")
@@ -881,7 +885,7 @@ def _check_forced_step(setup: Setup, cfg: SolverConfig) -> None:
     """Refuse a fixed ``dt`` beyond the named method's stability bound for this setup."""
     if cfg.dt is None or cfg.adaptive or cfg.stability_limit is None:
         return
-    bound = float(stability_bound(build_model(setup), cfg))
+    bound = float(setup_stability_bound(setup, cfg))
     if cfg.dt > bound:
         raise InputError(
             f"solver dt: {cfg.dt:g} s is beyond {cfg.name}'s stability bound {bound:.3g} s "

@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
+from .._xla import filter_jit
 from ._solver import SolverConfig
 
 
@@ -39,9 +40,16 @@ def _steepest_slopes(model) -> Array:
 def stability_bound(model, cfg: SolverConfig) -> Array:
     """The largest stable fixed step of ``cfg.method``: ``limit / ρ`` (not differentiated).
 
-    ``ρ`` is the spectral radius of the linearised model with every damper at its steepest
-    slope, and ``limit`` where the method's stability region meets the negative real axis.
+    ``ρ`` is :func:`spectral_radius`, and ``limit`` where the method's stability region
+    meets the negative real axis.
     """
+    rho = spectral_radius(model)
+    return (cfg.stability_limit / rho).astype(rho.dtype)
+
+
+def spectral_radius(model) -> Array:
+    """``ρ``: the spectral radius of the linearised model with every damper at its steepest
+    slope (and every travel stop at its asymptotic rate), 1/s; not differentiated."""
     from ..models import linear_matrices, state_space
 
     model = jax.lax.stop_gradient(model)
@@ -55,11 +63,33 @@ def stability_bound(model, cfg: SolverConfig) -> Array:
     pd = model.P @ model.D
     c_steep = c + pd.T @ (((_steepest_slopes(model) - 1.0) * model.element_rates)[:, None] * pd)
     a, _, _ = state_space(model, damping=c_steep)
-    rho = jnp.max(jnp.abs(jnp.linalg.eigvals(a)))
-    return (cfg.stability_limit / rho).astype(a.dtype)
+    return jnp.max(jnp.abs(jnp.linalg.eigvals(a))).astype(a.dtype)
 
 
 def stable_step(model, cfg: SolverConfig) -> Array:
     """The automatic fixed step: ``min(dt_max, safety * limit / ρ)``."""
     bound = stability_bound(model, cfg)
     return jnp.minimum(jnp.asarray(cfg.dt_max, bound.dtype), cfg.safety * bound)
+
+
+@filter_jit
+def _setup_spectral_radius(setup) -> Array:
+    from ..models import build_model
+
+    return spectral_radius(build_model(setup))
+
+
+def setup_stability_bound(setup, cfg: SolverConfig) -> float:
+    """:func:`stability_bound` of ``cfg``'s method for a concrete setup, for the driver.
+
+    The model and its linearisation are one compiled program per model structure, shared by
+    every method and setup name: built op by op, they were about a hundred one-op programs,
+    3 s of compiling in a fresh process before its first solve.
+
+    Example:
+        >>> import hics_jax
+        >>> b = setup_stability_bound(hics_jax.load_setup("bs19-his"), hics_jax.SolverConfig())
+        >>> round(b * 1e3, 3)  # ms: RK4 on the HIS is stable below 0.8 ms
+        0.797
+    """
+    return cfg.stability_limit / float(_setup_spectral_radius(setup.nameless()))

@@ -184,11 +184,6 @@ def _ride_solve(batch: BatchConfig):
     return filter_jit(run)
 
 
-def _anonymous(setup: Setup) -> Setup:
-    vehicle = dataclasses.replace(setup.vehicle, name="vehicle")
-    return dataclasses.replace(setup, vehicle=vehicle, name="setup")
-
-
 def _box(x, n: int):
     """Centred moving mean of ``n`` samples along the last axis (shorter at the ends)."""
     if n <= 1:
@@ -433,7 +428,7 @@ def lap_time(
     wheelbase = float(fixed.vehicle.wheelbase)
 
     def ride(s_for, trace):
-        hist, status = ride_fn(_anonymous(s_for), trace, roads)
+        hist, status = ride_fn(s_for.nameless(), trace, roads)
         return hist, status
 
     def ride_inputs(s_for, trace):
