@@ -1,6 +1,9 @@
 """Small shared builders for tests (kept out of conftest so tests can import them)."""
 
 import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import equinox as eqx
@@ -75,3 +78,18 @@ def execute_notebook(path, cwd) -> None:
 def xla_flags_with_devices(n: int) -> str:
     """This run's ``XLA_FLAGS`` (the suite's build options) with ``n`` host CPU devices."""
     return f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count={n}".strip()
+
+
+def run_python(code: str, env: dict | None = None, timeout: float = 600) -> str:
+    """Run ``code`` in a fresh Python process and return its stdout.
+
+    A failure shows the exit status (a signal, if it died of one) and the end of the
+    process's stderr: ``check=True`` alone would keep only the status, and an abort inside XLA
+    is worth its message.
+    """
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=timeout)
+    rc = out.returncode
+    why = f"killed by {signal.Signals(-rc).name}" if rc < 0 else f"exit status {rc}"
+    assert rc == 0, f"{why}:\n{out.stderr[-4000:]}"
+    return out.stdout

@@ -1,14 +1,13 @@
 """The engine's pure core and its driver: jit keys, transformations, solver objects, x64."""
 
 import dataclasses
-import subprocess
-import sys
 
 import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import run_python
 
 import hics_jax as h
 from hics_jax import _xla as hics_jax_xla
@@ -31,9 +30,7 @@ def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
         "try:\n    h.simulate(s, h.ConstantSpeed(duration=0.1), 1)\n"
         "except h.InputError as e:\n    print(e)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
-    no_backend, x64, message = out.stdout.strip().splitlines()
+    no_backend, x64, message = run_python(code).strip().splitlines()
     assert no_backend == "True" and x64 == "False"
     assert "enable_x64" in message and "float32" in message
 
@@ -97,9 +94,7 @@ def test_driver_checks_compile_one_program_per_model_not_a_hundred():
         "     for x in ('bs19-passive', 'bs19-his', 'bs19-passive-linear')]\n"
         "print(m, len(n))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
-    methods, _, count = out.stdout.strip().rpartition(" ")
+    methods, _, count = run_python(code).strip().rpartition(" ")
     assert methods == "['rk4', 'lawson4', 'linear-rk4']"
     assert int(count) <= 6, count  # the three models' programs, and a few conversions
 

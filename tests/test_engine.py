@@ -2,8 +2,6 @@
 
 import json
 import os
-import subprocess
-import sys
 import warnings
 
 import equinox as eqx
@@ -11,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import xla_flags_with_devices
+from helpers import run_python, xla_flags_with_devices
 
 import hics_jax as h
 from hics_jax.cli import main
@@ -116,9 +114,7 @@ def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
     )
     env = dict(os.environ, XLA_FLAGS=xla_flags_with_devices(2),
                JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         check=True, timeout=600)
-    two = json.loads(out.stdout.strip().splitlines()[-1])
+    two = json.loads(run_python(code, env=env).strip().splitlines()[-1])
     one = h.simulate(passive, SHORT, 5, chunk_size=4)
     for k in METRICS:
         np.testing.assert_allclose(two[k], np.asarray(one.metrics[k]), rtol=1e-12, atol=0)
@@ -257,7 +253,4 @@ def test_large_chunk_on_two_devices_does_not_deadlock():
         "print(len(jax.devices()), bool(r.ok.all()))\n"
     )
     env = dict(os.environ, XLA_FLAGS=xla_flags_with_devices(2))
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         timeout=240)
-    assert out.returncode == 0, out.stderr[-2000:]
-    assert out.stdout.split() == ["2", "True"]
+    assert run_python(code, env=env, timeout=240).split() == ["2", "True"]
