@@ -7,6 +7,7 @@ so they stay differentiable functions of the leaves.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Literal
 
 import equinox as eqx
@@ -484,15 +485,11 @@ class Setup(eqx.Module):
             >>> s.name, s.vehicle.name
             ('setup', 'vehicle')
         """
-        import dataclasses
-
         vehicle = dataclasses.replace(self.vehicle, name="vehicle")
         return dataclasses.replace(self, vehicle=vehicle, name="setup")
 
     def astype(self, dtype) -> Setup:
         """The same setup with every float leaf cast to ``dtype`` (e.g. ``jnp.float32``)."""
-        import jax
-
         return jax.tree_util.tree_map(
             lambda x: jnp.asarray(x, dtype) if eqx.is_inexact_array(x) else x, self
         )
