@@ -108,6 +108,29 @@ def test_load_sensitivity_costs_time_and_the_fixed_point_converges(coupled):
     json.dumps(out)
 
 
+def test_the_fixed_point_compiles_its_ride_once(passive, tmp_path, coupled):
+    # Each iteration's trace carries a new name ("... lap 2"); a name is static, so it must be
+    # dropped before the ride's jit or every iteration compiles the ride again. A track of a
+    # name no other test uses, so that no earlier iteration has traced these names.
+    path = tmp_path / "counted.toml"
+    path.write_text(SHORT.replace('name = "short"', 'name = "counted"'))
+    _RIDE_TRACES.clear()
+    res = lap_time(passive, str(path), 2)
+    assert res.iterations >= 2
+    assert _RIDE_TRACES == []  # the `coupled` fixture's lap has built the ride already
+
+
+_RIDE_TRACES: list[str] = []  # traces of the lap-time ride's solve (laptime/_coupling.py)
+
+
+def _on_trace(event, seconds, fun_name="", **_):
+    if event == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "run":
+        _RIDE_TRACES.append(fun_name)
+
+
+jax.monitoring.register_event_duration_secs_listener(_on_trace)
+
+
 def test_pdy2_zero_keeps_the_base_lap(passive, track):
     veh = passive.vehicle
     car0 = LapCar.from_vehicle(veh, pdy2=0.0)

@@ -650,7 +650,7 @@ def _anonymous(setup: Setup, trace: LapTrace) -> tuple[Setup, LapTrace]:
     Two setups equal but for their name then share one compiled function (a sweep over TOML
     variants of one model compiles once).
     """
-    return setup.nameless(), dataclasses.replace(trace, name="trace")
+    return setup.nameless(), trace.nameless()
 
 
 def _seed_array(seeds) -> np.ndarray:

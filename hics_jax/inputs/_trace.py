@@ -21,6 +21,7 @@ names the column and the time: such steps ring the suspension's modes. Smoothing
 from __future__ import annotations
 
 import csv
+import dataclasses
 import math
 import warnings
 from collections.abc import Sequence
@@ -78,6 +79,20 @@ class LapTrace(eqx.Module):
     @property
     def n_points(self) -> int:
         return int(self.t.shape[0])
+
+    def nameless(self) -> LapTrace:
+        """The same trace under the default name. The name is a static field, so it would key
+        a compiled program: the lap-time fixed point names each iteration's trace anew, and
+        without this its ride would compile once per iteration.
+
+        Example:
+            >>> import numpy as np
+            >>> tr = trace_from_arrays(np.array([0.0, 1.0]), np.array([10.0, 12.0]),
+            ...                        np.zeros(2), np.zeros(2), name="lap 3")
+            >>> tr.nameless().name
+            'trace'
+        """
+        return dataclasses.replace(self, name="trace")
 
 
 class TraceSample(NamedTuple):

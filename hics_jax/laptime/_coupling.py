@@ -428,7 +428,8 @@ def lap_time(
     wheelbase = float(fixed.vehicle.wheelbase)
 
     def ride(s_for, trace):
-        hist, status = ride_fn(s_for.nameless(), trace, roads)
+        # names are static: each iteration's trace has its own, which would recompile the ride
+        hist, status = ride_fn(s_for.nameless(), trace.nameless(), roads)
         return hist, status
 
     def ride_inputs(s_for, trace):
@@ -437,8 +438,8 @@ def lap_time(
             raise InputError("lap-time ride window: the road is too short for the tail")
         v_save = jnp.asarray(np.interp(win.t_save, np.asarray(trace.t), np.asarray(trace.v)))
         hist, status = ride(s_for, trace)
-        r = ride_on_lap(s_for, params if s_for is fixed else _params(s_for, cfg), car, hist,
-                        s_save, v_save, mesh, n_avg)
+        p_for = params if s_for is fixed else _params(s_for, cfg)
+        r = ride_on_lap(s_for.nameless(), p_for, car, hist, s_save, v_save, mesh, n_avg)
         return r, status
 
     def expected(r: RideOnLap, off=()):
