@@ -82,6 +82,26 @@ def test_default_solver_matches_tight_reference(model, default_runs, default_set
 
 
 @pytest.mark.slow
+def test_auto_takes_rk4_where_lawson_holds_no_step(his, default_runs):
+    # On a class E road the HIS's dampers live past their knees: Lawson RK4's explicit rest
+    # is stiff, and no rung of its pilot holds 0.1%, while RK4 at its stability bound does.
+    road = h.RoadSpec(iso_class="E")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # neither a failure nor an unmet tolerance
+        res = h.simulate(his, SHORT, 3, road=road)
+    assert res.solver == "rk4" and res.step["rule"] == "pilot" and res.ok.all()
+    ref = h.simulate(his, SHORT, 3, road=road, solver=REFERENCE)
+    err = np.abs(stack(res, INTEGRALS) / stack(ref, INTEGRALS) - 1)
+    assert err.max() < 1e-3, f"worst metric error {err.max():.2e}"
+    # Lawson RK4 asked for by name keeps it, and says that the tolerance was not met, as it
+    # was not: the a-priori step it falls back to is off by more than 0.1%.
+    with pytest.warns(RuntimeWarning, match="halving ladder held the metric tolerance"):
+        forced = h.simulate(his, SHORT, 3, road=road, solver=h.SolverConfig(method="lawson4"))
+    assert forced.solver == "lawson4" and forced.step["rule"] == "pilot failed"
+    assert np.abs(stack(forced, INTEGRALS) / stack(ref, INTEGRALS) - 1).max() > 1e-3
+
+
+@pytest.mark.slow
 def test_per_seed_results_independent_of_chunking(passive):
     full = h.simulate(passive, SHORT, 5, chunk_size=5)
     chunked = h.simulate(passive, SHORT, 5, chunk_size=2)

@@ -805,10 +805,11 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             choice = StepChoice(None, None, "fixed" if cfg.solver.dt else (
                 "adaptive" if cfg.solver.adaptive else "a-priori"), cfg.solver.metric_tol)
         else:
-            cfg = dataclasses.replace(cfg, solver=resolve_method(setup_c, cfg.solver))
+            requested = cfg.solver
+            cfg = dataclasses.replace(cfg, solver=resolve_method(setup_c, requested))
             _check_forced_step(setup_c, cfg.solver)
-            choice = choose_step(*anon, cfg, master_seed, n_dev, _compiled, _compiled_roads,
-                                 _road_key(cfg), chunk)
+            cfg, choice = _confirmed_choice(setup_c, anon, cfg, requested, master_seed, n_dev,
+                                            chunk)
         jobs.append((*anon, cfg, choice.step if choice.rule == "pilot" else None))
         choices.append(choice)
         runs[i] = (setup, setup_c, man, cfg)
@@ -839,8 +840,56 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         )
         if not traced:
             _warn_failures(res)
+            _warn_unmet_tolerance(res)
         results.append(res)
     return results
+
+
+def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, master_seed,
+                      n_dev: int, chunk: int) -> tuple[BatchConfig, StepChoice]:
+    """The pilot's step for the resolved method, with ``"auto"``'s stiff choice checked.
+
+    Lawson RK4 propagates the linearisation exactly and the rest explicitly. Where the
+    dampers spend much time past their knees (a rough road, a stiff roll damping, a lap's
+    transients), that rest is stiff too and Lawson RK4 needs steps below RK4's stability
+    bound, or holds no step at all (``bs19-his`` on class E: no rung down to 0.06 ms within
+    0.1%). RK4 at its own bound then holds the tolerance: ``"auto"`` tries it and keeps the
+    larger step that holds. Where Lawson RK4 diverged even on its finest rungs, RK4 is not
+    tried.
+    """
+    choice = choose_step(*anon, cfg, master_seed, n_dev, _compiled, _compiled_roads,
+                         _road_key(cfg), chunk)
+    if requested.method != "auto" or cfg.solver.method != "lawson4":
+        return cfg, choice
+    rk4 = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, method="rk4"))
+    h_rk4 = rk4.solver.safety * setup_stability_bound(setup_c, rk4.solver)
+    if choice.rule == "pilot" and choice.step > h_rk4:
+        return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
+    if choice.rule == "pilot failed" and not math.isfinite(choice.error):
+        # its finest rungs diverged, not just missed the tolerance: the car does, and RK4's
+        # ladder (from a step far smaller) would only spend minutes showing it again
+        return cfg, choice
+    alt = choose_step(*anon, rk4, master_seed, n_dev, _compiled, _compiled_roads,
+                      _road_key(rk4), chunk)
+    if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):
+        return rk4, alt
+    return cfg, choice
+
+
+def _warn_unmet_tolerance(res: Results) -> None:
+    # where every seed failed, the failure warning has said it all
+    if res.step.get("rule") == "pilot failed" and res.n_failed < len(res.seeds):
+        err = res.step["error"]
+        finest = f"the finest rung's bound: {err:.2g}" if math.isfinite(err) else (
+            "its finest rungs diverged")
+        warnings.warn(
+            f"{res.setup_name}: no step of {res.solver} on the pilot's halving ladder held the "
+            f"metric tolerance {res.step['tolerance']:g} ({finest}); the run took the "
+            "a-priori step, and its metrics may be off by more than the tolerance (an "
+            "adaptive method such as tsit5 is safer here)",
+            RuntimeWarning,
+            stacklevel=4,
+        )
 
 
 def _structure(setup: Setup):
