@@ -83,8 +83,9 @@ def test_default_solver_matches_tight_reference(model, default_runs, default_set
 
 @pytest.mark.slow
 def test_auto_takes_rk4_where_lawson_holds_no_step(his, default_runs):
-    # On a class E road the HIS's dampers live past their knees: Lawson RK4's explicit rest
-    # is stiff, and no rung of its pilot holds 0.1%, while RK4 at its stability bound does.
+    # On a class E road the HIS's front tyres are off the ground most of the time and its
+    # dampers past their knees: Lawson RK4's explicit rest is stiff, and no rung of its
+    # pilot holds 0.1%, while RK4 at its stability bound does.
     road = h.RoadSpec(iso_class="E")
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # neither a failure nor an unmet tolerance

@@ -849,13 +849,13 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
                       n_dev: int, chunk: int) -> tuple[BatchConfig, StepChoice]:
     """The pilot's step for the resolved method, with ``"auto"``'s stiff choice checked.
 
-    Lawson RK4 propagates the linearisation exactly and the rest explicitly. Where the
-    dampers spend much time past their knees (a rough road, a stiff roll damping, a lap's
-    transients), that rest is stiff too and Lawson RK4 needs steps below RK4's stability
-    bound, or holds no step at all (``bs19-his`` on class E: no rung down to 0.06 ms within
-    0.1%). RK4 at its own bound then holds the tolerance: ``"auto"`` tries it and keeps the
-    larger step that holds. Where Lawson RK4 diverged even on its finest rungs, RK4 is not
-    tried.
+    Lawson RK4 propagates the linearisation exactly and every departure from it explicitly.
+    Where tyres lift often or dampers work past their knees (a very rough road, a stiff
+    roll damping on a lap), that rest is stiff too and Lawson RK4 needs steps below RK4's
+    stability bound, or holds no step at all (``bs19-his`` on class E: no rung down to
+    0.06 ms within 0.1%). RK4 at its own bound then holds the tolerance: ``"auto"`` tries
+    it and keeps the larger step that holds. Where Lawson RK4 diverged even on its finest
+    rungs, RK4 is not tried.
     """
     choice = choose_step(*anon, cfg, master_seed, n_dev, _compiled, _compiled_roads,
                          _road_key(cfg), chunk)
