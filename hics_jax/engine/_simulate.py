@@ -861,14 +861,14 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
                          _road_key(cfg), chunk)
     if requested.method != "auto" or cfg.solver.method != "lawson4":
         return cfg, choice
-    rk4 = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, method="rk4"))
-    h_rk4 = rk4.solver.safety * setup_stability_bound(setup_c, rk4.solver)
-    if choice.rule == "pilot" and choice.step > h_rk4:
-        return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
     if choice.rule == "pilot failed" and not math.isfinite(choice.error):
         # its finest rungs diverged, not just missed the tolerance: the car does, and RK4's
         # ladder (from a step far smaller) would only spend minutes showing it again
         return cfg, choice
+    rk4 = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, method="rk4"))
+    if choice.rule == "pilot" and choice.step > cfg.solver.safety * setup_stability_bound(
+            setup_c, rk4.solver):
+        return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
     alt = choose_step(*anon, rk4, master_seed, n_dev, _compiled, _compiled_roads,
                       _road_key(rk4), chunk)
     if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):

@@ -181,7 +181,14 @@ def _ride_solve(batch: BatchConfig):
         out = solve_batch(setup, trace, None, None, batch, roads=roads)
         return out.histories, out.status
 
-    return filter_jit(run)
+    jitted = filter_jit(run)
+
+    def ride(setup, trace, roads):
+        # Names are static fields, so they would key the compile: dropped here, at the jit's
+        # one door, or each fixed-point iteration's trace ("... lap 3") compiles it again.
+        return jitted(setup.nameless(), trace.nameless(), roads)
+
+    return ride
 
 
 def _box(x, n: int):
@@ -427,17 +434,12 @@ def lap_time(
     roads = _compiled_roads(_road_key(win.batch), 1, jnp.dtype(dtype))(jnp.asarray(idx), ms)
     wheelbase = float(fixed.vehicle.wheelbase)
 
-    def ride(s_for, trace):
-        # names are static: each iteration's trace has its own, which would recompile the ride
-        hist, status = ride_fn(s_for.nameless(), trace.nameless(), roads)
-        return hist, status
-
     def ride_inputs(s_for, trace):
         s_save = np.interp(win.t_save, np.asarray(trace.t), np.asarray(trace.s))
         if s_save[-1] + wheelbase > win.road_length - 1.0:
             raise InputError("lap-time ride window: the road is too short for the tail")
         v_save = jnp.asarray(np.interp(win.t_save, np.asarray(trace.t), np.asarray(trace.v)))
-        hist, status = ride(s_for, trace)
+        hist, status = ride_fn(s_for, trace, roads)
         p_for = params if s_for is fixed else _params(s_for, cfg)
         r = ride_on_lap(s_for.nameless(), p_for, car, hist, s_save, v_save, mesh, n_avg)
         return r, status
