@@ -41,3 +41,35 @@ def test_short_study_runs_resumes_and_covers_every_claim(tmp_path):
     saved = json.loads((tmp_path / "out" / "sensitivity.json").read_text())
     assert saved["verdicts"] == s["verdicts"]
     assert (tmp_path / "out" / "sensitivity.csv").read_text().count("\n") == 7 * 5 + 1
+
+
+def test_a_level_with_too_few_seeds_is_not_evaluable_and_flips_nothing(tmp_path):
+    """A level whose lap runs all failed on the HIS: the lap claims are "not evaluable" there,
+    the constant-speed ones keep their verdicts, no claim counts as flipped by it, and the
+    table, the report and the tornado figures are still written."""
+    from hics_jax.study._sensitivity import NOT_EVALUABLE, Factor, _assemble, level_claims
+
+    rng = np.random.default_rng(0)
+    x = 1.0 + 0.02 * rng.standard_normal(6)
+    car = {k: x for k in ("bounce_rms", "roll_rms", "pitch_rms", "wheel_road_FL_rms")}
+    his = {**car, "roll_rms": 1.5 * x}  # C2 and C6 hold, C1 holds
+    failed = {k: np.full(6, np.nan) for k in car}
+    good = {(s, "passive"): car for s in ("constant", "lap")} | {
+        (s, "his"): his for s in ("constant", "lap")}
+    bad = good | {("lap", "his"): failed}
+    claims = {("baseline", 0): level_claims(good), ("f", 0): level_claims(bad),
+              ("f", 1): level_claims(good)}
+    assert all(c["holds"] is not None for c in claims[("baseline", 0)].values())
+    fs = [Factor("f", ("broken", "fine"), lambda v, i: v)]
+    res = _assemble(tmp_path, fs, claims, 6, figures=True)
+    lap_claims = [c for c, (scen, _) in CLAIMS.items() if scen == "lap"]
+    for cid in CLAIMS:
+        want = NOT_EVALUABLE if cid in lap_claims else res["baseline"][cid]
+        assert res["verdicts"][cid]["f"] == [want, res["baseline"][cid]], cid
+        assert res["flipped_by"][cid] == []
+    assert res["baseline"]["C6"] == "holds" and res["baseline"]["C2"] == "holds"
+    assert "got 0" in claims[("f", 0)]["C5"]["not_evaluable"]
+    md = (tmp_path / "sensitivity.md").read_text()
+    assert f"| f | broken | {NOT_EVALUABLE} | — |" in md
+    assert all((tmp_path / f).is_file() for f in res["files"] if f.endswith(".png"))
+    assert sum(f.endswith(".png") for f in res["files"]) == len(CLAIMS)

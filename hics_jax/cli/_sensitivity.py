@@ -49,12 +49,15 @@ def render(payload: dict) -> str:
     names = [f["name"] for f in payload["factors"]]
     lines = [f"seeds {payload['seeds']}, {payload['runs_total']} runs "
              f"({payload['runs_computed']} computed), {payload['wall_time_s']:.0f} s",
-             f"{'claim':<6}{'baseline':<10}flipped by"]
+             f"{'claim':<6}{'baseline':<15}flipped by"]
     for cid, v in payload["baseline"].items():
-        lines.append(f"{cid:<6}{v:<10}{', '.join(payload['flipped_by'][cid]) or '-'}")
+        lines.append(f"{cid:<6}{v:<15}{', '.join(payload['flipped_by'][cid]) or '-'}")
     lines.append(f"factors: {', '.join(names)}")
     for k, where in payload.get("implausible", {}).items():
         lines.append(f"unstable seeds (bounce RMS > 0.5 m, not flagged by the solver; "
                      f"counted as failed): {k}: {', '.join(where)}")
+    for k, bad in payload.get("not_evaluable", {}).items():
+        lines.append(f"not evaluable at {k} (fewer than 2 seeds succeeded on both cars): "
+                     f"{', '.join(bad)}")
     lines.append(f"wrote {payload['out']}/sensitivity.md")
     return "\n".join(lines)

@@ -151,30 +151,38 @@ def evaluate_claims(per_seed: dict[tuple[str, str], dict[str, np.ndarray]]) -> d
         (True, [('roll_rms', 'HIS greater')])
     """
 
-    def cmp(scen: str, metric: str) -> Comparison:
+    return {cid: evaluate_claim(cid, per_seed) for cid in CLAIMS}
+
+
+def evaluate_claim(cid: str, per_seed: dict[tuple[str, str], dict[str, np.ndarray]]) -> dict:
+    """The verdict on one claim ``cid`` (see :func:`evaluate_claims`).
+
+    Raises:
+        InputError: fewer than 2 seeds succeeded on both cars in the claim's scenario.
+    """
+    scen, text = CLAIMS[cid]
+
+    def cmp(metric: str) -> Comparison:
         return compare(metric, per_seed[(scen, "his")][metric], per_seed[(scen, "passive")][metric])
 
-    out = {}
-    for cid, (scen, text) in CLAIMS.items():
-        if cid in ("C1",):
-            parts = [(cmp(scen, "bounce_rms"), about_equal, "about equal")]
-        elif cid == "C2":
-            parts = [(cmp(scen, "roll_rms"), greater, "HIS greater")]
-        elif cid in ("C3", "C5"):
-            c = cmp(scen, "wheel_road_FL_rms")
-            parts = [(c, smaller, "HIS smaller"), (c, less_spread, "HIS less spread")]
-        elif cid == "C4":
-            parts = [(cmp(scen, "pitch_rms"), greater, "HIS greater")]
-        elif cid == "C6":
-            parts = [(cmp(scen, "bounce_rms"), about_equal, "about equal"),
-                     (cmp(scen, "roll_rms"), greater, "HIS greater")]
-        else:  # C7
-            parts = [(cmp(scen, "pitch_rms"), smaller, "HIS smaller")]
-        checks = [{"metric": c.metric, "test": name, "passed": bool(rule(c)), **_as_dict(c)}
-                  for c, rule, name in parts]
-        out[cid] = {"scenario": scen, "claim": text, "holds": all(ch["passed"] for ch in checks),
-                    "checks": checks}
-    return out
+    if cid == "C1":
+        parts = [(cmp("bounce_rms"), about_equal, "about equal")]
+    elif cid == "C2":
+        parts = [(cmp("roll_rms"), greater, "HIS greater")]
+    elif cid in ("C3", "C5"):
+        c = cmp("wheel_road_FL_rms")
+        parts = [(c, smaller, "HIS smaller"), (c, less_spread, "HIS less spread")]
+    elif cid == "C4":
+        parts = [(cmp("pitch_rms"), greater, "HIS greater")]
+    elif cid == "C6":
+        parts = [(cmp("bounce_rms"), about_equal, "about equal"),
+                 (cmp("roll_rms"), greater, "HIS greater")]
+    else:  # C7
+        parts = [(cmp("pitch_rms"), smaller, "HIS smaller")]
+    checks = [{"metric": c.metric, "test": name, "passed": bool(rule(c)), **_as_dict(c)}
+              for c, rule, name in parts]
+    return {"scenario": scen, "claim": text, "holds": all(ch["passed"] for ch in checks),
+            "checks": checks}
 
 
 def _as_dict(c: Comparison) -> dict:

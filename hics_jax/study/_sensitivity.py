@@ -53,7 +53,7 @@ from .._io import atomic_write, atomic_write_bytes, atomic_write_text, json_fini
 from ..engine import METRICS, RoadSpec, simulate
 from ..inputs._scenario import ConstantSpeed, Lap
 from ..sweep._digest import digest_of, file_sha256, flat_fields
-from ._claims import CLAIMS, evaluate_claims
+from ._claims import CLAIMS, evaluate_claim
 from ._targets import his_reading
 
 BASE_SETUPS = {"passive": "bs19-passive", "his": "bs19-his"}
@@ -415,12 +415,18 @@ def sensitivity(
         loaded = {(scen, model): _load_unit(out / "units" /
                                             f"{keys[(fname, i, scen, model)]}.npz")
                   for scen in ("constant", "lap") for model in ("passive", "his")}
-        claims[(fname, i)] = evaluate_claims({k: d for k, (d, _) in loaded.items()})
+        claims[(fname, i)] = level_claims({k: d for k, (d, _) in loaded.items()})
         implausible[(fname, i)] = [f"{scen} {model} ({n} of {seeds} seeds)"
                                    for (scen, model), (_, n) in loaded.items() if n]
     result = _assemble(out, fs, claims, seeds, figures)
     result["implausible"] = {f"{fname} {fs_level(fs, fname, i)}": where
                              for (fname, i), where in implausible.items() if where}
+    result["not_evaluable"] = {
+        f"{fname} {fs_level(fs, fname, i)}": {cid: c["not_evaluable"]
+                                              for cid, c in claims[(fname, i)].items()
+                                              if c["holds"] is None}
+        for fname, i, _ in variants
+        if any(c["holds"] is None for c in claims[(fname, i)].values())}
     # The numbers behind each verdict, per factor level: every check of every claim.
     result["checks"] = {f"{fname} {fs_level(fs, fname, i)}": {
         cid: [{"test": ch["test"], "passed": ch["passed"],
@@ -433,6 +439,14 @@ def sensitivity(
                 "the solver flagging it. Such seeds are counted as failed (left out of both "
                 "cars' pairs), so the verdicts at these levels rest on fewer seeds:", ""]
         note += [f"- {k}: {', '.join(w)}" for k, w in result["implausible"].items()]
+        md = out / "sensitivity.md"
+        atomic_write_text(md, md.read_text() + "\n".join(note) + "\n")
+    if result["not_evaluable"]:
+        note = ["", "## Claims not evaluable", "",
+                "Too few seeds succeeded on both cars at these levels to judge the claims "
+                "named (their other claims, and every other level, stand):", ""]
+        note += [f"- {lev}: " + "; ".join(f"{cid} ({why})" for cid, why in bad.items())
+                 for lev, bad in result["not_evaluable"].items()]
         md = out / "sensitivity.md"
         atomic_write_text(md, md.read_text() + "\n".join(note) + "\n")
     result.update(summary)
@@ -450,12 +464,54 @@ def fs_level(fs: list[Factor], fname: str, i: int) -> str:
     return next((f.levels[i] for f in fs if f.name == fname), "paper")
 
 
+NOT_EVALUABLE = "not evaluable"
+
+
+def level_claims(per_seed: dict[tuple[str, str], dict[str, np.ndarray]]) -> dict[str, dict]:
+    """Every claim's verdict at one level, as :func:`~hics_jax.study.evaluate_claims`, except
+    that a claim whose scenario left fewer than 2 seeds that succeeded on both cars is *not
+    evaluable* there (``holds`` None, the reason in ``not_evaluable``) instead of stopping the
+    study: one level that drives a car unstable leaves the other levels' verdicts standing.
+
+    Example:
+        >>> import numpy as np
+        >>> x = 1.0 + 0.02 * np.sin(np.arange(8.0))
+        >>> ok = {k: x for k in ("bounce_rms", "roll_rms", "pitch_rms", "wheel_road_FL_rms")}
+        >>> bad = {k: np.full(8, np.nan) for k in ok}  # every lap seed failed on the HIS
+        >>> data = {("constant", "his"): ok, ("constant", "passive"): ok,
+        ...         ("lap", "his"): bad, ("lap", "passive"): ok}
+        >>> v = level_claims(data)
+        >>> [_verdict(v[c]) for c in ("C1", "C5")]
+        ['holds', 'not evaluable']
+        >>> v["C5"]["not_evaluable"]
+        'wheel_road_FL_rms: need at least 2 seeds that succeeded on both cars to compare, got 0'
+    """
+    out = {}
+    for cid, (scen, text) in CLAIMS.items():
+        try:
+            out[cid] = evaluate_claim(cid, per_seed)
+        except InputError as err:
+            out[cid] = {"scenario": scen, "claim": text, "holds": None, "checks": [],
+                        "not_evaluable": str(err)}
+    return out
+
+
 def _verdict(c: dict) -> str:
+    if c["holds"] is None:
+        return NOT_EVALUABLE
     return "holds" if c["holds"] else "fails"
 
 
+def _flips(verdict: str, baseline: str) -> bool:
+    """A level flips a claim when both verdicts are known and differ."""
+    return NOT_EVALUABLE not in (verdict, baseline) and verdict != baseline
+
+
 def _effect(c: dict) -> float:
-    """The claim's first check's HIS/passive − 1, the tornado's axis."""
+    """The claim's first check's HIS/passive − 1, the tornado's axis (NaN where the claim
+    was not evaluable)."""
+    if not c["checks"]:
+        return math.nan
     ch = c["checks"][0]
     return ch["his_mean"] / ch["passive_mean"] - 1 if ch["passive_mean"] else math.nan
 
@@ -466,7 +522,7 @@ def _assemble(out: Path, fs: list[Factor], claims: dict, seeds: int, figures: bo
                       for f in fs} for cid in CLAIMS}
     effects = {cid: {f.name: [_effect(claims[(f.name, i)][cid]) for i in range(len(f.levels))]
                      for f in fs} for cid in CLAIMS}
-    flips = {cid: [f.name for f in fs if any(v != _verdict(base[cid])
+    flips = {cid: [f.name for f in fs if any(_flips(v, _verdict(base[cid]))
                                             for v in verdicts[cid][f.name])] for cid in CLAIMS}
     rows = []
     for cid in CLAIMS:
@@ -493,24 +549,30 @@ def _assemble(out: Path, fs: list[Factor], claims: dict, seeds: int, figures: bo
             "files": files}
 
 
+def _percent(x: float) -> str:
+    return f"{100 * x:+.1f}%" if math.isfinite(x) else "—"
+
+
 def _markdown(fs, base, verdicts, effects, flips, seeds: int) -> str:
     lines = ["# Sensitivity of the claims' verdicts", "",
              f"Seeds per run: {seeds} (the same roads for every level and both cars). One factor "
              "at a time; each cell is the claim's verdict at that level, with its first "
-             "check's HIS/passive − 1. **Bold**: the verdict differs from the baseline.", "",
+             "check's HIS/passive − 1. **Bold**: the verdict differs from the baseline. "
+             f"\"{NOT_EVALUABLE}\": fewer than 2 seeds succeeded on both cars at that level, "
+             "so the claim could not be judged there (it flips nothing).", "",
              "| claim | baseline | flipped by |", "|---|---|---|"]
     for cid in CLAIMS:
         lines.append(f"| {cid} ({CLAIMS[cid][0]}: {CLAIMS[cid][1]}) | {_verdict(base[cid])} "
-                     f"({100 * _effect(base[cid]):+.1f}%) | {', '.join(flips[cid]) or '—'} |")
+                     f"({_percent(_effect(base[cid]))}) | {', '.join(flips[cid]) or '—'} |")
     for cid in CLAIMS:
         lines += ["", f"## {cid}: {CLAIMS[cid][1]} ({CLAIMS[cid][0]})", "",
                   "| factor | level | verdict | HIS/passive − 1 |", "|---|---|---|---|"]
         for f in fs:
             for i, lev in enumerate(f.levels):
                 v = verdicts[cid][f.name][i]
-                shown = f"**{v}**" if v != _verdict(base[cid]) else v
+                shown = f"**{v}**" if _flips(v, _verdict(base[cid])) else v
                 lines.append(f"| {f.name} | {lev} | {shown} | "
-                             f"{100 * effects[cid][f.name][i]:+.1f}% |")
+                             f"{_percent(effects[cid][f.name][i])} |")
     return "\n".join(lines) + "\n"
 
 
@@ -528,9 +590,11 @@ def _tornados(folder: Path, fs, base, effects, verdicts) -> list[Path]:
         b = 100 * _effect(base[cid])
         spans = []
         for f in fs:
-            e = [100 * x for x in effects[cid][f.name]]
-            flip = any(v != _verdict(base[cid]) for v in verdicts[cid][f.name])
-            spans.append((f.name, min([*e, b]), max([*e, b]), flip))
+            # a level that was not evaluable has no effect to draw
+            e = [x for x in (100 * y for y in effects[cid][f.name]) if math.isfinite(x)]
+            e += [b] if math.isfinite(b) else []
+            flip = any(_flips(v, _verdict(base[cid])) for v in verdicts[cid][f.name])
+            spans.append((f.name, min(e, default=0.0), max(e, default=0.0), flip))
         spans.sort(key=lambda s: s[2] - s[1])
         fig, ax = plt.subplots(figsize=(7, 0.35 * len(spans) + 1.5))
         for j, (_, lo, hi, flip) in enumerate(spans):
@@ -539,7 +603,8 @@ def _tornados(folder: Path, fs, base, effects, verdicts) -> list[Path]:
             ax.barh(j, c_hi - c_lo, left=c_lo, color="tab:red" if flip else "tab:gray")
             if hi > AXIS_MAX:
                 ax.text(AXIS_MAX, j, " off scale", va="center", ha="right", fontsize=7)
-        ax.axvline(b, color="k", lw=1)
+        if math.isfinite(b):
+            ax.axvline(b, color="k", lw=1)
         ax.set_yticks(range(len(spans)), [s[0] for s in spans])
         ax.set_xlabel(f"{CLAIM_METRIC[cid]}, HIS / passive − 1 [%] ({CLAIMS[cid][0]})")
         ax.set_title(f"{cid}: {CLAIMS[cid][1]}\nbaseline {_verdict(base[cid])}; red: a level "
