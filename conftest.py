@@ -75,6 +75,20 @@ if _COMPILE_LOG:
 
     jax.monitoring.register_event_duration_secs_listener(_on_duration)
 
+    # The step pilot's solves too (their run time, which the compile events do not show).
+    import hics_jax.engine._accuracy as _accuracy
+
+    _pilot_step = _accuracy.pilot_step
+
+    def _timed_pilot_step(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return _pilot_step(*args, **kwargs)
+        finally:
+            _on_duration("pilot_step", time.perf_counter() - start)
+
+    _accuracy.pilot_step = _timed_pilot_step
+
     @pytest.hookimpl(hookwrapper=True)
     def pytest_runtest_protocol(item, nextitem):
         _compile_seconds.clear()

@@ -96,9 +96,12 @@ def test_implicit_kvaerno5_runs_through_the_engine_wrapper(his_runs, his):
     # the road's slope has kinks at every node (2 ms apart at 25 m/s), which hold an adaptive
     # method to short steps whatever its stability: give it the steps
     cfg = h.SolverConfig(method="kvaerno5", rtol=1e-6, atol=1e-9, max_steps_per_second=100_000)
-    res = h.simulate(his, SC, 2, solver=cfg)
+    # one seed: an implicit solve is the slowest run of the module, and its batch costs
+    # every lane the worst seed's steps
+    res = h.simulate(his, SC, np.array([1]), solver=cfg)
     assert res.ok.all()
-    assert worst(res, ref) < 1e-3
+    assert max(float(np.max(np.abs(np.asarray(res.metrics[k]) / np.asarray(ref.metrics[k])[1:]
+                                   - 1))) for k in INTEGRALS) < 1e-3
 
 
 @pytest.mark.slow

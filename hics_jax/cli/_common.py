@@ -5,43 +5,69 @@ from __future__ import annotations
 import argparse
 import math
 import re
+from collections.abc import Callable
+from dataclasses import dataclass
 
 from .._errors import InputError
 
 
-def _float_option(name: str, ok, rule: str):
-    def parse(text: str) -> float:
+@dataclass(frozen=True)
+class _FloatOption:
+    """An argparse ``type=`` that reads a finite number obeying ``ok`` (an object, not a
+    closure: the parser builds some hundred of these per call)."""
+
+    name: str
+    ok: Callable[[float], bool]
+    rule: str
+
+    def __call__(self, text: str) -> float:
         try:
             x = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: expected a number, got {text!r}") from None
-        if not (math.isfinite(x) and ok(x)):
-            msg = f"{name}: must be a finite number {rule}, got {text!r}"
+            raise argparse.ArgumentTypeError(
+                f"{self.name}: expected a number, got {text!r}") from None
+        if not (math.isfinite(x) and self.ok(x)):
+            msg = f"{self.name}: must be a finite number {self.rule}, got {text!r}"
             raise argparse.ArgumentTypeError(msg)
         return x
 
-    return parse
 
+@dataclass(frozen=True)
+class _IntOption:
+    """An argparse ``type=`` that reads an integer of at least ``minimum``."""
 
-def positive_float(name: str):
-    return _float_option(name, lambda x: x > 0, "> 0")
+    name: str
+    minimum: int = 1
 
-
-def nonnegative_float(name: str):
-    return _float_option(name, lambda x: x >= 0, ">= 0")
-
-
-def positive_int(name: str, minimum: int = 1):
-    def parse(text: str) -> int:
+    def __call__(self, text: str) -> int:
         try:
             x = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: expected an integer, got {text!r}") from None
-        if x < minimum:
-            raise argparse.ArgumentTypeError(f"{name}: must be >= {minimum}, got {x}")
+            raise argparse.ArgumentTypeError(
+                f"{self.name}: expected an integer, got {text!r}") from None
+        if x < self.minimum:
+            raise argparse.ArgumentTypeError(f"{self.name}: must be >= {self.minimum}, got {x}")
         return x
 
-    return parse
+
+def _positive(x: float) -> bool:
+    return x > 0
+
+
+def _nonnegative(x: float) -> bool:
+    return x >= 0
+
+
+def positive_float(name: str) -> _FloatOption:
+    return _FloatOption(name, _positive, "> 0")
+
+
+def nonnegative_float(name: str) -> _FloatOption:
+    return _FloatOption(name, _nonnegative, ">= 0")
+
+
+def positive_int(name: str, minimum: int = 1) -> _IntOption:
+    return _IntOption(name, minimum)
 
 
 def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
