@@ -367,6 +367,68 @@ class LapTimeResult:
         }
 
 
+def _fixed_point(ride, expected, car, params, mesh, cfg, base, trace, trace_of):
+    """Iterate ride and lap until the ride on a lap's trace gives that lap back.
+
+    ``ride(trace) -> (RideOnLap, status)`` runs the ride on a trace, ``expected(r)`` gives
+    the lap's inputs it asks for, ``trace_of(lap, it)`` the trace of a lap. Starts from the
+    base lap and its ``trace``; relaxes the inputs by ``cfg.relaxation``.
+
+    Returns:
+        ``(lap, trace, r, history, residuals)``: the converged lap, the trace its ride ran
+        on, that ride, the lap times (the base lap's first) and the residuals.
+
+    Raises:
+        LapTimeNotConverged: a ride solve failed, a lap is not finite, or no fixed point
+            within ``cfg.max_iterations``.
+    """
+    om = float(cfg.relaxation)
+    if not 0 < om <= 1:
+        raise InputError(f"relaxation: must lie in (0, 1], got {om!r}")
+    n_int = mesh.n_intervals
+    x = (jnp.ones(n_int), jnp.zeros(n_int))  # the lap's inputs: the base lap's
+    lap, history, residuals = base, [float(base.lap_time)], []
+    for it in range(1, cfg.max_iterations + 1):
+        r, status = ride(trace)
+        bad = np.asarray(status) != 0
+        if bad.any():
+            raise LapTimeNotConverged(
+                f"lap time: the ride solve failed on {int(bad.sum())} of {bad.size} seeds "
+                f"(iteration {it})")
+        if it == 1:
+            check_friction(float(params.pdy2), float(car.weight) / 4.0, float(jnp.max(r.load_max)))
+            check_aero(params, np.asarray(r.heave), np.asarray(r.pitch))
+        fx = expected(r)
+        lap_fx = _one_lap(car, mesh, *fx)  # the lap this ride asks for
+        t_fx = float(lap_fx.lap_time)
+        if not math.isfinite(t_fx):
+            raise LapTimeNotConverged(f"lap time: the lap of iteration {it} is not finite")
+        history.append(t_fx)
+        residuals.append(abs(t_fx - float(lap.lap_time)))
+        # converged: the ride on this lap's trace gives this lap back, within tol
+        if abs(t_fx - float(lap.lap_time)) < cfg.tol:
+            return lap_fx, trace, r, history, residuals
+        x = tuple(xi + om * (fi - xi) for xi, fi in zip(x, fx, strict=True))
+        lap = _one_lap(car, mesh, *x)
+        trace = trace_of(lap, it)
+    steps = ", ".join(f"{x:.4f}" for x in history)
+    raise LapTimeNotConverged(
+        f"lap time: no fixed point within {cfg.tol:g} s after {cfg.max_iterations} "
+        f"iterations (lap times {steps} s)")
+
+
+def _segment_losses(base, lap, mesh) -> list[dict]:
+    """Each segment's time on the base lap and on the lap, and the loss between them."""
+    s_nodes = np.asarray(mesh.s)
+    ends = np.asarray(mesh.segment_end)
+    tb = np.interp(ends, s_nodes, np.asarray(base.t_mesh))
+    tl = np.interp(ends, s_nodes, np.asarray(lap.t_mesh))
+    db, dl = np.diff(np.concatenate([[0.0], tb])), np.diff(np.concatenate([[0.0], tl]))
+    return [{"name": n, "end_m": float(e), "base_s": float(b), "lap_s": float(x),
+             "loss_s": float(x - b)}
+            for n, e, b, x in zip(mesh.segment_names, ends, db, dl, strict=True)]
+
+
 def lap_time(
     setup: Setup,
     track: str = "fs-paper",
@@ -448,53 +510,16 @@ def lap_time(
         aero, dg = _lap_inputs(car, params, r, off)
         return jnp.mean(aero, axis=0), jnp.mean(dg, axis=0)
 
-    lap = base
-    x = (jnp.ones(n_int), jnp.zeros(n_int))  # the lap's inputs: the base lap's
-    history = [base_time]
-    trace = lap_trace(lap, mesh, win, f"{trk.name} lap 0")
-    converged = False
-    r = None
-    residuals: list[float] = []
-    n_iter = cfg.max_iterations
     if hold is not None:
-        trace, n_iter = hold.trace, 0
+        trace = hold.trace
         r, _ = ride_inputs(fixed, trace)
         lap = _one_lap(car, mesh, *expected(r))
-        history.append(float(lap.lap_time))
-        converged = True
-    om = float(cfg.relaxation)
-    if not 0 < om <= 1:
-        raise InputError(f"relaxation: must lie in (0, 1], got {om!r}")
-    for it in range(1, n_iter + 1):
-        r, status = ride_inputs(fixed, trace)
-        bad = np.asarray(status) != 0
-        if bad.any():
-            raise LapTimeNotConverged(
-                f"lap time: the ride solve failed on {int(bad.sum())} of {bad.size} seeds "
-                f"(iteration {it})")
-        if it == 1:
-            check_friction(float(params.pdy2), float(car.weight) / 4.0, float(jnp.max(r.load_max)))
-            check_aero(params, np.asarray(r.heave), np.asarray(r.pitch))
-        fx = expected(r)
-        lap_fx = _one_lap(car, mesh, *fx)  # the lap this ride asks for
-        t_fx = float(lap_fx.lap_time)
-        if not math.isfinite(t_fx):
-            raise LapTimeNotConverged(f"lap time: the lap of iteration {it} is not finite")
-        history.append(t_fx)
-        residuals.append(abs(t_fx - float(lap.lap_time)))
-        # converged: the ride on this lap's trace gives this lap back, within tol
-        if abs(t_fx - float(lap.lap_time)) < cfg.tol:
-            converged = True
-            lap = lap_fx
-            break
-        x = tuple(xi + om * (fi - xi) for xi, fi in zip(x, fx, strict=True))
-        lap = _one_lap(car, mesh, *x)
-        trace = lap_trace(lap, mesh, win, f"{trk.name} lap {it}")
-    if not converged:
-        steps = ", ".join(f"{x:.4f}" for x in history)
-        raise LapTimeNotConverged(
-            f"lap time: no fixed point within {cfg.tol:g} s after {cfg.max_iterations} "
-            f"iterations (lap times {steps} s)")
+        history, residuals = [base_time, float(lap.lap_time)], []
+    else:
+        first = lap_trace(base, mesh, win, f"{trk.name} lap 0")
+        lap, trace, r, history, residuals = _fixed_point(
+            lambda trace: ride_inputs(fixed, trace), expected, car, params, mesh, cfg, base,
+            first, lambda lap, it: lap_trace(lap, mesh, win, f"{trk.name} lap {it}"))
     # ``trace`` is the one the last ride ran on; ``lap`` is the lap it gives (within tol).
     expected_time = float(lap.lap_time)
     breakdown = {}
@@ -512,22 +537,13 @@ def lap_time(
     # give the base lap bit for bit (a vmapped lap may round differently)
     per_seed = jnp.stack([_one_lap(car, mesh, aero[i], dg[i]).lap_time
                           for i in range(aero.shape[0])])
-    t_base_mesh = np.asarray(base.t_mesh)
-    t_lap_mesh = np.asarray(lap.t_mesh)
     s_nodes = np.asarray(mesh.s)
-    ends = np.asarray(mesh.segment_end)
-    tb = np.interp(ends, s_nodes, t_base_mesh)
-    tl = np.interp(ends, s_nodes, t_lap_mesh)
-    db, dl = np.diff(np.concatenate([[0.0], tb])), np.diff(np.concatenate([[0.0], tl]))
-    segments = [{"name": n, "end_m": float(e), "base_s": float(b), "lap_s": float(x),
-                 "loss_s": float(x - b)}
-                for n, e, b, x in zip(mesh.segment_names, ends, db, dl, strict=True)]
     return LapTimeResult(
         setup=setup.name, track=trk.name, seeds=idx, lap_time_s=per_seed,
         base_lap_time_s=base_time, expected_lap_time_s=expected_time, breakdown_s=breakdown,
         iterations=0 if hold is not None else len(history) - 1, history_s=history,
         residuals_s=residuals,
-        segments=segments,
+        segments=_segment_losses(base, lap, mesh),
         s_m=s_nodes, v_base=np.interp(s_nodes, np.asarray(base.s_fine), np.asarray(base.v_fine)),
         v_lap=np.interp(s_nodes, np.asarray(lap.s_fine), np.asarray(lap.v_fine)),
         lifted_share=np.asarray(r.lifted_share),
