@@ -15,6 +15,10 @@ os.environ.setdefault("EQX_ON_ERROR", "nan")
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR",
                       str(Path(tempfile.gettempdir()) / f"hics-jax-test-cache-{os.getuid()}"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# The ``hics`` command's own cache (the pilot's step choices, beside its compiled solves):
+# the run's, next to the XLA cache, never the user's ~/.cache. Its XLA cache stays the one
+# above, which the command does not override.
+os.environ.setdefault("HICS_CACHE_DIR", os.environ["JAX_COMPILATION_CACHE_DIR"] + "-hics/xla")
 # The benchmarks' Numba peer (benchmarks/_problem.py), compiled in a test and again in the
 # smoke run's subprocess: cached on disk beside the XLA cache, it is built once per run.
 os.environ.setdefault("HICS_NUMBA_CACHE", "1")
