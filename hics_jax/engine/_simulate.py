@@ -886,7 +886,8 @@ def _warn_unmet_tolerance(res: Results) -> None:
             f"{res.setup_name}: no step of {res.solver} on the pilot's halving ladder held the "
             f"metric tolerance {res.step['tolerance']:g} ({finest}); the run took the "
             "a-priori step, and its metrics may be off by more than the tolerance (an "
-            "adaptive method such as tsit5 is safer here)",
+            "adaptive method at a tight tolerance, such as dopri8 at rtol 1e-10, is safer "
+            "here: docs/solver.md)",
             RuntimeWarning,
             stacklevel=4,
         )

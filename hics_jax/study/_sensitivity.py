@@ -419,40 +419,44 @@ def sensitivity(
         implausible[(fname, i)] = [f"{scen} {model} ({n} of {seeds} seeds)"
                                    for (scen, model), (_, n) in loaded.items() if n]
     result = _assemble(out, fs, claims, seeds, figures)
-    result["implausible"] = {f"{fname} {fs_level(fs, fname, i)}": where
-                             for (fname, i), where in implausible.items() if where}
-    result["not_evaluable"] = {
-        f"{fname} {fs_level(fs, fname, i)}": {cid: c["not_evaluable"]
-                                              for cid, c in claims[(fname, i)].items()
-                                              if c["holds"] is None}
-        for fname, i, _ in variants
-        if any(c["holds"] is None for c in claims[(fname, i)].values())}
-    # The numbers behind each verdict, per factor level: every check of every claim.
-    result["checks"] = {f"{fname} {fs_level(fs, fname, i)}": {
-        cid: [{"test": ch["test"], "passed": ch["passed"],
-               "rel_ci95": ch["rel_ci95"], "spread_ratio": ch["spread_ratio"],
-               "spread_ratio_ci95": ch["spread_ratio_ci95"]} for ch in c["checks"]]
-        for cid, c in claims[(fname, i)].items()} for fname, i, _ in variants}
-    if result["implausible"]:
-        note = ["", "## Runs that went unstable", "",
-                f"A seed with a bounce RMS above {IMPLAUSIBLE_BOUNCE} m went unstable without "
-                "the solver flagging it. Such seeds are counted as failed (left out of both "
-                "cars' pairs), so the verdicts at these levels rest on fewer seeds:", ""]
-        note += [f"- {k}: {', '.join(w)}" for k, w in result["implausible"].items()]
-        md = out / "sensitivity.md"
-        atomic_write_text(md, md.read_text() + "\n".join(note) + "\n")
-    if result["not_evaluable"]:
-        note = ["", "## Claims not evaluable", "",
-                "Too few seeds succeeded on both cars at these levels to judge the claims "
-                "named (their other claims, and every other level, stand):", ""]
-        note += [f"- {lev}: " + "; ".join(f"{cid} ({why})" for cid, why in bad.items())
-                 for lev, bad in result["not_evaluable"].items()]
-        md = out / "sensitivity.md"
-        atomic_write_text(md, md.read_text() + "\n".join(note) + "\n")
+    result.update(_level_notes(out, fs, [(f, i) for f, i, _ in variants], claims, implausible))
     result.update(summary)
     result["wall_time_s"] = time.perf_counter() - t0
     atomic_write_text(out / "sensitivity.json", json.dumps(json_finite(result), indent=1))
     return result
+
+
+def _level_notes(out: Path, fs, levels, claims: dict, implausible: dict) -> dict:
+    """Per level: the runs that went unstable, the claims not evaluable and every check's
+    numbers; the first two are also appended to ``sensitivity.md``."""
+    label = {(fname, i): f"{fname} {fs_level(fs, fname, i)}" for fname, i in levels}
+    notes = {"implausible": {label[k]: where for k, where in implausible.items() if where}}
+    notes["not_evaluable"] = {
+        label[k]: {cid: c["not_evaluable"] for cid, c in claims[k].items() if c["holds"] is None}
+        for k in levels if any(c["holds"] is None for c in claims[k].values())}
+    # The numbers behind each verdict, per factor level: every check of every claim.
+    notes["checks"] = {label[k]: {
+        cid: [{"test": ch["test"], "passed": ch["passed"],
+               "rel_ci95": ch["rel_ci95"], "spread_ratio": ch["spread_ratio"],
+               "spread_ratio_ci95": ch["spread_ratio_ci95"]} for ch in c["checks"]]
+        for cid, c in claims[k].items()} for k in levels}
+    md = []
+    if notes["implausible"]:
+        md += ["", "## Runs that went unstable", "",
+               f"A seed with a bounce RMS above {IMPLAUSIBLE_BOUNCE} m went unstable without "
+               "the solver flagging it. Such seeds are counted as failed (left out of both "
+               "cars' pairs), so the verdicts at these levels rest on fewer seeds:", ""]
+        md += [f"- {k}: {', '.join(w)}" for k, w in notes["implausible"].items()]
+    if notes["not_evaluable"]:
+        md += ["", "## Claims not evaluable", "",
+               "Too few seeds succeeded on both cars at these levels to judge the claims "
+               "named (their other claims, and every other level, stand):", ""]
+        md += [f"- {lev}: " + "; ".join(f"{cid} ({why})" for cid, why in bad.items())
+               for lev, bad in notes["not_evaluable"].items()]
+    if md:
+        path = out / "sensitivity.md"
+        atomic_write_text(path, path.read_text() + "\n".join(md) + "\n")
+    return notes
 
 
 AXIS_MAX = 300.0  # %, the tornado's right end
