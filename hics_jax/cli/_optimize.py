@@ -127,30 +127,14 @@ def run(args: argparse.Namespace) -> dict:
     t0 = time.perf_counter()
     cfg = _settings(args)
     setup = load_setup(args.setup)
-    try:  # exit 2 on a bad name, before any solve
-        free = parse_free(cfg["free"], setup.model)
-    except InputError as err:
-        err = as_flags(err, **{"free parameters": "--free"})
-        raise err if str(err).startswith("--free:") else InputError(f"--free: {err}") from None
-    for k in ("seeds", "val_seeds", "val_every", "patience", "samples"):
-        if cfg[k] < 1:
-            raise InputError(f"{k}: must be >= 1, got {cfg[k]}")
-    if args.resume and not args.checkpoint:
-        raise InputError("--resume: needs --checkpoint PATH")
-    if cfg["method"] not in ("adam", "random"):
-        raise InputError(f"method: expected adam or random, got {cfg['method']!r}")
+    free = _checked(args, cfg, setup.model, parse_free)  # exit 2 before any solve
     scenarios = make_scenarios(cfg["scenario"], speed=cfg["speed"], duration=cfg["duration"],
                                track=cfg["track"])
     problem = Problem(scenarios=scenarios, master_seed=int(cfg["master_seed"]))
     weights, limits = weights_and_limits(cfg)
     train = train_config(cfg)
     progress = False if args.no_progress else True
-    from ..optimize._laptime import OBJECTIVES
-
     objective = cfg["objective"]
-    if objective not in OBJECTIVES:
-        raise InputError(f"objective: expected one of {', '.join(OBJECTIVES)}, "
-                         f"got {objective!r}")
     laptime = None
     if objective == "laptime":
         from ..laptime import LapTimeConfig
@@ -168,8 +152,42 @@ def run(args: argparse.Namespace) -> dict:
                                 seed=int(cfg["search_seed"]), **common)
     except InputError as err:
         raise as_flags(err, "resume", "checkpoint", "samples", "free") from None
+    payload = _payload(setup, cfg, res, problem, train, weights, scenarios, t0)
+    _write_outputs(args, cfg, setup, res, payload, write_setup_toml, write_report)
+    sys.stderr.flush()
+    return payload
+
+
+def _checked(args: argparse.Namespace, cfg: dict, model: str, parse_free):
+    """The free parameters, once every setting that can be refused before a solve is checked
+    (one line, exit 2)."""
+    from ..optimize._laptime import OBJECTIVES
+
+    try:
+        free = parse_free(cfg["free"], model)
+    except InputError as err:
+        err = as_flags(err, **{"free parameters": "--free"})
+        raise err if str(err).startswith("--free:") else InputError(f"--free: {err}") from None
+    for k in ("seeds", "val_seeds", "val_every", "patience", "samples"):
+        if cfg[k] < 1:
+            raise InputError(f"{k}: must be >= 1, got {cfg[k]}")
+    if args.resume and not args.checkpoint:
+        raise InputError("--resume: needs --checkpoint PATH")
+    if cfg["method"] not in ("adam", "random"):
+        raise InputError(f"method: expected adam or random, got {cfg['method']!r}")
+    if cfg["objective"] not in OBJECTIVES:
+        raise InputError(f"objective: expected one of {', '.join(OBJECTIVES)}, "
+                         f"got {cfg['objective']!r}")
+    return free
+
+
+def _payload(setup, cfg: dict, res, problem, train, weights, scenarios, t0: float) -> dict:
+    """The command's JSON object: the run's settings, then the result's own record."""
+    import time
+
+    objective = cfg["objective"]
     body = res.as_json()
-    payload = {
+    return {
         "setup": setup.name,
         "model": setup.model,
         "method": cfg["method"],
@@ -187,6 +205,11 @@ def run(args: argparse.Namespace) -> dict:
         **body,
         "wall_time_s": time.perf_counter() - t0,
     }
+
+
+def _write_outputs(args, cfg: dict, setup, res, payload: dict, write_setup_toml,
+                   write_report) -> None:
+    """The best setup's TOML and the report, where asked; their paths go in ``payload``."""
     if args.out:
         import dataclasses
 
@@ -194,14 +217,12 @@ def run(args: argparse.Namespace) -> dict:
         # tyre contact, stops and gravity flag of the setup).
         best = dataclasses.replace(res.setup, name=f"{setup.name}-optimized")
         desc = (f"hics optimize {setup.name} ({cfg['method']}, {cfg['scenario']}): "
-                f"held-out objective {body['final']['val']['objective']:.4f}")
+                f"held-out objective {payload['final']['val']['objective']:.4f}")
         payload["out"] = str(write_setup_toml(best, args.out, description=desc))
     if args.report:
         payload["report"] = write_report(payload, args.report)
     if args.no_history:
         payload.pop("history")
-    sys.stderr.flush()
-    return payload
 
 
 def render(payload: dict) -> str:
