@@ -417,6 +417,13 @@ def _fixed_point(ride, expected, car, params, mesh, cfg, base, trace, trace_of):
         f"iterations (lap times {steps} s)")
 
 
+def _per_seed_laps(car, mesh, aero, dg):
+    """Each seed's lap on its own inputs: one compiled lap for every seed and the base lap
+    alike, so that zero sensitivities give the base lap bit for bit (a vmapped lap may round
+    differently)."""
+    return jnp.stack([_one_lap(car, mesh, aero[i], dg[i]).lap_time for i in range(aero.shape[0])])
+
+
 def _segment_losses(base, lap, mesh) -> list[dict]:
     """Each segment's time on the base lap and on the lap, and the loss between them."""
     s_nodes = np.asarray(mesh.s)
@@ -522,21 +529,14 @@ def lap_time(
             first, lambda lap, it: lap_trace(lap, mesh, win, f"{trk.name} lap {it}"))
     # ``trace`` is the one the last ride ran on; ``lap`` is the lap it gives (within tol).
     expected_time = float(lap.lap_time)
-    breakdown = {}
-    for term in TERMS:
-        t_off = float(_one_lap(car, mesh, *expected(r, (term,))).lap_time)
-        breakdown[term] = expected_time - t_off
+    breakdown = {term: expected_time - float(_one_lap(car, mesh, *expected(r, (term,))).lap_time)
+                 for term in TERMS}
     # per-seed laps: the traced setup's ride on the converged trace (what jax.grad sees)
     if traced:
         r_final, _ = ride_inputs(setup_d, trace)
-        params_f = _params(setup_d, cfg)
-        aero, dg = _lap_inputs(car, params_f, r_final)
+        per_seed = _per_seed_laps(car, mesh, *_lap_inputs(car, _params(setup_d, cfg), r_final))
     else:
-        aero, dg = _lap_inputs(car, params, r)
-    # one compiled lap for every seed and the base lap alike, so that zero sensitivities
-    # give the base lap bit for bit (a vmapped lap may round differently)
-    per_seed = jnp.stack([_one_lap(car, mesh, aero[i], dg[i]).lap_time
-                          for i in range(aero.shape[0])])
+        per_seed = _per_seed_laps(car, mesh, *_lap_inputs(car, params, r))
     s_nodes = np.asarray(mesh.s)
     return LapTimeResult(
         setup=setup.name, track=trk.name, seeds=idx, lap_time_s=per_seed,
