@@ -113,21 +113,13 @@ def run(args: argparse.Namespace) -> dict:
     import time
 
     from .. import load_setup
-    from ..optimize import (
-        Problem,
-        make_scenarios,
-        optimize,
-        parse_free,
-        random_search,
-        write_setup_toml,
-    )
-    from ..optimize._report import write_report
+    from ..optimize import Problem, make_scenarios, optimize, random_search
     from ..optimize._settings import train_config, weights_and_limits
 
     t0 = time.perf_counter()
     cfg = _settings(args)
     setup = load_setup(args.setup)
-    free = _checked(args, cfg, setup.model, parse_free)  # exit 2 before any solve
+    free = _checked(args, cfg, setup.model)  # exit 2 before any solve
     scenarios = make_scenarios(cfg["scenario"], speed=cfg["speed"], duration=cfg["duration"],
                                track=cfg["track"])
     problem = Problem(scenarios=scenarios, master_seed=int(cfg["master_seed"]))
@@ -153,14 +145,15 @@ def run(args: argparse.Namespace) -> dict:
     except InputError as err:
         raise as_flags(err, "resume", "checkpoint", "samples", "free") from None
     payload = _payload(setup, cfg, res, problem, train, weights, scenarios, t0)
-    _write_outputs(args, cfg, setup, res, payload, write_setup_toml, write_report)
+    _write_outputs(args, cfg, setup, res, payload)
     sys.stderr.flush()
     return payload
 
 
-def _checked(args: argparse.Namespace, cfg: dict, model: str, parse_free):
+def _checked(args: argparse.Namespace, cfg: dict, model: str):
     """The free parameters, once every setting that can be refused before a solve is checked
     (one line, exit 2)."""
+    from ..optimize import parse_free
     from ..optimize._laptime import OBJECTIVES
 
     try:
@@ -207,9 +200,11 @@ def _payload(setup, cfg: dict, res, problem, train, weights, scenarios, t0: floa
     }
 
 
-def _write_outputs(args, cfg: dict, setup, res, payload: dict, write_setup_toml,
-                   write_report) -> None:
+def _write_outputs(args, cfg: dict, setup, res, payload: dict) -> None:
     """The best setup's TOML and the report, where asked; their paths go in ``payload``."""
+    from ..optimize import write_setup_toml
+    from ..optimize._report import write_report
+
     if args.out:
         import dataclasses
 

@@ -546,7 +546,7 @@ def _assemble(out: Path, fs: list[Factor], claims: dict, seeds: int, figures: bo
     files = ["sensitivity.csv", "sensitivity.md", "sensitivity.json"]
     if figures:
         files += [str(p.relative_to(out)) for p in _tornados(out / "figures", fs, base, effects,
-                                                              verdicts)]
+                                                              flips)]
     return {"baseline": {cid: _verdict(c) for cid, c in base.items()},
             "factors": [{"name": f.name, "levels": list(f.levels)} for f in fs],
             "verdicts": verdicts, "effects": effects, "flipped_by": flips,
@@ -580,7 +580,7 @@ def _markdown(fs, base, verdicts, effects, flips, seeds: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _tornados(folder: Path, fs, base, effects, verdicts) -> list[Path]:
+def _tornados(folder: Path, fs, base, effects, flips) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -597,8 +597,7 @@ def _tornados(folder: Path, fs, base, effects, verdicts) -> list[Path]:
             # a level that was not evaluable has no effect to draw
             e = [x for x in (100 * y for y in effects[cid][f.name]) if math.isfinite(x)]
             e += [b] if math.isfinite(b) else []
-            flip = any(_flips(v, _verdict(base[cid])) for v in verdicts[cid][f.name])
-            spans.append((f.name, min(e, default=0.0), max(e, default=0.0), flip))
+            spans.append((f.name, min(e, default=0.0), max(e, default=0.0), f.name in flips[cid]))
         spans.sort(key=lambda s: s[2] - s[1])
         fig, ax = plt.subplots(figsize=(7, 0.35 * len(spans) + 1.5))
         for j, (_, lo, hi, flip) in enumerate(spans):
