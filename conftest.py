@@ -23,6 +23,8 @@ os.environ.setdefault("HICS_CACHE_DIR", os.environ["JAX_COMPILATION_CACHE_DIR"] 
 # smoke run's subprocess: cached on disk beside the XLA cache, it is built once per run.
 os.environ.setdefault("HICS_NUMBA_CACHE", "1")
 os.environ.setdefault("NUMBA_CACHE_DIR", os.environ["JAX_COMPILATION_CACHE_DIR"] + "-numba")
+# ... and called, not inlined, in its RK4 loop: the same arithmetic, compiled in 5 s, not 27.
+os.environ.setdefault("HICS_NUMBA_INLINE", "never")
 # The tests' programs are small and run briefly, so building them is most of their time: XLA's
 # cheaper build (no LLVM -O2) takes a quarter less. Metrics agree with the default build to
 # rounding (1e-12 relative); every process of the run builds alike, so bitwise checks hold.

@@ -258,6 +258,11 @@ _NUMBA = {}
 # (conftest.py), so that the test and the smoke run's subprocess compile the kernel once
 # between them (30 s each on 2 cores, with parallel=True).
 _NUMBA_CACHE = os.environ.get("HICS_NUMBA_CACHE", "0") == "1"
+# How the vector field enters the RK4 loop. "always" (the benchmarks): inlined in Numba's IR,
+# 1.6x faster than a call (0.119 against 0.190 s for 64 seeds of 24 s at 4 ms), but 27 s to
+# compile on 2 cores against 5 s. The test suite asks for "never" (conftest.py): the same
+# arithmetic, so its checks against the engine hold alike, for a fifth of the compile.
+_NUMBA_INLINE = os.environ.get("HICS_NUMBA_INLINE", "always")
 
 
 def _field(t, x, dx_out, dacc, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
@@ -408,7 +413,7 @@ def numba_kernel():
 
     global _field_nb, _prange
     _prange = nb.prange
-    _field_nb = nb.njit(inline="always", fastmath=False, cache=_NUMBA_CACHE)(_field)
+    _field_nb = nb.njit(inline=_NUMBA_INLINE, fastmath=False, cache=_NUMBA_CACHE)(_field)
     _NUMBA["k"] = nb.njit(parallel=True, fastmath=False, cache=_NUMBA_CACHE)(_run)
     return _NUMBA["k"]
 
