@@ -34,9 +34,10 @@ from ._metrics import CONTACT_METRICS, METRICS
 
 PILOT_START = 8e-3  # s: the largest step tried; beyond it the road's cells are undersampled
 PILOT_SEEDS = 4  # seeds in the pilot batch
-# A run whose chunk is at most this many seeds runs its pilot at the chunk's shape (seeds
-# 0-3 repeated), so that the pilot and the run share one compiled function: a compile costs
-# seconds, a few more pilot seeds milliseconds.
+# A one-device run whose chunk is at most this many seeds runs its pilot at the chunk's
+# shape (seeds 0-3 repeated), so that the pilot and the run share one compiled function: a
+# compile costs seconds, a few more pilot seeds milliseconds. (The pilot always runs on one
+# device: the engine's driver asks it so.)
 PILOT_SHARED_CHUNK = 8
 SAFETY = 0.7  # the pilot's bound must be within this fraction of the tolerance
 MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by tsit5

@@ -40,6 +40,7 @@ from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, static_equilibrium
 from ._accuracy import (
+    PILOT_SEEDS,
     WHOLE_STEP_SLACK,
     StepChoice,
     choose_step,
@@ -790,7 +791,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
     traced = any(_is_traced(r[1]) for r in runs)
     if not traced:  # a long study's compiled programs must stay under the mapping limit
         release_if_crowded()
-    n_dev = _device_count(devices, traced)
+    n_dev = _device_count(devices, traced, len(idx))
     chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
     jobs, choices = [], []
     for i, (setup, setup_c, man, cfg) in enumerate(runs):
@@ -808,8 +809,11 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             requested = cfg.solver
             cfg = dataclasses.replace(cfg, solver=resolve_method(setup_c, requested))
             _check_forced_step(setup_c, cfg.solver)
-            cfg, choice = _confirmed_choice(setup_c, anon, cfg, requested, master_seed, n_dev,
-                                            chunk)
+            # The pilot on one device: its few seeds only wait on each other across two
+            # (the HIS lap's pilot takes 26 s on one CPU device, 33 s on two). A one-device
+            # run shares the pilot's compiled function, as its chunk is the pilot's shape.
+            cfg, choice = _confirmed_choice(setup_c, anon, cfg, requested, master_seed,
+                                            chunk if n_dev == 1 else None)
         jobs.append((*anon, cfg, choice.step if choice.rule == "pilot" else None))
         choices.append(choice)
         runs[i] = (setup, setup_c, man, cfg)
@@ -846,7 +850,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
 
 
 def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, master_seed,
-                      n_dev: int, chunk: int) -> tuple[BatchConfig, StepChoice]:
+                      chunk: int | None) -> tuple[BatchConfig, StepChoice]:
     """The pilot's step for the resolved method, with ``"auto"``'s stiff choice checked.
 
     Lawson RK4 propagates the linearisation exactly and every departure from it explicitly.
@@ -857,7 +861,7 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     it and keeps the larger step that holds. Where Lawson RK4 diverged even on its finest
     rungs, RK4 is not tried.
     """
-    choice = choose_step(*anon, cfg, master_seed, n_dev, _compiled, _compiled_roads,
+    choice = choose_step(*anon, cfg, master_seed, 1, _compiled, _compiled_roads,
                          _road_key(cfg), chunk)
     if requested.method != "auto" or cfg.solver.method != "lawson4":
         return cfg, choice
@@ -869,7 +873,7 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     if choice.rule == "pilot" and choice.step > cfg.solver.safety * setup_stability_bound(
             setup_c, rk4.solver):
         return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
-    alt = choose_step(*anon, rk4, master_seed, n_dev, _compiled, _compiled_roads,
+    alt = choose_step(*anon, rk4, master_seed, 1, _compiled, _compiled_roads,
                       _road_key(rk4), chunk)
     if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):
         return rk4, alt
@@ -944,12 +948,17 @@ def _check_forced_step(setup: Setup, cfg: SolverConfig) -> None:
         )
 
 
-def _device_count(devices: int | None, traced: bool) -> int:
+def _device_count(devices: int | None, traced: bool, n_seeds: int) -> int:
     n_local = len(jax.local_devices())
     n_dev = n_local if devices is None else int(devices)
     # Reverse mode through a checkpointed diffrax loop inside shard_map is not supported
-    # by equinox (yet): a traced setup stays on one device.
-    return 1 if traced else max(1, min(n_dev, n_local))
+    # by equinox (yet): a traced setup stays on one device. A run of no more seeds than the
+    # pilot's stays on one too: per-step overheads rule there, so two CPU devices are no
+    # faster (the HIS, 24 s, 4 seeds: 0.25 s on one, 0.28 s on two; 8 seeds: 0.29 against
+    # 0.25), and it reuses the pilot's compiled function.
+    if traced or n_seeds <= PILOT_SEEDS:
+        return 1
+    return max(1, min(n_dev, n_local))
 
 
 def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label):
