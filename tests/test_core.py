@@ -139,6 +139,14 @@ def test_renamed_setup_does_not_recompile(passive):
     rough = h.simulate(passive, SHORT, 2, devices=1, road=h.RoadSpec(iso_class="C"))
     assert S._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
     assert np.all(rough.metrics["pitch_rms"] > first.metrics["pitch_rms"])
+    # A step the user fixes is a run-time argument too: a convergence check over steps
+    # compiles nothing more.
+    fixed = [h.simulate(passive, SHORT, 2, devices=1, solver=h.SolverConfig(method="rk4", dt=dt))
+             for dt in (4e-3, 2e-3)]
+    assert S._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
+    assert [r.step["rule"] for r in fixed] == ["fixed", "fixed"]
+    assert [r.step["step"] for r in fixed] == [4e-3, 2e-3]
+    assert np.all(fixed[0].metrics["pitch_rms"] != fixed[1].metrics["pitch_rms"])
 
 
 @pytest.mark.slow

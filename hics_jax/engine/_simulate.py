@@ -814,13 +814,14 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             # run shares the pilot's compiled function, as its chunk is the pilot's shape.
             cfg, choice = _confirmed_choice(setup_c, anon, cfg, requested, master_seed,
                                             chunk if n_dev == 1 else None)
-        jobs.append((*anon, cfg, choice.step if choice.rule == "pilot" else None))
+        jobs.append((*anon, *_job_step(cfg, choice)))
         choices.append(choice)
         runs[i] = (setup, setup_c, man, cfg)
-    if any(c.rule == "pilot" for c in choices):
-        # A run of fewer seeds than the pilot's batch is padded up to it, so that it reuses
-        # the pilot's compiled function instead of compiling its own shape: seconds saved,
-        # for a few padded seeds' milliseconds.
+    if any(job[-1] is not None for job in jobs):
+        # A run of fewer seeds than the pilot's batch, at a run-time step (the pilot's or a
+        # fixed one), is padded up to it, so that it reuses the pilot's compiled function
+        # instead of compiling its own shape: seconds saved, for a few padded seeds'
+        # milliseconds.
         chunk = max(chunk, pilot_batch(n_dev))
     label = setups[0].name if len(setups) == 1 else f"{len(setups)} setups"
     outs = _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress,
@@ -847,6 +848,24 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             _warn_unmet_tolerance(res)
         results.append(res)
     return results
+
+
+def _job_step(cfg: BatchConfig, choice: StepChoice) -> tuple[BatchConfig, float | None]:
+    """The configuration a run compiles with, and the step it passes at run time.
+
+    The pilot's step and a step the user fixed are both run-time arguments, so that runs at
+    several steps (a convergence check, a sweep over ``dt``) share one compiled program. A
+    fixed step below ``dt_min`` stays in the program (the run-time path sizes its loop for
+    steps of at least ``dt_min``), as does a diffrax solver object's (it has no step-free
+    form) and the step under a trace (no value to pass).
+    """
+    solver = cfg.solver
+    if choice.rule == "pilot":
+        return cfg, choice.step
+    if (choice.rule == "fixed" and choice.step is not None and isinstance(solver.method, str)
+            and not solver.adaptive and choice.step >= solver.dt_min):
+        return dataclasses.replace(cfg, solver=dataclasses.replace(solver, dt=None)), choice.step
+    return cfg, None
 
 
 def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, master_seed,
