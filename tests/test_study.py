@@ -1,7 +1,6 @@
 """The claims' decision rules, and `hics reproduce` end to end."""
 
 import json
-import os
 import subprocess
 import sys
 
@@ -104,13 +103,9 @@ def test_reproduce_end_to_end(tmp_path, monkeypatch):
     # In a process of its own, as a user runs it: the heaviest compile of the suite, which
     # twice crashed a long-lived test worker inside XLA (never a fresh process).
     out = tmp_path / "rep"
-    # XLA's optimised build, as a user's run has: the suite's cheaper build (conftest.py) saves
-    # a quarter of each compile but runs a third slower, and this run is mostly solving (its
-    # step pilots on the lap): 80 s instead of 112 in a process of its own.
-    env = {k: v for k, v in os.environ.items() if k != "JAX_DISABLE_MOST_OPTIMIZATIONS"}
     r = subprocess.run([sys.executable, "-m", "hics_jax.cli", "reproduce", "--seeds", "2",
                         "--out", str(out), "--json"], capture_output=True, text=True,
-                       timeout=1800, env=env)
+                       timeout=1800)
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads(r.stdout)
     assert set(summary["claims"]) == {f"C{i}" for i in range(1, 8)}
