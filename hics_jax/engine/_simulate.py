@@ -809,8 +809,9 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             requested = cfg.solver
             cfg = dataclasses.replace(cfg, solver=resolve_method(setup_c, requested))
             _check_forced_step(setup_c, cfg.solver)
-            # The pilot on one device: its few seeds only wait on each other across two
-            # (the HIS lap's pilot takes 26 s on one CPU device, 33 s on two). A one-device
+            # The pilot on one device: split over two, its 4 seeds only wait on each other
+            # (the HIS lap's pilot, median of 3: 17 s on one CPU device, 19 s on two, which
+            # take both cores), and its step cannot depend on the device count. A one-device
             # run shares the pilot's compiled function, as its chunk is the pilot's shape.
             cfg, choice = _confirmed_choice(setup_c, anon, cfg, requested, master_seed,
                                             chunk if n_dev == 1 else None)
