@@ -44,7 +44,6 @@ from ._accuracy import (
     WHOLE_STEP_SLACK,
     StepChoice,
     choose_step,
-    pilot_batch,
     whole_step,
     whole_step_traced,
 )
@@ -715,7 +714,8 @@ def simulate(
         dtype: ``jnp.float64`` (default) or ``jnp.float32``.
         n_save: if > 0, also return each seed's outputs and road heights at ``n_save``
             uniform times (for plots); otherwise no time history is kept.
-        devices: how many local devices to shard seeds over (default: all).
+        devices: how many local devices to shard seeds over (default: all). A run of at
+            most 4 seeds, and the step pilot, use one (more only add waiting there).
         progress: show a tqdm bar on stderr (default: when there are more than 3 chunks).
 
     Returns:
@@ -819,11 +819,11 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         choices.append(choice)
         runs[i] = (setup, setup_c, man, cfg)
     if any(job[-1] is not None for job in jobs):
-        # A run of fewer seeds than the pilot's batch, at a run-time step (the pilot's or a
-        # fixed one), is padded up to it, so that it reuses the pilot's compiled function
-        # instead of compiling its own shape: seconds saved, for a few padded seeds'
-        # milliseconds.
-        chunk = max(chunk, pilot_batch(n_dev))
+        # A run of fewer seeds than the pilot's batch (so on one device, as the pilot), at a
+        # run-time step (the pilot's or a fixed one), is padded up to it, so that it reuses
+        # the pilot's compiled function instead of compiling its own shape: seconds saved,
+        # for a few padded seeds' milliseconds.
+        chunk = max(chunk, PILOT_SEEDS)
     label = setups[0].name if len(setups) == 1 else f"{len(setups)} setups"
     outs = _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress,
                        f"{label} {scenario.name}")
