@@ -125,20 +125,30 @@ def test_adaptive_solver_per_seed_independent_of_batch(his):
 
 @pytest.mark.slow
 def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
+    # The device count of every compiled solve called, in order: the step pilot's 4 seeds
+    # run on one device, the run's two chunks on two, and a run of 3 seeds on one again
+    # (reusing the pilot's program).
     code = (
         "import json, numpy as np, hics_jax as h, jax\n"
+        "from hics_jax.engine import _simulate as S\n"
         "h.enable_x64()\n"
         "assert len(jax.devices()) == 2\n"
-        "r = h.simulate(h.load_setup('bs19-passive'), h.ConstantSpeed(duration=2.0), 5,"
-        " chunk_size=4)\n"
-        "print(json.dumps({k: np.asarray(v).tolist() for k, v in r.metrics.items()}))\n"
+        "used, compiled = [], S._compiled\n"
+        "S._compiled = lambda st, n: (used.append(n), compiled(st, n))[1]\n"
+        "p, sc = h.load_setup('bs19-passive'), h.ConstantSpeed(duration=2.0)\n"
+        "r = h.simulate(p, sc, 5, chunk_size=4)\n"
+        "small = h.simulate(p, sc, 3)\n"
+        "print(json.dumps({'used': used, 'small': np.asarray(small.metrics['pitch_rms']).tolist(),"
+        " **{k: np.asarray(v).tolist() for k, v in r.metrics.items()}}))\n"
     )
     env = dict(os.environ, XLA_FLAGS=xla_flags_with_devices(2),
                JAX_PLATFORMS="cpu")
     two = json.loads(run_python(code, env=env).strip().splitlines()[-1])
+    assert two["used"] == [1, 2, 2, 1]
     one = h.simulate(passive, SHORT, 5, chunk_size=4)
     for k in METRICS:
         np.testing.assert_allclose(two[k], np.asarray(one.metrics[k]), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(two["small"], two["pitch_rms"][:3], rtol=1e-12, atol=0)
 
 
 @pytest.mark.slow
