@@ -60,7 +60,7 @@ def spectral_radius(model) -> Array:
         model = eqx.tree_at(lambda m: m.K, model,
                             model.K + model.D.T @ (k_stop[:, None] * model.D))
     _, c, _ = linear_matrices(model)
-    pd = model.P @ model.D
+    pd = model.PD
     c_steep = c + pd.T @ (((_steepest_slopes(model) - 1.0) * model.element_rates)[:, None] * pd)
     a, _, _ = state_space(model, damping=c_steep)
     return jnp.max(jnp.abs(jnp.linalg.eigvals(a))).astype(a.dtype)

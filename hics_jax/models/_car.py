@@ -42,6 +42,9 @@ class CarModel(eqx.Module):
     Attributes:
         D: deflection matrix, ``d = D q`` (4×7), compression positive.
         P: element map, ``e = P d`` (4×4).
+        PD: ``P D``, the elements' deflections from the coordinates, ``e = PD q`` (4×7):
+            formed once here, not at every stage (and a gradient then carries one
+            cotangent for it, not one for each factor).
         mass: diagonal of ``M`` (7,).
         K: full stiffness matrix (7×7), springs, ARBs and tyres.
         k_tyre, c_tyre: per-wheel tyre rate and damping (4,).
@@ -61,6 +64,7 @@ class CarModel(eqx.Module):
 
     D: Float[Array, "4 7"]
     P: Float[Array, "4 4"]
+    PD: Float[Array, "4 7"]
     mass: Float[Array, "7"]
     K: Float[Array, "7 7"]
     k_tyre: Float[Array, "4"]
@@ -130,9 +134,11 @@ def build_model(setup: Setup) -> CarModel:
         dampers = (s.damper_f, s.damper_f, s.damper_r, s.damper_r)
     else:
         dampers = s.unit_dampers()
+    pmat = element_map(setup)
     return CarModel(
         D=dmat,
-        P=element_map(setup),
+        P=pmat,
+        PD=pmat @ dmat,
         mass=mass_diagonal(v),
         K=0.5 * (k + k.T),
         k_tyre=kt,
@@ -229,8 +235,8 @@ def acceleration(
         >>> bool(jnp.max(jnp.abs(acceleration(model, q0, jnp.zeros(7), road, road, loads))) < 1e-9)
         True
     """
-    e_dot = model.P @ (model.D @ qd)
-    f_damp = model.D.T @ (model.P.T @ element_forces(model, e_dot))
+    e_dot = model.PD @ qd
+    f_damp = model.PD.T @ element_forces(model, e_dot)
     wheel_v = qd[3:]
     if model.tyre.contact == "linear":
         f_tyre = _lift(model.k_tyre, road) * road + _lift(model.c_tyre, road) * (
@@ -260,7 +266,7 @@ def dissipated_power(model: CarModel, qd: Float[Array, "7"]) -> Float[Array, ""]
         >>> bool(dissipated_power(model, qd) > 0)
         True
     """
-    e_dot = model.P @ (model.D @ qd)
+    e_dot = model.PD @ qd
     return e_dot @ element_forces(model, e_dot) + qd[3:] @ (model.c_tyre * qd[3:])
 
 

@@ -34,7 +34,7 @@ def linear_matrices(model: CarModel) -> tuple[Array, Array, Array]:
         (True, True, True)
     """
     m = jnp.diag(model.mass)
-    pd = model.P @ model.D
+    pd = model.PD
     e = wheel_selector(pd.dtype)
     c = pd.T @ (model.element_rates[:, None] * pd) + e.T @ (model.c_tyre[:, None] * e)
     return m, 0.5 * (c + c.T), model.K

@@ -223,7 +223,7 @@ def unit_modal_mass(setup: Setup, mode: str) -> float:
     """
     model = build_model(setup)
     q, j = _UNIT_OF_MODE[mode]
-    du = float(np.asarray(model.P @ model.D)[j, q])
+    du = float(np.asarray(model.PD)[j, q])
     return float(np.asarray(model.mass)[q]) / du**2
 
 
