@@ -47,6 +47,7 @@ from ._accuracy import (
     whole_step,
     whole_step_traced,
 )
+from ._excitation import drive as _drive
 from ._excitation import excitation as _excitation
 from ._lawson import Lawson4
 from ._linear_rk4 import LinearRK4, is_exactly_linear
@@ -418,8 +419,9 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
 def _solve_one(setup: Setup, man: LapTrace, road: Road, st: BatchConfig):
     """Adaptive methods: one solve per seed, so each seed has its own step sizes."""
     model = build_model(setup)
-    x0, ref = _initial(model, setup.vehicle, man, road)
-    args = (model, setup.vehicle, man, road, ref)
+    vehicle = _drive(setup.vehicle)
+    x0, ref = _initial(model, vehicle, man, road)
+    args = (model, vehicle, man, road, ref)
     track0 = track_start(_observe(jnp.zeros((), x0.dtype), x0, args))
     state0 = (x0, jnp.zeros((2, len(OUTPUTS)), x0.dtype), track0)
 
@@ -447,7 +449,7 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
     """
     dtype = man.v.dtype
     model = build_model(setup)
-    vehicle = setup.vehicle
+    vehicle = _drive(setup.vehicle)
     x0, ref = _initial_batch(model, vehicle, man, table)  # (14, B), (15, B)
     args = (model, vehicle, man, table, ref)
     track0 = track_start(_observe(jnp.zeros((), dtype), x0, args))
