@@ -6,7 +6,8 @@
 ``value_and_grad`` of mean ``pitch_std`` over the jitted forward, 8 seeds, one device, at
 the given step rounded down to whole steps of the duration (as the engine runs it), with a
 checkpoint at every step (the engine's default adjoint when the steps fit in memory), and
-with ``--recursive`` also diffrax's recursive default; 7 interleaved repeats, best of each.
+with ``--recursive`` also diffrax's recursive default; 7 interleaved repeats (``--repeats``),
+best of each, in wall time and in CPU time (all threads; on a shared box the steadier one).
 
 ``--params``: ``stiffness`` (default) differentiates the three springs an optimiser frees
 first (HIS ``k_b, k_p, k_r``; passive ``k_f, k_r, arb_f``); ``mass-geometry`` the mass and
@@ -35,9 +36,11 @@ def params(kind, model):
 
 
 def _time(fn, p):
-    t = time.perf_counter()
+    """Wall and CPU seconds of one call. The CPU time (all threads) does not count what the
+    host's other tenants take, so it moves less on a shared box than the wall time does."""
+    t, c = time.perf_counter(), time.process_time()
     jax.block_until_ready(fn(p))
-    return time.perf_counter() - t
+    return time.perf_counter() - t, time.process_time() - c
 
 
 def main() -> None:
@@ -48,6 +51,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=6.0)
     ap.add_argument("--params", choices=("stiffness", "mass-geometry"), default="stiffness")
     ap.add_argument("--recursive", action="store_true")
+    ap.add_argument("--repeats", type=int, default=7)
     a = ap.parse_args()
     h.enable_x64()
     sc = h.ConstantSpeed(duration=a.duration)
@@ -73,11 +77,13 @@ def main() -> None:
         fwd = jax.jit(f, compiler_options=opts)
         vg = jax.jit(jax.value_and_grad(f), compiler_options=opts)
         _time(fwd, p0), _time(vg, p0)
-        tf = tg = float("inf")
-        for _ in range(7):  # interleaved, so a change of load hits both alike
-            tf, tg = min(tf, _time(fwd, p0)), min(tg, _time(vg, p0))
+        tf = tg = cf = cg = float("inf")
+        for _ in range(a.repeats):  # interleaved, so a change of load hits both alike
+            (wf, pf), (wg, pg) = _time(fwd, p0), _time(vg, p0)
+            tf, tg, cf, cg = min(tf, wf), min(tg, wg), min(cf, pf), min(cg, pg)
         print(a.setup, a.method, f"{a.duration:g} s", a.params, label,
-              f"dt {dt * 1e3:.3f} ms fwd {tf:.3f} vg {tg:.3f} ratio {tg / tf:.2f}", flush=True)
+              f"dt {dt * 1e3:.3f} ms fwd {tf:.3f} vg {tg:.3f} ratio {tg / tf:.2f}"
+              f" | cpu fwd {cf:.3f} vg {cg:.3f} ratio {cg / cf:.2f}", flush=True)
 
 
 if __name__ == "__main__":
