@@ -75,13 +75,21 @@ def roads_and_solve(setup, sc, seeds: int, res, chunk: int = 256) -> dict:
     step = jnp.asarray(res.step["step"])
     ms = jnp.asarray(0, jnp.int64)
     idx = [jnp.arange(c, c + chunk) for c in range(0, seeds, chunk)]
-    jax.block_until_ready(solve(*anon, make(idx[0], ms), step))  # compiled already: a check
+    into = S._compiled_roads_into(S._road_key(cfg), n_dev)
+    table = make(idx[0], ms)
+    jax.block_until_ready(solve(*anon, table, step))  # compiled already: a check
+    table = jax.block_until_ready(into(table, idx[0], ms))
+    # As the driver does: the first chunk's roads in new memory, every later chunk's written
+    # into the last one's table; then the solve of each chunk (on one table: a fixed-step
+    # solve costs the same whatever its seeds).
     t = time.perf_counter()
-    roads = [jax.block_until_ready(make(i, ms)) for i in idx]
+    table = jax.block_until_ready(make(idx[0], ms))
+    for i in idx[1:]:
+        table = jax.block_until_ready(into(table, i, ms))
     t_roads = time.perf_counter() - t
     t = time.perf_counter()
-    for r in roads:
-        jax.block_until_ready(solve(*anon, r, step))
+    for _ in idx:
+        jax.block_until_ready(solve(*anon, table, step))
     t_solve = time.perf_counter() - t
     n = chunk * len(idx)
     return {"roads_s": t_roads, "solve_s": t_solve, "solve_seeds_per_s": n / t_solve,

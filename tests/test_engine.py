@@ -102,6 +102,40 @@ def test_auto_takes_rk4_where_lawson_holds_no_step(his, default_runs):
     assert np.abs(stack(forced, INTEGRALS) / stack(ref, INTEGRALS) - 1).max() > 1e-3
 
 
+def test_roads_written_into_the_last_table_are_make_roads(monkeypatch, passive):
+    # Group by group into a donated table: bitwise the roads make_roads builds at once, for
+    # a chunk of several groups (18 seeds: two of 9) and of one (5: prime, one group).
+    from hics_jax.engine import _simulate as S
+
+    cfg = S.BatchConfig.for_trace(ONE_SECOND.trace())
+    ms = jnp.asarray(0)
+    for n in (18, 5):
+        idx = jnp.arange(n) + 3
+        want = S.make_roads(idx, ms, cfg)
+        old = jax.tree_util.tree_map(jnp.zeros_like, want)
+        got = jax.jit(lambda t, i: S.make_roads_into(t, i, ms, cfg), donate_argnums=0)(old, idx)
+        assert got.nodes.shape == want.nodes.shape
+        assert bool(jnp.all(got.nodes == want.nodes)), n
+    assert [S._road_group(n) for n in (128, 18, 5, 6, 2)] == [16, 9, 5, 6, 2]
+    # The driver: every chunk after the first writes into the last one's table, and the
+    # seeds' metrics are bitwise those of runs of one chunk each (the same batch shape).
+    calls = []
+    into = S._compiled_roads_into
+
+    def counted(st, n_dev):
+        calls.append(n_dev)
+        return into(st, n_dev)
+
+    monkeypatch.setattr(S, "_compiled_roads_into", counted)
+    fixed = h.SolverConfig(method="rk4", dt=4e-3)
+    chunked = h.simulate(passive, ONE_SECOND, 8, chunk_size=4, solver=fixed, devices=1)
+    assert calls == [1]  # 2 chunks: the second into the first's table
+    first = h.simulate(passive, ONE_SECOND, 4, chunk_size=4, solver=fixed, devices=1)
+    second = h.simulate(passive, ONE_SECOND, np.arange(4, 8), chunk_size=4, solver=fixed,
+                        devices=1)
+    np.testing.assert_array_equal(stack(chunked), np.hstack([stack(first), stack(second)]))
+
+
 @pytest.mark.slow
 def test_per_seed_results_independent_of_chunking(passive):
     full = h.simulate(passive, SHORT, 5, chunk_size=5)
