@@ -103,19 +103,22 @@ def test_auto_takes_rk4_where_lawson_holds_no_step(his, default_runs):
 
 
 def test_roads_written_into_the_last_table_are_make_roads(monkeypatch, passive):
-    # Group by group into a donated table: bitwise the roads make_roads builds at once, for
-    # a chunk of several groups (18 seeds: two of 9) and of one (5: prime, one group).
+    # Group by group, into a donated table or a new one: bitwise the roads of all seeds at
+    # once, for a chunk of several groups (18 seeds: two of 9) and of one (5: prime).
     from hics_jax.engine import _simulate as S
+    from hics_jax.inputs import road_batch
 
     cfg = S.BatchConfig.for_trace(ONE_SECOND.trace())
     ms = jnp.asarray(0)
     for n in (18, 5):
         idx = jnp.arange(n) + 3
-        want = S.make_roads(idx, ms, cfg)
+        want = road_batch(jax.vmap(lambda i: S._make_road(i, ms, cfg, jnp.float64))(idx))
         old = jax.tree_util.tree_map(jnp.zeros_like, want)
         got = jax.jit(lambda t, i: S.make_roads_into(t, i, ms, cfg), donate_argnums=0)(old, idx)
-        assert got.nodes.shape == want.nodes.shape
+        fresh = S.make_roads(idx, ms, cfg)
+        assert got.nodes.shape == want.nodes.shape == fresh.nodes.shape
         assert bool(jnp.all(got.nodes == want.nodes)), n
+        assert bool(jnp.all(fresh.nodes == want.nodes)), n
     assert [S._road_group(n) for n in (128, 18, 5, 6, 2)] == [16, 9, 5, 6, 2]
     # The driver: every chunk after the first writes into the last one's table, and the
     # seeds' metrics are bitwise those of runs of one chunk each (the same batch shape).

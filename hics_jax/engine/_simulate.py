@@ -303,8 +303,15 @@ def make_roads(
         (721, 4, 3)
     """
     dtype = run_dtype(dtype)
-    roads = jax.vmap(lambda i: _make_road(i, master_seed, config, dtype))(seed_indices)
-    return roads if config.solver.adaptive else road_batch(roads)
+    n = seed_indices.shape[0]
+    if config.solver.adaptive or _road_group(n) == n:
+        roads = jax.vmap(lambda i: _make_road(i, master_seed, config, dtype))(seed_indices)
+        return roads if config.solver.adaptive else road_batch(roads)
+    # Many seeds: generated a group at a time into one table (see make_roads_into), so that
+    # the temporaries are a group's, not the whole batch's.
+    one = jax.eval_shape(lambda: make_roads(seed_indices[:1], master_seed, config, dtype))
+    table = RoadBatch(jnp.zeros((*one.nodes.shape[:-1], n), dtype), one.dx, one.s0)
+    return make_roads_into(table, seed_indices, master_seed, config)
 
 
 # Seeds per group when the driver writes a chunk's roads into the last chunk's table: each
