@@ -339,6 +339,17 @@ def make_roads_into(
     take the old table's memory: the driver hands each chunk the last chunk's table, so a
     run of many chunks neither allocates a table nor faults in fresh pages per chunk
     (the paper's road, 128 seeds on one CPU device: 1.05 → 0.57 ms a seed, bitwise equal).
+
+    Example:
+        >>> import jax, jax.numpy as jnp, hics_jax
+        >>> from hics_jax.engine import BatchConfig, make_roads, make_roads_into
+        >>> cfg = BatchConfig.for_trace(hics_jax.ConstantSpeed(duration=1.0).trace())
+        >>> ms = jnp.asarray(0)
+        >>> write = jax.jit(make_roads_into, donate_argnums=0, static_argnums=3)
+        >>> table = make_roads(jnp.arange(8), ms, cfg)
+        >>> table = write(table, jnp.arange(8, 16), ms, cfg)  # seeds 8-15, in seeds 0-7's memory
+        >>> bool(jnp.all(table.nodes == make_roads(jnp.arange(8, 16), ms, cfg).nodes))
+        True
     """
     n = seed_indices.shape[0]
     g = _road_group(n)
