@@ -1090,6 +1090,13 @@ def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label):
                     roads[key] = _compiled_roads_into(key[0], n_dev)(old, padded, ms)
             out = _compiled(cfg, n_dev)(setup, man, roads[key],
                                         None if step is None else jnp.asarray(step, man.v.dtype))
+            if n_dev > 1:
+                # To the host, chunk by chunk. Trimming or joining arrays sharded over devices
+                # is an SPMD program with an all-gather, whose rendezvous, on a 2-core CPU,
+                # can wait 40 s for a device thread held up behind other work and then abort
+                # the process (seen once, in a loaded test run); NumPy needs no collective.
+                # And no chunk's work is still pending when the next one takes its table.
+                out = jax.device_get(out)
             if pad:
                 n_real = len(part)
                 out = jax.tree_util.tree_map(lambda a, n=n_real: a[:n], out)
@@ -1099,6 +1106,9 @@ def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label):
             bar.update(len(part))
     if bar is not None:
         bar.close()
+    if n_dev > 1:
+        return [jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a)), *p)
+                for p in parts]
     return [jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *p) for p in parts]
 
 
