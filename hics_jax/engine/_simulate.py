@@ -304,28 +304,37 @@ def make_roads(
     """
     dtype = run_dtype(dtype)
     n = seed_indices.shape[0]
-    if config.solver.adaptive or _road_group(n) == n:
-        roads = jax.vmap(lambda i: _make_road(i, master_seed, config, dtype))(seed_indices)
+
+    def at_once(idx):
+        roads = jax.vmap(lambda i: _make_road(i, master_seed, config, dtype))(idx)
         return roads if config.solver.adaptive else road_batch(roads)
+
+    if config.solver.adaptive:
+        return at_once(seed_indices)
+    one = jax.eval_shape(lambda: at_once(seed_indices[:1]))
+    if _road_group(n, one.nodes.size * one.nodes.dtype.itemsize) == n:
+        return at_once(seed_indices)
     # Many seeds: generated a group at a time into one table (see make_roads_into), so that
     # the temporaries are a group's, not the whole batch's.
-    one = jax.eval_shape(lambda: make_roads(seed_indices[:1], master_seed, config, dtype))
     table = RoadBatch(jnp.zeros((*one.nodes.shape[:-1], n), dtype), one.dx, one.s0)
     return make_roads_into(table, seed_indices, master_seed, config)
 
 
-# Seeds per group when the driver writes a chunk's roads into the last chunk's table: each
-# seed's generation holds about 1 MB of temporaries on the paper's 610 m road, so a group's
-# stay below glibc's 32 MB mmap threshold and are reused from the heap, instead of arriving
-# as fresh pages, each faulted in and zeroed by the kernel, at every chunk.
-ROAD_GROUP = 16
+# The road table of one group of seeds, generated at a time: the generator's temporaries
+# are about three times the table (the paper's 610 m road: 0.4 MB of table and 1 MB of
+# temporaries a seed, so groups of 16), and so stay below glibc's 32 MB mmap threshold and
+# are reused from the heap, instead of arriving as fresh pages, each faulted in and zeroed
+# by the kernel, at every chunk.
+ROAD_GROUP_BYTES = 8 * 2**20
 
 
-def _road_group(n: int) -> int:
-    """The largest divisor of ``n`` up to :data:`ROAD_GROUP`; ``n`` itself where that is
-    below 4 (a prime chunk: one group of all its seeds, as :func:`make_roads` does)."""
-    g = next(d for d in range(min(n, ROAD_GROUP), 0, -1) if n % d == 0)
-    return g if g >= 4 else n
+def _road_group(n: int, bytes_per_seed: int) -> int:
+    """Seeds per group for ``n`` roads of ``bytes_per_seed`` of table each: all ``n`` where
+    they fit in :data:`ROAD_GROUP_BYTES`, else the largest divisor of ``n`` that does."""
+    cap = max(1, ROAD_GROUP_BYTES // max(int(bytes_per_seed), 1))
+    if n <= cap:
+        return n
+    return next(d for d in range(cap, 0, -1) if n % d == 0)
 
 
 def make_roads_into(
@@ -334,7 +343,8 @@ def make_roads_into(
 ) -> RoadBatch:
     """:func:`make_roads`'s :class:`RoadBatch` for a fixed-step method, written into ``table``.
 
-    The same numbers, generated :data:`ROAD_GROUP` seeds at a time into ``table``'s nodes
+    The same numbers, generated a group of seeds at a time (:data:`ROAD_GROUP_BYTES` of
+    table a group) into ``table``'s nodes
     (any values of the same shape). Under ``jax.jit(..., donate_argnums=0)`` the new roads
     take the old table's memory: the driver hands each chunk the last chunk's table, so a
     run of many chunks neither allocates a table nor faults in fresh pages per chunk
@@ -352,8 +362,8 @@ def make_roads_into(
         True
     """
     n = seed_indices.shape[0]
-    g = _road_group(n)
     dtype = table.nodes.dtype
+    g = _road_group(n, table.nodes.size // n * dtype.itemsize)
 
     def group(k, nodes):
         part = make_roads(jax.lax.dynamic_slice_in_dim(seed_indices, k * g, g), master_seed,
