@@ -344,8 +344,8 @@ def make_roads_into(
     """:func:`make_roads`'s :class:`RoadBatch` for a fixed-step method, written into ``table``.
 
     The same numbers, generated a group of seeds at a time (:data:`ROAD_GROUP_BYTES` of
-    table a group) into ``table``'s nodes
-    (any values of the same shape). Under ``jax.jit(..., donate_argnums=0)`` the new roads
+    table a group) into ``table``'s nodes, whatever values they held before (only the shape
+    counts). Under ``jax.jit(..., donate_argnums=0)`` the new roads
     take the old table's memory: the driver hands each chunk the last chunk's table, so a
     run of many chunks neither allocates a table nor faults in fresh pages per chunk
     (the paper's road, 128 seeds on one CPU device: 1.05 → 0.57 ms a seed, bitwise equal).
@@ -678,40 +678,41 @@ def _compiled_solve(st: BatchConfig, n_devices: int):
         _sharded(solve_chunk, n_devices, (rep, rep, _road_specs(st), rep), shard))
 
 
+def _jit_roads(generate, st: BatchConfig, n_devices: int, in_specs, **jit_kwargs):
+    """``jax.jit`` of a road generator, its seeds split over ``n_devices`` (shard_map).
+
+    Plain jax.jit, XLA's default emitters: unlike the solves, the road generator (FFTs and
+    a memory-bound layout change) runs 15% faster with them than with the classic ones
+    (2048 paper-case roads over 2 devices: 1.01 against 1.17 s).
+    """
+    if n_devices <= 1:
+        return jax.jit(generate, **jit_kwargs)
+    return jax.jit(_sharded(generate, n_devices, in_specs, _road_specs(st)), **jit_kwargs)
+
+
 @lru_cache(maxsize=32)
 def _compiled_roads(st: BatchConfig, n_devices: int, dtype):
     """One jitted road generator per road spec, road length and layout; keyed on nothing
     else, so that every setup and solver of one layout share it."""
+    from jax.sharding import PartitionSpec
 
     def generate_roads(idx, ms):
         return make_roads(idx, ms, st, dtype)
 
-    # Plain jax.jit, XLA's default emitters: unlike the solves, the road generator (FFTs and
-    # a memory-bound layout change) runs 15% faster with them than with the classic ones
-    # (2048 paper-case roads over 2 devices: 1.01 against 1.17 s).
-    if n_devices <= 1:
-        return jax.jit(generate_roads)
-    from jax.sharding import PartitionSpec
-
-    specs = (PartitionSpec("seeds"), PartitionSpec())
-    return jax.jit(_sharded(generate_roads, n_devices, specs, _road_specs(st)))
+    return _jit_roads(generate_roads, st, n_devices, (PartitionSpec("seeds"), PartitionSpec()))
 
 
 @lru_cache(maxsize=32)
 def _compiled_roads_into(st: BatchConfig, n_devices: int):
     """:func:`_compiled_roads` for the next chunk of a fixed-step run, written into the
     last chunk's table, which it takes over (donated): see :func:`make_roads_into`."""
+    from jax.sharding import PartitionSpec
 
     def generate_into(table, idx, ms):
         return make_roads_into(table, idx, ms, st)
 
-    if n_devices <= 1:
-        return jax.jit(generate_into, donate_argnums=0)
-    from jax.sharding import PartitionSpec
-
     specs = (_road_specs(st), PartitionSpec("seeds"), PartitionSpec())
-    return jax.jit(_sharded(generate_into, n_devices, specs, _road_specs(st)),
-                   donate_argnums=0)
+    return _jit_roads(generate_into, st, n_devices, specs, donate_argnums=0)
 
 
 def _road_key(st: BatchConfig) -> BatchConfig:
