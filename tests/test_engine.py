@@ -181,13 +181,17 @@ def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
         "p, sc = h.load_setup('bs19-passive'), h.ConstantSpeed(duration=2.0)\n"
         "r = h.simulate(p, sc, 5, chunk_size=4)\n"
         "small = h.simulate(p, sc, 3)\n"
+        "spread = sorted({len(v.sharding.device_set) for v in r.metrics.values()})\n"
         "print(json.dumps({'used': used, 'small': np.asarray(small.metrics['pitch_rms']).tolist(),"
-        " **{k: np.asarray(v).tolist() for k, v in r.metrics.items()}}))\n"
+        " 'spread': spread, **{k: np.asarray(v).tolist() for k, v in r.metrics.items()}}))\n"
     )
     env = dict(os.environ, XLA_FLAGS=xla_flags_with_devices(2),
                JAX_PLATFORMS="cpu")
     two = json.loads(run_python(code, env=env).strip().splitlines()[-1])
     assert two["used"] == [1, 2, 2, 1]
+    # The chunks are joined on the host, not by a program over both devices (whose
+    # all-gather once aborted a loaded run): every metric comes back on one device.
+    assert two["spread"] == [1]
     one = h.simulate(passive, SHORT, 5, chunk_size=4)
     for k in METRICS:
         np.testing.assert_allclose(two[k], np.asarray(one.metrics[k]), rtol=1e-12, atol=0)
