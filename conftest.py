@@ -121,7 +121,7 @@ def his():
 
 
 # Doctests that compile a solve, an optimisation or a lap of their own: the slow tier, with
-# the tests marked ``slow`` (the README's "Run the test suite" describes the two tiers).
+# the tests marked ``slow`` (docs/testing.md describes the two tiers).
 SLOW_DOCTESTS = frozenset({
     "hics_jax.engine._lawson.Lawson4",
     "hics_jax.engine._linear_rk4.LinearRK4",
