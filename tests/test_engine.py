@@ -232,6 +232,26 @@ def test_good_seeds_kept_when_others_fail(passive):
     assert bad.per_seed()["bounce_rms"][1] is None
 
 
+def test_a_pilot_shows_its_solves_when_it_runs_long(passive, monkeypatch, capsys):
+    # The HIS's lap pilots for about 17 s before its first chunk: a bar says what runs. Asked
+    # for, it shows at once; by default only past PILOT_BAR_DELAY; never when switched off.
+    from hics_jax.engine import _accuracy as A
+
+    def pilot(progress, delay):
+        monkeypatch.setattr(A, "_CACHE", {})  # pilot again, on the same compiled solve
+        monkeypatch.setattr(A, "PILOT_BAR_DELAY", delay)
+        res = h.simulate(passive, ONE_SECOND, 3, progress=progress)
+        assert res.step["rule"] == "pilot"
+        return capsys.readouterr().err
+
+    capsys.readouterr()
+    shown = pilot(True, 1e6)
+    assert "bs19-passive constant: choosing the step" in shown and "rk4 at 8 ms" in shown
+    assert "bs19-passive constant: choosing the step" in pilot(None, 0.0)
+    assert "choosing the step" not in pilot(None, 1e6)
+    assert pilot(False, 0.0) == ""
+
+
 def test_results_dataset_roundtrip(passive, tmp_path):
     res = h.simulate(passive, ONE_SECOND, 2)
     ds = res.to_dataset()

@@ -42,6 +42,9 @@ PILOT_SHARED_CHUNK = 8
 SAFETY = 0.7  # the pilot's bound must be within this fraction of the tolerance
 MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by tsit5
 INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
+# A pilot's bar shows only once it has run this long, unless progress was asked for: most
+# pilots take well under a second, the HIS's lap about 17 s.
+PILOT_BAR_DELAY = 2.0  # s
 
 
 @dataclass(frozen=True)
@@ -234,13 +237,29 @@ def _digest(tree) -> str:
     return hasher.hexdigest()
 
 
+def _pilot_bar(progress: bool | None, label: str):
+    """A tqdm bar on stderr counting the pilot's solves, or None (``progress=False``).
+
+    ``progress=None`` shows it only past :data:`PILOT_BAR_DELAY`, so that a pilot of a
+    fraction of a second prints nothing.
+    """
+    if progress is False:
+        return None
+    from tqdm.auto import tqdm
+
+    desc = f"{label}: choosing the step" if label else "choosing the step"
+    return tqdm(desc=desc, unit=" solves", leave=False,
+                delay=0.0 if progress else PILOT_BAR_DELAY)
+
+
 def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key,
-                chunk=None):
+                chunk=None, progress=None, label=""):
     """The :class:`StepChoice` for one concrete setup (the driver's hook; see module doc).
 
     Remembered per setup content, trace, configuration and master seed, so a second run of
     the same case (more seeds, another chunking) takes the same step without a pilot.
-    ``chunk`` is the run's chunk size (see :func:`pilot_seeds`).
+    ``chunk`` is the run's chunk size (see :func:`pilot_seeds`); ``progress`` and ``label``
+    are the run's, for the pilot's bar (see :func:`_pilot_bar`).
     """
     from ._stability import setup_stability_bound
 
@@ -277,12 +296,21 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     roads = compiled_roads(road_key, n_dev, dtype)(seeds, ms)
     fn = compiled(cfg, n_dev)
 
+    bar = _pilot_bar(progress, label)
+
     def solve(h):
         out = fn(setup, man, roads, jnp.asarray(whole_step(h, float(cfg.duration)), dtype))
         ok = np.asarray(out.status) == 0
+        if bar is not None:
+            bar.set_postfix_str(f"{solver.name} at {h * 1e3:.4g} ms", refresh=False)
+            bar.update(1)
         return {k: np.where(ok, np.asarray(out.metrics[k]), np.nan) for k in INTEGRALS}
 
-    c = pilot_step(solve, h0, solver.metric_tol)
+    try:
+        c = pilot_step(solve, h0, solver.metric_tol)
+    finally:
+        if bar is not None:
+            bar.close()
     if c.step is not None:
         c = StepChoice(whole_step(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
     if len(_CACHE) > 256:

@@ -901,7 +901,8 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             # take both cores), and its step cannot depend on the device count. A one-device
             # run shares the pilot's compiled function, as its chunk is the pilot's shape.
             cfg, choice = _confirmed_choice(setup_c, anon, cfg, requested, master_seed,
-                                            chunk if n_dev == 1 else None)
+                                            chunk if n_dev == 1 else None, progress,
+                                            f"{setup.name} {scenario.name}")
         jobs.append((*anon, *_job_step(cfg, choice)))
         choices.append(choice)
         runs[i] = (setup, setup_c, man, cfg)
@@ -957,7 +958,8 @@ def _job_step(cfg: BatchConfig, choice: StepChoice) -> tuple[BatchConfig, float 
 
 
 def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, master_seed,
-                      chunk: int | None) -> tuple[BatchConfig, StepChoice]:
+                      chunk: int | None, progress: bool | None = None,
+                      label: str = "") -> tuple[BatchConfig, StepChoice]:
     """The pilot's step for the resolved method, with ``"auto"``'s stiff choice checked.
 
     Lawson RK4 propagates the linearisation exactly and every departure from it explicitly.
@@ -969,7 +971,7 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     rungs, RK4 is not tried.
     """
     choice = choose_step(*anon, cfg, master_seed, 1, _compiled, _compiled_roads,
-                         _road_key(cfg), chunk)
+                         _road_key(cfg), chunk, progress, label)
     if requested.method != "auto" or cfg.solver.method != "lawson4":
         return cfg, choice
     if choice.rule == "pilot failed" and not math.isfinite(choice.error):
@@ -981,7 +983,7 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
             setup_c, rk4.solver):
         return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
     alt = choose_step(*anon, rk4, master_seed, 1, _compiled, _compiled_roads,
-                      _road_key(rk4), chunk)
+                      _road_key(rk4), chunk, progress, label)
     if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):
         return rk4, alt
     return cfg, choice
