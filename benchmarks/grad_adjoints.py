@@ -1,13 +1,16 @@
 """Gradient cost against the adjoint's checkpoints (issue 14): one setup, one method.
 
     python benchmarks/grad_adjoints.py bs19-his 0.00489 lawson4 [--duration 24]
-        [--params stiffness|mass-geometry] [--recursive]
+        [--params stiffness|mass-geometry] [--recursive] [--forward] [--direct]
 
 ``value_and_grad`` of mean ``pitch_std`` over the jitted forward, 8 seeds, one device, at
 the given step rounded down to whole steps of the duration (as the engine runs it), with a
 checkpoint at every step (the engine's default adjoint when the steps fit in memory), and
-with ``--recursive`` also diffrax's recursive default; 7 interleaved repeats (``--repeats``),
-best of each, in wall time and in CPU time (all threads; on a shared box the steadier one).
+with ``--recursive`` also diffrax's recursive default, with ``--direct`` diffrax's
+``DirectAdjoint``, and with ``--forward`` forward mode (``jax.jacfwd`` through
+``diffrax.ForwardMode``: one tangent per parameter, no checkpoints, so for two or three
+parameters a candidate); 7 interleaved repeats (``--repeats``), best of each, in wall time
+and in CPU time (all threads; on a shared box the steadier one).
 
 ``--params``: ``stiffness`` (default) differentiates the three springs an optimiser frees
 first (HIS ``k_b, k_p, k_r``; passive ``k_f, k_r, arb_f``); ``mass-geometry`` the mass and
@@ -51,6 +54,8 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=6.0)
     ap.add_argument("--params", choices=("stiffness", "mass-geometry"), default="stiffness")
     ap.add_argument("--recursive", action="store_true")
+    ap.add_argument("--forward", action="store_true")
+    ap.add_argument("--direct", action="store_true")
     ap.add_argument("--repeats", type=int, default=7)
     a = ap.parse_args()
     h.enable_x64()
@@ -64,6 +69,10 @@ def main() -> None:
     adjoints = [("every step", diffrax.RecursiveCheckpointAdjoint(checkpoints=n))]
     if a.recursive:
         adjoints.append(("recursive default", diffrax.RecursiveCheckpointAdjoint()))
+    if a.direct:
+        adjoints.append(("direct", diffrax.DirectAdjoint()))
+    if a.forward:
+        adjoints.append(("forward mode", diffrax.ForwardMode()))
     for label, adj in adjoints:
         cfg = BatchConfig.for_trace(trace, None, h.SolverConfig(method=a.method, dt=dt,
                                                                  adjoint=adj))
@@ -75,7 +84,16 @@ def main() -> None:
         # built as the library builds its programs (hics_jax/_xla.py)
         opts = compiler_options()
         fwd = jax.jit(f, compiler_options=opts)
-        vg = jax.jit(jax.value_and_grad(f), compiler_options=opts)
+        if isinstance(adj, diffrax.ForwardMode):
+            def value_twice(q, f=f):  # the value as the aux output too: one forward solve
+                v = f(q)
+                return v, v
+
+            # the value and one JVP per parameter, in one program
+            vg = jax.jit(lambda p: jax.jacfwd(value_twice, has_aux=True)(p),
+                         compiler_options=opts)
+        else:
+            vg = jax.jit(jax.value_and_grad(f), compiler_options=opts)
         _time(fwd, p0), _time(vg, p0)
         tf = tg = cf = cg = float("inf")
         for _ in range(a.repeats):  # interleaved, so a change of load hits both alike
