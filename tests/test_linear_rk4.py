@@ -162,3 +162,19 @@ def test_precomputed_maps_fail_a_step_of_another_length_and_a_bare_solver_recomp
     assert bare[-1] == diffrax.RESULTS.successful
     np.testing.assert_array_equal(bare[0][0], pinned[0][0])
     assert not np.allclose(bare[0][0], step(fixed, h5)[0][0])  # the h4 maps would be wrong
+    # A step starts from the road, loads and outputs the last step ended on (carried in the
+    # solver state): the same numbers as reading them afresh, unless a jump says they are
+    # stale, when they are read again.
+    s0 = fixed.init(term, jnp.asarray(0.0), h4, y0, args)
+    y1, _, _, s1, _ = fixed.step(term, jnp.asarray(0.0), h4, y0, args, s0, False)
+    t1, t2 = h4, 2 * h4
+    fresh = fixed.init(term, t1, t2, y1, args)
+    carried = fixed.step(term, t1, t2, y1, args, s1, False)[0]
+    again = fixed.step(term, t1, t2, y1, args, fresh, False)[0]
+    for a, b in zip(carried, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    stale = (s1[0], jax.tree_util.tree_map(jnp.zeros_like, s1[1]))
+    assert not np.allclose(fixed.step(term, t1, t2, y1, args, stale, False)[0][0], carried[0])
+    jumped = fixed.step(term, t1, t2, y1, args, stale, jnp.asarray(True))[0]
+    for a, b in zip(jumped, again, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)

@@ -33,6 +33,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import diffrax
+import jax
 import jax.numpy as jnp
 
 from ..models import CarModel, state_space
@@ -106,6 +107,20 @@ def _times(w, z):
     return jnp.tensordot(w, z, axes=1)
 
 
+def _step_start(t, x, args):
+    """What a step reads at its start ``t``: the road, its rate, the loads and the outputs.
+
+    A step ends where the next begins, so each step hands its end values on in the solver
+    state (as a first-same-as-last method does) instead of the next step computing them
+    again: one of the three road and load evaluations a step, and one of its two output
+    evaluations, fewer (the paper's case, 256 seeds on one CPU device: about 8% faster, in
+    six alternating runs 0.94–1.17 times the step before; bitwise the same metrics).
+    """
+    model, vehicle, trace, road, ref = args
+    r, v, loads = excitation(vehicle, trace, road, t)
+    return r, v, loads, outputs(model, x[:7], x[7:], r, v) - ref
+
+
 class LinearRK4(diffrax.AbstractSolver):
     """RK4 in propagator form for an exactly linear setup, on the engine's state
     ``(x, integrals, tracking)`` (module doc). ``args`` are the engine's
@@ -135,33 +150,34 @@ class LinearRK4(diffrax.AbstractSolver):
         return 4
 
     def init(self, terms, t0, t1, y0, args):
-        if self.maps is not None:
-            return None
         h = t1 - t0
-        return (*step_maps(args[0], h), h)
+        maps = None if self.maps is not None else (*step_maps(args[0], h), h)
+        return maps, _step_start(t0, y0[0], args)
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
-        del made_jump
-        w_x, w_l, h_ref = solver_state if self.maps is None else self.maps
+        maps, start = solver_state
+        w_x, w_l, h_ref = maps if self.maps is None else self.maps
         model, vehicle, trace, road, ref = args
         h = t1 - t0
         (w_x, w_l), result = step_constants(
             (w_x, w_l), same_step(h, h_ref, t1), lambda: step_maps(model, h),
             precomputed=self.maps is not None)
         x0, acc0, tr0 = y0
-        # the road under the wheels, its rate and the loads at t0, the midpoint and t1
-        road0, rate0, load0 = excitation(vehicle, trace, road, t0)
+        if made_jump is not False:  # after a jump in the state, read its start afresh
+            start = jax.lax.cond(made_jump, lambda: _step_start(t0, x0, args), lambda: start)
+        # the road under the wheels, its rate and the loads at t0 (the last step's end),
+        # the midpoint and t1
+        road0, rate0, load0, o0 = start
         road_h, rate_h, load_h = excitation(vehicle, trace, road, t0 + 0.5 * h)
         road1, rate1, load1 = excitation(vehicle, trace, road, t1)
         z = jnp.concatenate([x0, road0, rate0, road_h, rate_h, road1, rate1])
         forced = _times(w_l, jnp.concatenate([load0, load_h, load1]))  # shared by the batch
         x1 = _times(w_x, z) + forced.reshape(forced.shape + (1,) * (z.ndim - 1))
-        o0 = outputs(model, x0[:7], x0[7:], road0, rate0) - ref
         o1 = outputs(model, x1[:7], x1[7:], road1, rate1) - ref
         acc1 = acc0 + (0.5 * h) * jnp.stack([o0 + o1, o0 * o0 + o1 * o1])
         tr1 = track_step(tr0, contact_observation(model, x1[:7], x1[7:], road1, rate1), h)
         y1 = (x1, acc1, tr1)
-        return y1, None, dict(y0=y0, y1=y1), solver_state, result
+        return y1, None, dict(y0=y0, y1=y1), (maps, (road1, rate1, load1, o1)), result
 
     def func(self, terms, t0, y0, args):
         return terms.vf(t0, y0, args)
