@@ -53,12 +53,21 @@ def compiler_options() -> dict[str, Any]:
 
 
 class _LazyJit:
-    """A jitted function whose compiler options are read at its first use, not at import."""
+    """A jitted function whose compiler options are read at its first use, not at import.
+
+    Called on traced values (inside a ``jit``, ``grad`` or ``jacfwd`` of the caller's, or of
+    the library's own: the optimiser's step holds the constraints), it is staged into the
+    enclosing program without options: JAX takes compiler options on the outermost program
+    only, and refuses them on a nested one. (A branch on tracers, here only: what it
+    changes is how a program is built, never what it computes.)
+    """
 
     def __init__(self, make: Callable, fun: Callable, kwargs: dict[str, Any]):
+        # name and docs only: the wrapped function's __dict__ (another _LazyJit's, under a
+        # jax.grad) must not overwrite this one's attributes
+        functools.update_wrapper(self, fun, updated=())
         self._make, self._fun, self._kwargs = make, fun, kwargs
-        self._jitted = None
-        functools.update_wrapper(self, fun)
+        self._jitted = self._nested = None
 
     def _get(self):
         if self._jitted is None:
@@ -67,7 +76,12 @@ class _LazyJit:
         return self._jitted
 
     def __call__(self, *args, **kwargs):
-        return self._get()(*args, **kwargs)
+        leaves = jax.tree_util.tree_leaves((args, kwargs))
+        if not any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return self._get()(*args, **kwargs)
+        if self._nested is None:
+            self._nested = self._make(self._fun, **self._kwargs)
+        return self._nested(*args, **kwargs)
 
 
 def jit(fun: Callable, **kwargs) -> Callable:

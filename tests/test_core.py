@@ -56,6 +56,24 @@ def test_library_jit_reads_its_options_at_first_use_not_at_import():
     assert made == [{"compiler_options": hics_jax_xla.compiler_options(), "static_argnums": ()}]
 
 
+def test_a_library_jit_inside_another_program_is_staged_without_options(monkeypatch):
+    # A user's process (no XLA_FLAGS) gets the classic-emitter option on every library
+    # program; JAX refuses options on a jit inside another, so a library jit called inside
+    # one (the optimiser's step holds the constraints' jit) must drop them there. The
+    # tests' own XLA_FLAGS hid this: `hics optimize` failed for every user.
+    import math
+
+    monkeypatch.setattr(hics_jax_xla, "compiler_options",
+                        lambda: {"xla_cpu_use_fusion_emitters": False})
+    inner = hics_jax_xla.filter_jit(lambda x: jnp.sin(x) * x)
+    x = jnp.asarray(0.3)
+    value, slope = math.sin(0.3) * 0.3, math.cos(0.3) * 0.3 + math.sin(0.3)
+    assert float(hics_jax_xla.jit(lambda y: inner(y) + 1.0)(x)) == pytest.approx(value + 1.0)
+    assert float(hics_jax_xla.jit(jax.grad(inner))(x)) == pytest.approx(slope)
+    assert float(jax.jit(jax.jacfwd(inner))(x)) == pytest.approx(slope)
+    assert float(inner(x)) == pytest.approx(value)  # and alone, with its options
+
+
 @pytest.mark.parametrize(("name", "method"), [("bs19-passive", "rk4"), ("bs19-his", "lawson4")])
 def test_the_vector_field_is_traced_once_per_program(name, method, monkeypatch):
     # The RK4 stages, the initial state, the contact tracking and the saved outputs each
