@@ -248,8 +248,8 @@ def _pilot_bar(progress: bool | None, label: str):
     from tqdm.auto import tqdm
 
     desc = f"{label}: choosing the step" if label else "choosing the step"
-    return tqdm(desc=desc, unit=" solves", leave=False,
-                delay=0.0 if progress else PILOT_BAR_DELAY)
+    return tqdm(desc=desc, leave=False, delay=0.0 if progress else PILOT_BAR_DELAY,
+                bar_format="{desc}: {n_fmt} solves [{elapsed}{postfix}]")
 
 
 def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key,
