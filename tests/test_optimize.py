@@ -75,6 +75,32 @@ def test_gradient_through_solve_matches_central_differences(name, free):
         assert float(g[n]) == pytest.approx(fd, rel=1e-4), n
 
 
+@pytest.mark.slow
+def test_forward_mode_gradient_is_the_reverse_modes(passive):
+    # For a few free parameters the optimiser differentiates in forward mode (cheaper there,
+    # benchmarks/README.md); both modes must give one gradient of one loss.
+    from hics_jax.optimize import Limits
+    from hics_jax.optimize._train import FORWARD_MODE_MAX_FREE, _Evaluator
+
+    free = ("k_f", "c_r")
+    evs = {m: _Evaluator(passive, free, PROBLEM, Weights(), Limits(),
+                         TrainConfig(gradient=m, **SMALL)) for m in ("forward", "reverse")}
+    assert evs["forward"].gradient == "forward" and evs["reverse"].gradient == "reverse"
+    theta = {n: jnp.asarray(0.05 * (i + 1), jnp.float64) for i, n in enumerate(free)}
+    (loss_f, *_, g_f), (loss_r, *_, g_r) = (evs[m].value_and_grad(theta)
+                                             for m in ("forward", "reverse"))
+    assert loss_f == pytest.approx(loss_r, rel=1e-12)
+    for n in free:
+        assert abs(float(g_r[n])) > 1e-4, n  # a gradient worth comparing
+        assert float(g_f[n]) == pytest.approx(float(g_r[n]), rel=1e-9), n
+    # "auto": forward for up to FORWARD_MODE_MAX_FREE parameters, reverse above
+    cfg = TrainConfig()
+    assert [cfg.gradient_mode(n) for n in (1, FORWARD_MODE_MAX_FREE, FORWARD_MODE_MAX_FREE + 1)
+            ] == ["forward", "forward", "reverse"]
+    with pytest.raises(h.InputError, match="gradient: expected one of"):
+        TrainConfig(gradient="adjoint")
+
+
 # --- training ----------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -337,3 +363,17 @@ def test_optimize_config_is_parsed_with_units_and_the_registry_kinds(tmp_path):
         p.write_text(f"[optimize]\n{bad}\n")
         with pytest.raises(ConfigError, match=key):
             read_optimize_config(p)
+
+
+def test_the_gradient_mode_is_a_config_key(tmp_path):
+    from hics_jax.optimize import optimize_defaults, read_optimize_config
+    from hics_jax.optimize._settings import train_config
+
+    p = tmp_path / "opt.toml"
+    p.write_text('[optimize]\ngradient = "reverse"\n')
+    merged = {**optimize_defaults(), **read_optimize_config(p)}
+    assert optimize_defaults()["gradient"] == "auto"
+    assert train_config(merged).gradient == "reverse"
+    p.write_text("[optimize]\ngradient = 3\n")
+    with pytest.raises(h.ConfigError, match="gradient: expected a string"):
+        read_optimize_config(p)

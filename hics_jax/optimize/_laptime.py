@@ -136,4 +136,5 @@ class LapTimeEvaluator:
         return summ, float(penalty(s, self.limits)), nf
 
     def timing(self) -> dict:
-        return cost_timing(self.t_vg, self.t_fwd, len(self.train_seeds))
+        return {"gradient": "reverse",
+                **cost_timing(self.t_vg, self.t_fwd, len(self.train_seeds))}

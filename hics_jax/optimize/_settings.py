@@ -8,6 +8,7 @@ speed = "25 m/s"               # constant-speed case; duration, track as for mak
 seeds = 12                     # TrainConfig.n_train; val_seeds, val_offset, steps, lr ...
 method = "adam"                # or "random" (samples, search_seed)
 objective = "grip-pitch"       # or "laptime": the ride-coupled lap time on `track`
+gradient = "auto"              # or "forward", "reverse" (TrainConfig.gradient)
 
 [optimize.weights]             # Weights
 grip = 0.7
@@ -43,10 +44,11 @@ from ._train import TrainConfig, optimize, random_search
 # Config key -> TrainConfig field (the config and the command line say "seeds").
 _TRAIN_KEYS = {"seeds": "n_train", "val_seeds": "n_val", "val_offset": "val_offset",
                "steps": "steps", "lr": "lr", "clip_norm": "clip_norm",
-               "val_every": "val_every", "patience": "patience", "bound_factor": "bound_factor"}
+               "val_every": "val_every", "patience": "patience", "bound_factor": "bound_factor",
+               "gradient": "gradient"}
 _INT_KEYS = ("seeds", "val_seeds", "val_offset", "steps", "val_every", "patience",
              "master_seed", "samples", "search_seed")
-_STR_KEYS = ("scenario", "track", "method", "objective")
+_STR_KEYS = ("scenario", "track", "method", "objective", "gradient")
 _QUANTITIES = {"speed": Field("velocity", "positive"), "duration": Field("time", "positive"),
                "lr": Field("dimensionless", "positive"),
                "clip_norm": Field("dimensionless", "positive"),
@@ -196,8 +198,12 @@ def _bounds(table: Any, where: str) -> dict[str, tuple[float, float]]:
 
 def train_config(cfg: dict[str, Any]) -> TrainConfig:
     """The :class:`TrainConfig` of merged settings (config keys, see the module docstring)."""
-    return TrainConfig(**{f: (int(cfg[k]) if k in _INT_KEYS else float(cfg[k]))
-                          for k, f in _TRAIN_KEYS.items()})
+    def value(k):
+        if k in _STR_KEYS:
+            return str(cfg[k])
+        return int(cfg[k]) if k in _INT_KEYS else float(cfg[k])
+
+    return TrainConfig(**{f: value(k) for k, f in _TRAIN_KEYS.items()})
 
 
 def weights_and_limits(cfg: dict[str, Any]) -> tuple[Weights, Limits]:

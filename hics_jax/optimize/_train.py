@@ -16,6 +16,7 @@ inflating Adam's second-moment estimate for many steps afterwards.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -24,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -58,10 +60,17 @@ from ._params import (
     zero_params,
 )
 
+GRADIENT_MODES = ("auto", "reverse", "forward")
+# Forward mode carries one tangent per free parameter through the solve; reverse mode one
+# backward sweep whatever their number. Measured on the paper's cars (benchmarks/README.md),
+# forward mode is the cheaper for up to three parameters (the passive car's three springs:
+# 2.2 against 3.6 forward passes), and about equal for the HIS's three springs.
+FORWARD_MODE_MAX_FREE = 3
+
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """How long and how carefully to train.
+    """How long and how carefully to train, and how to take the gradient.
 
     Attributes:
         steps: the most gradient steps.
@@ -76,6 +85,11 @@ class TrainConfig:
         min_delta: the improvement that counts.
         bound_factor: parameters without explicit bounds stay within ``[p0/F, p0 F]``;
             None for no default bound.
+        gradient: ``"reverse"`` (backpropagation through the solve, checkpointed at every
+            step), ``"forward"`` (``jax.jacfwd`` through ``diffrax.ForwardMode``: one tangent
+            per free parameter, nothing stored), or ``"auto"``: forward mode for at most
+            :data:`FORWARD_MODE_MAX_FREE` free parameters, where it is the cheaper
+            (docs/optimisation.md), reverse mode otherwise.
 
     Example:
         >>> cfg = TrainConfig(steps=10, n_train=2, n_val=2)
@@ -98,6 +112,7 @@ class TrainConfig:
     patience: int = 3
     min_delta: float = 1e-4
     bound_factor: float | None = 4.0
+    gradient: str = "auto"
 
     def __post_init__(self):
         for k in ("steps", "n_train", "n_val", "val_every", "patience"):
@@ -110,6 +125,21 @@ class TrainConfig:
                 raise InputError(f"{k}: must be a finite number > 0, got {v!r}")
         if self.bound_factor is not None and not self.bound_factor > 1:
             raise InputError(f"bound_factor: must be > 1, got {self.bound_factor!r}")
+        if self.gradient not in GRADIENT_MODES:
+            raise InputError(f"gradient: expected one of {', '.join(GRADIENT_MODES)}, got "
+                             f"{self.gradient!r}")
+
+    def gradient_mode(self, n_free: int) -> str:
+        """``"forward"`` or ``"reverse"``: how a run with ``n_free`` free parameters
+        differentiates its objective.
+
+        Example:
+            >>> [TrainConfig().gradient_mode(n) for n in (2, 3, 6)]
+            ['forward', 'forward', 'reverse']
+        """
+        if self.gradient != "auto":
+            return self.gradient
+        return "forward" if n_free <= FORWARD_MODE_MAX_FREE else "reverse"
 
 
 @dataclass
@@ -132,7 +162,8 @@ class OptimizeResult:
         steps_run: gradient steps taken (for :func:`random_search`, the number of draws).
         n_failed_seeds: failed training-seed solves summed over the gradient steps (for
             :func:`random_search`, over the baseline and the draws).
-        timing: wall time and measured cost of a value-and-gradient vs a forward pass.
+        timing: wall time, the gradient's mode (``"forward"`` or ``"reverse"``) and the
+            measured cost of a value-and-gradient vs a forward pass.
 
     Example:
         >>> import hics_jax
@@ -257,6 +288,26 @@ def _loss(theta, base, setup, traces, norm_train, seeds, statics):
 _train_step = jit(jax.value_and_grad(_loss, has_aux=True), static_argnums=(6,))
 
 
+def _value_and_jacfwd(theta, *rest):
+    """:func:`_loss` and its gradient by forward mode, shaped as ``value_and_grad``'s."""
+    def loss_twice(th):  # the loss as the aux output too: one forward solve
+        loss, aux = _loss(th, *rest)
+        return loss, (loss, aux)
+
+    g, (loss, aux) = jax.jacfwd(loss_twice, has_aux=True)(theta)
+    return (loss, aux), g
+
+
+_train_step_forward = jit(_value_and_jacfwd, static_argnums=(6,))
+
+
+def _forward_mode(cfg):
+    """A scenario's batch config with the forward-mode loop that ``jax.jacfwd`` needs (the
+    checkpointed reverse-mode loop has no forward derivative)."""
+    return dataclasses.replace(
+        cfg, solver=dataclasses.replace(cfg.solver, adjoint=diffrax.ForwardMode()))
+
+
 class _Evaluator:
     """The objective pieces of one run: baseline norms, the loss and its gradient."""
 
@@ -278,8 +329,11 @@ class _Evaluator:
                         )
         prepared = prepare_problem(setup, problem)
         self.traces = tuple(p.trace for p in prepared)
-        self.statics = (tuple((p.name, p.config) for p in prepared), problem.master_seed,
-                        weights, limits)
+        self.gradient = cfg.gradient_mode(len(self.base))
+        forward = self.gradient == "forward"
+        self.statics = (tuple((p.name, _forward_mode(p.config) if forward else p.config)
+                              for p in prepared), problem.master_seed, weights, limits)
+        self._step = _train_step_forward if forward else _train_step
         self.t_fwd: list[float] = []
         self.t_vg: list[float] = []
 
@@ -288,9 +342,9 @@ class _Evaluator:
 
     def value_and_grad(self, theta):
         t0 = time.perf_counter()
-        (loss, (j, pen, terms, nf)), g = _train_step(theta, self.base, self.setup, self.traces,
-                                                     self.norm_train, self.train_seeds,
-                                                     self.statics)
+        (loss, (j, pen, terms, nf)), g = self._step(theta, self.base, self.setup, self.traces,
+                                                    self.norm_train, self.train_seeds,
+                                                    self.statics)
         jax.block_until_ready(g)
         self.t_vg.append(time.perf_counter() - t0)
         return float(loss), float(j), float(pen), terms, int(nf), g
@@ -307,7 +361,8 @@ class _Evaluator:
         return summ, float(penalty(s, self.limits)), int(nf)
 
     def timing(self) -> dict:
-        return cost_timing(self.t_vg, self.t_fwd, len(self.train_seeds))
+        return {"gradient": self.gradient,
+                **cost_timing(self.t_vg, self.t_fwd, len(self.train_seeds))}
 
 
 # What the training loop drives: the grip-and-pitch terms or the lap time.
@@ -323,6 +378,9 @@ def _make_evaluator(setup, free, problem, weights, limits, cfg, objective, lapti
                          f"got {objective!r}")
     from ..laptime import LapTimeConfig
 
+    if cfg.gradient == "forward":  # "auto" takes reverse mode here
+        raise InputError("gradient: the lap-time objective is differentiated in reverse "
+                         "mode only (gradient = 'reverse' or 'auto')")
     lcfg = laptime or LapTimeConfig(master_seed=problem.master_seed)
     return LapTimeEvaluator(setup, free, lcfg, limits, np.arange(cfg.n_train),
                             np.arange(cfg.val_offset, cfg.val_offset + cfg.n_val))
