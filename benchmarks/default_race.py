@@ -5,7 +5,9 @@
 
 For each model: the first ``simulate`` (compile, step pilot, solve) and a second one of the
 same case (compiled, step remembered) are timed apart; seeds/s is the second's, and the
-second's roads and solve are also timed apart (``roads_s``, ``solve_s``). The
+second's roads and solve are also timed apart (``roads_s``, ``solve_s``); the second call and
+the Numba peer's run are also given per CPU second of the process (``seeds_per_cpu_s``,
+every thread), which the shared box's other tenants do not add to. The
 gradient cost is ``value_and_grad`` of a mean metric with respect to two setup parameters
 over the forward pass, both jitted on one device at the step the default chose (timed after
 a warm-up call, ``block_until_ready``; 7 interleaved repeats, best of each). Prints JSON;
@@ -36,6 +38,14 @@ def _timed(fn, *a):
     return out, time.perf_counter() - t
 
 
+def _cpu_timed(fn, *a):
+    """``(out, wall s, CPU s)``: the CPU time of every thread of this process, which the
+    box's other tenants do not add to, so on a shared box it moves less than the wall."""
+    t, c = time.perf_counter(), time.process_time()
+    out = jax.block_until_ready(fn(*a))
+    return out, time.perf_counter() - t, time.process_time() - c
+
+
 def numba_peer(name: str, seeds: int, duration: float) -> dict:
     """The Numba RK4 peer (benchmarks/_problem.py) on the same linear-tyre bench model, at
     its own best step: the largest RK4 step that the engine's pilot shows to hold the
@@ -49,10 +59,9 @@ def numba_peer(name: str, seeds: int, duration: float) -> dict:
     prob = P.export_model(name, duration=duration)
     road = P.export_roads(prob, list(range(seeds)))
     P.numba_run(prob, road, dt=best["step"], duration=0.05)  # compile
-    t = time.perf_counter()
-    P.numba_run(prob, road, dt=best["step"])
-    wall = time.perf_counter() - t
+    _, wall, cpu = _cpu_timed(lambda: P.numba_run(prob, road, dt=best["step"]))
     return {"model": "bench (linear tyres)", "rk4_step": best, "seeds_per_s": seeds / wall,
+            "seeds_per_cpu_s": seeds / cpu,
             "threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count()))}
 
 
@@ -106,9 +115,10 @@ def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = 
         setup = h.load_setup(name)
     sc = h.ConstantSpeed(duration=duration)
     _, first = _timed(lambda: h.simulate(setup, sc, seeds, progress=False).metrics)
-    res, second = _timed(lambda: h.simulate(setup, sc, seeds, progress=False))
+    res, second, second_cpu = _cpu_timed(lambda: h.simulate(setup, sc, seeds, progress=False))
     out = {"solver": res.solver, "step": res.step, "first_call_s": first,
-           "second_call_s": second, "seeds_per_s": seeds / second, "seeds": seeds,
+           "second_call_s": second, "seeds_per_s": seeds / second,
+           "seeds_per_cpu_s": seeds / second_cpu, "seeds": seeds,
            "devices": len(jax.local_devices())}
     out |= roads_and_solve(setup, sc, seeds, res)
     print(json.dumps({name: out}), flush=True)
