@@ -248,7 +248,9 @@ def _pilot_bar(progress: bool | None, label: str):
     from tqdm.auto import tqdm
 
     desc = f"{label}: choosing the step" if label else "choosing the step"
+    # every solve redrawn (a long pilot's solves are seconds apart)
     return tqdm(desc=desc, leave=False, delay=0.0 if progress else PILOT_BAR_DELAY,
+                mininterval=0.0, miniters=1,
                 bar_format="{desc}: {n_fmt} solves [{elapsed}{postfix}]")
 
 
