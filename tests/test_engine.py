@@ -238,7 +238,8 @@ def test_a_pilot_shows_its_solves_when_it_runs_long(passive, monkeypatch, capsys
     from hics_jax.engine import _accuracy as A
 
     def pilot(progress, delay):
-        monkeypatch.setattr(A, "_CACHE", {})  # pilot again, on the same compiled solve
+        monkeypatch.setattr(A, "_CACHE", {})  # pilot again, on the same compiled solve,
+        monkeypatch.setattr(A, "_STORE", None)  # whatever a CLI test left on disk
         monkeypatch.setattr(A, "PILOT_BAR_DELAY", delay)
         res = h.simulate(passive, ONE_SECOND, 3, progress=progress)
         assert res.step["rule"] == "pilot"
