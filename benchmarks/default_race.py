@@ -7,7 +7,9 @@ For each model: the first ``simulate`` (compile, step pilot, solve) and a second
 same case (compiled, step remembered) are timed apart; seeds/s is the second's, and the
 second's roads and solve are also timed apart (``roads_s``, ``solve_s``); the second call and
 the Numba peer's run are also given per CPU second of the process (``seeds_per_cpu_s``,
-every thread), which the shared box's other tenants do not add to. The
+every thread), which the shared box's other tenants do not add to; ``--pairs N`` also
+alternates the engine's call and the peer's N times and gives the ratio per pair (its
+median moves far less than one run of each, a minute apart, on a shared box). The
 gradient cost is ``value_and_grad`` of a mean metric with respect to two setup parameters
 over the forward pass, both jitted on one device at the step the default chose (timed after
 a warm-up call, ``block_until_ready``; 7 interleaved repeats, best of each). Prints JSON;
@@ -25,6 +27,7 @@ import time
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 import hics_jax as h
 from hics_jax.engine import BatchConfig, compiler_options, prepare, solve_batch
@@ -46,11 +49,11 @@ def _cpu_timed(fn, *a):
     return out, time.perf_counter() - t, time.process_time() - c
 
 
-def numba_peer(name: str, seeds: int, duration: float) -> dict:
+def numba_peer(name: str, seeds: int, duration: float):
     """The Numba RK4 peer (benchmarks/_problem.py) on the same linear-tyre bench model, at
     its own best step: the largest RK4 step that the engine's pilot shows to hold the
     tolerance (the peer's arithmetic is the engine's RK4 to rounding), or RK4's stable step
-    where that binds first (the HIS)."""
+    where that binds first (the HIS). Returns its figures and its compiled run (no args)."""
     import _problem as P
 
     sc = h.ConstantSpeed(duration=duration)
@@ -59,10 +62,36 @@ def numba_peer(name: str, seeds: int, duration: float) -> dict:
     prob = P.export_model(name, duration=duration)
     road = P.export_roads(prob, list(range(seeds)))
     P.numba_run(prob, road, dt=best["step"], duration=0.05)  # compile
-    _, wall, cpu = _cpu_timed(lambda: P.numba_run(prob, road, dt=best["step"]))
+
+    def run():
+        return P.numba_run(prob, road, dt=best["step"])
+
+    _, wall, cpu = _cpu_timed(run)
     return {"model": "bench (linear tyres)", "rk4_step": best, "seeds_per_s": seeds / wall,
             "seeds_per_cpu_s": seeds / cpu,
-            "threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count()))}
+            "threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count()))}, run
+
+
+def paired_ratios(engine, peer, seeds: int, pairs: int) -> dict:
+    """The engine's seeds/s over the peer's, from ``pairs`` back-to-back pairs of runs (the
+    order alternating), so that a change of the shared box's load hits both runs of a pair
+    alike: the median, min and max of the per-pair ratios, in wall and in CPU time."""
+    wall, cpu, eng = [], [], []
+    for i in range(pairs):
+        order = (engine, peer) if i % 2 == 0 else (peer, engine)
+        t = {}
+        for fn in order:
+            _, w, c = _cpu_timed(fn)
+            t[fn] = (w, c)
+        wall.append(t[peer][0] / t[engine][0])
+        cpu.append(t[peer][1] / t[engine][1])
+        eng.append(seeds / t[engine][0])
+
+    def spread(xs):
+        return {"median": float(np.median(xs)), "min": min(xs), "max": max(xs), "n": len(xs)}
+
+    return {"ratio_wall": spread(wall), "ratio_cpu": spread(cpu), "engine_seeds_per_s":
+            spread(eng)}
 
 
 def roads_and_solve(setup, sc, seeds: int, res, chunk: int = 256) -> dict:
@@ -106,7 +135,7 @@ def roads_and_solve(setup, sc, seeds: int, res, chunk: int = 256) -> dict:
 
 
 def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = False,
-         bench: bool = False) -> dict:
+         bench: bool = False, pairs: int = 0) -> dict:
     if bench:
         import _problem as P
 
@@ -123,7 +152,10 @@ def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = 
     out |= roads_and_solve(setup, sc, seeds, res)
     print(json.dumps({name: out}), flush=True)
     if numba:
-        out["numba"] = numba_peer(name, seeds, duration)
+        out["numba"], peer = numba_peer(name, seeds, duration)
+        if pairs:
+            out["paired"] = paired_ratios(
+                lambda: h.simulate(setup, sc, seeds, progress=False), peer, seeds, pairs)
         print(json.dumps({name: out}), flush=True)
     if not grad_seeds:
         return out
@@ -161,6 +193,8 @@ def main() -> None:
     p.add_argument("--models", default="bs19-passive-linear,bs19-passive,bs19-his")
     p.add_argument("--numba", action="store_true",
                    help="race the Numba peer too (on the bench models: linear tyres)")
+    p.add_argument("--pairs", type=int, default=0,
+                   help="with --numba: this many alternating engine/peer pairs, ratio per pair")
     p.add_argument("--no-grad", action="store_true")
     args = p.parse_args()
     h.enable_x64()
@@ -168,7 +202,7 @@ def main() -> None:
     for name in args.models.split(","):
         out["models"][name] = race(name, args.seeds, args.duration,
                                    0 if args.no_grad else args.grad_seeds, args.numba,
-                                   bench=args.numba)
+                                   bench=args.numba, pairs=args.pairs)
     print(json.dumps(out))
 
 

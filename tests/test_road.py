@@ -166,6 +166,41 @@ def test_seeds_reproducible_whatever_the_batch(batch_fn):
     assert not np.allclose(np.asarray(other_master.heights), np.asarray(alone.heights))
 
 
+def test_unit_phasors_are_cos_and_sin_of_the_phase_to_rounding():
+    # The phases are 32-bit fractions of a turn: reduced to the nearest quarter turn exactly,
+    # in integers, so cos and sin are right to rounding over the whole turn (the float64
+    # angle 2π bits / 2^32 that jnp.cos took before was itself off by up to 4e-16), exact at
+    # the quarter turns and across the wrap at a whole turn, in float32 too, and bitwise the
+    # same eagerly, jitted and vmapped.
+    from hics_jax.inputs._road import unit_phasors
+
+    rng = np.random.default_rng(0)
+    edges = [0, 1, 2**29 - 1, 2**29, 2**29 + 1, 2**30, 2**31, 3 * 2**30, 2**32 - 1]
+    bits = np.concatenate([rng.integers(0, 2**32, 100_000, dtype=np.uint64), edges])
+    bits = bits.astype(np.uint32)
+    c, s = unit_phasors(jnp.asarray(bits))
+    ld = np.longdouble
+    phi = bits.astype(ld) * (np.arctan(ld(1)) * 8) / ld(2**32)
+    exact = np.finfo(ld).eps < 1e-18  # an 80-bit long double: a reference finer than float64
+    tol = 2.5e-16 if exact else 8e-16
+    assert np.max(np.abs(np.asarray(c, ld) - np.cos(phi))) < tol
+    assert np.max(np.abs(np.asarray(s, ld) - np.sin(phi))) < tol
+    # one step short of a whole turn: just below angle 0, not 2π's neighbourhood mistaken
+    assert float(c[-1]) == 1.0 and float(s[-1]) == -2 * math.pi / 2**32
+    quarter = jnp.asarray([0, 2**30, 2**31, 3 * 2**30], jnp.uint32)
+    cq, sq = unit_phasors(quarter)
+    assert (np.asarray(cq) + 0.0).tolist() == [1.0, 0.0, -1.0, 0.0]
+    assert (np.asarray(sq) + 0.0).tolist() == [0.0, 1.0, 0.0, -1.0]
+    c32, s32 = unit_phasors(jnp.asarray(bits), jnp.float32)
+    assert c32.dtype == jnp.float32
+    assert np.max(np.abs(np.asarray(c32, ld) - np.cos(phi))) < 2e-7
+    assert np.max(np.abs(np.asarray(s32, ld) - np.sin(phi))) < 2e-7
+    block = jnp.asarray(bits[:4000].reshape(8, 500))
+    batched = jax.jit(jax.vmap(unit_phasors))(block)
+    assert np.array_equal(np.asarray(batched[0]).ravel(), np.asarray(c[:4000]))
+    assert np.array_equal(np.asarray(batched[1]).ravel(), np.asarray(s[:4000]))
+
+
 def _exact(road, s):
     """The band-limited Fourier series through the grid values, and its derivative."""
     h = np.asarray(road.heights)

@@ -29,6 +29,7 @@ random road rather than the (much smaller) spread of a random-phase sum.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Literal
 
@@ -36,7 +37,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, ArrayLike, Float, Int
+from jaxtyping import Array, ArrayLike, Float, Int, UInt32
 
 from .._errors import InputError
 
@@ -233,6 +234,54 @@ def _validate(length: float, dx: float, band: tuple[float, float]) -> tuple[int,
     return n_points, lo, hi
 
 
+# Taylor coefficients of sin and cos to x^17 and x^16: on |x| <= π/4 the first omitted terms
+# are below 1e-17, so the polynomials are exact to float64 rounding.
+_SIN_TAYLOR = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(9))
+_COS_TAYLOR = tuple((-1) ** k / math.factorial(2 * k) for k in range(9))
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def unit_phasors(
+    bits: UInt32[Array, "*shape"], dtype=None
+) -> tuple[Float[Array, "*shape"], Float[Array, "*shape"]]:
+    """``cos φ`` and ``sin φ`` of the phases ``φ = 2π bits / 2^32`` (uint32 fractions of a turn).
+
+    The phase is a fixed-point fraction of a turn, so the reduction to the nearest quarter
+    turn is exact integer arithmetic, and what is left, within ±π/4, takes a Taylor
+    polynomial: within 1e-15 of ``jnp.cos``/``jnp.sin`` (a few ulps), at about a seventh of
+    their cost on a CPU, where they were a quarter of a road's generation.
+
+    Args:
+        bits: uint32 phases, in units of ``2^-32`` turns.
+        dtype: float dtype of the result; the default float.
+
+    Returns:
+        ``(cos φ, sin φ)``, each of the shape of ``bits``.
+
+    Example:
+        >>> c, s = unit_phasors(jnp.asarray([0, 2**30, 2**31, 3 * 2**30, 123456789], jnp.uint32))
+        >>> c[:4] + 0.0, s[:4] + 0.0  # exact at the quarter turns (+ 0.0: no signed zeros)
+        (Array([ 1.,  0., -1.,  0.], dtype=float64), Array([ 0.,  1.,  0., -1.], dtype=float64))
+        >>> phi = 123456789 * 2 * math.pi / 2**32
+        >>> bool(abs(c[4] - math.cos(phi)) < 1e-15 and abs(s[4] - math.sin(phi)) < 1e-15)
+        True
+    """
+    dtype = jax.dtypes.canonicalize_dtype(jnp.float64 if dtype is None else dtype)
+    bits = jnp.asarray(bits, jnp.uint32)
+    quarter = (bits + jnp.uint32(1 << 29)) >> 30  # the nearest quarter turn, 0..4
+    rest = jax.lax.bitcast_convert_type(bits - (quarter << 30), jnp.int32)  # in [-2^29, 2^29)
+    x = rest.astype(dtype) * (2.0 * math.pi / 2.0**32)
+    x2 = x * x
+    sin, cos = jnp.full_like(x, _SIN_TAYLOR[-1]), jnp.full_like(x, _COS_TAYLOR[-1])
+    for a, b in zip(_SIN_TAYLOR[-2::-1], _COS_TAYLOR[-2::-1], strict=True):
+        sin, cos = sin * x2 + a, cos * x2 + b
+    sin = sin * x
+    # rotated by the quarter turns (mod 4: the uint32 sum wraps at a whole turn)
+    odd, back = (quarter & 1) == 1, (quarter & 2) == 2
+    c, s = jnp.where(odd, -sin, cos), jnp.where(odd, cos, sin)
+    return jnp.where(back, -c, c), jnp.where(back, -s, s)
+
+
 def road_spectrum(
     iso_class: str, length: float, dx: float, band=ISO_BAND, level: str = "upper"
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -322,8 +371,7 @@ def iso8608_road(
     live = np.flatnonzero(amp)
     lo, hi = int(live[0]), int(live[-1]) + 1
     bits = jax.random.bits(key, (2, hi), jnp.uint32)
-    phi = bits[:, lo:].astype(dtype) * (2.0 * math.pi / 2.0**32)
-    re, im = jnp.cos(phi), jnp.sin(phi)  # unit phasors e^{iφ}, kept real (strict dtypes)
+    re, im = unit_phasors(bits[:, lo:], dtype)  # e^{iφ}, kept real (strict dtypes)
     if amplitudes == "rayleigh":
         # |z|² ~ Exp(1) from a second, independent stream: z = sqrt(-ln u) e^{iφ} is a
         # circular complex Gaussian of unit mean power; u in (0, 1) never reaches 0.
