@@ -253,6 +253,91 @@ def test_a_pilot_shows_its_solves_when_it_runs_long(passive, monkeypatch, capsys
     assert pilot(False, 0.0) == ""
 
 
+def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, monkeypatch,
+                                                                         tmp_path):
+    # "auto" checks RK4 against Lawson RK4 only where RK4 could take the larger step: each
+    # RK4 rung is then bounded against Lawson RK4's finest pilot solve (|M(h) - M_ref| plus
+    # that solve's own bound), down to Lawson RK4's step, with no finer RK4 rung; where
+    # Lawson RK4's pilot did not run in this process, RK4 climbs its own ladder. Fake
+    # solves with known errors (Lawson: a h^2, RK4: c h^4), so nothing compiles.
+    from types import SimpleNamespace
+
+    from hics_jax.engine import BatchConfig
+    from hics_jax.engine import _accuracy as A
+    from hics_jax.engine._stability import setup_stability_bound
+
+    monkeypatch.setattr(A, "_CACHE", {})
+    monkeypatch.setattr(A, "_REFERENCES", {})
+    monkeypatch.setattr(A, "_STORE", None)
+    LAWSON_A = 1e4  # Lawson RK4 then holds 0.1% near 0.3 ms, below RK4's stable 0.68 ms
+    trace = SHORT.trace()
+    lawson = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig(method="lawson4"))
+    rk4 = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig(method="rk4"))
+    h_rk4 = A.whole_step(rk4.solver.safety * float(setup_stability_bound(his, rk4.solver)),
+                         SHORT.duration)
+    calls = {"lawson4": [], "rk4": []}
+
+    def compiled(cfg, n_dev, c=1.0):
+        name = cfg.solver.method
+
+        def fn(setup, man, roads, h):
+            h = float(h)
+            calls[name].append(h)
+            err = LAWSON_A * h**2 if name == "lawson4" else c * h**4
+            ones = np.ones(A.pilot_batch(1))
+            return SimpleNamespace(status=0 * ones, metrics={k: ones * (1 + err)
+                                                             for k in INTEGRALS})
+        return fn
+
+    def roads(key, n_dev, dtype):
+        return lambda seeds, ms: None
+
+    def choose(cfg, against=None, c=1.0):
+        return A.choose_step(his, trace, cfg, 0, 1, lambda cf, n: compiled(cf, n, c), roads,
+                             None, against=against)
+
+    tol = lawson.solver.metric_tol
+    ref_step = choose(lawson).step
+    fine = min(calls["lawson4"])  # the finest rung: the reference
+    assert ref_step < h_rk4  # RK4 could beat it: a case for the check
+    # An accurate RK4: its largest step holds against the reference, in one solve.
+    got = choose(rk4, against=lawson, c=1.0)
+    assert calls["rk4"] == [h_rk4] and got.rule == "pilot" and got.step == h_rk4
+    (ref,) = A._REFERENCES.values()
+    # second order exactly: the ladder's bound on its finest solve covers that solve's error,
+    # and is that error but for the rungs' whole-step rounding (not exactly halves)
+    fine_err = LAWSON_A * fine**2 / (1 + LAWSON_A * fine**2)
+    assert fine_err <= ref.bound < 1.01 * fine_err
+    assert ref.step == ref_step
+    assert got.error == pytest.approx(abs(h_rk4**4 - LAWSON_A * fine**2)
+                                      / (1 + LAWSON_A * fine**2) + ref.bound, rel=1e-9)
+    # A poor one (c huge): down the ladder while a step beats Lawson RK4's, then refused.
+    A._CACHE.clear()  # the accurate RK4's choice, remembered; the reference stays
+    calls["rk4"].clear()
+    bad = choose(rk4, against=lawson, c=1e12)
+    assert bad.rule == "pilot failed" and bad.step is None
+    assert calls["rk4"] and min(calls["rk4"]) >= ref_step
+    assert all(b == pytest.approx(a / 2, rel=0.02)
+               for a, b in zip(calls["rk4"][:-1], calls["rk4"][1:], strict=True))
+    assert bad.error > A.SAFETY * tol
+    # No Lawson RK4 pilot in this process (its step came from the store): RK4's own ladder.
+    A._CACHE.clear()
+    A._REFERENCES.clear()
+    calls["rk4"].clear()
+    own = choose(rk4, against=lawson, c=1e3)
+    assert own.rule == "pilot" and len(calls["rk4"]) >= 2
+    # A checked choice is stored apart from the ladder's: another process takes it, with
+    # neither a pilot nor a check.
+    monkeypatch.setattr(A, "_STORE", tmp_path / "steps.json")
+    A._CACHE.clear()
+    choose(lawson)
+    checked = choose(rk4, against=lawson, c=1.0)
+    A._CACHE.clear()
+    A._REFERENCES.clear()
+    calls["rk4"].clear()
+    assert choose(rk4, against=lawson, c=1e12) == checked and calls["rk4"] == []
+
+
 def test_results_dataset_roundtrip(passive, tmp_path):
     res = h.simulate(passive, ONE_SECOND, 2)
     ds = res.to_dataset()

@@ -71,6 +71,35 @@ class StepChoice:
         return dict(step=self.step, error=self.error, rule=self.rule, tolerance=self.tolerance)
 
 
+@dataclass(frozen=True)
+class PilotReference:
+    """A pilot's finest solve (the metrics of its seeds and the bound on their error), and
+    the step that pilot chose (None until known)."""
+
+    metrics: dict
+    bound: float
+    step: float | None = None
+
+
+def check_step(solve, h: float, reference: PilotReference, tol: float) -> StepChoice:
+    """One step ``h``, of another method, measured against an earlier pilot's finest solve:
+    ``err(h) <= |M(h) - M_ref| + err(M_ref)``, the ladder's own bound on its guessed step.
+
+    A ``"pilot"`` choice of ``h`` if that is within :data:`SAFETY` of the tolerance, else a
+    ``"pilot failed"`` one (no step) with the bound found.
+
+    Example:
+        >>> ref = PilotReference({k: np.array([1.0]) for k in INTEGRALS}, 1e-5)
+        >>> near = lambda h: {k: np.array([1.0 + 0.1 * h]) for k in INTEGRALS}
+        >>> check_step(near, 4e-3, ref, 1e-3).rule, check_step(near, 8e-3, ref, 1e-3).rule
+        ('pilot', 'pilot failed')
+    """
+    bound = _worst(solve(h), reference.metrics) + reference.bound
+    if np.isfinite(bound) and bound <= SAFETY * tol:
+        return StepChoice(h, float(bound), "pilot", tol)
+    return StepChoice(None, float(bound), "pilot failed", tol)
+
+
 def _worst(a: dict, b: dict) -> float:
     """The largest relative difference of the RMS/std metrics, over metrics and seeds."""
     worst = 0.0
@@ -84,10 +113,12 @@ def _worst(a: dict, b: dict) -> float:
     return worst
 
 
-def pilot_step(solve, h0: float, tol: float) -> StepChoice:
+def pilot_step(solve, h0: float, tol: float, keep: dict | None = None) -> StepChoice:
     """Choose the step from pilot solves: ``solve(h) -> metrics dict`` (see module doc).
 
     A rung whose metrics are not finite (a failed or unstable solve) counts as failing.
+    Where a rung held and ``keep`` is a dict, ``keep["reference"]`` is set to the
+    :class:`PilotReference` the choice was measured against (its finest solve).
 
     Example:
         >>> # a fake second-order method: M(h) = 1 + 20 h^2 (relative error 20 h^2)
@@ -118,6 +149,8 @@ def pilot_step(solve, h0: float, tol: float) -> StepChoice:
         # to the a-priori rule and flags what fails, instead of crawling at the last rung.
         return StepChoice(None, float(bound), "pilot failed", tol)
     choice = StepChoice(h, float(bound), "pilot", tol)
+    if keep is not None:
+        keep["reference"] = PilotReference(fine, float(tail))
     if h >= h0 or not d > 0:
         return choice
     # One step between h and 2h from the observed order, checked against the same
@@ -156,6 +189,7 @@ def pilot_seeds(n_dev: int, chunk: int | None = None) -> np.ndarray:
 
 
 _CACHE: dict = {}  # (setup digest, config, master seed) -> StepChoice
+_REFERENCES: dict = {}  # the same keys -> PilotReference, for the pilots run in this process
 _STORE = None  # a JSON file (Path) that keeps the choices across processes (the CLI's)
 
 
@@ -189,10 +223,10 @@ def _source_fingerprint() -> str:
 def _store_key(key) -> str | None:
     import hashlib
 
-    digest, cfg, ms = key
+    digest, cfg, ms, *tag = key
     if _STORE is None or cfg.road.profile is not None:
         return None
-    text = f"{_source_fingerprint()}|{jax.__version__}|{digest}|{cfg!r}|{ms}"
+    text = f"{_source_fingerprint()}|{jax.__version__}|{digest}|{cfg!r}|{ms}|{tag!r}"
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -255,13 +289,22 @@ def _pilot_bar(progress: bool | None, label: str):
 
 
 def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key,
-                chunk=None, progress=None, label=""):
+                chunk=None, progress=None, label="", against=None):
     """The :class:`StepChoice` for one concrete setup (the driver's hook; see module doc).
 
     Remembered per setup content, trace, configuration and master seed, so a second run of
     the same case (more seeds, another chunking) takes the same step without a pilot.
     ``chunk`` is the run's chunk size (see :func:`pilot_seeds`); ``progress`` and ``label``
     are the run's, for the pilot's bar (see :func:`_pilot_bar`).
+
+    ``against``: the configuration of another method's pilot of the same case, run earlier
+    in this process, whose step this method must beat. That pilot's finest solve is then the
+    reference: this method's rungs ``h0, h0/2, …`` down to that step are each solved once and
+    bounded against it (:func:`check_step`), and the first that holds is the choice
+    (``"pilot failed"`` if none does), instead of a ladder that needs a finer rung of its
+    own for every rung (the HIS's lap: one solve instead of four). Remembered apart from the
+    ladder's choice. Without that pilot's reference here (its step came from the store), the
+    ladder runs as without ``against``.
     """
     from ._stability import setup_stability_bound
 
@@ -285,6 +328,19 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     # step of the same run without them (so its histories belong to those metrics), and
     # does not pilot again.
     key = (_digest((setup, man)), dataclasses.replace(cfg, n_save=0), int(master_seed))
+    reference = None
+    if against is not None:
+        ref_key = (key[0], dataclasses.replace(against, n_save=0), key[2])
+        checked = (*key, "against", ref_key[1])
+        if checked in _CACHE:
+            return _CACHE[checked]
+        stored = _stored(_store_key(checked))
+        if stored is not None:
+            _CACHE[checked] = stored
+            return stored
+        reference = _REFERENCES.get(ref_key)
+        if reference is not None:
+            key = checked
     if key in _CACHE:
         return _CACHE[key]
     skey = _store_key(key)
@@ -308,8 +364,19 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
             bar.update(1)
         return {k: np.where(ok, np.asarray(out.metrics[k]), np.nan) for k in INTEGRALS}
 
+    keep: dict = {}
     try:
-        c = pilot_step(solve, h0, solver.metric_tol)
+        if reference is not None:
+            # down the halving ladder while a step beats the other method's, each rung
+            # checked against its reference (so no finer rung of its own is needed)
+            h = h0
+            c = check_step(solve, h, reference, solver.metric_tol)
+            while c.rule != "pilot" and whole_step(0.5 * h, float(cfg.duration)) >= (
+                    reference.step):
+                h = whole_step(0.5 * h, float(cfg.duration))
+                c = check_step(solve, h, reference, solver.metric_tol)
+        else:
+            c = pilot_step(solve, h0, solver.metric_tol, keep)
     finally:
         if bar is not None:
             bar.close()
@@ -317,7 +384,11 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
         c = StepChoice(whole_step(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
     if len(_CACHE) > 256:
         _CACHE.clear()
+    if len(_REFERENCES) > 16:  # each holds a pilot's metrics: a few kB
+        _REFERENCES.clear()
     _CACHE[key] = c
+    if "reference" in keep:
+        _REFERENCES[key] = dataclasses.replace(keep["reference"], step=c.step)
     _store(skey, c)
     return c
 

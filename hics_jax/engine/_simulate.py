@@ -982,8 +982,12 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     if choice.rule == "pilot" and choice.step > cfg.solver.safety * setup_stability_bound(
             setup_c, rk4.solver):
         return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
+    # Where Lawson RK4 held a step, RK4 must hold a larger one to win: its largest step is
+    # checked against Lawson RK4's finest pilot solve, not on a ladder of its own (the HIS's
+    # lap: one solve instead of four, 7 s of pilot to 4). Where it held none, RK4's ladder.
     alt = choose_step(*anon, rk4, master_seed, 1, _compiled, _compiled_roads,
-                      _road_key(rk4), chunk, progress, label)
+                      _road_key(rk4), chunk, progress, label,
+                      against=cfg if choice.rule == "pilot" else None)
     if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):
         return rk4, alt
     return cfg, choice
