@@ -284,20 +284,22 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
             h = float(h)
             calls[name].append(h)
             err = LAWSON_A * h**2 if name == "lawson4" else c * h**4
-            ones = np.ones(A.pilot_batch(1))
+            ones = np.ones(len(roads))  # one per pilot seed
             return SimpleNamespace(status=0 * ones, metrics={k: ones * (1 + err)
                                                              for k in INTEGRALS})
         return fn
 
     def roads(key, n_dev, dtype):
-        return lambda seeds, ms: None
+        return lambda seeds, ms: np.asarray(seeds)
 
-    def choose(cfg, against=None, c=1.0):
+    def choose(cfg, against=None, c=1.0, chunk=None):
         return A.choose_step(his, trace, cfg, 0, 1, lambda cf, n: compiled(cf, n, c), roads,
-                             None, against=against)
+                             None, chunk, against=against)
 
     tol = lawson.solver.metric_tol
-    ref_step = choose(lawson).step
+    # Lawson RK4's pilot at a 6-seed chunk's shape (seeds 0-3, 0-1), RK4's at 4 seeds: the
+    # check compares the distinct seeds
+    ref_step = choose(lawson, chunk=6).step
     fine = min(calls["lawson4"])  # the finest rung: the reference
     assert ref_step < h_rk4  # RK4 could beat it: a case for the check
     # An accurate RK4: its largest step holds against the reference, in one solve.

@@ -94,7 +94,11 @@ def check_step(solve, h: float, reference: PilotReference, tol: float) -> StepCh
         >>> check_step(near, 4e-3, ref, 1e-3).rule, check_step(near, 8e-3, ref, 1e-3).rule
         ('pilot', 'pilot failed')
     """
-    bound = _worst(solve(h), reference.metrics) + reference.bound
+    # on the pilot's distinct seeds (0-3): a pilot at another chunk's shape repeats them
+    n = min(np.size(v) for v in reference.metrics.values())
+    got = {k: np.asarray(v)[:n] for k, v in solve(h).items()}
+    bound = _worst(got, {k: np.asarray(v)[:n] for k, v in reference.metrics.items()})
+    bound += reference.bound
     if np.isfinite(bound) and bound <= SAFETY * tol:
         return StepChoice(h, float(bound), "pilot", tol)
     return StepChoice(None, float(bound), "pilot failed", tol)
@@ -387,8 +391,10 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     if len(_REFERENCES) > 16:  # each holds a pilot's metrics: a few kB
         _REFERENCES.clear()
     _CACHE[key] = c
-    if "reference" in keep:
-        _REFERENCES[key] = dataclasses.replace(keep["reference"], step=c.step)
+    if "reference" in keep:  # its distinct seeds only (see pilot_seeds)
+        ref = keep["reference"]
+        _REFERENCES[key] = PilotReference(
+            {k: np.asarray(v)[:PILOT_SEEDS] for k, v in ref.metrics.items()}, ref.bound, c.step)
     _store(skey, c)
     return c
 
