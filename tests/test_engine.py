@@ -328,15 +328,23 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
     calls["rk4"].clear()
     own = choose(rk4, against=lawson, c=1e3)
     assert own.rule == "pilot" and len(calls["rk4"]) >= 2
-    # A checked choice is stored apart from the ladder's: another process takes it, with
-    # neither a pilot nor a check.
+    # The store keeps the reference with Lawson RK4's choice: a process that reads that
+    # choice checks RK4 against the same reference (the same choice as above, not its own
+    # ladder's); and the checked choice is stored apart, so the next process does neither.
     monkeypatch.setattr(A, "_STORE", tmp_path / "steps.json")
     A._CACHE.clear()
-    choose(lawson)
+    choose(lawson, chunk=6)
+
+    def new_process():
+        A._CACHE.clear()
+        A._REFERENCES.clear()
+        calls["rk4"].clear()
+        calls["lawson4"].clear()
+
+    new_process()
     checked = choose(rk4, against=lawson, c=1.0)
-    A._CACHE.clear()
-    A._REFERENCES.clear()
-    calls["rk4"].clear()
+    assert checked == got and calls["rk4"] == [h_rk4] and calls["lawson4"] == []
+    new_process()
     assert choose(rk4, against=lawson, c=1e12) == checked and calls["rk4"] == []
 
 

@@ -244,7 +244,24 @@ def _stored(skey: str | None) -> StepChoice | None:
         return None
 
 
-def _store(skey: str | None, c: StepChoice) -> None:
+def _stored_reference(skey: str | None) -> PilotReference | None:
+    """The pilot reference stored with the choice under ``skey`` (see :func:`_store`)."""
+    if skey is None:
+        return None
+    try:
+        entry = json.loads(_STORE.read_text()).get(skey + "/reference")
+        if entry is None:
+            return None
+        metrics = {k: np.asarray(v, float) for k, v in entry["metrics"].items()}
+        return PilotReference(metrics, float(entry["bound"]), entry["step"])
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+
+
+def _store(skey: str | None, c: StepChoice, reference: PilotReference | None = None) -> None:
+    """Keep ``c`` under ``skey``, and the pilot's reference beside it in the same write, so
+    a process that reads the one reads the other (a check against it then does not depend
+    on which process ran the pilot)."""
     if skey is None:
         return
     from .._io import atomic_write_text
@@ -257,6 +274,10 @@ def _store(skey: str | None, c: StepChoice) -> None:
         if len(table) > 1024:  # a cache, not a record: start again rather than grow
             table = {}
         table[skey] = c.as_json()
+        if reference is not None:
+            table[skey + "/reference"] = dict(
+                metrics={k: np.asarray(v, float).tolist() for k, v in reference.metrics.items()},
+                bound=reference.bound, step=reference.step)
         _STORE.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(_STORE, json.dumps(table))
     except OSError:  # a read-only or full cache directory costs the next run a pilot only
@@ -307,8 +328,9 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     bounded against it (:func:`check_step`), and the first that holds is the choice
     (``"pilot failed"`` if none does), instead of a ladder that needs a finer rung of its
     own for every rung (the HIS's lap: one solve instead of four). Remembered apart from the
-    ladder's choice. Without that pilot's reference here (its step came from the store), the
-    ladder runs as without ``against``.
+    ladder's choice. The reference is kept with that pilot's choice, in this process and in
+    the store, so the check does not depend on which process ran the pilot; where it is
+    missing all the same (a store from elsewhere), the ladder runs as without ``against``.
     """
     from ._stability import setup_stability_bound
 
@@ -342,7 +364,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
         if stored is not None:
             _CACHE[checked] = stored
             return stored
-        reference = _REFERENCES.get(ref_key)
+        reference = _REFERENCES.get(ref_key) or _stored_reference(_store_key(ref_key))
         if reference is not None:
             key = checked
     if key in _CACHE:
@@ -386,16 +408,17 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
             bar.close()
     if c.step is not None:
         c = StepChoice(whole_step(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
-    if len(_CACHE) > 256:
+    if len(_CACHE) > 256:  # together, so that a remembered choice keeps its reference
         _CACHE.clear()
-    if len(_REFERENCES) > 16:  # each holds a pilot's metrics: a few kB
         _REFERENCES.clear()
     _CACHE[key] = c
+    reference = None
     if "reference" in keep:  # its distinct seeds only (see pilot_seeds)
         ref = keep["reference"]
-        _REFERENCES[key] = PilotReference(
+        reference = PilotReference(
             {k: np.asarray(v)[:PILOT_SEEDS] for k, v in ref.metrics.items()}, ref.bound, c.step)
-    _store(skey, c)
+        _REFERENCES[key] = reference
+    _store(skey, c, reference)
     return c
 
 
