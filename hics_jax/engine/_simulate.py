@@ -982,9 +982,10 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     if choice.rule == "pilot" and choice.step > cfg.solver.safety * setup_stability_bound(
             setup_c, rk4.solver):
         return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
-    # Where Lawson RK4 held a step, RK4 must hold a larger one to win: its largest step is
-    # checked against Lawson RK4's finest pilot solve, not on a ladder of its own (the HIS's
-    # lap: one solve instead of four, 7 s of pilot to 4). Where it held none, RK4's ladder.
+    # Where Lawson RK4 held a step, RK4 must hold a larger one to win: its rungs down to
+    # Lawson RK4's step are each checked against Lawson RK4's finest pilot solve, with no
+    # finer rung of their own (the HIS's lap: one solve instead of four, 5.8 s to 3.8 s).
+    # Where Lawson RK4 held none, RK4's own ladder.
     alt = choose_step(*anon, rk4, master_seed, 1, _compiled, _compiled_roads,
                       _road_key(rk4), chunk, progress, label,
                       against=cfg if choice.rule == "pilot" else None)
