@@ -240,6 +240,9 @@ _SIN_TAYLOR = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(9))
 _COS_TAYLOR = tuple((-1) ** k / math.factorial(2 * k) for k in range(9))
 
 
+# Jitted on its own: called eagerly (iso8608_road outside a jit), the polynomial is then
+# compiled as one program, as inside the engine's, not run op by op, whose separately rounded
+# multiplies and adds differ by ulps from the fused multiply-adds of a compiled program.
 @functools.partial(jax.jit, static_argnums=1)
 def unit_phasors(
     bits: UInt32[Array, "*shape"], dtype=None
@@ -248,8 +251,10 @@ def unit_phasors(
 
     The phase is a fixed-point fraction of a turn, so the reduction to the nearest quarter
     turn is exact integer arithmetic, and what is left, within ±π/4, takes a Taylor
-    polynomial: within 1e-15 of ``jnp.cos``/``jnp.sin`` (a few ulps), at about a seventh of
-    their cost on a CPU, where they were a quarter of a road's generation.
+    polynomial: within 1.5e-16 of the exact cosine and sine of the phase (``jnp.cos`` of the
+    float64 angle is off by up to 6.9e-16, the angle's own rounding), at about a seventh of
+    ``jnp.cos`` + ``jnp.sin``'s cost on a CPU, where they were a quarter of a road's
+    generation.
 
     Args:
         bits: uint32 phases, in units of ``2^-32`` turns.
