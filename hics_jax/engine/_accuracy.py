@@ -94,11 +94,11 @@ def check_step(solve, h: float, reference: PilotReference, tol: float) -> StepCh
         >>> check_step(near, 4e-3, ref, 1e-3).rule, check_step(near, 8e-3, ref, 1e-3).rule
         ('pilot', 'pilot failed')
     """
-    # on the pilot's distinct seeds (0-3): a pilot at another chunk's shape repeats them
+    # on the reference's seeds (the pilot's distinct ones): a solve at another chunk's shape
+    # repeats them
     n = min(np.size(v) for v in reference.metrics.values())
     got = {k: np.asarray(v)[:n] for k, v in solve(h).items()}
-    bound = _worst(got, {k: np.asarray(v)[:n] for k, v in reference.metrics.items()})
-    bound += reference.bound
+    bound = _worst(got, reference.metrics) + reference.bound
     if np.isfinite(bound) and bound <= SAFETY * tol:
         return StepChoice(h, float(bound), "pilot", tol)
     return StepChoice(None, float(bound), "pilot failed", tol)
@@ -395,11 +395,11 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
         if reference is not None:
             # down the halving ladder while a step beats the other method's, each rung
             # checked against its reference (so no finer rung of its own is needed)
-            h = h0
-            c = check_step(solve, h, reference, solver.metric_tol)
-            while c.rule != "pilot" and whole_step(0.5 * h, float(cfg.duration)) >= (
-                    reference.step):
+            h, c = h0, check_step(solve, h0, reference, solver.metric_tol)
+            while c.rule != "pilot":
                 h = whole_step(0.5 * h, float(cfg.duration))
+                if h < reference.step:
+                    break
                 c = check_step(solve, h, reference, solver.metric_tol)
         else:
             c = pilot_step(solve, h0, solver.metric_tol, keep)
