@@ -32,11 +32,12 @@ os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 # XLA's classic CPU emitters, which the library asks for in its own programs
 # (hics_jax/_xla.py): the tests' own jits and every subprocess build the same way. They halve
 # the build time of a solve against the newer emitters.
-if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (
-        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false").strip()
+# And, as the library asks too, matrix products on the calling thread, not Eigen's pool.
+for _flag in ("xla_cpu_use_fusion_emitters", "xla_cpu_multi_thread_eigen"):
+    if _flag not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --{_flag}=false").strip()
 
-import jax
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")

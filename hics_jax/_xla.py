@@ -1,4 +1,4 @@
-"""How the library's programs are built by XLA: one option, set per program, never per process.
+"""How the library's programs are built by XLA: two options, set per program, never per process.
 
 On CPU, XLA's newer fusion emitters take 1.3-1.8x as long to build this engine's solves as
 its classic emitters, and the solves they build run 1.3-1.6x slower (a 14-state car over
@@ -8,8 +8,16 @@ asks for the classic emitters through ``jax.jit``'s ``compiler_options``, which 
 nothing for the user's own programs. (Its road generator, FFTs and a layout change, keeps
 XLA's default emitters, which ran it faster.)
 
-- A user's ``XLA_FLAGS`` that sets the same option wins: the library then asks for nothing.
-- A backend that is not the CPU, or a jaxlib that no longer knows the option, gets nothing.
+The same programs also take their matrix products on the calling thread, not Eigen's thread
+pool (``xla_cpu_multi_thread_eigen``): the car's products are 14 x 14 against a few hundred
+seeds at most, too small to split, and handing each to the pool and waiting for it cost more
+than the product. A step of the step pilot (4 seeds) ran 1.4-2.5x faster so; a 2048-seed run
+(a device per core) ran no slower (``benchmarks/README.md``, "2026-12-21").
+
+- A user's ``XLA_FLAGS`` that sets one of the options wins: the library then asks for
+  nothing of that option.
+- A backend that is not the CPU, or a jaxlib that no longer knows an option, gets nothing of
+  it.
 - The choice is made at the first compile, not at import, so importing ``hics_jax`` still
   starts no JAX backend.
 """
@@ -26,6 +34,18 @@ import jax
 import numpy as np
 
 CPU_OPTION = "xla_cpu_use_fusion_emitters"
+# The options asked of every library program on a CPU, and their values (module doc).
+CPU_OPTIONS = {CPU_OPTION: False, "xla_cpu_multi_thread_eigen": False}
+
+
+def _accepted(options: dict[str, Any]) -> bool:
+    """Whether this backend builds a program with ``options`` (a jaxlib that does not know
+    one refuses it by name)."""
+    try:
+        jax.jit(lambda x: x, compiler_options=options).lower(np.float32(0)).compile()
+    except Exception:  # any refusal means the same: not supported here
+        return False
+    return True
 
 
 @functools.cache
@@ -33,23 +53,21 @@ def compiler_options() -> dict[str, Any]:
     """The XLA options the library's programs are built with on this backend.
 
     Returns:
-        ``{"xla_cpu_use_fusion_emitters": False}`` on a CPU backend whose jaxlib knows the
-        option, unless ``XLA_FLAGS`` sets it; else ``{}``.
+        On a CPU backend, :data:`CPU_OPTIONS` (the classic emitters, products on the calling
+        thread), less any that ``XLA_FLAGS`` sets and any this jaxlib does not know; else
+        ``{}``.
 
     Example:
-        >>> compiler_options() in ({}, {"xla_cpu_use_fusion_emitters": False})
+        >>> set(compiler_options()) <= set(CPU_OPTIONS)
         True
     """
-    if CPU_OPTION in os.environ.get("XLA_FLAGS", ""):
-        return {}
     if jax.default_backend() != "cpu":
         return {}
-    options = {CPU_OPTION: False}
-    try:  # a jaxlib without the option refuses it by name: build without it then
-        jax.jit(lambda x: x, compiler_options=options).lower(np.float32(0)).compile()
-    except Exception:  # any refusal means the same: not supported here
-        return {}
-    return options
+    flags = os.environ.get("XLA_FLAGS", "")
+    wanted = {k: v for k, v in CPU_OPTIONS.items() if k not in flags}
+    if not wanted or _accepted(wanted):
+        return wanted
+    return {k: v for k, v in wanted.items() if _accepted({k: v})}
 
 
 class _LazyJit:

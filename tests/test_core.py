@@ -35,12 +35,22 @@ def test_import_leaves_jax_config_alone_and_float64_is_asked_for():
     assert "enable_x64" in message and "float32" in message
 
 
-def test_library_programs_ask_for_the_classic_cpu_emitters_unless_the_user_says(monkeypatch):
+def test_library_programs_ask_for_their_cpu_build_unless_the_user_says(monkeypatch):
+    # the classic emitters and products on the calling thread; an option the user's
+    # XLA_FLAGS sets is left to them, the other still asked for
     choose = hics_jax_xla.compiler_options.__wrapped__  # uncached: it reads XLA_FLAGS again
     monkeypatch.delenv("XLA_FLAGS")
-    assert choose() == {"xla_cpu_use_fusion_emitters": False}
+    both = {"xla_cpu_use_fusion_emitters": False, "xla_cpu_multi_thread_eigen": False}
+    assert choose() == both
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=true")
+    assert choose() == {"xla_cpu_multi_thread_eigen": False}
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=true "
+                                    "--xla_cpu_use_fusion_emitters=true")
     assert choose() == {}
+    # an option this jaxlib refused would be dropped alone, the others kept
+    monkeypatch.delenv("XLA_FLAGS")
+    monkeypatch.setattr(hics_jax_xla, "_accepted", lambda o: "xla_cpu_multi_thread_eigen" not in o)
+    assert choose() == {"xla_cpu_use_fusion_emitters": False}
 
 
 def test_library_jit_reads_its_options_at_first_use_not_at_import():
