@@ -11,7 +11,7 @@ XLA's default emitters, which ran it faster.)
 The same programs also take their matrix products on the calling thread, not Eigen's thread
 pool (``xla_cpu_multi_thread_eigen``): the car's products are 14 x 14 against a few hundred
 seeds at most, too small to split, and handing each to the pool and waiting for it cost more
-than the product. A step of the step pilot (4 seeds) ran 1.4-2.5x faster so; a 2048-seed run
+than the product. A step of the step pilot (4 seeds) ran 1.4-2.7x faster so; a 2048-seed run
 (a device per core) ran no slower (``benchmarks/README.md``, "2026-12-21").
 
 - A user's ``XLA_FLAGS`` that sets one of the options wins: the library then asks for
