@@ -32,16 +32,10 @@ os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 # XLA's classic CPU emitters, which the library asks for in its own programs
 # (hics_jax/_xla.py): the tests' own jits and every subprocess build the same way. They halve
 # the build time of a solve against the newer emitters.
-# Matrix products stay on Eigen's thread pool here (=true), which the library's programs
-# otherwise leave (hics_jax/_xla.py; an option XLA_FLAGS sets is the user's): with it off in
-# every program of the run, roads and FFTs included, the suite took 600-777 s of pytest
-# against 477-512 s with it on (21 Dec 2026, the same hours). Its user default is tested in
-# tests/test_core.py and in the optimised-build run of benchmarks/test_smoke.py.
-for _flag, _value in (("xla_cpu_use_fusion_emitters", "false"),
-                      ("xla_cpu_multi_thread_eigen", "true")):
+# And, as the library asks too, matrix products on the calling thread, not Eigen's pool.
+for _flag in ("xla_cpu_use_fusion_emitters", "xla_cpu_multi_thread_eigen"):
     if _flag not in os.environ.get("XLA_FLAGS", ""):
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                                   + f" --{_flag}={_value}").strip()
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" --{_flag}=false").strip()
 
 import jax  # noqa: E402
 
