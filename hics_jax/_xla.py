@@ -33,9 +33,8 @@ import equinox as eqx
 import jax
 import numpy as np
 
-CPU_OPTION = "xla_cpu_use_fusion_emitters"
 # The options asked of every library program on a CPU, and their values (module doc).
-CPU_OPTIONS = {CPU_OPTION: False, "xla_cpu_multi_thread_eigen": False}
+CPU_OPTIONS = {"xla_cpu_use_fusion_emitters": False, "xla_cpu_multi_thread_eigen": False}
 
 
 def _accepted(options: dict[str, Any]) -> bool:
