@@ -116,3 +116,23 @@ def test_road_read_is_consistent_in_the_optimised_build():
         capture_output=True, text=True, env=env, timeout=600, check=True)
     got = json.loads(run.stdout)["perturbed_vs_plain"]
     assert got["integrals"] < 1e-12 and got["contact"] < 1e-10, got
+
+
+@pytest.mark.slow
+def test_seed_convergence_reports_each_seed_against_a_finer_step():
+    """``seed_convergence.py`` compares the default run with one at a fraction of its step,
+    seed by seed (0.5 s, 2 seeds: the passive car holds the tolerance on both)."""
+    sys.path.insert(0, str(HERE))
+    import numpy as np
+    import seed_convergence as SC
+
+    import hics_jax as h
+
+    out = SC.seed_errors(h.load_setup("bs19-passive"), h.ConstantSpeed(duration=0.5),
+                         np.arange(2), factor=4.0)
+    assert out["fine_step"] == pytest.approx(out["step"]["step"] / 4.0)
+    assert sorted(out["per_seed"]) == [0, 1]
+    worst = [v["worst"] for v in out["per_seed"].values()]
+    # a real difference (not the run against itself), and within the default's tolerance
+    assert all(0.0 < w < out["step"]["tolerance"] for w in worst), worst
+    assert out["seeds_over_tolerance"] == 0
