@@ -1,4 +1,5 @@
-"""The accuracy-targeted step (engine/_accuracy.py): the pilot's rule and its bad inputs.
+"""The accuracy-targeted step (engine/_accuracy.py): the pilot's rule, the per-seed check
+of the seeds the pilot does not speak for, and their bad inputs.
 
 The end-to-end check (the default meets 0.1% against a tight reference, and reports an
 honest bound) is tests/test_engine.py::test_default_solver_matches_tight_reference.
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 import hics_jax as h
-from hics_jax.engine._accuracy import INTEGRALS, pilot_step
+from hics_jax.engine._accuracy import INTEGRALS, SAFETY, check_seeds, pilot_step
 
 
 @pytest.mark.parametrize("order", [2.0, 4.0])
@@ -43,6 +44,78 @@ def test_pilot_step_gives_up_on_a_diverging_setup():
 
     c = pilot_step(fake, 8e-3, 1e-3)
     assert c.step is None and c.rule == "pilot failed"
+
+
+def _seeds_of(c, order=2.0, noise=None):
+    """A fake per-seed solve: seed i has M_i(h) = 1 + c_i h^p (plus a step-dependent kick
+    ``noise(i, h)`` that no step resolves, for a seed that never converges)."""
+    calls = []
+
+    def solve(rows, hh):
+        calls.append((tuple(int(r) for r in rows), hh))
+        m = 1.0 + c[rows] * hh**order
+        if noise is not None:
+            m = m + np.array([noise(int(r), hh) for r in rows])
+        return {k: m for k in INTEGRALS}
+
+    return solve, calls
+
+
+@pytest.mark.parametrize("order", [2.0, 4.0])
+def test_a_checked_seed_is_refined_until_its_own_error_holds(order):
+    # Seed 0 is like the pilot's; seeds 1 and 2 have 30 and 300 times its error constant,
+    # as a seed with far longer flights can (the HIS lap's seed 4: 5% at the pilot's step).
+    h0, tol = 4e-3, 1e-3
+    c = np.array([0.1, 15.0, 150.0]) * (0.3 * tol / h0**order)
+    solve, calls = _seeds_of(c, order)
+    out = check_seeds(solve, solve(np.arange(3), h0), h0, 2 * h0, tol)
+    true = c * out.step**order  # each seed's true error at the step it keeps
+    assert out.converged.all() and (true <= SAFETY * tol).all()
+    assert out.step[0] == h0 and out.step[1] < h0 and out.step[2] < out.step[1]
+    # The estimate is honest (it assumes order 2: at order 4 it is 5 times the truth; the
+    # 1% is the relative differences' denominators) and not timid by more than the rungs
+    # that overestimate costs (one at order 2, two at order 4).
+    assert (out.error >= 0.99 * true).all()
+    rungs = 2.0 if order == 2.0 else 4.0
+    assert (c * (rungs * out.step) ** order > SAFETY * tol)[1:].all()
+    # the run's solve is not repeated, the coarser check is one solve of all three, and
+    # each finer rung solves only the seeds still missing
+    sizes = [len(r) for r, _ in calls[1:]]
+    assert sizes[0] == 3 and sizes[1] == 2 and sizes == sorted(sizes, reverse=True)
+    assert sizes.count(1) == round(np.log2(out.step[1] / out.step[2]))
+
+
+def test_a_seed_that_never_converges_keeps_its_finest_solve_and_says_so():
+    h0, tol = 4e-3, 1e-3
+    c = np.array([1.0, 1.0])
+    kick = lambda i, hh: 0.01 * i * (1 if round(np.log2(h0 / hh)) % 2 else -1)  # noqa: E731
+    solve, _ = _seeds_of(c, noise=kick)
+    out = check_seeds(solve, solve(np.arange(2), h0), h0, 2 * h0, tol, max_halvings=3)
+    assert out.converged.tolist() == [True, False]
+    assert out.step.tolist() == [h0, h0 / 8] and out.error[1] > tol
+
+
+def test_a_seed_check_without_a_coarser_step_starts_finer():
+    # at the pilot's first rung no coarser step is safe: h/2 is solved and, where it holds
+    # against h, kept
+    h0, tol = 4e-3, 1e-3
+    c = np.array([1.0, 200.0])
+    solve, calls = _seeds_of(c)
+    out = check_seeds(solve, solve(np.arange(2), h0), h0, None, tol)
+    assert calls[1] == ((0, 1), h0 / 2) and out.converged.all()
+    assert out.step.tolist()[0] == h0 / 2
+
+
+def test_a_failed_refinement_never_replaces_a_finite_solve():
+    h0, tol = 4e-3, 1e-3
+    c = np.array([300.0])
+
+    def solve(rows, hh):
+        return {k: (np.full(len(rows), np.nan) if hh < h0 else 1.0 + c[rows] * hh**2)
+                for k in INTEGRALS}
+
+    out = check_seeds(solve, solve(np.arange(1), h0), h0, 2 * h0, tol)
+    assert out.step.tolist() == [h0] and not out.converged[0]
 
 
 @pytest.mark.parametrize("tol", [0, -1e-3, 1, 1.5, True, float("nan")])

@@ -79,6 +79,28 @@ def test_default_solver_matches_tight_reference(model, default_runs, default_set
     # form.
     assert step["step"] > 2e-3
     assert default_runs[model].solver == DEFAULT_METHOD[model]
+    # seeds 0-2 are the pilot's own: none is checked again; a smooth car never is
+    assert step["seeds_checked"] == 0 and step["seeds_unconverged"] == 0
+
+
+@pytest.mark.slow
+def test_seeds_the_pilot_does_not_speak_for_are_checked_one_by_one(his):
+    # Seeds 5 and 6 of the HIS's 2 s run spend longer with a wheel lifted than any of the
+    # pilot's seeds 0-3: each is solved again at half the step (the run's 4 ms is within a
+    # factor 2 of the pilot's first rung, 8 ms), holds there, and keeps that solve.
+    res = h.simulate(his, SHORT, np.array([0, 5, 6]))
+    step = res.step
+    assert step["rule"] == "pilot" and step["step"] == 4e-3
+    assert (step["seeds_checked"], step["seeds_refined"], step["seeds_unconverged"]) == (2, 2, 0)
+    assert np.asarray(res.num_steps).tolist() == [500, 1000, 1000]
+    ref = h.simulate(his, SHORT, np.array([0, 5, 6]), solver=REFERENCE)
+    err = np.abs(stack(res, INTEGRALS) / stack(ref, INTEGRALS) - 1)
+    assert err.max() < 1e-3, f"worst metric error {err.max():.2e}"
+    # a seed's numbers are its own, whichever seeds run beside it
+    alone = h.simulate(his, SHORT, np.array([6]))
+    assert alone.step["seeds_checked"] == 1
+    np.testing.assert_allclose(stack(alone, INTEGRALS)[:, 0], stack(res, INTEGRALS)[:, 2],
+                               rtol=1e-12, atol=0)
 
 
 @pytest.mark.slow

@@ -17,6 +17,15 @@ the pilot seeds and the 30 RMS/std metrics, is within :data:`SAFETY` of the tole
 rest covers seeds the pilot did not see); one step between that rung and the next larger,
 predicted from the observed order, is tried and kept if its own measured bound passes. ``h0`` is the
 method's stability bound times the safety factor, at most :data:`PILOT_START`.
+
+The pilot's bound speaks for seeds like its own. Where a tyre leaves the road or a wheel
+meets its bump stop, the equations change at a kink, and a seed's error there stops
+following the step smoothly: a seed that spends longer on such kinks than any pilot seed
+(its *exposure*, :func:`seed_exposure`) can miss the tolerance by far (``bs19-his`` on the
+fs-paper lap at the pilot's 0.45 ms: 13 of 100 seeds over 0.1%, the worst by 7.5%). The
+driver therefore checks each such seed by itself after the run (:func:`check_seeds`): it
+solves it again at a coarser step, estimates its error from the difference, and halves
+the step for that seed alone until its own estimate holds.
 """
 
 from __future__ import annotations
@@ -41,6 +50,9 @@ PILOT_SEEDS = 4  # seeds in the pilot batch
 PILOT_SHARED_CHUNK = 8
 SAFETY = 0.7  # the pilot's bound must be within this fraction of the tolerance
 MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by tsit5
+# A checked seed's step is halved at most this many times (the HIS lap's worst seeds hold
+# 0.1% from an eighth of the pilot's step)
+MAX_SEED_HALVINGS = 4
 INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
 # A pilot's bar shows only once it has run this long, unless progress was asked for: most
 # pilots take well under a second, the HIS's lap about 15 s.
@@ -60,15 +72,19 @@ class StepChoice:
             ``dt_max``: a traced setup, or no tolerance asked), ``"fixed"`` (the user's ``dt``)
             or ``"adaptive"``.
         tolerance: the metric tolerance asked for (None: none).
+        exposure: the largest :func:`seed_exposure` of the pilot's seeds at ``step``: a
+            run's seed beyond it is checked by itself (None: not measured).
     """
 
     step: float | None
     error: float | None
     rule: str
     tolerance: float | None
+    exposure: float | None = None
 
     def as_json(self) -> dict:
-        return dict(step=self.step, error=self.error, rule=self.rule, tolerance=self.tolerance)
+        return dict(step=self.step, error=self.error, rule=self.rule, tolerance=self.tolerance,
+                    exposure=self.exposure)
 
 
 @dataclass(frozen=True)
@@ -166,6 +182,115 @@ def pilot_step(solve, h0: float, tol: float, keep: dict | None = None) -> StepCh
     if np.isfinite(b2) and b2 <= target:
         return StepChoice(guess, float(b2), "pilot", tol)
     return choice
+
+
+def pilot_start(h_stable: float, duration: float) -> float:
+    """The pilot's first rung: the stable step ``h_stable``, at most :data:`PILOT_START`, as
+    a whole step of the run (see :func:`whole_step`).
+
+    Example:
+        >>> pilot_start(float("inf"), 24.0), pilot_start(1.5e-3, 24.0)
+        (0.008, 0.0015)
+    """
+    return whole_step(min(PILOT_START, h_stable), float(duration))
+
+
+def seed_exposure(metrics: dict, lifts: bool, stops: bool) -> np.ndarray:
+    """Per seed, the time its wheels spend where the equations have a kink, as a fraction of
+    the run summed over the four wheels: lifted (a unilateral tyre, ``lifts``) and on the
+    bump stops (``stops``). Zero for a car without either: its equations are smooth.
+
+    Example:
+        >>> m = {"contact_loss_FL": np.array([0.0, 0.1]), "bump_stop_RR": np.array([0.2, 0.0])}
+        >>> seed_exposure(m, True, False).tolist(), seed_exposure(m, True, True).tolist()
+        ([0.0, 0.1], [0.2, 0.1])
+    """
+    n = len(np.asarray(next(iter(metrics.values()))))
+    total = np.zeros(n)
+    for k, v in metrics.items():
+        if (lifts and k.startswith("contact_loss_")) or (stops and k.startswith("bump_stop_")):
+            total = total + np.nan_to_num(np.asarray(v, float))
+    return total
+
+
+def _worst_per_seed(a: dict, b: dict) -> np.ndarray:
+    """Per seed, the largest relative difference of the RMS/std metrics (inf if either is
+    not finite: a failed solve never passes)."""
+    worst = None
+    for k in INTEGRALS:
+        x, y = np.asarray(a[k], float), np.asarray(b[k], float)
+        rel = np.abs(x - y) / np.maximum(np.abs(y), 1e-300)
+        rel = np.where(np.isfinite(rel), rel, np.inf)
+        worst = rel if worst is None else np.maximum(worst, rel)
+    return worst
+
+
+@dataclass(frozen=True)
+class SeedCheck:
+    """What :func:`check_seeds` found for the seeds it was given.
+
+    Attributes:
+        step: per seed, the step whose solve the run keeps, s (the run's where it held).
+        error: per seed, the estimate of that solve's worst relative error on the RMS/std
+            metrics.
+        converged: per seed, whether that estimate is within :data:`SAFETY` of the tolerance.
+    """
+
+    step: np.ndarray
+    error: np.ndarray
+    converged: np.ndarray
+
+
+def check_seeds(solve, base: dict, h: float, h_check: float | None, tol: float,
+                h_min: float = 0.0, max_halvings: int = MAX_SEED_HALVINGS) -> SeedCheck:
+    """Check seeds one by one at the run's step ``h``, and refine those that miss.
+
+    ``solve(rows, h) -> metrics`` solves the seeds at positions ``rows`` of ``base`` (their
+    metrics at ``h``) at step ``h``. Each seed is first solved at the coarser ``h_check``
+    (``r = h_check / h``): for a method of order ``p >= 2``, ``err(h) ≈ |M(h) - M(r h)| /
+    (r^p - 1) <= d / (r^2 - 1)``. A seed whose estimate misses :data:`SAFETY` of ``tol`` is
+    solved at ``h/2, h/4, …`` (at most ``max_halvings`` times, never below ``h_min``), each
+    rung estimated from the one before (``d / 3``), until its own estimate holds; it then
+    keeps that rung's solve, or, if none held, the finest. ``h_check=None`` (no coarser step
+    is safe: the run is at the pilot's first rung) starts at ``h/2``.
+
+    Example:
+        >>> # seed 1 has ten times seed 0's error constant: M = 1 + c h^2
+        >>> c = np.array([20.0, 200.0])
+        >>> solve = lambda rows, h: {k: 1.0 + c[rows] * h**2 for k in INTEGRALS}
+        >>> out = check_seeds(solve, solve(np.arange(2), 4e-3), 4e-3, 8e-3, 1e-3)
+        >>> (out.step * 1e3).tolist(), out.converged.tolist()
+        ([4.0, 1.0], [True, True])
+    """
+    target = SAFETY * tol
+    n = len(np.asarray(base[INTEGRALS[0]]))
+    step = np.full(n, float(h))
+    error = np.full(n, np.inf)
+    converged = np.zeros(n, bool)
+    rows = np.arange(n)
+    prev = base
+    if h_check is not None and h_check > h:
+        r = h_check / h
+        error = _worst_per_seed(base, solve(rows, h_check)) / (r**2 - 1.0)
+        converged = error <= target
+        rows = rows[~converged]
+        prev = {k: np.asarray(v)[~converged] for k, v in base.items()}
+    hk = float(h)
+    for _ in range(max_halvings):
+        hk *= 0.5
+        if len(rows) == 0 or hk < h_min:
+            break
+        fine = solve(rows, hk)
+        est = _worst_per_seed(fine, prev) / 3.0
+        finite = np.isfinite(est)
+        # a seed keeps its finest finite solve; one that failed keeps what it had
+        step[rows[finite]] = hk
+        error[rows[finite]] = est[finite]
+        ok = est <= target
+        converged[rows[ok]] = True
+        rows = rows[~ok]
+        prev = {k: np.asarray(v)[~ok] for k, v in fine.items()}
+    return SeedCheck(step, error, converged)
 
 
 def pilot_batch(n_dev: int) -> int:
@@ -296,8 +421,9 @@ def _digest(tree) -> str:
     return hasher.hexdigest()
 
 
-def _pilot_bar(progress: bool | None, label: str):
-    """A tqdm bar on stderr counting the pilot's solves, or None (``progress=False``).
+def _pilot_bar(progress: bool | None, label: str, what: str = "choosing the step"):
+    """A tqdm bar on stderr counting the pilot's solves (or the seed check's: ``what``), or
+    None (``progress=False``).
 
     ``progress=None`` shows it only past :data:`PILOT_BAR_DELAY`, so that a pilot of a
     fraction of a second prints nothing.
@@ -306,7 +432,7 @@ def _pilot_bar(progress: bool | None, label: str):
         return None
     from tqdm.auto import tqdm
 
-    desc = f"{label}: choosing the step" if label else "choosing the step"
+    desc = f"{label}: {what}" if label else what
     # every solve redrawn (a long pilot's solves are seconds apart)
     return tqdm(desc=desc, leave=False, delay=0.0 if progress else PILOT_BAR_DELAY,
                 mininterval=0.0, miniters=1,
@@ -314,7 +440,7 @@ def _pilot_bar(progress: bool | None, label: str):
 
 
 def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key,
-                chunk=None, progress=None, label="", against=None):
+                chunk=None, progress=None, label="", against=None, exposure=None):
     """The :class:`StepChoice` for one concrete setup (the driver's hook; see module doc).
 
     Remembered per setup content, trace, configuration and master seed, so a second run of
@@ -331,6 +457,9 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     ladder's choice. The reference is kept with that pilot's choice, in this process and in
     the store, so the check does not depend on which process ran the pilot; where it is
     missing all the same (a store from elsewhere), the ladder runs as without ``against``.
+
+    ``exposure``: ``metrics -> per-seed array`` (:func:`seed_exposure` for the setup); the
+    largest over the pilot's seeds at the chosen step is kept in the choice.
     """
     from ._stability import setup_stability_bound
 
@@ -349,7 +478,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
                           "a-priori", None)
     # Whole steps over the run, so that every step is the same (a clipped last step would
     # cost Lawson RK4 its propagators' recomputation).
-    h0 = whole_step(min(PILOT_START, h_stable), float(cfg.duration))
+    h0 = pilot_start(h_stable, float(cfg.duration))
     # Saving time histories does not change the dynamics: a run with histories takes the
     # step of the same run without them (so its histories belong to those metrics), and
     # does not pilot again.
@@ -381,10 +510,14 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     fn = compiled(cfg, n_dev)
 
     bar = _pilot_bar(progress, label)
+    exposures = {}  # step -> the pilot seeds' largest exposure there
 
     def solve(h):
         out = fn(setup, man, roads, jnp.asarray(whole_step(h, float(cfg.duration)), dtype))
         ok = np.asarray(out.status) == 0
+        if exposure is not None:
+            seen = np.asarray(exposure({k: np.asarray(v) for k, v in out.metrics.items()}))
+            exposures[h] = float(np.max(np.where(ok, seen, 0.0)[:PILOT_SEEDS]))
         if bar is not None:
             bar.set_postfix_str(f"{solver.name} at {h * 1e3:.4g} ms", refresh=False)
             bar.update(1)
@@ -407,7 +540,8 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
         if bar is not None:
             bar.close()
     if c.step is not None:
-        c = StepChoice(whole_step(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance)
+        c = StepChoice(whole_step(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance,
+                       exposures.get(c.step))
     if len(_CACHE) > 256:  # together, so that a remembered choice keeps its reference
         _CACHE.clear()
         _REFERENCES.clear()

@@ -40,10 +40,16 @@ from ..inputs._road import AMPLITUDES, ISO_BAND
 from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, static_equilibrium
 from ._accuracy import (
+    INTEGRALS,
     PILOT_SEEDS,
     WHOLE_STEP_SLACK,
     StepChoice,
+    _pilot_bar,
+    check_seeds,
     choose_step,
+    pilot_seeds,
+    pilot_start,
+    seed_exposure,
     whole_step,
     whole_step_traced,
 )
@@ -880,6 +886,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         release_if_crowded()
     n_dev = _device_count(devices, traced, len(idx))
     chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
+    pilot_chunk = chunk if n_dev == 1 else None  # the shape of the pilot's batch
     jobs, choices = [], []
     for i, (setup, setup_c, man, cfg) in enumerate(runs):
         anon = _anonymous(setup_c, man)
@@ -901,7 +908,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             # take both cores), and its step cannot depend on the device count. A one-device
             # run shares the pilot's compiled function, as its chunk is the pilot's shape.
             cfg, choice = _confirmed_choice(setup_c, anon, cfg, requested, master_seed,
-                                            chunk if n_dev == 1 else None, progress,
+                                            pilot_chunk, progress,
                                             f"{setup.name} {scenario.name}")
         jobs.append((*anon, *_job_step(cfg, choice)))
         choices.append(choice)
@@ -916,7 +923,14 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
     outs = _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress,
                        f"{label} {scenario.name}")
     results = []
-    for (setup, _, man, cfg), out, choice in zip(runs, outs, choices, strict=True):
+    for j, ((setup, setup_c, man, cfg), choice) in enumerate(zip(runs, choices, strict=True)):
+        step_info = choice.as_json()
+        if choice.rule == "pilot":
+            outs[j], found = _checked_seeds(
+                jobs[j], outs[j], choice, setup_c, idx, master_seed, n_dev, chunk,
+                pilot_chunk, progress, f"{setup.name} {scenario.name}")
+            step_info.update(found)
+        out = outs[j]
         res = Results(
             setup_name=setup.name,
             model=setup.model,
@@ -930,13 +944,128 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             history_times=np.linspace(0.0, cfg.duration, n_save) if n_save else None,
             dtype=str(jnp.dtype(man.v.dtype)),
             solver=cfg.solver.name,
-            step=choice.as_json(),
+            step=step_info,
         )
         if not traced:
             _warn_failures(res)
             _warn_unmet_tolerance(res)
+            _warn_unconverged_seeds(res)
         results.append(res)
     return results
+
+
+def _kinks(setup: Setup) -> tuple[bool, bool]:
+    """Whether the setup's equations have a kink where a tyre lifts (a unilateral contact
+    law) and where a wheel meets its bump stop (travel stops)."""
+    model = _structure(setup)
+    return model.tyre.contact != "linear", model.stops is not None
+
+
+def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, idx, master_seed,
+                   n_dev: int, chunk: int, pilot_chunk: int | None, progress, label):
+    """The run's solution with every seed the pilot does not speak for checked by itself
+    (``engine/_accuracy.py``: seeds more exposed to the kinks than the pilot's, solved again
+    at a coarser step and refined where their own estimate misses), and the counts for the
+    run's ``step`` record: ``seeds_checked``, ``seeds_refined`` (solved again at a finer
+    step, which they keep) and ``seeds_unconverged`` (no step down to ``h/16`` held).
+    """
+    cfg = job[2]
+    found = dict(seeds_checked=0, seeds_refined=0, seeds_unconverged=0)
+    lifts, stops = _kinks(setup_c)
+    if not (lifts or stops):
+        return out, found
+    metrics = {k: np.asarray(v) for k, v in out.metrics.items()}
+    exposure = seed_exposure(metrics, lifts, stops)
+    limit = 0.0 if choice.exposure is None else choice.exposure
+    rows = np.flatnonzero((np.asarray(out.status) == 0) & (exposure > limit))
+    if len(rows) == 0:
+        return out, found
+    h, duration = float(choice.step), float(cfg.duration)
+    solver = cfg.solver
+    h_stable = np.inf if solver.stability_limit is None else (
+        solver.safety * float(setup_stability_bound(setup_c, solver)))
+    # Twice the step, where that is at most half the pilot's first rung (stable, the road's
+    # cells resolved, and a rung whose error the ladder saw shrink). Nearer the first rung
+    # the error at 2h can be past the asymptotic range, and the difference to it says
+    # little of a seed's error at h (the passive car, paper case, against 8 ms: 104 of the
+    # 106 seeds of 1024 with a wheel lifted looked over 0.1%, none was; the HIS against
+    # 8 ms: three of the five seeds over 0.1% looked like the rest), so the check goes finer.
+    h_check = whole_step(2.0 * h, duration)
+    if 2.0 * h_check > pilot_start(h_stable, duration) * (1 + 1e-9) or h_check < 1.5 * h:
+        h_check = None
+    solved = {}
+    bar = _pilot_bar(progress, label, f"checking {len(rows)} seeds")
+
+    def solve(sub, step):
+        sol = _solve_seeds(job, idx[rows[sub]], step, master_seed, n_dev, chunk, pilot_chunk)
+        solved[step] = (sub, sol)
+        if bar is not None:
+            bar.set_postfix_str(f"{len(sub)} at {step * 1e3:.4g} ms", refresh=False)
+            bar.update(1)
+        ok = np.asarray(sol.status) == 0
+        return {k: np.where(ok, np.asarray(sol.metrics[k]), np.nan) for k in INTEGRALS}
+
+    try:
+        check = check_seeds(solve, {k: metrics[k][rows] for k in INTEGRALS}, h, h_check,
+                            float(solver.metric_tol), h_min=float(solver.dt_min))
+    finally:
+        if bar is not None:
+            bar.close()
+    full = jax.tree_util.tree_map(np.array, out)  # writable copies
+    for step, (sub, sol) in solved.items():
+        keep = check.step[sub] == step
+        if step >= h or not keep.any():
+            continue
+        at = rows[sub[keep]]
+        sol = jax.tree_util.tree_map(np.asarray, sol)
+        for k in full.metrics:
+            full.metrics[k][at] = sol.metrics[k][keep]
+        full.status[at] = sol.status[keep]
+        full.num_steps[at] = sol.num_steps[keep]
+        if full.histories is not None:
+            full.histories[at] = sol.histories[keep]
+    found.update(seeds_checked=len(rows), seeds_refined=int(np.sum(check.step < h)),
+                 seeds_unconverged=int(np.sum(~check.converged)))
+    return jax.tree_util.tree_map(jnp.asarray, full), found
+
+
+def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, chunk: int,
+                 pilot_chunk: int | None) -> BatchSolution:
+    """``job`` on some of the run's seeds at ``step``: a few in groups of the pilot's batch
+    on one device (the pilot's compiled programs, no new compile), many in the run's chunks
+    (a batch of a few seeds runs about 25 times slower per seed than a chunk of hundreds)."""
+    setup, man, cfg, _ = job
+    if len(seeds) > max(PILOT_SEEDS, chunk // 16):
+        # chunks of a power of two up to the run's: few shapes to compile, little padding
+        sub = min(chunk, max(n_dev, 1 << (len(seeds) - 1).bit_length()))
+        sub = (sub + n_dev - 1) // n_dev * n_dev
+        return _run_chunks([(setup, man, cfg, step)], seeds, master_seed, n_dev, sub,
+                           False, "")[0]
+    dtype = jnp.dtype(man.v.dtype)
+    group = len(pilot_seeds(1, pilot_chunk))
+    ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
+    roads_fn, fn = _compiled_roads(_road_key(cfg), 1, dtype), _compiled(cfg, 1)
+    parts = []
+    for g in range(0, len(seeds), group):
+        part = seeds[g : g + group]
+        n = len(part)
+        padded = np.concatenate([part, np.full(group - n, part[0])])
+        sol = fn(setup, man, roads_fn(jnp.asarray(padded), ms), jnp.asarray(step, dtype))
+        parts.append(jax.tree_util.tree_map(lambda a, n=n: np.asarray(a)[:n], sol))
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
+
+
+def _warn_unconverged_seeds(res: Results) -> None:
+    n = (res.step or {}).get("seeds_unconverged", 0)
+    if n:
+        warnings.warn(
+            f"{res.setup_name}: {n} of {len(res.seeds)} seeds did not hold the metric "
+            f"tolerance {res.step['tolerance']:g} by themselves down to a sixteenth of the "
+            f"step ({res.step['step']:.3g} s); they keep their finest solve, and their "
+            "metrics may be off by more than the tolerance",
+            RuntimeWarning,
+            stacklevel=4,
+        )
 
 
 def _job_step(cfg: BatchConfig, choice: StepChoice) -> tuple[BatchConfig, float | None]:
@@ -970,8 +1099,13 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     it and keeps the larger step that holds. Where Lawson RK4 diverged even on its finest
     rungs, RK4 is not tried.
     """
+    lifts, stops = _kinks(setup_c)
+
+    def exposure(metrics):
+        return seed_exposure(metrics, lifts, stops)
+
     choice = choose_step(*anon, cfg, master_seed, 1, _compiled, _compiled_roads,
-                         _road_key(cfg), chunk, progress, label)
+                         _road_key(cfg), chunk, progress, label, exposure=exposure)
     if requested.method != "auto" or cfg.solver.method != "lawson4":
         return cfg, choice
     if choice.rule == "pilot failed" and not math.isfinite(choice.error):
@@ -988,7 +1122,7 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     # Where Lawson RK4 held none, RK4's own ladder.
     alt = choose_step(*anon, rk4, master_seed, 1, _compiled, _compiled_roads,
                       _road_key(rk4), chunk, progress, label,
-                      against=cfg if choice.rule == "pilot" else None)
+                      against=cfg if choice.rule == "pilot" else None, exposure=exposure)
     if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):
         return rk4, alt
     return cfg, choice
