@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 import hics_jax as h
-from hics_jax.engine._accuracy import INTEGRALS, SAFETY, check_seeds, pilot_step
+from hics_jax.engine._accuracy import (
+    INTEGRALS,
+    SAFETY,
+    check_seeds,
+    pilot_step,
+    seed_ladder,
+)
 
 
 @pytest.mark.parametrize("order", [2.0, 4.0])
@@ -90,20 +96,24 @@ def test_a_seed_that_never_converges_keeps_its_finest_solve_and_says_so():
     c = np.array([1.0, 1.0])
     kick = lambda i, hh: 0.01 * i * (1 if round(np.log2(h0 / hh)) % 2 else -1)  # noqa: E731
     solve, _ = _seeds_of(c, noise=kick)
-    out = check_seeds(solve, solve(np.arange(2), h0), h0, 2 * h0, tol, max_halvings=3)
+    out = check_seeds(solve, solve(np.arange(2), h0), h0, 2 * h0, tol,
+                      finer=(h0 / 2, h0 / 4, h0 / 8))
     assert out.converged.tolist() == [True, False]
     assert out.step.tolist() == [h0, h0 / 8] and out.error[1] > tol
 
 
 def test_a_seed_check_without_a_coarser_step_starts_finer():
-    # at the pilot's first rung no coarser step is safe: h/2 is solved and, where it holds
-    # against h, kept
-    h0, tol = 4e-3, 1e-3
+    # Near the pilot's first rung no coarser step is safe: h/1.5 is solved (1.5 solves at h
+    # for every checked seed, not 2) and, where it holds against h, kept; the rest halve on.
+    h0, tol = 3e-3, 1e-3
     c = np.array([1.0, 200.0])
     solve, calls = _seeds_of(c)
-    out = check_seeds(solve, solve(np.arange(2), h0), h0, None, tol)
-    assert calls[1] == ((0, 1), h0 / 2) and out.converged.all()
-    assert out.step.tolist()[0] == h0 / 2
+    finer = seed_ladder(h0, False, 6.0)
+    assert finer == (2e-3, 1e-3, 5e-4, 2.5e-4)
+    out = check_seeds(solve, solve(np.arange(2), h0), h0, None, tol, finer)
+    assert calls[1] == ((0, 1), 2e-3) and out.converged.all()
+    assert out.step.tolist()[0] == 2e-3 and out.step[1] < 2e-3
+    assert (c * out.step**2 <= SAFETY * tol).all() and (out.error >= 0.99 * c * out.step**2).all()
 
 
 def test_a_failed_refinement_never_replaces_a_finite_solve():

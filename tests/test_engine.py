@@ -86,13 +86,13 @@ def test_default_solver_matches_tight_reference(model, default_runs, default_set
 @pytest.mark.slow
 def test_seeds_the_pilot_does_not_speak_for_are_checked_one_by_one(his):
     # Seeds 5 and 6 of the HIS's 2 s run spend longer with a wheel lifted than any of the
-    # pilot's seeds 0-3: each is solved again at half the step (the run's 4 ms is within a
-    # factor 2 of the pilot's first rung, 8 ms), holds there, and keeps that solve.
+    # pilot's seeds 0-3: each is solved again at a finer step (2.667 ms: the run's 4 ms is
+    # within a factor 2 of the pilot's first rung, 8 ms), holds there, and keeps that solve.
     res = h.simulate(his, SHORT, np.array([0, 5, 6]))
     step = res.step
     assert step["rule"] == "pilot" and step["step"] == 4e-3
     assert (step["seeds_checked"], step["seeds_refined"], step["seeds_unconverged"]) == (2, 2, 0)
-    assert np.asarray(res.num_steps).tolist() == [500, 1000, 1000]
+    assert np.asarray(res.num_steps).tolist() == [500, 750, 750]
     ref = h.simulate(his, SHORT, np.array([0, 5, 6]), solver=REFERENCE)
     err = np.abs(stack(res, INTEGRALS) / stack(ref, INTEGRALS) - 1)
     assert err.max() < 1e-3, f"worst metric error {err.max():.2e}"

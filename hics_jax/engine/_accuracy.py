@@ -50,8 +50,8 @@ PILOT_SEEDS = 4  # seeds in the pilot batch
 PILOT_SHARED_CHUNK = 8
 SAFETY = 0.7  # the pilot's bound must be within this fraction of the tolerance
 MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by tsit5
-# A checked seed's step is halved at most this many times (the HIS lap's worst seeds hold
-# 0.1% from an eighth of the pilot's step)
+# A checked seed tries at most this many finer steps (the HIS lap's worst seeds hold 0.1%
+# from an eighth of the pilot's step)
 MAX_SEED_HALVINGS = 4
 INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
 # A pilot's bar shows only once it has run this long, unless progress was asked for: most
@@ -241,18 +241,33 @@ class SeedCheck:
     converged: np.ndarray
 
 
+def seed_ladder(h: float, coarse: bool, duration: float) -> tuple[float, ...]:
+    """The finer steps :func:`check_seeds` may try, in order: ``h/2, h/4, h/8, h/16`` after a
+    coarser check; without one, ``h/1.5, h/3, h/6, h/12``, so that the check's own solve,
+    which every checked seed pays, costs 1.5 solves at ``h`` rather than 2. Whole steps of
+    the run (:func:`whole_step`).
+
+    Example:
+        >>> [round(x * 1e3, 4) for x in seed_ladder(4e-3, False, 2.0)]
+        [2.6667, 1.3333, 0.6667, 0.3333]
+    """
+    first = whole_step(h / 2.0 if coarse else h / 1.5, duration)
+    return tuple(first / 2.0**k for k in range(MAX_SEED_HALVINGS))
+
+
 def check_seeds(solve, base: dict, h: float, h_check: float | None, tol: float,
-                h_min: float = 0.0, max_halvings: int = MAX_SEED_HALVINGS) -> SeedCheck:
+                finer: tuple[float, ...] | None = None, h_min: float = 0.0) -> SeedCheck:
     """Check seeds one by one at the run's step ``h``, and refine those that miss.
 
     ``solve(rows, h) -> metrics`` solves the seeds at positions ``rows`` of ``base`` (their
-    metrics at ``h``) at step ``h``. Each seed is first solved at the coarser ``h_check``
-    (``r = h_check / h``): for a method of order ``p >= 2``, ``err(h) ≈ |M(h) - M(r h)| /
-    (r^p - 1) <= d / (r^2 - 1)``. A seed whose estimate misses :data:`SAFETY` of ``tol`` is
-    solved at ``h/2, h/4, …`` (at most ``max_halvings`` times, never below ``h_min``), each
-    rung estimated from the one before (``d / 3``), until its own estimate holds; it then
-    keeps that rung's solve, or, if none held, the finest. ``h_check=None`` (no coarser step
-    is safe: the run is at the pilot's first rung) starts at ``h/2``.
+    metrics at ``h``) at step ``h``. With a coarser ``h_check`` (``r = h_check / h``), each
+    seed is first solved there: for a method of order ``p >= 2``, ``err(h) ≈ |M(h) - M(r h)|
+    / (r^p - 1) <= d / (r^2 - 1)``. A seed whose estimate misses :data:`SAFETY` of ``tol``
+    is solved at the ``finer`` steps in turn (default ``h/2, h/4, h/8, h/16``; never below
+    ``h_min``), each estimated from the one before in the same way (``d / (r^2 - 1)``,
+    ``r`` their ratio), until its own estimate holds; it then keeps that rung's solve, or,
+    if none held, its finest. ``h_check=None`` (no coarser step is safe) starts at the
+    first finer step.
 
     Example:
         >>> # seed 1 has ten times seed 0's error constant: M = 1 + c h^2
@@ -275,13 +290,14 @@ def check_seeds(solve, base: dict, h: float, h_check: float | None, tol: float,
         converged = error <= target
         rows = rows[~converged]
         prev = {k: np.asarray(v)[~converged] for k, v in base.items()}
-    hk = float(h)
-    for _ in range(max_halvings):
-        hk *= 0.5
+    if finer is None:
+        finer = tuple(h / 2.0**k for k in range(1, MAX_SEED_HALVINGS + 1))
+    h_prev = float(h)
+    for hk in finer:
         if len(rows) == 0 or hk < h_min:
             break
         fine = solve(rows, hk)
-        est = _worst_per_seed(fine, prev) / 3.0
+        est = _worst_per_seed(fine, prev) / ((h_prev / hk) ** 2 - 1.0)
         finite = np.isfinite(est)
         # a seed keeps its finest finite solve; one that failed keeps what it had
         step[rows[finite]] = hk
@@ -290,6 +306,7 @@ def check_seeds(solve, base: dict, h: float, h_check: float | None, tol: float,
         converged[rows[ok]] = True
         rows = rows[~ok]
         prev = {k: np.asarray(v)[~ok] for k, v in fine.items()}
+        h_prev = hk
     return SeedCheck(step, error, converged)
 
 

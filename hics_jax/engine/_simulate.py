@@ -50,6 +50,7 @@ from ._accuracy import (
     pilot_seeds,
     pilot_start,
     seed_exposure,
+    seed_ladder,
     whole_step,
     whole_step_traced,
 )
@@ -965,9 +966,9 @@ def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, 
                    n_dev: int, chunk: int, pilot_chunk: int | None, progress, label):
     """The run's solution with every seed the pilot does not speak for checked by itself
     (``engine/_accuracy.py``: seeds more exposed to the kinks than the pilot's, solved again
-    at a coarser step and refined where their own estimate misses), and the counts for the
+    at another step and refined where their own estimate misses), and the counts for the
     run's ``step`` record: ``seeds_checked``, ``seeds_refined`` (solved again at a finer
-    step, which they keep) and ``seeds_unconverged`` (no step down to ``h/16`` held).
+    step, which they keep) and ``seeds_unconverged`` (no step of :func:`seed_ladder` held).
     """
     cfg = job[2]
     found = dict(seeds_checked=0, seeds_refined=0, seeds_unconverged=0)
@@ -1007,7 +1008,9 @@ def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, 
 
     try:
         check = check_seeds(solve, {k: metrics[k][rows] for k in INTEGRALS}, h, h_check,
-                            float(solver.metric_tol), h_min=float(solver.dt_min))
+                            float(solver.metric_tol),
+                            seed_ladder(h, h_check is not None, duration),
+                            h_min=float(solver.dt_min))
     finally:
         if bar is not None:
             bar.close()
@@ -1036,11 +1039,20 @@ def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, c
     (a batch of a few seeds runs about 25 times slower per seed than a chunk of hundreds)."""
     setup, man, cfg, _ = job
     if len(seeds) > max(PILOT_SEEDS, chunk // 16):
-        # chunks of a power of two up to the run's: few shapes to compile, little padding
-        sub = min(chunk, max(n_dev, 1 << (len(seeds) - 1).bit_length()))
-        sub = (sub + n_dev - 1) // n_dev * n_dev
-        return _run_chunks([(setup, man, cfg, step)], seeds, master_seed, n_dev, sub,
-                           False, "")[0]
+        # The run's chunks, and the rest in one of a multiple of an eighth of a chunk: at
+        # most eight more shapes to compile, and at most an eighth of a chunk padded.
+        whole = len(seeds) // chunk * chunk
+        step_c = max(n_dev, chunk // 8 // n_dev * n_dev)
+        parts = []
+        if whole:
+            parts.append(_run_chunks([(setup, man, cfg, step)], seeds[:whole], master_seed,
+                                     n_dev, chunk, False, "")[0])
+        if whole < len(seeds):
+            rest = -(-(len(seeds) - whole) // step_c) * step_c
+            parts.append(_run_chunks([(setup, man, cfg, step)], seeds[whole:], master_seed,
+                                     n_dev, rest, False, "")[0])
+        return jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]),
+                                      *parts)
     dtype = jnp.dtype(man.v.dtype)
     group = len(pilot_seeds(1, pilot_chunk))
     ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
@@ -1060,9 +1072,9 @@ def _warn_unconverged_seeds(res: Results) -> None:
     if n:
         warnings.warn(
             f"{res.setup_name}: {n} of {len(res.seeds)} seeds did not hold the metric "
-            f"tolerance {res.step['tolerance']:g} by themselves down to a sixteenth of the "
-            f"step ({res.step['step']:.3g} s); they keep their finest solve, and their "
-            "metrics may be off by more than the tolerance",
+            f"tolerance {res.step['tolerance']:g} by themselves, down to a twelfth of the "
+            f"run's step ({res.step['step']:.3g} s) or less; they keep their finest solve, "
+            "and their metrics may be off by more than the tolerance",
             RuntimeWarning,
             stacklevel=4,
         )
