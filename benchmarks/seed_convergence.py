@@ -5,13 +5,15 @@
 
 Runs ``--setup`` on ``--scenario`` (``lap``: the fs-paper lap; ``constant``: 24 s at 25 m/s)
 for seeds ``0 … seeds-1`` at the engine's default (the method and step its pilot chose from
-seeds 0-3), and again with the same method at ``1/factor`` of that step. For each seed it
+seeds 0-3, and a finer step for each seed its per-seed check refined), and again with the
+same method at ``1/factor`` of the pilot's step for every seed. For each seed it
 prints the worst relative difference over the RMS/std metrics and which metric it is: with
 the method's observed order near 2, the finer solve's own error is about ``factor²`` times
 smaller, so the difference is the default's error on that seed to within a few percent.
 Prints one JSON object (``seeds_over_tolerance`` counts the seeds whose difference exceeds
-the tolerance). benchmarks/README.md (2026-12-21, afternoon) and docs/solver.md have what it
-found: on ``bs19-his``'s lap, seed 4 is 5% off at the default step.
+the tolerance; ``worst`` the largest). benchmarks/README.md (2026-12-21) and docs/solver.md
+have what it found: on ``bs19-his``'s lap, before the per-seed check, seed 4 was 5% off at
+the default step; with it, no seed of 100 is over 0.1%.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ def seed_errors(setup, scenario, seeds, factor: float) -> dict:
         "per_seed": {int(s): {"worst": float(w), "metric": keys[int(rel[i].argmax())]}
                      for i, (s, w) in enumerate(zip(seeds, worst, strict=True))},
         "seeds_over_tolerance": int(np.sum(worst > tol)) if tol is not None else None,
+        "worst": float(worst.max()),
     }
 
 

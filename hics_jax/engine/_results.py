@@ -29,7 +29,10 @@ class Results:
         histories: optional ``(n_seeds, n_save, 19)`` outputs then road heights.
         solver: the method's name; ``step`` how its step was chosen: ``{"step": s,
             "error": the measured bound on the worst RMS/std relative error, "rule":
-            "pilot" | "a-priori" | "fixed" | "adaptive", "tolerance": the metric tolerance}``.
+            "pilot" | "a-priori" | "fixed" | "adaptive", "tolerance": the metric tolerance,
+            "exposure": the pilot seeds' largest time on the kinks}``, and for a pilot's
+            step the per-seed check's ``"seeds_checked"``, ``"seeds_refined"`` (they keep a
+            finer solve: ``num_steps`` says which) and ``"seeds_unconverged"``.
 
     Example:
         >>> import tempfile, pathlib, hics_jax
