@@ -24,8 +24,8 @@ following the step smoothly: a seed that spends longer on such kinks than any pi
 (its *exposure*, :func:`seed_exposure`) can miss the tolerance by far (``bs19-his`` on the
 fs-paper lap at the pilot's 0.45 ms: 13 of 100 seeds over 0.1%, the worst by 7.5%). The
 driver therefore checks each such seed by itself after the run (:func:`check_seeds`): it
-solves it again at a coarser step, estimates its error from the difference, and halves
-the step for that seed alone until its own estimate holds.
+solves it again at another step (coarser where that is safe, else finer), estimates its
+error from the difference, and refines that seed alone until its own estimate holds.
 """
 
 from __future__ import annotations
@@ -121,16 +121,9 @@ def check_step(solve, h: float, reference: PilotReference, tol: float) -> StepCh
 
 
 def _worst(a: dict, b: dict) -> float:
-    """The largest relative difference of the RMS/std metrics, over metrics and seeds."""
-    worst = 0.0
-    for k in INTEGRALS:
-        x, y = np.asarray(a[k], float), np.asarray(b[k], float)
-        den = np.maximum(np.abs(y), 1e-300)
-        rel = np.abs(x - y) / den
-        if not np.all(np.isfinite(rel)):  # a failed rung (NaN) must never pass
-            return np.inf
-        worst = max(worst, float(np.max(rel)))
-    return worst
+    """The largest relative difference of the RMS/std metrics, over metrics and seeds (inf
+    where any is not finite: a failed rung must never pass)."""
+    return float(np.max(_worst_per_seed(a, b)))
 
 
 def pilot_step(solve, h0: float, tol: float, keep: dict | None = None) -> StepChoice:
