@@ -998,7 +998,8 @@ def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, 
     bar = _pilot_bar(progress, label, f"checking {len(rows)} seeds")
 
     def solve(sub, step):
-        sol = _solve_seeds(job, idx[rows[sub]], step, master_seed, n_dev, chunk, pilot_chunk)
+        sol = _solve_seeds(job, idx[rows[sub]], step, master_seed, n_dev, chunk, pilot_chunk,
+                           single=len(idx) <= chunk)
         solved[step] = (sub, sol)
         if bar is not None:
             bar.set_postfix_str(f"{len(sub)} at {step * 1e3:.4g} ms", refresh=False)
@@ -1033,16 +1034,20 @@ def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, 
 
 
 def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, chunk: int,
-                 pilot_chunk: int | None) -> BatchSolution:
+                 pilot_chunk: int | None, single: bool = False) -> BatchSolution:
     """``job`` on some of the run's seeds at ``step``: a few in groups of the pilot's batch
     on one device (the pilot's compiled programs, no new compile), many in the run's chunks
-    (a batch of a few seeds runs about 25 times slower per seed than a chunk of hundreds)."""
+    (a batch of a few seeds runs about 25 times slower per seed than a chunk of hundreds);
+    ``single``: the run was one chunk."""
     setup, man, cfg, _ = job
     if len(seeds) > max(PILOT_SEEDS, chunk // 16):
         # The run's chunks, and the rest in one of a multiple of an eighth of a chunk: at
-        # most eight more shapes to compile, and at most an eighth of a chunk padded.
+        # most eight more shapes to compile, and at most an eighth of a chunk padded. A run
+        # of one chunk pads the rest to its own chunk instead: a compile costs seconds (the
+        # 20-seed study compiled a shape for each of its cars and scenarios: 70 s more),
+        # solving a few padded seeds of a small run milliseconds.
         whole = len(seeds) // chunk * chunk
-        step_c = max(n_dev, chunk // 8 // n_dev * n_dev)
+        step_c = chunk if single else max(n_dev, chunk // 8 // n_dev * n_dev)
         parts = []
         if whole:
             parts.append(_run_chunks([(setup, man, cfg, step)], seeds[:whole], master_seed,
