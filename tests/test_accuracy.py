@@ -13,6 +13,7 @@ from hics_jax.engine._accuracy import (
     INTEGRALS,
     SAFETY,
     check_seeds,
+    coarser_check,
     pilot_step,
     seed_ladder,
 )
@@ -114,6 +115,34 @@ def test_a_seed_check_without_a_coarser_step_starts_finer():
     assert calls[1] == ((0, 1), 2e-3) and out.converged.all()
     assert out.step.tolist()[0] == 2e-3 and out.step[1] < 2e-3
     assert (c * out.step**2 <= SAFETY * tol).all() and (out.error >= 0.99 * c * out.step**2).all()
+
+
+def test_the_coarser_check_stays_two_rungs_below_the_pilots_first():
+    # 2h at most half the first rung: the HIS lap (0.4534 ms under 8 ms) checks at 2h, and
+    # so does a step of exactly a quarter of it; the paper case's 4 and 4.89 ms go finer
+    assert coarser_check(0.4534e-3, 8e-3, 19.62) == pytest.approx(0.9068e-3, rel=1e-3)
+    assert coarser_check(2e-3, 8e-3, 24.0) == 4e-3
+    assert coarser_check(4e-3, 8e-3, 24.0) is None
+    assert coarser_check(4.89e-3, 8e-3, 24.0) is None
+    # a run of one step has no coarser whole step: it goes finer too
+    assert coarser_check(1.0, 8.0, 1.0) is None
+
+
+def test_unconverged_seeds_are_warned_about():
+    from hics_jax.engine._results import Results
+    from hics_jax.engine._simulate import _warn_unconverged_seeds
+
+    def res(n):
+        return Results("bs19-his", "his", {}, np.arange(5), 0, {}, np.zeros(5),
+                       step={"step": 4e-3, "tolerance": 1e-3, "seeds_unconverged": n})
+
+    with pytest.warns(RuntimeWarning, match="2 of 5 seeds did not hold the metric tolerance"):
+        _warn_unconverged_seeds(res(2))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _warn_unconverged_seeds(res(0))
 
 
 def test_a_failed_refinement_never_replaces_a_finite_solve():

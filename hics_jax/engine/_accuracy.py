@@ -234,6 +234,25 @@ class SeedCheck:
     converged: np.ndarray
 
 
+def coarser_check(h: float, h_first: float, duration: float) -> float | None:
+    """The coarser step a seed check at the run's step ``h`` compares with: ``2h`` (whole),
+    where that is at most half the pilot's first rung ``h_first``, else None (check finer).
+
+    Within a factor 2 of the first rung the error at ``2h`` can be past the asymptotic
+    range, and the difference to it says little of a seed's error at ``h``: on the paper
+    case, against 8 ms, 104 of the passive car's 106 lifted seeds of 1,024 looked over 0.1%
+    (none was), and three of the HIS's five seeds over 0.1% looked like the rest.
+
+    Example:
+        >>> coarser_check(0.5e-3, 8e-3, 24.0), coarser_check(4e-3, 8e-3, 24.0)
+        (0.001, None)
+    """
+    h_check = whole_step(2.0 * h, duration)
+    if 2.0 * h_check > h_first * (1 + 1e-9) or h_check < 1.5 * h:
+        return None
+    return h_check
+
+
 def seed_ladder(h: float, coarse: bool, duration: float) -> tuple[float, ...]:
     """The finer steps :func:`check_seeds` may try, in order: ``h/2, h/4, h/8, h/16`` after a
     coarser check; without one, ``h/1.5, h/3, h/6, h/12``, so that the check's own solve,

@@ -47,6 +47,7 @@ from ._accuracy import (
     _pilot_bar,
     check_seeds,
     choose_step,
+    coarser_check,
     pilot_seeds,
     pilot_start,
     seed_exposure,
@@ -985,15 +986,7 @@ def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, 
     solver = cfg.solver
     h_stable = np.inf if solver.stability_limit is None else (
         solver.safety * float(setup_stability_bound(setup_c, solver)))
-    # Twice the step, where that is at most half the pilot's first rung (stable, the road's
-    # cells resolved, and a rung whose error the ladder saw shrink). Nearer the first rung
-    # the error at 2h can be past the asymptotic range, and the difference to it says
-    # little of a seed's error at h (the passive car, paper case, against 8 ms: 104 of the
-    # 106 seeds of 1024 with a wheel lifted looked over 0.1%, none was; the HIS against
-    # 8 ms: three of the five seeds over 0.1% looked like the rest), so the check goes finer.
-    h_check = whole_step(2.0 * h, duration)
-    if 2.0 * h_check > pilot_start(h_stable, duration) * (1 + 1e-9) or h_check < 1.5 * h:
-        h_check = None
+    h_check = coarser_check(h, pilot_start(h_stable, duration), duration)
     solved = {}
     bar = _pilot_bar(progress, label, f"checking {len(rows)} seeds")
 
@@ -1058,18 +1051,9 @@ def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, c
                                      n_dev, rest, False, "")[0])
         return jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]),
                                       *parts)
-    dtype = jnp.dtype(man.v.dtype)
-    group = len(pilot_seeds(1, pilot_chunk))
-    ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
-    roads_fn, fn = _compiled_roads(_road_key(cfg), 1, dtype), _compiled(cfg, 1)
-    parts = []
-    for g in range(0, len(seeds), group):
-        part = seeds[g : g + group]
-        n = len(part)
-        padded = np.concatenate([part, np.full(group - n, part[0])])
-        sol = fn(setup, man, roads_fn(jnp.asarray(padded), ms), jnp.asarray(step, dtype))
-        parts.append(jax.tree_util.tree_map(lambda a, n=n: np.asarray(a)[:n], sol))
-    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
+    # groups of the pilot's batch on one device: the pilot's solve and road generator
+    return _run_chunks([(setup, man, cfg, step)], seeds, master_seed, 1,
+                       len(pilot_seeds(1, pilot_chunk)), False, "", into=False)[0]
 
 
 def _warn_unconverged_seeds(res: Results) -> None:
@@ -1226,12 +1210,14 @@ def _device_count(devices: int | None, traced: bool, n_seeds: int) -> int:
     return max(1, min(n_dev, n_local))
 
 
-def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label):
+def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label, into=True):
     """Solve the seeds in equal chunks of ``chunk`` seeds (the last one padded) and join
     them, with a bar.
 
     ``jobs`` are ``(setup, trace, config, step)``; each chunk's roads are generated once per road
-    configuration and solved by every job that drives them.
+    configuration and solved by every job that drives them. ``into=False`` generates every
+    chunk's roads in new memory, with the generator the pilot compiled, not the one that
+    writes into the last chunk's table.
     """
     n_chunks = math.ceil(len(idx) / chunk)
     show = n_chunks > 3 if progress is None else progress
@@ -1253,7 +1239,7 @@ def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label):
             key = (_road_key(cfg), jnp.dtype(man.v.dtype))
             if key not in roads:
                 old = spare.pop(key, None)
-                if old is None or key[0].solver.adaptive:
+                if old is None or key[0].solver.adaptive or not into:
                     roads[key] = _compiled_roads(key[0], n_dev, key[1])(padded, ms)
                 else:  # into the last chunk's table: no new memory to fault in
                     roads[key] = _compiled_roads_into(key[0], n_dev)(old, padded, ms)
