@@ -31,7 +31,7 @@ import numpy as np
 import hics_jax as h
 from hics_jax.engine import OUTPUTS
 from hics_jax.engine import _simulate as S
-from hics_jax.inputs import iso8608_road
+from hics_jax.inputs import iso8608_road, stored_road
 from hics_jax.models import build_model, generalized_loads
 
 h.enable_x64()  # the engine's default precision
@@ -131,7 +131,10 @@ def export_roads(prob: dict, seeds) -> dict:
     taken from the engine.
     """
     seeds = np.asarray(seeds, dtype=np.int64)
-    mk = jax.jit(jax.vmap(lambda i: iso8608_road(i, length=prob["road_length"], dx=0.05)))
+    # the road as the engine's fixed-step table holds it (float32 nodes), so that the peers
+    # drive the engine's road to rounding
+    mk = jax.jit(jax.vmap(
+        lambda i: stored_road(iso8608_road(i, length=prob["road_length"], dx=0.05))))
     road = mk(jnp.asarray(seeds))
     heights = np.ascontiguousarray(np.asarray(road.heights))
     slopes = np.ascontiguousarray(np.asarray(road.slopes))

@@ -40,7 +40,7 @@ from _problem import METRICS
 from hics_jax.engine import OUTPUTS, finalize
 from hics_jax.engine import _simulate as S
 from hics_jax.engine._solver import _RK4
-from hics_jax.inputs import RoadBatch, road_batch
+from hics_jax.inputs import RoadBatch, road_batch, stored_road
 from hics_jax.models import build_model
 
 ENGINE = "+unrolled RK4 (engine)"
@@ -118,7 +118,8 @@ def solve_fixed_batch_variant(setup, man, seed_idx, master_seed, st, *, road="pe
     if (road, layout) == ("per_seed", "soa"):
         raise ValueError("the batch-last layout reads the roads as one RoadBatch (shared)")
     dtype = man.v.dtype
-    roads = jax.vmap(lambda i: S._make_road(i, master_seed, st, dtype))(seed_idx)
+    # as the engine's table holds them (float32 nodes), so every rung drives the same road
+    roads = jax.vmap(lambda i: stored_road(S._make_road(i, master_seed, st, dtype)))(seed_idx)
     model = build_model(setup)
     vehicle = setup.vehicle
     x0, ref = jax.vmap(lambda r: S._initial(model, vehicle, man, r))(roads)

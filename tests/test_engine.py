@@ -110,7 +110,7 @@ def test_roads_written_into_the_last_table_are_make_roads(monkeypatch, passive):
 
     cfg = S.BatchConfig.for_trace(ONE_SECOND.trace())
     ms = jnp.asarray(0)
-    per_seed = 4 * 721 * 8  # 1 s: 35 m of road, 721 nodes of 4 float64s
+    per_seed = 4 * 721 * 8  # 1 s: 35 m of road, 721 nodes of 4 values, generated in float64
     # groups of at most 9 seeds (the paper's road gets 16 at the default size)
     monkeypatch.setattr(S, "ROAD_GROUP_BYTES", 9 * per_seed)
     for n in (18, 5):
@@ -124,16 +124,16 @@ def test_roads_written_into_the_last_table_are_make_roads(monkeypatch, passive):
         assert bool(jnp.all(fresh.nodes == want.nodes)), n
     assert [S._road_group(n, per_seed) for n in (18, 5, 9, 10, 11)] == [9, 5, 9, 5, 1]
     monkeypatch.undo()
-    paper = 4 * 12289 * 8  # the paper's 610 m road
+    paper = 4 * 12289 * 8  # the paper's 610 m road, generated in float64
     assert [S._road_group(n, paper) for n in (256, 128, 20, 6)] == [16, 16, 20, 6]
     # The driver: every chunk after the first writes into the last one's table, and the
     # seeds' metrics are bitwise those of runs of one chunk each (the same batch shape).
     calls = []
     into = S._compiled_roads_into
 
-    def counted(st, n_dev):
+    def counted(st, n_dev, dtype):
         calls.append(n_dev)
-        return into(st, n_dev)
+        return into(st, n_dev, dtype)
 
     monkeypatch.setattr(S, "_compiled_roads_into", counted)
     fixed = h.SolverConfig(method="rk4", dt=4e-3)

@@ -22,6 +22,7 @@ from hics_jax.inputs import (
     road_batch_eval,
     road_eval,
     road_spectrum,
+    stored_road,
 )
 
 LONG = 20_000.0  # m: 400k points at dx = 0.05, ~96 Welch segments of 8192 samples
@@ -258,20 +259,33 @@ def test_interpolant_grad_and_vmap_over_seeds():
 
 def test_road_batch_is_road_eval_per_seed(batch_fn):
     # The engine's batch lookup (one slice for all seeds at a shared s) must give each seed
-    # the numbers of its own road_eval, including on the last cell, where road_eval wraps
-    # to node 0 and the batch reads the repeated node instead.
+    # the numbers of its own road_eval on the road as the table stores it (float32 nodes),
+    # including on the last cell, where road_eval wraps to node 0 and the batch reads the
+    # repeated node instead; and stay within the float32 rounding of the exact road.
     roads = batch_fn(jnp.arange(5))
     table = road_batch(roads)
+    assert table.nodes.dtype == jnp.float32
+    stored = jax.vmap(stored_road)(roads)
     n = roads.heights.shape[-1]
     s_all = np.concatenate([np.random.default_rng(3).uniform(0.0, 300.0, 40),
                             [0.0, DX * (n - 1), DX * (n - 0.5), DX * n - 1e-9, 150.0 + DX]])
     look = jax.jit(road_batch_eval)
     per_seed = jax.jit(jax.vmap(road_eval, in_axes=(0, None)))
+    top_h = float(jnp.abs(roads.heights).max())
+    top_s = float(jnp.abs(roads.slopes).max())
+    worst_h = worst_s = 0.0
     for s in s_all:
         h, dh = look(table, jnp.asarray(s))
-        h1, dh1 = per_seed(roads, jnp.asarray(s))
+        assert h.dtype == jnp.float64
+        h1, dh1 = per_seed(stored, jnp.asarray(s))
         np.testing.assert_allclose(np.asarray(h), np.asarray(h1).T, rtol=1e-13, atol=1e-18)
         np.testing.assert_allclose(np.asarray(dh), np.asarray(dh1).T, rtol=1e-13, atol=1e-16)
+        h2, dh2 = per_seed(roads, jnp.asarray(s))
+        worst_h = max(worst_h, float(np.abs(np.asarray(h) - np.asarray(h2).T).max()))
+        worst_s = max(worst_s, float(np.abs(np.asarray(dh) - np.asarray(dh2).T).max()))
+    # a node's float32 rounding is 2^-24 of its value; a cell mixes four of them
+    assert 0 < worst_h <= 2.0**-22 * top_h, worst_h / top_h
+    assert 0 < worst_s <= 2.0**-20 * top_s, worst_s / top_s
 
 
 def test_coherence_option():

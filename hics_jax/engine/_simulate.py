@@ -312,19 +312,19 @@ def make_roads(
     if config.solver.adaptive:
         return at_once(seed_indices)
     one = jax.eval_shape(lambda: at_once(seed_indices[:1]))
-    if _road_group(n, one.nodes.size * one.nodes.dtype.itemsize) == n:
+    if _road_group(n, one.nodes.size * dtype.itemsize) == n:
         return at_once(seed_indices)
     # Many seeds: generated a group at a time into one table (see make_roads_into), so that
     # the temporaries are a group's, not the whole batch's.
-    table = RoadBatch(jnp.zeros((*one.nodes.shape[:-1], n), dtype), one.dx, one.s0)
-    return make_roads_into(table, seed_indices, master_seed, config)
+    table = RoadBatch(jnp.zeros((*one.nodes.shape[:-1], n), one.nodes.dtype), one.dx, one.s0)
+    return make_roads_into(table, seed_indices, master_seed, config, dtype)
 
 
 # The road table of one group of seeds, generated at a time: the generator's temporaries
-# are about three times the table (the paper's 610 m road: 0.4 MB of table and 1 MB of
-# temporaries a seed, so groups of 16), and so stay below glibc's 32 MB mmap threshold and
-# are reused from the heap, instead of arriving as fresh pages, each faulted in and zeroed
-# by the kernel, at every chunk.
+# are about three times the table at the generator's precision (the paper's 610 m road in
+# float64: 0.4 MB of nodes and 1 MB of temporaries a seed, so groups of 16), and so stay
+# below glibc's 32 MB mmap threshold and are reused from the heap, instead of arriving as
+# fresh pages, each faulted in and zeroed by the kernel, at every chunk.
 ROAD_GROUP_BYTES = 8 * 2**20
 
 
@@ -339,7 +339,7 @@ def _road_group(n: int, bytes_per_seed: int) -> int:
 
 def make_roads_into(
     table: RoadBatch, seed_indices: Int[Array, " B"], master_seed: Int[Array, ""],
-    config: BatchConfig,
+    config: BatchConfig, dtype=None,
 ) -> RoadBatch:
     """:func:`make_roads`'s :class:`RoadBatch` for a fixed-step method, written into ``table``.
 
@@ -362,7 +362,7 @@ def make_roads_into(
         True
     """
     n = seed_indices.shape[0]
-    dtype = table.nodes.dtype
+    dtype = run_dtype(dtype)  # the generator's precision; the table stores float32
     g = _road_group(n, table.nodes.size // n * dtype.itemsize)
 
     def group(k, nodes):
@@ -703,13 +703,13 @@ def _compiled_roads(st: BatchConfig, n_devices: int, dtype):
 
 
 @lru_cache(maxsize=32)
-def _compiled_roads_into(st: BatchConfig, n_devices: int):
+def _compiled_roads_into(st: BatchConfig, n_devices: int, dtype):
     """:func:`_compiled_roads` for the next chunk of a fixed-step run, written into the
     last chunk's table, which it takes over (donated): see :func:`make_roads_into`."""
     from jax.sharding import PartitionSpec
 
     def generate_into(table, idx, ms):
-        return make_roads_into(table, idx, ms, st)
+        return make_roads_into(table, idx, ms, st, dtype)
 
     specs = (_road_specs(st), PartitionSpec("seeds"), PartitionSpec())
     return _jit_roads(generate_into, st, n_devices, specs, donate_argnums=0)
@@ -1105,7 +1105,7 @@ def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label):
                 if old is None or key[0].solver.adaptive:
                     roads[key] = _compiled_roads(key[0], n_dev, key[1])(padded, ms)
                 else:  # into the last chunk's table: no new memory to fault in
-                    roads[key] = _compiled_roads_into(key[0], n_dev)(old, padded, ms)
+                    roads[key] = _compiled_roads_into(key[0], n_dev, key[1])(old, padded, ms)
             out = _compiled(cfg, n_dev)(setup, man, roads[key],
                                         None if step is None else jnp.asarray(step, man.v.dtype))
             if n_dev > 1:

@@ -59,6 +59,7 @@ from ._road import (
     road_batch_eval,
     road_eval,
     road_spectrum,
+    stored_road,
 )
 from ._trace import (
     STEP_JERK,
@@ -126,6 +127,7 @@ __all__ = [
     "road_spectrum",
     "simulate_lap",
     "smooth_trace",
+    "stored_road",
     "trace_eval",
     "trace_from_arrays",
     "track_from_dict",
