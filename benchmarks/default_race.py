@@ -113,7 +113,7 @@ def roads_and_solve(setup, sc, seeds: int, res, chunk: int = 256) -> dict:
     step = jnp.asarray(res.step["step"])
     ms = jnp.asarray(0, jnp.int64)
     idx = [jnp.arange(c, c + chunk) for c in range(0, seeds, chunk)]
-    into = S._compiled_roads_into(S._road_key(cfg), n_dev)
+    into = S._compiled_roads_into(S._road_key(cfg), n_dev, jnp.float64)
     table = make(idx[0], ms)
     jax.block_until_ready(solve(*anon, table, step))  # compiled already: a check
     table = jax.block_until_ready(into(table, idx[0], ms))
