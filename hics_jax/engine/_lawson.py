@@ -23,6 +23,11 @@ itself. One step, with ``E = exp(A h)`` and ``E₂ = exp(A h/2)``:
 The metric integrals and the tracking state (no linear part) take the plain RK4 weights at
 the same stages. ``E`` and ``E₂`` are two 14×14 matrices per setup, computed once per solve
 and shared by every seed of the batch, so each product is one ``(14, 14) @ (14, B)`` GEMM.
+Two identities make a step cheaper than the formula reads. ``A = [[0, I], [A_q, A_v]]`` and
+the field's first half is ``q' = q̇``, so ``g``'s first half vanishes: ``g`` is carried as its
+last seven rows, and ``A x`` and ``E₂ G1`` are ``(7, 14)`` and ``(14, 7)`` products. And ``E``
+is applied as ``E₂ E₂``, so that ``E₂ x`` and ``E₂ G1`` serve three stages each: four
+propagator products a step instead of six, and about 55% of the multiply-adds.
 The engine computes them before the loop for its whole steps
 (:meth:`Lawson4.with_propagators`), and a step of another length then fails the solve; a
 bare ``Lawson4()`` computes them in ``init`` and recomputes them for a step of another
@@ -99,25 +104,35 @@ class Lawson4(diffrax.AbstractSolver):
         h = t1 - t0
         # Precomputed for the engine's whole steps: no second pair of exponentials in the
         # loop (expm is a large program to compile).
-        (e, e2), result = step_constants(
+        (_, e2), result = step_constants(
             (e_ref, e2_ref), same_step(h, h_ref, t1), lambda: _propagators(a, h),
             precomputed=self.propagators is not None)
         half = 0.5 * h
         x0, acc0, tr0 = y0
 
-        def mm(m, v):  # (14, 14) @ (14, …)
+        def mm(m, v):  # (14, n) @ (n, …)
             return jnp.tensordot(m, v, axes=1)
+
+        # The linear part of a second-order system is [[0, I], [A_q, A_v]] and the field's
+        # first half is q' = q̇, so g's first half is q̇ - q̇ = 0: g is carried as its second
+        # half alone, and the products with it are half as wide.
+        a_low, e2_low = a[7:], e2[:, 7:]
 
         def g(t, x, acc, tr):
             dx, dacc, dtr = terms.vf(t, (x, acc, tr), args)
-            return dx - mm(a, x), dacc, dtr
+            return dx[7:] - mm(a_low, x), dacc, dtr
 
+        def lift(x, w):  # x + [0; w]
+            return jnp.concatenate([x[:7], x[7:] + w])
+
+        # Every product with E is written as two with E₂ (E = E₂ E₂), so that E₂ x and E₂ G1
+        # serve three stages each: four propagator products a step instead of six.
         g1, q1, r1 = g(t0, x0, acc0, tr0)
-        e2x = mm(e2, x0)
-        g2, q2, r2 = g(t0 + half, mm(e2, x0 + half * g1), acc0 + half * q1, tr0 + half * r1)
-        g3, q3, r3 = g(t0 + half, e2x + half * g2, acc0 + half * q2, tr0 + half * r2)
-        g4, q4, r4 = g(t1, mm(e, x0) + h * mm(e2, g3), acc0 + h * q3, tr0 + h * r3)
-        x1 = mm(e, x0 + (h / 6.0) * g1) + (h / 6.0) * (2.0 * mm(e2, g2 + g3) + g4)
+        e2x, e2g1 = mm(e2, x0), mm(e2_low, g1)
+        g2, q2, r2 = g(t0 + half, e2x + half * e2g1, acc0 + half * q1, tr0 + half * r1)
+        g3, q3, r3 = g(t0 + half, lift(e2x, half * g2), acc0 + half * q2, tr0 + half * r2)
+        g4, q4, r4 = g(t1, mm(e2, lift(e2x, h * g3)), acc0 + h * q3, tr0 + h * r3)
+        x1 = lift(mm(e2, lift(e2x + (h / 6.0) * e2g1, (h / 3.0) * (g2 + g3))), (h / 6.0) * g4)
         acc1 = acc0 + (h / 6.0) * (q1 + 2.0 * (q2 + q3) + q4)
         tr1 = tr0 + (h / 6.0) * (r1 + 2.0 * (r2 + r3) + r4)
         y1 = (x1, acc1, tr1)
