@@ -72,6 +72,49 @@ def test_lawson_is_exact_for_the_linear_part():
     np.testing.assert_allclose(sol.ys[0][0], exact, rtol=1e-9, atol=1e-15)
 
 
+def test_lawson_step_is_the_textbook_formula():
+    # The step applies E as E2 E2 and carries g by its second half (q' = q̇ makes the first
+    # vanish): on a nonlinear oscillator it must be Lawson RK4 as written in the module doc,
+    # x+ = E x + h/6 (E G1 + 2 E2 (G2 + G3) + G4), with E = expm(A h).
+    import diffrax
+
+    import hics_jax.engine._lawson as L
+    from hics_jax.engine._lawson import Lawson4
+
+    a = jnp.array([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0],
+                   [-4e4, 1e4, -3.5e3, 50.0], [2e4, -3e4, 80.0, -900.0]])
+
+    def f(t, x):
+        return a @ x + jnp.concatenate([jnp.zeros(2), jnp.array([-3e6, 1e6]) * x[:2] ** 3
+                                        + jnp.array([jnp.sin(40.0 * t), 0.0])])
+
+    class M(eqx.Module):
+        pass
+
+    hstep, x0 = 0.004, jnp.array([1e-2, -5e-3, 0.3, -0.2])
+    orig = L._linear_part
+    L._linear_part = lambda args: a
+    try:
+        term = diffrax.ODETerm(lambda t, y, args: (f(t, y[0]), jnp.zeros(1), jnp.zeros(1)))
+        y0 = (x0, jnp.zeros(1), jnp.zeros(1))
+        sol = diffrax.diffeqsolve(term, Lawson4(), 0.0, hstep, hstep, y0, args=(M(),),
+                                  saveat=diffrax.SaveAt(t1=True))
+    finally:
+        L._linear_part = orig
+    e, e2 = jax.scipy.linalg.expm(a * hstep), jax.scipy.linalg.expm(a * hstep / 2)
+
+    def g(t, x):
+        return f(t, x) - a @ x
+
+    g1 = g(0.0, x0)
+    g2 = g(hstep / 2, e2 @ (x0 + hstep / 2 * g1))
+    g3 = g(hstep / 2, e2 @ x0 + hstep / 2 * g2)
+    g4 = g(hstep, e @ x0 + hstep * e2 @ g3)
+    want = e @ x0 + hstep / 6 * (e @ g1 + 2 * e2 @ (g2 + g3) + g4)
+    assert float(jnp.max(jnp.abs(g1[:2]))) == 0.0  # the structure the step relies on
+    np.testing.assert_allclose(sol.ys[0][0], want, rtol=1e-12, atol=1e-16)
+
+
 @pytest.mark.slow
 def test_lawson_gradient_matches_finite_differences(his):
     sc = h.ConstantSpeed(duration=0.25)

@@ -25,7 +25,8 @@ the same stages. ``E`` and ``E₂`` are two 14×14 matrices per setup, computed 
 and shared by every seed of the batch, so each product is one ``(14, 14) @ (14, B)`` GEMM.
 Two identities make a step cheaper than the formula reads. ``A = [[0, I], [A_q, A_v]]`` and
 the field's first half is ``q' = q̇``, so ``g``'s first half vanishes: ``g`` is carried as its
-last seven rows, and ``A x`` and ``E₂ G1`` are ``(7, 14)`` and ``(14, 7)`` products. And ``E``
+last seven rows, and ``A x`` and ``E₂ G1`` are ``(7, 14)`` and ``(14, 7)`` products (the
+solver relies on that structure: its state must be ``[q, q̇]``). And ``E``
 is applied as ``E₂ E₂``, so that ``E₂ x`` and ``E₂ G1`` serve three stages each: four
 propagator products a step instead of six, and about 55% of the multiply-adds.
 The engine computes them before the loop for its whole steps
@@ -116,14 +117,15 @@ class Lawson4(diffrax.AbstractSolver):
         # The linear part of a second-order system is [[0, I], [A_q, A_v]] and the field's
         # first half is q' = q̇, so g's first half is q̇ - q̇ = 0: g is carried as its second
         # half alone, and the products with it are half as wide.
-        a_low, e2_low = a[7:], e2[:, 7:]
+        m = x0.shape[0] // 2
+        a_low, e2_low = a[m:], e2[:, m:]
 
         def g(t, x, acc, tr):
             dx, dacc, dtr = terms.vf(t, (x, acc, tr), args)
-            return dx[7:] - mm(a_low, x), dacc, dtr
+            return dx[m:] - mm(a_low, x), dacc, dtr
 
         def lift(x, w):  # x + [0; w]
-            return jnp.concatenate([x[:7], x[7:] + w])
+            return jnp.concatenate([x[:m], x[m:] + w])
 
         # Every product with E is written as two with E₂ (E = E₂ E₂), so that E₂ x and E₂ G1
         # serve three stages each: four propagator products a step instead of six.
