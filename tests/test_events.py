@@ -115,13 +115,17 @@ def test_event_on_a_random_road_is_the_flat_road_response(linear, left_bumps):
     """Linear car: (random road + bump) - (random road) is the bump's response on a flat road."""
     on_road = _run(linear, "bump", 0.01, "left", iso_class="B", seeds=2)
     flat = left_bumps[0]
-    scale = np.abs(flat.travel).max()
-    assert np.max(np.abs(on_road.travel - flat.travel)) < 1e-9 * scale
-    assert np.max(np.abs(on_road.body - flat.body)) < 1e-9 * np.abs(flat.body).max()
+    # Exact up to the road table's float32 nodes: the table holds road + bump, rounded as a
+    # whole, so the difference carries a rounding of up to 2^-24 of the road's height (the
+    # car's gain from road to travel is about one); a broken superposition would show at
+    # the bump's own scale (5 mm), seven orders above.
+    rounding = 2.0**-24 * np.abs(on_road.road).max()
+    assert np.max(np.abs(on_road.travel - flat.travel)) < rounding
+    assert np.max(np.abs(on_road.body - flat.body)) < rounding
     # The peaks are those of the run with the road: larger than on the flat road.
     assert np.all(on_road.peak_tyre_load.mean(axis=0) > flat.peak_tyre_load[0])
     assert on_road.peak_compression == pytest.approx(
-        np.broadcast_to(flat.peak_compression, (2, 4)), rel=1e-9)
+        np.broadcast_to(flat.peak_compression, (2, 4)), rel=0, abs=rounding)
 
 
 def test_spectral_check_refuses_profiles_and_events(passive):
