@@ -21,8 +21,9 @@ itself. One step, with ``E = exp(A h)`` and ``E₂ = exp(A h/2)``:
     x⁺ = E x + h/6 (E G1 + 2 E₂ (G2 + G3) + G4)
 
 The metric integrals and the tracking state (no linear part) take the plain RK4 weights at
-the same stages. ``E`` and ``E₂`` are two 14×14 matrices per setup, computed once per solve
-and shared by every seed of the batch, so each product is one ``(14, 14) @ (14, B)`` GEMM.
+the same stages. ``E₂`` is one 14×14 matrix per setup (``E`` is applied as ``E₂ E₂``, below),
+computed once per solve and shared by every seed of the batch, so each product is one
+``(14, 14) @ (14, B)`` GEMM.
 Two identities make a step cheaper than the formula reads. ``A = [[0, I], [A_q, A_v]]`` and
 the field's first half is ``q' = q̇``, so ``g``'s first half vanishes: ``g`` is carried as its
 last seven rows, and ``A x`` and ``E₂ G1`` are ``(7, 14)`` and ``(14, 7)`` products (the
@@ -55,9 +56,9 @@ def _linear_part(args):
     return state_space(model)[0]
 
 
-def _propagators(a, h):
-    ah = a * h
-    return jax.scipy.linalg.expm(ah), jax.scipy.linalg.expm(0.5 * ah)
+def _half_step_propagator(a, h):
+    # E = exp(A h) is never formed: the step applies it as E₂ E₂ (module doc)
+    return jax.scipy.linalg.expm(0.5 * a * h)
 
 
 class Lawson4(diffrax.AbstractSolver):
@@ -75,9 +76,9 @@ class Lawson4(diffrax.AbstractSolver):
         (True, 'lawson4')
     """
 
-    # ``(A, E, E₂, h)`` computed before the solve (:meth:`with_propagators`), so that they are
+    # ``(A, E₂, h)`` computed before the solve (:meth:`with_propagators`), so that they are
     # constants of the step loop rather than part of its state: a reverse pass then stores
-    # the state alone at each checkpoint, not three 14×14 matrices beside it.
+    # the state alone at each checkpoint, not two 14×14 matrices beside it.
     propagators: tuple | None = None
 
     term_structure: ClassVar = diffrax.AbstractTerm
@@ -86,7 +87,7 @@ class Lawson4(diffrax.AbstractSolver):
     def with_propagators(self, args, h) -> Lawson4:
         """This solver with its propagators for steps of length ``h`` computed now."""
         a = _linear_part(args)
-        return Lawson4(propagators=(a, *_propagators(a, h), h))
+        return Lawson4(propagators=(a, _half_step_propagator(a, h), h))
 
     def order(self, terms):
         return 4
@@ -96,17 +97,16 @@ class Lawson4(diffrax.AbstractSolver):
             return None
         h = t1 - t0
         a = _linear_part(args)
-        e, e2 = _propagators(a, h)
-        return a, e, e2, h
+        return a, _half_step_propagator(a, h), h
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del made_jump
-        a, e_ref, e2_ref, h_ref = solver_state if self.propagators is None else self.propagators
+        a, e2_ref, h_ref = solver_state if self.propagators is None else self.propagators
         h = t1 - t0
-        # Precomputed for the engine's whole steps: no second pair of exponentials in the
-        # loop (expm is a large program to compile).
-        (_, e2), result = step_constants(
-            (e_ref, e2_ref), same_step(h, h_ref, t1), lambda: _propagators(a, h),
+        # Precomputed for the engine's whole steps: no second exponential in the loop (expm
+        # is a large program to compile).
+        e2, result = step_constants(
+            e2_ref, same_step(h, h_ref, t1), lambda: _half_step_propagator(a, h),
             precomputed=self.propagators is not None)
         half = 0.5 * h
         x0, acc0, tr0 = y0
