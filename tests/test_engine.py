@@ -104,6 +104,29 @@ def test_seeds_the_pilot_does_not_speak_for_are_checked_one_by_one(his):
 
 
 @pytest.mark.slow
+def test_a_coarse_seed_check_takes_every_seed_on_a_kink(passive):
+    # On a class E road the passive car's step (1.57 ms, 2 s) is a quarter of the pilot's
+    # first rung or less, so a seed check compares with twice the step, at half a solve a
+    # seed: every seed whose wheels lift is then checked, seeds 4-6 too, which lift for
+    # less of the run than the pilot's most exposed seed (the exposure sorts seeds only
+    # roughly), while the pilot's own seeds 0-3 never are.
+    from hics_jax.engine._accuracy import seed_exposure
+
+    road = h.RoadSpec(iso_class="E")
+    res = h.simulate(passive, SHORT, 8, road=road)
+    exposure = seed_exposure({k: np.asarray(v) for k, v in res.metrics.items()}, True, False)
+    step = res.step
+    assert step["rule"] == "pilot" and step["step"] < 2e-3
+    assert (exposure[4:] > 0).all() and (exposure[4:7] < step["exposure"]).all()
+    assert step["seeds_checked"] == 4 and step["seeds_unconverged"] == 0
+    # (the check's estimate against a tight reference: the test above); a refined seed
+    # keeps its finer solve, and only checked seeds are refined
+    steps = np.asarray(res.num_steps)
+    assert (steps[:4] == steps[0]).all() and (steps[4:] >= steps[0]).all()
+    assert np.sum(steps > steps[0]) == step["seeds_refined"]
+
+
+@pytest.mark.slow
 def test_auto_takes_rk4_where_lawson_holds_no_step(his, default_runs):
     # On a class E road the HIS's front tyres are off the ground most of the time and its
     # dampers past their knees: Lawson RK4's explicit rest is stiff, and no rung of its

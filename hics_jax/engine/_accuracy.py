@@ -26,6 +26,8 @@ fs-paper lap at the pilot's 0.45 ms: 13 of 100 seeds over 0.1%, the worst by 7.5
 driver therefore checks each such seed by itself after the run (:func:`check_seeds`): it
 solves it again at another step (coarser where that is safe, else finer), estimates its
 error from the difference, and refines that seed alone until its own estimate holds.
+Where the check is coarse, and so costs half a solve, every seed that meets a kink at all
+is checked, not only those more exposed than the pilot's (:func:`seeds_to_check`).
 """
 
 from __future__ import annotations
@@ -204,6 +206,34 @@ def seed_exposure(metrics: dict, lifts: bool, stops: bool) -> np.ndarray:
         if (lifts and k.startswith("contact_loss_")) or (stops and k.startswith("bump_stop_")):
             total = total + np.nan_to_num(np.asarray(v, float))
     return total
+
+
+def seeds_to_check(exposure: np.ndarray, seed_indices: np.ndarray,
+                   pilot_exposure: float | None, coarse: bool) -> np.ndarray:
+    """Which seeds of a run :func:`check_seeds` checks by itself, from their exposures.
+
+    Where the check is coarse (a solve at ``2h``: half a solve a seed), every seed that
+    meets a kink at all (``exposure > 0``). Where it is fine (a solve at ``h/1.5``: 1.5
+    solves a seed), only the seeds more exposed than the pilot's most exposed one
+    (``pilot_exposure``), which the pilot's bound does not speak for. The exposure sorts
+    seeds only roughly: on the HIS's lap, where every seed's lies within 0.8–1.1 of the
+    others', seed 15 at 0.97 of the pilot's was 5% over the tolerance; where a check is
+    cheap the run takes no such chance. Never the pilot's own seeds
+    (indices ``0 … PILOT_SEEDS - 1``): its bound is theirs.
+
+    Example:
+        >>> ex, idx = np.array([0.5, 0.0, 0.3, 0.5]), np.array([2, 10, 11, 12])
+        >>> seeds_to_check(ex, idx, 0.4, coarse=False).tolist()
+        [False, False, False, True]
+        >>> seeds_to_check(ex, idx, 0.4, coarse=True).tolist()
+        [False, False, True, True]
+    """
+    exposure = np.asarray(exposure, float)
+    if coarse or pilot_exposure is None:
+        exposed = exposure > 0.0
+    else:
+        exposed = exposure > pilot_exposure
+    return exposed & (np.asarray(seed_indices) >= PILOT_SEEDS)
 
 
 def _worst_per_seed(a: dict, b: dict) -> np.ndarray:

@@ -52,6 +52,7 @@ from ._accuracy import (
     pilot_start,
     seed_exposure,
     seed_ladder,
+    seeds_to_check,
     whole_step,
     whole_step_traced,
 )
@@ -966,8 +967,9 @@ def _kinks(setup: Setup) -> tuple[bool, bool]:
 def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, idx, master_seed,
                    n_dev: int, chunk: int, pilot_chunk: int | None, progress, label):
     """The run's solution with every seed the pilot does not speak for checked by itself
-    (``engine/_accuracy.py``: seeds more exposed to the kinks than the pilot's, solved again
-    at another step and refined where their own estimate misses), and the counts for the
+    (``engine/_accuracy.py``: seeds more exposed to the kinks than the pilot's, or every seed
+    on a kink where the check is coarse, solved again at another step and refined where
+    their own estimate misses), and the counts for the
     run's ``step`` record: ``seeds_checked``, ``seeds_refined`` (solved again at a finer
     step, which they keep) and ``seeds_unconverged`` (no step of :func:`seed_ladder` held).
     """
@@ -977,16 +979,16 @@ def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, 
     if not (lifts or stops):
         return out, found
     metrics = {k: np.asarray(v) for k, v in out.metrics.items()}
-    exposure = seed_exposure(metrics, lifts, stops)
-    limit = 0.0 if choice.exposure is None else choice.exposure
-    rows = np.flatnonzero((np.asarray(out.status) == 0) & (exposure > limit))
-    if len(rows) == 0:
-        return out, found
     h, duration = float(choice.step), float(cfg.duration)
     solver = cfg.solver
     h_stable = np.inf if solver.stability_limit is None else (
         solver.safety * float(setup_stability_bound(setup_c, solver)))
     h_check = coarser_check(h, pilot_start(h_stable, duration), duration)
+    rows = np.flatnonzero((np.asarray(out.status) == 0) & seeds_to_check(
+        seed_exposure(metrics, lifts, stops), np.asarray(idx), choice.exposure,
+        h_check is not None))
+    if len(rows) == 0:
+        return out, found
     solved = {}
     bar = _pilot_bar(progress, label, f"checking {len(rows)} seeds")
 
