@@ -72,7 +72,7 @@ def test_lawson_is_exact_for_the_linear_part():
     np.testing.assert_allclose(sol.ys[0][0], exact, rtol=1e-9, atol=1e-15)
 
 
-def test_lawson_step_is_the_textbook_formula():
+def test_lawson_step_is_the_textbook_formula(monkeypatch):
     # The step applies E as E2 E2 and carries g by its second half (q' = q̇ makes the first
     # vanish): on a nonlinear oscillator it must be Lawson RK4 as written in the module doc,
     # x+ = E x + h/6 (E G1 + 2 E2 (G2 + G3) + G4), with E = expm(A h).
@@ -92,15 +92,11 @@ def test_lawson_step_is_the_textbook_formula():
         pass
 
     hstep, x0 = 0.004, jnp.array([1e-2, -5e-3, 0.3, -0.2])
-    orig = L._linear_part
-    L._linear_part = lambda args: a
-    try:
-        term = diffrax.ODETerm(lambda t, y, args: (f(t, y[0]), jnp.zeros(1), jnp.zeros(1)))
-        y0 = (x0, jnp.zeros(1), jnp.zeros(1))
-        sol = diffrax.diffeqsolve(term, Lawson4(), 0.0, hstep, hstep, y0, args=(M(),),
-                                  saveat=diffrax.SaveAt(t1=True))
-    finally:
-        L._linear_part = orig
+    monkeypatch.setattr(L, "_linear_part", lambda args: a)
+    term = diffrax.ODETerm(lambda t, y, args: (f(t, y[0]), jnp.zeros(1), jnp.zeros(1)))
+    y0 = (x0, jnp.zeros(1), jnp.zeros(1))
+    sol = diffrax.diffeqsolve(term, Lawson4(), 0.0, hstep, hstep, y0, args=(M(),),
+                              saveat=diffrax.SaveAt(t1=True))
     e, e2 = jax.scipy.linalg.expm(a * hstep), jax.scipy.linalg.expm(a * hstep / 2)
 
     def g(t, x):
