@@ -333,10 +333,14 @@ def _damper(table: Any, rate: float, where: str) -> Damper:
     if law not in DAMPER_LAWS:
         raise ConfigError(f"{where} law: expected one of {', '.join(DAMPER_LAWS)}, got {law!r}")
     v = parse_table(table, DAMPER_SCHEMA, where)
+    asymmetry = 1.0 - 1.0 / math.sqrt(v["rebound_ratio"])
+    if not asymmetry < 1.0:  # a ratio so large that the asymmetry rounds to 1
+        raise ConfigError(f"{where} rebound_ratio: too large, the damper's asymmetry "
+                          f"1 - 1/sqrt(ratio) rounds to 1; got {v['rebound_ratio']!r}")
     f = _leaf
     return Damper(
         rate=f(rate),
-        asymmetry=f(1.0 - 1.0 / math.sqrt(v["rebound_ratio"])),
+        asymmetry=f(asymmetry),
         knee=f(v["knee_velocity"]),
         progressivity=float(v["progressivity"]),
         high_speed_ratio=f(v["high_speed_ratio"]),

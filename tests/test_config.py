@@ -84,6 +84,8 @@ BAD_CASES = [
     (('knee_velocity = "0.2 m/s"', 'knee_velocity = "0.2 m"'), ["knee_velocity", "dimension"]),
     (('model = "passive"', 'model = "semi-active"'), ["model"]),
     (('c_f = "794 N*s/m"', 'c_f = "794 N*s/m"\nzeta_f = 0.6'), ["c_f", "zeta_f"]),
+    # so large that the damper's asymmetry, 1 - 1/sqrt(ratio), rounds to 1 (found by the fuzz)
+    (("rebound_ratio = 3.0", "rebound_ratio = 1e33"), ["rebound_ratio", "too large"]),
 ]
 
 
