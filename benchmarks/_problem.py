@@ -157,7 +157,7 @@ def finalize_np(acc: np.ndarray, ref: np.ndarray, duration: float) -> np.ndarray
     msq_dev = acc[..., 1, :] / duration
     rms = np.sqrt(np.maximum(msq_dev + 2.0 * ref * mean_dev + ref * ref, 0.0))
     std = np.sqrt(np.maximum(msq_dev - mean_dev * mean_dev, 0.0))
-    return np.stack([rms, std], axis=-1).reshape(*rms.shape[:-1], 2 * N_OUT)
+    return np.stack([rms, std], axis=-1).reshape(*rms.shape[:-1], 2 * rms.shape[-1])
 
 
 def engine_metrics(res) -> np.ndarray:
@@ -269,7 +269,7 @@ _NUMBA_INLINE = os.environ.get("HICS_NUMBA_INLINE", "always")
 
 
 def _field(t, x, dx_out, dacc, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
-           v, wb, ed, fe):
+           v, wb, ed, fe, full):
     # road: front wheels at s + wb, rear at s (cubic Hermite, both tracks)
     s = v * t
     y0 = y1 = y2 = y3 = 0.0
@@ -336,7 +336,12 @@ def _field(t, x, dx_out, dacc, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads
     for k in range(7):
         dx_out[k] = x[7 + k]
         dx_out[7 + k] = ed[k] * minv[k]
-    # outputs minus ref, and their squares
+    # outputs minus ref, and their squares (full = False: the bounce's alone, at 0 and 1)
+    if not full:
+        d = x[0] - ref[0]
+        dacc[0] = d
+        dacc[1] = d * d
+        return
     for k in range(3):
         d = x[k] - ref[k]
         dacc[k] = d
@@ -353,8 +358,10 @@ def _field(t, x, dx_out, dacc, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads
         dacc[11 + w] = d3
         dacc[26 + w] = d3 * d3
 
-def _run(heights, slopes, dxr, x0, refs, PD, K, minv, kt, ct, loads, dp, v, wb, dt, T):
+def _run(heights, slopes, dxr, x0, refs, PD, K, minv, kt, ct, loads, dp, v, wb, dt, T,
+         full):
     ns = heights.shape[0]
+    n_acc = 30 if full else 2
     n = heights.shape[2]
     acc_out = np.zeros((ns, 30))
     nsteps = math.ceil(T / dt - 1e-12)
@@ -383,23 +390,23 @@ def _run(heights, slopes, dxr, x0, refs, PD, K, minv, kt, ct, loads, dp, v, wb, 
         for step in range(nsteps):
             half = 0.5 * hstep
             _field_nb(t, x, k1, a1, hts, slp, dxr, n, ref, PD, K, minv, kt, ct, loads, dp,
-                      v, wb, ed, fe)
+                      v, wb, ed, fe, full)
             for i in range(14):
                 xs[i] = x[i] + half * k1[i]
             _field_nb(t + half, xs, k2, a2, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                      loads, dp, v, wb, ed, fe)
+                      loads, dp, v, wb, ed, fe, full)
             for i in range(14):
                 xs[i] = x[i] + half * k2[i]
             _field_nb(t + half, xs, k3, a3, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                      loads, dp, v, wb, ed, fe)
+                      loads, dp, v, wb, ed, fe, full)
             for i in range(14):
                 xs[i] = x[i] + hstep * k3[i]
             _field_nb(t + hstep, xs, k4, a4, hts, slp, dxr, n, ref, PD, K, minv, kt, ct,
-                      loads, dp, v, wb, ed, fe)
+                      loads, dp, v, wb, ed, fe, full)
             c = hstep / 6.0
             for i in range(14):
                 x[i] += c * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
-            for i in range(30):
+            for i in range(n_acc):
                 acc[i] += c * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i])
             t = (step + 1) * hstep
         for i in range(30):
@@ -428,14 +435,25 @@ _prange = range
 
 
 def numba_run(prob: dict, road: dict, dt: float | None = None, duration: float | None = None,
-              idx=None) -> np.ndarray:
-    """Metrics (S, 30) of the Numba peer on the exported roads (all, or rows ``idx``)."""
+              idx=None, metrics: str = "all") -> np.ndarray:
+    """Metrics (S, 30) of the Numba peer on the exported roads (all, or rows ``idx``).
+
+    ``metrics="bounce"`` integrates the bounce's two integrals alone (a peer that keeps one
+    output metric, as the one that issue 14 quotes) and returns ``(S, 2)``: ``bounce_rms``,
+    ``bounce_std``.
+    """
+    if metrics not in ("all", "bounce"):
+        raise ValueError(f"metrics: expected 'all' or 'bounce', got {metrics!r}")
     run = numba_kernel()
     T = prob["duration"] if duration is None else duration
     dt = prob["dt_auto"] if dt is None else dt
     sl = slice(None) if idx is None else idx
+    full = metrics == "all"
     acc = run(road["heights"][sl], road["slopes"][sl], road["dx"], road["x0"][sl],
               road["ref"][sl], prob["PD"], prob["K"], 1.0 / prob["mass"], prob["k_tyre"],
               prob["c_tyre"], prob["loads"], prob["damper"], prob["speed"],
-              prob["wheelbase"], dt, T)
-    return finalize_np(acc.reshape(-1, 2, N_OUT), road["ref"][sl], T)
+              prob["wheelbase"], dt, T, full)
+    if full:
+        return finalize_np(acc.reshape(-1, 2, N_OUT), road["ref"][sl], T)
+    ref = road["ref"][sl][:, :1]
+    return finalize_np(acc[:, :2].reshape(-1, 2, 1), ref, T).reshape(-1, 2)

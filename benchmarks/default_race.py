@@ -9,7 +9,10 @@ second's roads and solve are also timed apart (``roads_s``, ``solve_s``); the se
 the Numba peer's run are also given per CPU second of the process (``seeds_per_cpu_s``,
 every thread), which the shared box's other tenants do not add to; ``--pairs N`` also
 alternates the engine's call and the peer's N times and gives the ratio per pair (its
-median moves far less than one run of each, a minute apart, on a shared box). The
+median moves far less than one run of each, a minute apart, on a shared box);
+``--peer-metrics bounce`` races a peer that keeps one output metric instead of all 30;
+``--his-pairs N`` alternates the HIS's call and the passive car's N times and gives their
+throughput ratio per pair (``his_over_passive``; its ``engine_seeds_per_s`` is the HIS's). The
 gradient cost is ``value_and_grad`` of a mean metric with respect to two setup parameters
 over the forward pass, both jitted on one device at the step the default chose (timed after
 a warm-up call, ``block_until_ready``; 7 interleaved repeats, best of each). Prints JSON;
@@ -49,11 +52,13 @@ def _cpu_timed(fn, *a):
     return out, time.perf_counter() - t, time.process_time() - c
 
 
-def numba_peer(name: str, seeds: int, duration: float):
+def numba_peer(name: str, seeds: int, duration: float, metrics: str = "all"):
     """The Numba RK4 peer (benchmarks/_problem.py) on the same linear-tyre bench model, at
     its own best step: the largest RK4 step that the engine's pilot shows to hold the
     tolerance (the peer's arithmetic is the engine's RK4 to rounding), or RK4's stable step
-    where that binds first (the HIS). Returns its figures and its compiled run (no args)."""
+    where that binds first (the HIS). ``metrics="bounce"``: the peer keeps one output metric
+    (the bounce's two integrals) instead of all 30. Returns its figures and its compiled run
+    (no args)."""
     import _problem as P
 
     sc = h.ConstantSpeed(duration=duration)
@@ -61,14 +66,14 @@ def numba_peer(name: str, seeds: int, duration: float):
                       solver=h.SolverConfig(method="rk4")).step
     prob = P.export_model(name, duration=duration)
     road = P.export_roads(prob, list(range(seeds)))
-    P.numba_run(prob, road, dt=best["step"], duration=0.05)  # compile
+    P.numba_run(prob, road, dt=best["step"], duration=0.05, metrics=metrics)  # compile
 
     def run():
-        return P.numba_run(prob, road, dt=best["step"])
+        return P.numba_run(prob, road, dt=best["step"], metrics=metrics)
 
     _, wall, cpu = _cpu_timed(run)
     return {"model": "bench (linear tyres)", "rk4_step": best, "seeds_per_s": seeds / wall,
-            "seeds_per_cpu_s": seeds / cpu,
+            "seeds_per_cpu_s": seeds / cpu, "metrics": metrics,
             "threads": int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count()))}, run
 
 
@@ -135,7 +140,7 @@ def roads_and_solve(setup, sc, seeds: int, res, chunk: int = 256) -> dict:
 
 
 def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = False,
-         bench: bool = False, pairs: int = 0) -> dict:
+         bench: bool = False, pairs: int = 0, peer_metrics: str = "all") -> dict:
     if bench:
         import _problem as P
 
@@ -152,7 +157,7 @@ def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = 
     out |= roads_and_solve(setup, sc, seeds, res)
     print(json.dumps({name: out}), flush=True)
     if numba:
-        out["numba"], peer = numba_peer(name, seeds, duration)
+        out["numba"], peer = numba_peer(name, seeds, duration, peer_metrics)
         if pairs:
             out["paired"] = paired_ratios(
                 lambda: h.simulate(setup, sc, seeds, progress=False), peer, seeds, pairs)
@@ -195,6 +200,11 @@ def main() -> None:
                    help="race the Numba peer too (on the bench models: linear tyres)")
     p.add_argument("--pairs", type=int, default=0,
                    help="with --numba: this many alternating engine/peer pairs, ratio per pair")
+    p.add_argument("--peer-metrics", choices=("all", "bounce"), default="all",
+                   help="with --numba: the peer integrates all 30 metrics, or the bounce's alone")
+    p.add_argument("--his-pairs", type=int, default=0,
+                   help="this many alternating bs19-his/bs19-passive calls (after the races), "
+                        "their throughput ratio per pair")
     p.add_argument("--no-grad", action="store_true")
     args = p.parse_args()
     h.enable_x64()
@@ -202,7 +212,18 @@ def main() -> None:
     for name in args.models.split(","):
         out["models"][name] = race(name, args.seeds, args.duration,
                                    0 if args.no_grad else args.grad_seeds, args.numba,
-                                   bench=args.numba, pairs=args.pairs)
+                                   bench=args.numba, pairs=args.pairs,
+                                   peer_metrics=args.peer_metrics)
+    if args.his_pairs:
+        sc = h.ConstantSpeed(duration=args.duration)
+        setups = {n: h.load_setup(n) for n in ("bs19-his", "bs19-passive")}
+        calls = {n: (lambda s=s: h.simulate(s, sc, args.seeds, progress=False))
+                 for n, s in setups.items()}
+        for fn in calls.values():  # compiled and the step chosen, if the races did not
+            fn()
+        # HIS throughput over the passive car's = the passive's time over the HIS's
+        out["his_over_passive"] = paired_ratios(calls["bs19-his"], calls["bs19-passive"],
+                                                args.seeds, args.his_pairs)
     print(json.dumps(out))
 
 

@@ -92,6 +92,9 @@ def test_peers_match_engine_short():
         # HIS's stable step does not divide 0.5 s, so this also checks that both take whole
         # steps of the duration.
         assert np.max(np.abs(P.numba_run(prob, road) / e - 1)) < 1e-10
+        # the one-metric peer keeps the bounce's two metrics, the same numbers
+        one = P.numba_run(prob, road, metrics="bounce")
+        assert one.shape == (2, 2) and np.max(np.abs(one / e[:, :2] - 1)) < 1e-10
         sp, _ = P.scipy_seed(prob, road, 0, 1e-9)
         assert np.max(np.abs(sp / e[0] - 1)[P.RMS_COLS]) < 1e-4
 
