@@ -1028,6 +1028,28 @@ def _checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, 
     return jax.tree_util.tree_map(jnp.asarray, full), found
 
 
+# Seed-steps of padding that a run of one chunk solves rather than compile a shape of its own
+# for a per-seed check: about what a compile costs on a CPU (5-13 s for a new batch shape on
+# two cores, at about a microsecond a seed-step and core for the paper's cars).
+PAD_SEED_STEPS = 10_000_000
+
+
+def _pads_whole_chunk(n_seeds: int, chunk: int, steps: int) -> bool:
+    """Whether a run of one chunk solves ``n_seeds`` seeds to check as that whole chunk, the
+    rest padded (the run's compiled program), rather than in a shape of their own: while the
+    padded seeds' ``steps`` cost less than a compile would (:data:`PAD_SEED_STEPS`). A small
+    run pads (the 20-seed study would compile a shape for each of its cars and scenarios:
+    70 s more); one chunk of 4,096 seeds does not (the passive car's 344 checked seeds solved
+    as 4,096 at 1.5 times the run's steps: 244 seeds/s in all instead of 418).
+
+    Example:
+        >>> _pads_whole_chunk(72, 256, 7362), _pads_whole_chunk(344, 4096, 9000)
+        (True, False)
+    """
+    padded = (chunk - n_seeds % chunk) % chunk
+    return padded * steps <= PAD_SEED_STEPS
+
+
 def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, chunk: int,
                  pilot_chunk: int | None, single: bool = False) -> BatchSolution:
     """``job`` on some of the run's seeds at ``step``: a few in groups of the pilot's batch
@@ -1037,12 +1059,12 @@ def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, c
     setup, man, cfg, _ = job
     if len(seeds) > max(PILOT_SEEDS, chunk // 16):
         # The run's chunks, and the rest in one of a multiple of an eighth of a chunk: at
-        # most eight more shapes to compile, and at most an eighth of a chunk padded. A run
-        # of one chunk pads the rest to its own chunk instead: a compile costs seconds (the
-        # 20-seed study compiled a shape for each of its cars and scenarios: 70 s more),
-        # solving a few padded seeds of a small run milliseconds.
+        # most eight more shapes to compile, and at most an eighth of a chunk padded; a run
+        # of one chunk may pad the rest to its own chunk instead (_pads_whole_chunk).
+        pad_whole = single and _pads_whole_chunk(len(seeds), chunk,
+                                                 math.ceil(cfg.duration / step))
         whole = len(seeds) // chunk * chunk
-        step_c = chunk if single else max(n_dev, chunk // 8 // n_dev * n_dev)
+        step_c = chunk if pad_whole else max(n_dev, chunk // 8 // n_dev * n_dev)
         parts = []
         if whole:
             parts.append(_run_chunks([(setup, man, cfg, step)], seeds[:whole], master_seed,
