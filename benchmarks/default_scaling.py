@@ -10,8 +10,9 @@ is fixed when JAX starts, and the peak RSS is then that configuration's):
 - the peak RSS after each batch (``VmHWM``, reset before each batch where the kernel allows);
 - FLOPs per step: XLA's ``cost_analysis()`` of the engine's batch-last vector field per seed,
   times four stages, plus the method's own linear algebra counted by hand (RK4: the stage
-  sums, ``throughput.RK4_COMBINE``; Lawson RK4: also ten ``(14, 14) @ (14,)`` products), and
-  per seed at the chosen step; the fraction of the CPU's peak by ``throughput.machine()``.
+  sums, ``throughput.RK4_COMBINE``; Lawson RK4: also ten ``(14, 14) @ (14,)`` products; for
+  ``linear-rk4``, XLA's count of one whole compiled step instead), and per seed at the chosen
+  step; the fraction of the CPU's peak by ``throughput.machine()``.
 
 ``--big N`` adds one run of N seeds at the default chunking (256) on the most devices, for the
 first model only (a chunk of 65,536 would hold 25 GB of roads: the engine never takes one).
@@ -58,6 +59,36 @@ def _field_flops(setup, B: int = 256) -> float:
     return float(ca["flops"]) / B
 
 
+def _linear_step_flops(setup, h_step: float, B: int = 256) -> float:
+    """XLA's FLOPs for one step of ``linear-rk4`` (``engine/_linear_rk4.py``: the propagator
+    product, the road at two points, the outputs, the integrals and the contact tracking),
+    per seed; the step's maps are precomputed, as the engine does for a fixed step."""
+    import diffrax
+    import jax
+    import jax.numpy as jnp
+
+    import hics_jax as h
+    from hics_jax.engine import _simulate as S
+    from hics_jax.engine._linear_rk4 import LinearRK4
+    from hics_jax.models import build_model
+
+    setup_c, man = S.prepare(setup, h.ConstantSpeed())
+    st = S.BatchConfig.for_trace(man, None, h.SolverConfig(method="rk4"))
+    roads = S.make_roads(jnp.arange(B), jnp.asarray(0), st, jnp.float64)
+    model, veh = build_model(setup_c), S._drive(setup_c.vehicle)
+    x0, ref = S._initial_batch(model, veh, man, roads)
+    args = (model, veh, man, roads, ref)
+    y0 = (x0, jnp.zeros((2, len(S.OUTPUTS), B)), S.track_start(S._observe(jnp.zeros(()), x0, args)))
+    term = diffrax.ODETerm(S._vector_field)
+    solver = LinearRK4().with_maps(args, jnp.asarray(h_step))
+    t0, t1 = jnp.asarray(0.0), jnp.asarray(h_step)
+    state = solver.init(term, t0, t1, y0, args)
+    f = jax.jit(lambda y, s: solver.step(term, t0, t1, y, args, s, False)[0])
+    ca = f.lower(y0, state).compile().cost_analysis()
+    ca = ca[0] if isinstance(ca, list | tuple) else ca
+    return float(ca["flops"]) / B
+
+
 def child(args) -> None:
     import jax
 
@@ -100,8 +131,12 @@ def child(args) -> None:
                       "seeds_per_s": args.big / wall, "peak_rss_mib": T.hwm_mib(),
                       "ok": int(res.ok.sum())}
         print(json.dumps({args.model: {n_dev: {"big": out["big"]}}}), flush=True)
-    field = _field_flops(setup)
-    per_step = 4 * field + T.RK4_COMBINE
+    if out["solver"] == "linear-rk4":  # one product a step, not four field evaluations
+        field = None
+        per_step = _linear_step_flops(setup, out["step"]["step"])
+    else:
+        field = _field_flops(setup)
+        per_step = 4 * field + T.RK4_COMBINE
     if out["solver"].startswith("lawson"):
         per_step += LAWSON_MATVECS * 2 * 14 * 14
     steps = round(args.duration / out["step"]["step"])
