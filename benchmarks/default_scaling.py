@@ -37,9 +37,9 @@ HERE = Path(__file__).resolve().parent
 LAWSON_MATVECS = 10  # (14, 14) @ (14,) products per Lawson RK4 step (engine/_lawson.py)
 
 
-def _field_flops(setup, B: int = 256) -> float:
-    """XLA's FLOPs for one evaluation of the engine's batch-last vector field, per seed."""
-    import jax
+def _batch_state(setup, B: int, drive: bool = False):
+    """The engine's ``(args, y0)`` for ``B`` seeds of ``setup`` on the paper's road, batch last
+    (``drive``: the vehicle as the engine's solve holds it)."""
     import jax.numpy as jnp
 
     import hics_jax as h
@@ -49,14 +49,31 @@ def _field_flops(setup, B: int = 256) -> float:
     setup_c, man = S.prepare(setup, h.ConstantSpeed())
     st = S.BatchConfig.for_trace(man, None, h.SolverConfig(method="rk4"))
     roads = S.make_roads(jnp.arange(B), jnp.asarray(0), st, jnp.float64)
-    model, veh = build_model(setup_c), setup_c.vehicle
+    model = build_model(setup_c)
+    veh = S._drive(setup_c.vehicle) if drive else setup_c.vehicle
     x0, ref = S._initial_batch(model, veh, man, roads)
     args = (model, veh, man, roads, ref)
     y0 = (x0, jnp.zeros((2, len(S.OUTPUTS), B)), S.track_start(S._observe(jnp.zeros(()), x0, args)))
-    f = jax.jit(lambda t, y, a: S._vector_field(t, y, a))
-    ca = f.lower(jnp.asarray(1.0), y0, args).compile().cost_analysis()
+    return args, y0
+
+
+def _flops(jitted, *example, per: int) -> float:
+    """XLA's ``cost_analysis()`` FLOPs of ``jitted`` at ``example``, divided by ``per``."""
+    ca = jitted.lower(*example).compile().cost_analysis()
     ca = ca[0] if isinstance(ca, list | tuple) else ca
-    return float(ca["flops"]) / B
+    return float(ca["flops"]) / per
+
+
+def _field_flops(setup, B: int = 256) -> float:
+    """XLA's FLOPs for one evaluation of the engine's batch-last vector field, per seed."""
+    import jax
+    import jax.numpy as jnp
+
+    from hics_jax.engine import _simulate as S
+
+    args, y0 = _batch_state(setup, B)
+    f = jax.jit(lambda t, y, a: S._vector_field(t, y, a))
+    return _flops(f, jnp.asarray(1.0), y0, args, per=B)
 
 
 def _linear_step_flops(setup, h_step: float, B: int = 256) -> float:
@@ -67,26 +84,16 @@ def _linear_step_flops(setup, h_step: float, B: int = 256) -> float:
     import jax
     import jax.numpy as jnp
 
-    import hics_jax as h
     from hics_jax.engine import _simulate as S
     from hics_jax.engine._linear_rk4 import LinearRK4
-    from hics_jax.models import build_model
 
-    setup_c, man = S.prepare(setup, h.ConstantSpeed())
-    st = S.BatchConfig.for_trace(man, None, h.SolverConfig(method="rk4"))
-    roads = S.make_roads(jnp.arange(B), jnp.asarray(0), st, jnp.float64)
-    model, veh = build_model(setup_c), S._drive(setup_c.vehicle)
-    x0, ref = S._initial_batch(model, veh, man, roads)
-    args = (model, veh, man, roads, ref)
-    y0 = (x0, jnp.zeros((2, len(S.OUTPUTS), B)), S.track_start(S._observe(jnp.zeros(()), x0, args)))
+    args, y0 = _batch_state(setup, B, drive=True)
     term = diffrax.ODETerm(S._vector_field)
     solver = LinearRK4().with_maps(args, jnp.asarray(h_step))
     t0, t1 = jnp.asarray(0.0), jnp.asarray(h_step)
     state = solver.init(term, t0, t1, y0, args)
     f = jax.jit(lambda y, s: solver.step(term, t0, t1, y, args, s, False)[0])
-    ca = f.lower(y0, state).compile().cost_analysis()
-    ca = ca[0] if isinstance(ca, list | tuple) else ca
-    return float(ca["flops"]) / B
+    return _flops(f, y0, state, per=B)
 
 
 def child(args) -> None:
