@@ -175,6 +175,18 @@ def test_renamed_setup_does_not_recompile(passive):
     assert [r.step["rule"] for r in fixed] == ["fixed", "fixed"]
     assert [r.step["step"] for r in fixed] == [4e-3, 2e-3]
     assert np.all(fixed[0].metrics["pitch_rms"] != fixed[1].metrics["pitch_rms"])
+    # Parameters are data: another speed, another duration (the road table and the trace
+    # padded to one shape, the duration an argument) and another stiffness reuse the one
+    # program, and each gives its own numbers.
+    stiffer = dataclasses.replace(passive, suspension=dataclasses.replace(
+        passive.suspension, k_f=1.3 * passive.suspension.k_f))
+    others = [h.simulate(passive, h.ConstantSpeed(speed=20.0, duration=1.0), 2, devices=1),
+              h.simulate(passive, h.ConstantSpeed(speed=25.0, duration=0.8), 2, devices=1),
+              h.simulate(stiffer, SHORT, 2, devices=1)]
+    assert S._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
+    for r in others:
+        assert r.ok.all() and np.all(r.metrics["pitch_rms"] != first.metrics["pitch_rms"])
+    assert others[1].step["step"] is not None and others[1].scenario["duration_s"] == 0.8
 
 
 @pytest.mark.slow

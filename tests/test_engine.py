@@ -160,7 +160,9 @@ def test_roads_written_into_the_last_table_are_make_roads(monkeypatch, passive):
     monkeypatch.setattr(S, "ROAD_GROUP_BYTES", 9 * per_seed)
     for n in (18, 5):
         idx = jnp.arange(n) + 3
-        want = road_batch(jax.vmap(lambda i: S._make_road(i, ms, cfg, jnp.float64))(idx))
+        # padded to the solve's shape ladder (engine/_shapes.py): 720 nodes in a 1,024 table
+        want = road_batch(jax.vmap(lambda i: S._make_road(i, ms, cfg, jnp.float64))(idx),
+                          S.bucket(720))
         old = jax.tree_util.tree_map(jnp.zeros_like, want)
         got = jax.jit(lambda t, i: S.make_roads_into(t, i, ms, cfg), donate_argnums=0)(old, idx)
         fresh = S.make_roads(idx, ms, cfg)

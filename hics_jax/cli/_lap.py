@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> dict:
         "a_long_max_mps2": float(np.max(a_long)),
         "a_long_min_mps2": float(np.min(a_long)),
         "n_points": trace.n_points,
-        "dt_s": trace.dt,
+        "dt_s": float(trace.dt),
         "out": out,
         "plots": plots,
     }

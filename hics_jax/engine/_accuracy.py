@@ -633,7 +633,7 @@ def whole_step(h: float, duration: float) -> float:
     return float(duration / np.ceil(duration / h - WHOLE_STEP_SLACK))
 
 
-def whole_step_traced(h: jax.Array, duration: float) -> jax.Array:
+def whole_step_traced(h: jax.Array, duration: float | jax.Array) -> jax.Array:
     """:func:`whole_step` of a traced step, inside a compiled solve.
 
     Example:

@@ -115,7 +115,7 @@ def output_matrices(
 
 
 def finalize(
-    acc: Float[Array, "2 15"], ref: Float[Array, "15"], duration: float
+    acc: Float[Array, "2 15"], ref: Float[Array, "15"], duration: Float[ArrayLike, ""]
 ) -> dict[str, Array]:
     """Turn the two integrals per output into ``*_rms`` and ``*_std`` metrics.
 
@@ -238,7 +238,8 @@ def track_step(
     ])
 
 
-def finalize_tracking(track: Float[Array, "24 ..."], duration: float) -> dict[str, Array]:
+def finalize_tracking(track: Float[Array, "24 ..."],
+                      duration: Float[ArrayLike, ""]) -> dict[str, Array]:
     """The :data:`CONTACT_METRICS` from the tracking state at the end of the run."""
     out = {}
     for i, w in enumerate(WHEELS):

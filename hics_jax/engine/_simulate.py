@@ -32,6 +32,8 @@ from ..inputs import (
     Road,
     RoadBatch,
     iso8608_road,
+    pad_road,
+    pad_trace,
     road_batch,
 )
 from ..inputs._events import RoadEvent, check_road_inputs, compose_road
@@ -53,7 +55,6 @@ from ._accuracy import (
     seed_exposure,
     seed_ladder,
     seeds_to_check,
-    whole_step,
     whole_step_traced,
 )
 from ._excitation import drive as _drive
@@ -71,6 +72,7 @@ from ._metrics import (
     track_step,
 )
 from ._results import Results
+from ._shapes import bucket, duration_bucket
 from ._solver import SolverConfig
 from ._stability import setup_stability_bound, stability_bound, stable_step
 
@@ -308,15 +310,19 @@ def make_roads(
         >>> import jax.numpy as jnp, hics_jax
         >>> from hics_jax.engine import BatchConfig, make_roads
         >>> cfg = BatchConfig.for_trace(hics_jax.ConstantSpeed(duration=1.0).trace())
-        >>> make_roads(jnp.arange(3), jnp.asarray(0), cfg).nodes.shape  # 35 m: 700 nodes
-        (721, 4, 3)
+        >>> # 35 m: 720 nodes, padded to the next power of two (engine/_shapes.py)
+        >>> make_roads(jnp.arange(3), jnp.asarray(0), cfg).nodes.shape
+        (1025, 4, 3)
     """
     dtype = run_dtype(dtype)
     n = seed_indices.shape[0]
 
     def at_once(idx):
         roads = jax.vmap(lambda i: _make_road(i, master_seed, config, dtype))(idx)
-        return roads if config.solver.adaptive else road_batch(roads)
+        # padded to the ladder's size, so that roads of nearby lengths (another speed or
+        # duration) share one compiled solve: it never reads past a road's own end
+        n_nodes = bucket(roads.n_points)
+        return pad_road(roads, n_nodes) if config.solver.adaptive else road_batch(roads, n_nodes)
 
     if config.solver.adaptive:
         return at_once(seed_indices)
@@ -406,8 +412,8 @@ def _record(t, x, model, vehicle, man, road):
     return jnp.concatenate([outputs(model, x[:7], x[7:], y, y_rate), y])
 
 
-def _finish(acc, ref, track, st: BatchConfig, solved):
-    metrics = finalize(acc, ref, st.duration) | finalize_tracking(track, st.duration)
+def _finish(acc, ref, track, duration, solved):
+    metrics = finalize(acc, ref, duration) | finalize_tracking(track, duration)
     return metrics, seed_status(metrics, solved)
 
 
@@ -452,7 +458,9 @@ def _adjoint(cfg: SolverConfig, y0, max_steps: int):
     return diffrax.RecursiveCheckpointAdjoint()
 
 
-def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
+def _solve(term, y0, args, st: BatchConfig, duration, record=None, dt0=None):
+    """One diffrax solve to ``duration`` (data); ``st.duration`` is its static horizon, at
+    or above it, which sizes the step budget."""
     cfg = st.solver
     dtype = y0[0].dtype
     if dt0 is not None and not cfg.adaptive and cfg.dt is None:
@@ -466,7 +474,7 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
         max_steps = cfg.max_steps(st.duration)
     subs = [diffrax.SubSaveAt(t1=True)]
     if st.n_save:
-        ts = jnp.linspace(0.0, st.duration, st.n_save, dtype=dtype)
+        ts = jnp.linspace(0.0, duration, st.n_save, dtype=dtype)
         subs.append(diffrax.SubSaveAt(ts=ts, fn=record))
     solver = cfg.solver()
     if isinstance(solver, Lawson4) and dt0 is not None and not cfg.adaptive:
@@ -480,7 +488,7 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
         term,
         solver,
         t0=jnp.zeros((), dtype),
-        t1=jnp.asarray(st.duration, dtype),
+        t1=jnp.asarray(duration, dtype),
         dt0=jnp.asarray(cfg.first_step if dt0 is None else dt0, dtype),
         y0=y0,
         args=args,
@@ -492,7 +500,7 @@ def _solve(term, y0, args, st: BatchConfig, record=None, dt0=None):
     )
 
 
-def _solve_one(setup: Setup, man: LapTrace, road: Road, st: BatchConfig):
+def _solve_one(setup: Setup, man: LapTrace, road: Road, st: BatchConfig, duration):
     """Adaptive methods: one solve per seed, so each seed has its own step sizes."""
     model = build_model(setup)
     vehicle = _drive(setup.vehicle)
@@ -505,15 +513,15 @@ def _solve_one(setup: Setup, man: LapTrace, road: Road, st: BatchConfig):
         model, vehicle, man, road, _ = args
         return _record(t, state[0], model, vehicle, man, road)
 
-    sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, record)
-    metrics, status = _finish(sol.ys[0][1][-1], ref, sol.ys[0][2][-1], st,
+    sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, duration, record)
+    metrics, status = _finish(sol.ys[0][1][-1], ref, sol.ys[0][2][-1], duration,
                               sol.result == diffrax.RESULTS.successful)
     hist = sol.ys[1] if st.n_save else None
     return metrics, status, sol.stats["num_steps"], hist
 
 
 def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchConfig,
-                       step=None):
+                       duration, step=None):
     """Fixed-step methods: one solve whose state holds the whole batch, batch last.
 
     With a fixed step nothing couples the seeds (there is no error norm), so each seed's
@@ -541,7 +549,7 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
         # The driver's accuracy-chosen step (engine/_accuracy.py), a dynamic argument so
         # every setup and step share one compiled function; still checked for stability.
         dt = jnp.asarray(step, dtype)
-        dt = whole_step_traced(dt, st.duration)
+        dt = whole_step_traced(dt, duration)
         too_stiff = dt < cfg.dt_min
         if cfg.stability_limit is not None:
             too_stiff |= dt > stability_bound(model, cfg)
@@ -552,22 +560,22 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
         dt = stable_step(model, cfg)
         too_stiff = dt < cfg.dt_min  # the step budget is sized for dt_min: flag, don't crawl
         dt = jnp.maximum(dt, jnp.asarray(cfg.dt_min, dt.dtype))
-        dt = whole_step_traced(dt, st.duration)
+        dt = whole_step_traced(dt, duration)
     else:
         # A step the user fixed beyond the stability bound would give finite but wrong
         # numbers: flag the seeds instead of returning them. Rounded down to whole steps,
         # so that every step has the same length (see whole_step).
-        dt = jnp.asarray(whole_step(cfg.dt, st.duration), dtype)
+        dt = whole_step_traced(jnp.asarray(cfg.dt, dtype), jnp.asarray(duration, dtype))
         if cfg.stability_limit is None:  # a diffrax solver object: its region is not known
             too_stiff = jnp.zeros((), bool)
         else:
             too_stiff = dt > stability_bound(model, cfg)
-    sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, record, dt0=dt)
+    sol = _solve(diffrax.ODETerm(_vector_field), state0, args, st, duration, record, dt0=dt)
     ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff
     solved = jnp.broadcast_to(ok, (n_seeds,))
     acc = jnp.transpose(sol.ys[0][1][-1], (2, 0, 1))  # (B, 2, 15)
     track = sol.ys[0][2][-1].T  # (B, 24)
-    metrics, status = jax.vmap(lambda a, r, tr, ok: _finish(a, r, tr, st, ok))(
+    metrics, status = jax.vmap(lambda a, r, tr, ok: _finish(a, r, tr, duration, ok))(
         acc, ref.T, track, solved)
     steps = jnp.broadcast_to(sol.stats["num_steps"], (n_seeds,))
     hist = jnp.transpose(sol.ys[1], (2, 0, 1)) if st.n_save else None  # (B, n_save, 19)
@@ -599,6 +607,7 @@ def solve_batch(
     config: BatchConfig,
     roads: Road | RoadBatch | None = None,
     step: Float[Array, ""] | None = None,
+    duration: Float[ArrayLike, ""] | None = None,
 ) -> BatchSolution:
     """The pure core of the engine: one batch of road seeds, solved, to metric arrays.
 
@@ -618,6 +627,9 @@ def solve_batch(
             one generation between setups; None generates them here.
         step: a fixed step (a traced scalar) for a fixed-step method whose ``dt`` is None,
             instead of the a-priori stable step; seeds are flagged if it is unstable.
+        duration: the run's length, s, as data (a traced scalar may serve many runs); at
+            most ``config.duration``, which then only bounds the step budget. Default:
+            ``config.duration``.
 
     Example:
         >>> import jax, jax.numpy as jnp, hics_jax
@@ -634,10 +646,12 @@ def solve_batch(
     """
     if roads is None:
         roads = make_roads(seed_indices, master_seed, config, trace.v.dtype)
+    if duration is None:
+        duration = config.duration
     if config.solver.adaptive:
-        one = jax.vmap(lambda road: _solve_one(setup, trace, road, config))
+        one = jax.vmap(lambda road: _solve_one(setup, trace, road, config, duration))
         return BatchSolution(*one(roads))
-    return BatchSolution(*_solve_fixed_batch(setup, trace, roads, config, step))
+    return BatchSolution(*_solve_fixed_batch(setup, trace, roads, config, duration, step))
 
 
 def _road_specs(st: BatchConfig):
@@ -659,24 +673,51 @@ def _sharded(core, n_devices, in_specs, out_specs):
 
 
 def _compiled(st: BatchConfig, n_devices: int):
-    """One jitted chunk function per static configuration (shared across calls and tests).
+    """The chunk function for ``st``: ``(setup, trace, roads, step) -> BatchSolution``.
 
     It takes the chunk's roads from :func:`_compiled_roads`, so setups on the same seeds
-    share one generation. The road spec is no part of its key: the solve reads the roads it
-    is given and nothing else of the spec, so a study over road classes (or profiles of one
-    length) compiles its solve once.
+    share one generation. Every number is data to the program it runs: the setup, the step,
+    the roads, the trace and the duration. Its key (:func:`solve_key`) keeps only what fixes
+    the program: the solver, ``n_save``, and the duration's rung of the shape ladder
+    (engine/_shapes.py: the next power of two), which bounds the step budget. The trace is padded to the ladder's
+    length as the roads are (:func:`make_roads`), so another speed, duration, road class or
+    profile of a nearby length compiles no solve.
     """
-    return _compiled_solve(dataclasses.replace(st, road=_ANY_ROAD), n_devices)
+    fn = _compiled_solve(solve_key(st), n_devices)
+    duration = float(st.duration)
+
+    def run(setup, man, roads, step):
+        man = pad_trace(man, bucket(man.n_points))
+        return fn(setup, man, roads, step, jnp.asarray(duration, man.v.dtype))
+
+    return run
 
 
 _ANY_ROAD = RoadSpec()  # stands in for every road spec in the solve's key
 
 
+def solve_key(st: BatchConfig) -> BatchConfig:
+    """The part of a configuration that fixes a compiled solve's program: the road spec and
+    length are the roads' (an argument), the duration is data below its rung.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.engine import BatchConfig
+        >>> a = BatchConfig.for_trace(hics_jax.ConstantSpeed(speed=25.0, duration=24.0).trace())
+        >>> b = BatchConfig.for_trace(hics_jax.ConstantSpeed(speed=20.0, duration=23.0).trace())
+        >>> solve_key(a) == solve_key(b), solve_key(a).duration
+        (True, 32.0)
+    """
+    return dataclasses.replace(st, road=_ANY_ROAD, road_length=0.0,
+                               duration=duration_bucket(st.duration))
+
+
 @lru_cache(maxsize=32)
 def _compiled_solve(st: BatchConfig, n_devices: int):
 
-    def solve_chunk(setup, man, roads, step):
-        return solve_batch(setup, man, None, None, st, roads=roads, step=step)
+    def solve_chunk(setup, man, roads, step, duration):
+        return solve_batch(setup, man, None, None, st, roads=roads, step=step,
+                           duration=duration)
 
     if n_devices <= 1:
         return filter_jit(solve_chunk)
@@ -684,7 +725,7 @@ def _compiled_solve(st: BatchConfig, n_devices: int):
 
     rep, shard = PartitionSpec(), PartitionSpec("seeds")
     return filter_jit(
-        _sharded(solve_chunk, n_devices, (rep, rep, _road_specs(st), rep), shard))
+        _sharded(solve_chunk, n_devices, (rep, rep, _road_specs(st), rep, rep), shard))
 
 
 def _jit_roads(generate, st: BatchConfig, n_devices: int, in_specs, **jit_kwargs):

@@ -488,8 +488,34 @@ class RoadBatch(eqx.Module):
         return self.nodes.shape[0] - 1
 
 
-def road_batch(roads: Road) -> RoadBatch:
-    """Stack vmapped roads (``heights`` of shape ``(B, 2, N)``) into a :class:`RoadBatch`.
+def _periodic_index(n: int, n_points: int | None) -> np.ndarray:
+    """Node indices that continue a period of ``n`` nodes to ``n_points`` (default ``n``)
+    nodes, plus the repeat of node 0 that closes the last cell."""
+    return np.arange((n if n_points is None else max(int(n_points), n)) + 1) % n
+
+
+def pad_road(road: Road, n_points: int) -> Road:
+    """The road continued periodically to ``n_points`` nodes (``heights`` of any batch
+    shape ``(..., 2, N)``): a run that never wraps its road reads the same numbers, and a
+    compiled solve takes roads of many lengths at one padded shape.
+
+    Example:
+        >>> road = iso8608_road(0, length=50.0)
+        >>> long = pad_road(road, 1100)
+        >>> long.n_points, bool(jnp.all(road_eval(long, 31.7)[0] == road_eval(road, 31.7)[0]))
+        (1100, True)
+    """
+    n = road.n_points
+    if n_points <= n:
+        return road
+    idx = _periodic_index(n, n_points)[:-1]
+    return Road(heights=road.heights[..., idx], slopes=road.slopes[..., idx], dx=road.dx,
+                s0=road.s0)
+
+
+def road_batch(roads: Road, n_points: int | None = None) -> RoadBatch:
+    """Stack vmapped roads (``heights`` of shape ``(B, 2, N)``) into a :class:`RoadBatch`,
+    continued periodically to ``n_points`` nodes where that is given (see :func:`pad_road`).
 
     The nodes are stored in float32 whatever the roads' dtype. A node then carries a relative
     rounding of at most 2⁻²⁴ (6e-8: 0.3 nm on a class-A road's 5 mm RMS), four orders of
@@ -511,7 +537,11 @@ def road_batch(roads: Road) -> RoadBatch:
     f32 = jnp.float32
     tab = jnp.concatenate([roads.heights.astype(f32), (roads.slopes * roads.dx).astype(f32)],
                           axis=1)  # (B, 4, N)
-    tab = jnp.concatenate([tab, tab[..., :1]], axis=-1)
+    n = tab.shape[-1]
+    if n_points is None or n_points <= n:
+        tab = jnp.concatenate([tab, tab[..., :1]], axis=-1)
+    else:  # continued periodically to the padded length (see pad_road)
+        tab = tab[..., _periodic_index(n, n_points)]
     return RoadBatch(jnp.transpose(tab, (2, 1, 0)), roads.dx, roads.s0)
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
@@ -40,6 +41,11 @@ TRACE_COLUMNS = ("t", "v", "a_long", "a_lat")
 STEP_JERK = 1000.0  # m/s³: a faster change of a_long or a_lat is taken as a step
 
 
+def _as_leaf(x):
+    """A number as a 0-d array leaf (a traced or JAX array is kept as it is)."""
+    return x if isinstance(x, jax.Array) else np.asarray(x, dtype=np.float64)
+
+
 class LapTrace(eqx.Module):
     """A manoeuvre on a uniform time grid ``t = 0, dt, …, lap_time``.
 
@@ -49,7 +55,9 @@ class LapTrace(eqx.Module):
         v: speed, m/s.
         a_long: longitudinal acceleration, m/s², forward positive.
         a_lat: lateral acceleration, m/s², positive toward the left.
-        dt: grid step, s (static).
+        dt: grid step, s: a 0-d array, so that a trace of another duration or grid step
+            (another constant speed run, another lap) is data to a compiled solve, not a
+            constant in it.
         name: a label (static).
 
     Example:
@@ -65,7 +73,7 @@ class LapTrace(eqx.Module):
     v: Float[Array, " M"]
     a_long: Float[Array, " M"]
     a_lat: Float[Array, " M"]
-    dt: float = eqx.field(static=True)
+    dt: Float[ArrayLike, ""] = eqx.field(converter=_as_leaf)
     name: str = eqx.field(static=True, default="trace")
 
     @property
@@ -136,21 +144,55 @@ def trace_eval(trace: LapTrace, t: Float[ArrayLike, ""]) -> TraceSample:
     t = t.astype(dtype)
     s_arr, v_arr = trace.s.astype(dtype), trace.v.astype(dtype)
     last = trace.t.shape[0] - 1
-    t_end = jnp.asarray(last * trace.dt, dtype)
+    dt = jnp.asarray(trace.dt, dtype)
+    t_end = last * dt
     tc = jnp.clip(t, 0.0, t_end)
-    k = jnp.clip(jnp.floor(tc / trace.dt).astype(jnp.int32), 0, last - 1)
-    tau = tc - k.astype(dtype) * trace.dt
-    w = tau / trace.dt
+    k = jnp.clip(jnp.floor(tc / dt).astype(jnp.int32), 0, last - 1)
+    tau = tc - k.astype(dtype) * dt
+    w = tau / dt
 
     def lerp(x):
         x = x.astype(dtype)
         return x[k] + w * (x[k + 1] - x[k])
 
     v0, v1 = v_arr[k], v_arr[k + 1]
-    s = s_arr[k] + tau * v0 + 0.5 * tau * tau * (v1 - v0) / trace.dt
+    s = s_arr[k] + tau * v0 + 0.5 * tau * tau * (v1 - v0) / dt
     v = v0 + w * (v1 - v0)
     s = s + v * (t - tc)  # held speed outside the trace
     return TraceSample(s=s, v=v, a_long=lerp(trace.a_long), a_lat=lerp(trace.a_lat))
+
+
+def pad_trace(trace: LapTrace, n_points: int) -> LapTrace:
+    """The trace continued to ``n_points`` points past its end, as :func:`trace_eval`
+    already reads it there: end values held, ``s`` growing at the end speed. Within
+    ``[0, lap_time]`` it evaluates to the same numbers, so a compiled solve can take traces
+    of many lengths at one padded shape (its ``lap_time`` is then the padded one: keep the
+    run's duration apart).
+
+    Example:
+        >>> import numpy as np
+        >>> tr = trace_from_arrays(np.array([0.0, 1.0, 2.0]), np.array([10.0, 12.0, 14.0]),
+        ...                        np.full(3, 2.0), np.zeros(3))
+        >>> long = pad_trace(tr, 5)
+        >>> long.n_points, [float(x) for x in long.s[2:]]
+        (5, [24.0, 38.0, 52.0])
+        >>> float(trace_eval(long, 1.5).s) == float(trace_eval(tr, 1.5).s)
+        True
+    """
+    extra = int(n_points) - trace.n_points
+    if extra <= 0:
+        return trace
+    xp = jnp if any(isinstance(x, jax.Array) for x in (trace.t, trace.v)) else np
+    k = xp.arange(1, extra + 1, dtype=trace.t.dtype) * xp.asarray(trace.dt, trace.t.dtype)
+
+    def held(x):
+        return xp.concatenate([x, xp.broadcast_to(x[-1:], (extra,))])
+
+    return dataclasses.replace(
+        trace,
+        t=xp.concatenate([trace.t, trace.t[-1] + k]),
+        s=xp.concatenate([trace.s, trace.s[-1] + trace.v[-1] * k]),
+        v=held(trace.v), a_long=held(trace.a_long), a_lat=held(trace.a_lat))
 
 
 def trace_from_arrays(
