@@ -678,10 +678,10 @@ def _compiled(st: BatchConfig, n_devices: int):
     It takes the chunk's roads from :func:`_compiled_roads`, so setups on the same seeds
     share one generation. Every number is data to the program it runs: the setup, the step,
     the roads, the trace and the duration. Its key (:func:`solve_key`) keeps only what fixes
-    the program: the solver, ``n_save``, and the duration's rung of the shape ladder
-    (engine/_shapes.py: the next power of two), which bounds the step budget. The trace is padded to the ladder's
-    length as the roads are (:func:`make_roads`), so another speed, duration, road class or
-    profile of a nearby length compiles no solve.
+    the program: the solver, ``n_save``, and the duration rounded up to a power of two
+    (engine/_shapes.py), which bounds the step budget. The trace is padded to a power of two
+    as the roads are (:func:`make_roads`), so another speed, duration, road class or profile
+    within a factor of two of the length compiles no solve.
     """
     fn = _compiled_solve(solve_key(st), n_devices)
     duration = float(st.duration)
