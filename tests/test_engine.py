@@ -1,5 +1,6 @@
 """The engine: accuracy against a tight reference, reproducibility, dtypes, failures, grads."""
 
+import dataclasses
 import json
 import os
 import warnings
@@ -495,3 +496,25 @@ def test_large_chunk_on_two_devices_does_not_deadlock():
     )
     env = dict(os.environ, XLA_FLAGS=xla_flags_with_devices(2))
     assert run_python(code, env=env, timeout=240).split() == ["2", "True"]
+
+
+@pytest.mark.slow
+def test_setups_batched_with_seeds_equal_their_separate_runs():
+    # S setups x N seeds as one batch (the pilots in lockstep, each chunk one call over S x N
+    # lanes, a padded lane among them: 3 setups in a call of 4) against each run alone.
+    from hics_jax.engine import simulate_setups
+
+    base = h.load_setup("bs19-his")
+    his = base.suspension
+    setups = [dataclasses.replace(base, suspension=dataclasses.replace(
+        his, k_b=his.k_b * f, k_r=his.k_r * g)) for f, g in ((1.0, 1.0), (1.4, 0.5), (0.7, 2.0))]
+    sc = h.ConstantSpeed(duration=1.0)
+    batched = simulate_setups(setups, sc, 5, batch_setups=True, devices=1, progress=False)
+    for setup, got in zip(setups, batched, strict=True):
+        alone = h.simulate(setup, sc, 5, devices=1, progress=False)
+        assert got.step["step"] == alone.step["step"] and got.ok.all()
+        for name, want in alone.metrics.items():
+            rel = np.abs(got.metrics[name] - want) / np.maximum(np.abs(want), 1e-300)
+            assert rel.max() <= 1e-12, (name, rel.max())
+    # the setups differ, so the batch did not return one setup's numbers for all
+    assert len({float(r.metrics["roll_rms"][0]) for r in batched}) == 3

@@ -57,6 +57,7 @@ from ._accuracy import (
     seeds_to_check,
     whole_step_traced,
 )
+from ._batching import in_lockstep
 from ._excitation import drive as _drive
 from ._excitation import excitation as _excitation
 from ._lawson import Lawson4
@@ -728,6 +729,96 @@ def _compiled_solve(st: BatchConfig, n_devices: int):
         _sharded(solve_chunk, n_devices, (rep, rep, _road_specs(st), rep, rep), shard))
 
 
+@lru_cache(maxsize=32)
+def _compiled_setups(st: BatchConfig, n_devices: int):
+    """:func:`_compiled_solve` over a leading axis of setups: ``S`` setups of one model
+    structure, their traces, steps and durations stacked, on one chunk of roads: ``S x B``
+    lanes in one program. Each lane's numbers are those of its setup's own run (the same
+    operations, batched); lanes whose run ends earlier (a shorter lap, a larger step) idle
+    in the batched loop until the last one ends."""
+
+    def solve_chunk(setup, man, roads, step, duration):
+        return solve_batch(setup, man, None, None, st, roads=roads, step=step,
+                           duration=duration)
+
+    many = eqx.filter_vmap(solve_chunk, in_axes=(0, 0, None, 0, 0))
+    if n_devices <= 1:
+        return filter_jit(many)
+    from jax.sharding import PartitionSpec
+
+    rep = PartitionSpec()
+    return filter_jit(_sharded(many, n_devices, (rep, rep, _road_specs(st), rep, rep),
+                               PartitionSpec(None, "seeds")))
+
+
+MAX_SETUP_LANES = 32  # setups in one batched call: beyond, the per-step overhead is paid
+
+
+def setup_lanes(n_setups: int) -> int:
+    """Setups a batched call takes, for a run of ``n_setups``: a power of two (so that runs
+    of a few more or fewer setups share the compiled program), at most
+    :data:`MAX_SETUP_LANES`.
+
+    Example:
+        >>> [setup_lanes(n) for n in (2, 3, 20, 100)]
+        [2, 4, 32, 32]
+    """
+    return min(1 << (max(n_setups, 1) - 1).bit_length(), MAX_SETUP_LANES)
+
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+
+
+def _setups_key(job):
+    """Jobs with equal keys run as one batch of setups (:func:`_compiled_setups`): one model
+    structure and solve program, the same roads, traces of one padded shape; a fixed-step
+    method (an adaptive one solves each seed on its own steps already)."""
+    setup, man, cfg, step = job
+    if cfg.solver.adaptive:
+        return None
+    man = pad_trace(man, bucket(man.n_points))
+    leaves, tree = jax.tree_util.tree_flatten((setup, man))
+    shapes = tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves)
+    return (solve_key(cfg), _road_key(cfg), step is None, tree, shapes)
+
+
+def _solve_jobs(jobs, roads, n_dev: int, lanes: int) -> list:
+    """Every job on one chunk's roads: jobs of one :func:`_setups_key` in batched calls of
+    ``lanes`` setups each, the last padded with repeats (one compiled shape however many
+    setups a round or a group has), a job alone in its own run's program."""
+    groups: dict = {}
+    for j, job in enumerate(jobs):
+        key = _setups_key(job)
+        key = ("alone", j) if key is None else (*key, id(roads[j]))
+        groups.setdefault(key, []).append(j)
+    outs = [None] * len(jobs)
+    for key, members in groups.items():
+        if key[0] == "alone" or len(members) == 1 or lanes == 1:
+            for j in members:
+                setup, man, cfg, step = jobs[j]
+                outs[j] = _compiled(cfg, n_dev)(
+                    setup, man, roads[j], None if step is None else jnp.asarray(step, man.v.dtype))
+            continue
+        for start in range(0, len(members), lanes):
+            part = members[start:start + lanes]
+            batch = [jobs[j] for j in part]
+            batch += [batch[-1]] * (lanes - len(batch))
+            cfg = batch[0][2]
+            dtype = batch[0][1].v.dtype
+            setups = _stack([b[0] for b in batch])
+            traces = _stack([pad_trace(b[1], bucket(b[1].n_points)) for b in batch])
+            steps = None if batch[0][3] is None else jnp.asarray([b[3] for b in batch], dtype)
+            durations = jnp.asarray([b[2].duration for b in batch], dtype)
+            out = _compiled_setups(solve_key(cfg), n_dev)(setups, traces, roads[part[0]], steps,
+                                                          durations)
+            if n_dev > 1:  # split on the host: slicing sharded arrays is a collective program
+                out = jax.device_get(out)
+            for i, j in enumerate(part):
+                outs[j] = jax.tree_util.tree_map(lambda a, i=i: a[i], out)
+    return outs
+
+
 def _jit_roads(generate, st: BatchConfig, n_devices: int, in_specs, **jit_kwargs):
     """``jax.jit`` of a road generator, its seeds split over ``n_devices`` (shard_map).
 
@@ -874,19 +965,29 @@ def simulate_setups(
     setups,
     scenario: ConstantSpeed | Lap | None = None,
     seeds: int | Int[Array, " S"] | np.ndarray = 20,
+    *,
+    batch_setups: bool | None = None,
     **kwargs,
 ) -> list[Results]:
     """:func:`simulate` for several setups on the same seeds, generating each road once.
 
     The roads depend on the seeds, the road spec and the distance driven, never on the
-    setup: every chunk's roads are generated once and solved by each setup in turn (the
-    setups of one distance share them; a :class:`Lap` that drives another distance for
-    another vehicle gets its own). Each result is exactly what :func:`simulate` returns for
-    that setup alone.
+    setup: every chunk's roads are generated once and solved by every setup that drives them
+    (the setups of one distance share them; a :class:`Lap` that drives another distance for
+    another vehicle gets its own).
+
+    With ``batch_setups``, setups of one model structure also run as one batch: their step
+    pilots in lockstep, each round of their ladders one solve over setups x 4 seeds, and
+    each chunk one solve over setups x seeds (up to 32 setups a call). Each setup's numbers
+    are then those of its own run to rounding (1e-15 relative on the RMS metrics; a kink
+    can carry a rounding further, 1e-11 seen in a lap's ``tyre_load_*_min``); without it,
+    bitwise. The default batches on an accelerator, where a step's cost is its launches,
+    and not on a CPU, where a lane costs about as much batched as not (docs/solver.md).
 
     Args:
         setups: the setups (any mix of models).
         scenario, seeds: as for :func:`simulate`.
+        batch_setups: run setups of one structure as one batch (``None``: on a GPU or TPU).
         **kwargs: the keyword arguments of :func:`simulate`.
 
     Returns:
@@ -902,11 +1003,12 @@ def simulate_setups(
         >>> bool(np.all(rh.metrics["roll_rms"] == alone.metrics["roll_rms"]))
         True
     """
-    return _simulate_many(list(setups), scenario, seeds, **kwargs)
+    return _simulate_many(list(setups), scenario, seeds, batch_setups=batch_setups, **kwargs)
 
 
 def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=None,
-                   chunk_size=256, dtype=None, n_save=0, devices=None, progress=None):
+                   chunk_size=256, dtype=None, n_save=0, devices=None, progress=None,
+                   batch_setups=False):
     scenario = ConstantSpeed() if scenario is None else scenario
     road = RoadSpec() if road is None else road
     solver = SolverConfig() if solver is None else solver
@@ -931,6 +1033,9 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
     n_dev = _device_count(devices, traced, len(idx))
     chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
     pilot_chunk = chunk if n_dev == 1 else None  # the shape of the pilot's batch
+    together = _batches_setups(batch_setups) and len(runs) > 1
+    piloted = {} if traced else _pilot_together(runs, master_seed, pilot_chunk, progress,
+                                                scenario.name, together)
     jobs, choices = [], []
     for i, (setup, setup_c, man, cfg) in enumerate(runs):
         anon = _anonymous(setup_c, man)
@@ -944,16 +1049,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             choice = StepChoice(None, None, "fixed" if cfg.solver.dt else (
                 "adaptive" if cfg.solver.adaptive else "a-priori"), cfg.solver.metric_tol)
         else:
-            requested = cfg.solver
-            cfg = dataclasses.replace(cfg, solver=resolve_method(setup_c, requested))
-            _check_forced_step(setup_c, cfg.solver)
-            # The pilot on one device: split over two, its 4 seeds only wait on each other
-            # (the HIS lap's pilot, median of 3: 17 s on one CPU device, 19 s on two, which
-            # take both cores), and its step cannot depend on the device count. A one-device
-            # run shares the pilot's compiled function, as its chunk is the pilot's shape.
-            cfg, choice = _confirmed_choice(setup_c, anon, cfg, requested, master_seed,
-                                            pilot_chunk, progress,
-                                            f"{setup.name} {scenario.name}")
+            cfg, choice = piloted[i]
         jobs.append((*anon, *_job_step(cfg, choice)))
         choices.append(choice)
         runs[i] = (setup, setup_c, man, cfg)
@@ -964,7 +1060,7 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         # for a few padded seeds' milliseconds.
         chunk = max(chunk, PILOT_SEEDS)
     label = setups[0].name if len(setups) == 1 else f"{len(setups)} setups"
-    outs = _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress,
+    outs = _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together,
                        f"{label} {scenario.name}")
     results = []
     for j, ((setup, setup_c, man, cfg), choice) in enumerate(zip(runs, choices, strict=True)):
@@ -996,6 +1092,74 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             _warn_unconverged_seeds(res)
         results.append(res)
     return results
+
+
+def _batches_setups(batch_setups: bool | None) -> bool:
+    """Whether several setups run as one batch (``None``: on an accelerator, not on a CPU).
+
+    On a CPU a lane costs about the same batched or not: 20 HIS setups of 4 seeds on the
+    lap's pilot ladder, batched, ran 1.2x as fast as one after another, and the passive
+    car's RK4 batched ran 0.6x as fast, while each batch size compiles a program of its own
+    (docs/solver.md). A GPU's per-step cost is its launches, which batching pays once.
+    """
+    if batch_setups is None:
+        return jax.default_backend() != "cpu"
+    return bool(batch_setups)
+
+
+def _pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
+                    together: bool) -> dict:
+    """Every run's resolved configuration and step choice: one after another, or (with
+    ``together``) the pilots of all setups in lockstep (engine/_batching.py), each round of
+    their ladders one batched solve."""
+    def task(i):
+        setup, setup_c, man, cfg = runs[i]
+
+        def choose(solve):
+            requested = cfg.solver
+            resolved = dataclasses.replace(cfg, solver=resolve_method(setup_c, requested))
+            _check_forced_step(setup_c, resolved.solver)
+            compiled = _compiled
+            if solve is not None:
+                def compiled(c, n_dev):
+                    return lambda su, tr, roads, step: solve((su, tr, c, step, roads, n_dev))
+            # The pilot on one device: split over two, its 4 seeds only wait on each other
+            # (the HIS lap's pilot, median of 3: 17 s on one CPU device, 19 s on two, which
+            # take both cores), and its step cannot depend on the device count. A one-device
+            # run shares the pilot's compiled function, as its chunk is the pilot's shape.
+            return _confirmed_choice(setup_c, _anonymous(setup_c, man), resolved, requested,
+                                     master_seed, pilot_chunk,
+                                     progress if solve is None else False,
+                                     f"{setup.name} {scenario_name}", compiled=compiled,
+                                     compiled_roads=roads_of)
+        return choose
+
+    memo: dict = {}
+
+    def roads_of(key, n_dev, dtype):
+        gen = _compiled_roads(key, n_dev, dtype)
+
+        def make(seeds, ms):  # one array per distinct input, so pilots share a batch
+            k = (key, n_dev, dtype, np.asarray(seeds).tobytes(), int(ms))
+            if k not in memo:
+                memo[k] = gen(seeds, ms)
+            return memo[k]
+        return make
+
+    if not together:
+        return {i: task(i)(None) for i in range(len(runs))}
+
+    def solve_all(reqs):
+        outs = [None] * len(reqs)
+        for n_dev in {r[5] for r in reqs}:
+            mine = [i for i, r in enumerate(reqs) if r[5] == n_dev]
+            solved = _solve_jobs([reqs[i][:4] for i in mine], [reqs[i][4] for i in mine],
+                                 n_dev, setup_lanes(len(runs)))
+            for i, out in zip(mine, solved, strict=True):
+                outs[i] = out
+        return outs
+
+    return dict(enumerate(in_lockstep([task(i) for i in range(len(runs))], solve_all)))
 
 
 def _kinks(setup: Setup) -> tuple[bool, bool]:
@@ -1109,16 +1273,16 @@ def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, c
         parts = []
         if whole:
             parts.append(_run_chunks([(setup, man, cfg, step)], seeds[:whole], master_seed,
-                                     n_dev, chunk, False, "")[0])
+                                     n_dev, chunk, False, False, "")[0])
         if whole < len(seeds):
             rest = -(-(len(seeds) - whole) // step_c) * step_c
             parts.append(_run_chunks([(setup, man, cfg, step)], seeds[whole:], master_seed,
-                                     n_dev, rest, False, "")[0])
+                                     n_dev, rest, False, False, "")[0])
         return jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]),
                                       *parts)
     # groups of the pilot's batch on one device: the pilot's solve and road generator
     return _run_chunks([(setup, man, cfg, step)], seeds, master_seed, 1,
-                       len(pilot_seeds(1, pilot_chunk)), False, "", into=False)[0]
+                       len(pilot_seeds(1, pilot_chunk)), False, False, "", into=False)[0]
 
 
 def _warn_unconverged_seeds(res: Results) -> None:
@@ -1154,7 +1318,8 @@ def _job_step(cfg: BatchConfig, choice: StepChoice) -> tuple[BatchConfig, float 
 
 def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, master_seed,
                       chunk: int | None, progress: bool | None = None,
-                      label: str = "") -> tuple[BatchConfig, StepChoice]:
+                      label: str = "", compiled=None,
+                      compiled_roads=None) -> tuple[BatchConfig, StepChoice]:
     """The pilot's step for the resolved method, with ``"auto"``'s stiff choice checked.
 
     Lawson RK4 propagates the linearisation exactly and every departure from it explicitly.
@@ -1170,7 +1335,9 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     def exposure(metrics):
         return seed_exposure(metrics, lifts, stops)
 
-    choice = choose_step(*anon, cfg, master_seed, 1, _compiled, _compiled_roads,
+    compiled = _compiled if compiled is None else compiled
+    compiled_roads = _compiled_roads if compiled_roads is None else compiled_roads
+    choice = choose_step(*anon, cfg, master_seed, 1, compiled, compiled_roads,
                          _road_key(cfg), chunk, progress, label, exposure=exposure)
     if requested.method != "auto" or cfg.solver.method != "lawson4":
         return cfg, choice
@@ -1186,7 +1353,7 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     # Lawson RK4's step are each checked against Lawson RK4's finest pilot solve, with no
     # finer rung of their own (the HIS's lap: one solve instead of four, 5.8 s to 3.8 s).
     # Where Lawson RK4 held none, RK4's own ladder.
-    alt = choose_step(*anon, rk4, master_seed, 1, _compiled, _compiled_roads,
+    alt = choose_step(*anon, rk4, master_seed, 1, compiled, compiled_roads,
                       _road_key(rk4), chunk, progress, label,
                       against=cfg if choice.rule == "pilot" else None, exposure=exposure)
     if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):
@@ -1275,7 +1442,7 @@ def _device_count(devices: int | None, traced: bool, n_seeds: int) -> int:
     return max(1, min(n_dev, n_local))
 
 
-def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label, into=True):
+def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together, label, into=True):
     """Solve the seeds in equal chunks of ``chunk`` seeds (the last one padded) and join
     them, with a bar.
 
@@ -1299,8 +1466,8 @@ def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label, into=True
         pad = chunk - len(part)
         # Pad the last chunk with repeats of its first seed so the compiled shape is reused.
         padded = jnp.asarray(np.concatenate([part, np.full(pad, part[0])]) if pad else part)
-        roads = {}
-        for j, (setup, man, cfg, step) in enumerate(jobs):
+        roads, job_roads = {}, []
+        for _, man, cfg, _ in jobs:
             key = (_road_key(cfg), jnp.dtype(man.v.dtype))
             if key not in roads:
                 old = spare.pop(key, None)
@@ -1308,8 +1475,9 @@ def _run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, label, into=True
                     roads[key] = _compiled_roads(key[0], n_dev, key[1])(padded, ms)
                 else:  # into the last chunk's table: no new memory to fault in
                     roads[key] = _compiled_roads_into(key[0], n_dev, key[1])(old, padded, ms)
-            out = _compiled(cfg, n_dev)(setup, man, roads[key],
-                                        None if step is None else jnp.asarray(step, man.v.dtype))
+            job_roads.append(roads[key])
+        lanes = setup_lanes(len(jobs)) if together else 1
+        for j, out in enumerate(_solve_jobs(jobs, job_roads, n_dev, lanes)):
             if n_dev > 1:
                 # To the host, chunk by chunk. Trimming or joining arrays sharded over devices
                 # is an SPMD program with an all-gather, whose rendezvous, on a 2-core CPU,
