@@ -10,7 +10,7 @@ is fixed when JAX starts, and the peak RSS is then that configuration's):
 - the peak RSS after each batch (``VmHWM``, reset before each batch where the kernel allows);
 - FLOPs per step: XLA's ``cost_analysis()`` of the engine's batch-last vector field per seed,
   times four stages, plus the method's own linear algebra counted by hand (RK4: the stage
-  sums, ``throughput.RK4_COMBINE``; Lawson RK4: also ten ``(14, 14) @ (14,)`` products; for
+  sums, ``_machine.RK4_COMBINE``; Lawson RK4: also ten ``(14, 14) @ (14,)`` products; for
   ``linear-rk4``, XLA's count of one whole compiled step instead), and per seed at the chosen
   step; the fraction of the CPU's peak by ``throughput.machine()``.
 
@@ -100,7 +100,7 @@ def child(args) -> None:
     import jax
 
     sys.path.insert(0, str(HERE))
-    import throughput as T
+    import _machine as T
 
     import hics_jax as h
 

@@ -2,7 +2,7 @@
 
 Seeds/s of the paper's 24 s case, both models, the engine's default solver, float32 and
 float64, for batches up to 100,000 seeds (and 200,000 when memory allows), one device.
-Also times the old engine (the "before" rung of benchmarks/engine_variants.py: per-seed
+Also times the old engine (the "before" rung of benchmarks/archive/engine_variants.py: per-seed
 roads, vmapped (B, 14) field, tableau RK4) against the engine under the same harness, and
 reports the ratio to the scipy peer's per-seed throughput measured on the CPU (read from
 benchmarks/results/throughput-full.json when present).
@@ -105,9 +105,10 @@ def main():
                 out["rows"].append(row)
                 log(row)
                 Path(args.out).write_text(json.dumps(out, indent=1))
-    # before/after (benchmarks/engine_variants.py), float64, 10^4 and 10^5 seeds: the old
+    # before/after (benchmarks/archive/engine_variants.py), float64, 10^4 and 10^5 seeds: the old
     # engine and the engine, both jitted under the same harness
     try:
+        sys.path.insert(0, str(HERE / "archive"))
         import engine_variants as EV
     except Exception as exc:
         EV = None

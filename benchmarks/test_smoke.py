@@ -16,6 +16,9 @@ pytest.importorskip("numba")
 pytest.importorskip("scipy")
 
 HERE = Path(__file__).resolve().parent
+# the archived studies (throughput, the ladder, the road-read program, the seed check) are
+# kept runnable: they check the engine against the peers and its own rungs
+ARCHIVE = HERE / "archive"
 # Rungs vs engine: only reassociation differs (≤ 2e-15 seen on short runs, ≤ 7e-15 on the
 # RMS metrics at 24 s); the std metrics, sqrt(msq - mean²), can lose a few more digits.
 REASSOC_RMS = 1e-12
@@ -35,7 +38,7 @@ def test_throughput_smoke(tmp_path):
     flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=2"
     env = {**os.environ, "XLA_FLAGS": flags.strip()}
     r = subprocess.run(
-        [sys.executable, str(HERE / "throughput.py"), "--smoke", "--models", "bs19-passive",
+        [sys.executable, str(ARCHIVE / "throughput.py"), "--smoke", "--models", "bs19-passive",
          "--skip", "memory", "--out", str(out)],
         capture_output=True, text=True, env=env, timeout=900,
     )
@@ -51,7 +54,7 @@ def test_throughput_smoke(tmp_path):
     assert m["scipy"]["seeds_per_s"]["median"] > 0
     assert m["flops"]["per_seed"] > 0
     # the before/after ladder: every rung (1 and 2 devices) is the engine up to reassociation
-    sys.path.insert(0, str(HERE))
+    sys.path[:0] = [str(ARCHIVE), str(HERE)]
     import engine_variants as EV
 
     lad = m["ladder"]
@@ -106,7 +109,7 @@ def test_road_read_is_consistent_in_the_optimised_build():
     XLA duplicates the scalar chain ``t -> s -> floor(s/dx)`` into the fusion that slices the
     node table and into the one that forms the Hermite offset, and LLVM contracts each copy
     into FMAs its own way; the offset must therefore come from the sliced index, not from a
-    second ``floor``. ``linear_propagator.py --perturb`` is a program where the two copies
+    second ``floor``. ``archive/linear_propagator.py --perturb`` is a program where the two copies
     disagreed at t = 1 s (the rear wheels on node 500): a 1e-15 nudge of one input then moved
     the metrics by 3e-3. Run in the default (optimised) build, which the tests' conftest
     otherwise turns off, with XLA's default (newer) CPU emitters, which built the program
@@ -115,7 +118,7 @@ def test_road_read_is_consistent_in_the_optimised_build():
     """
     env = os.environ | {"JAX_DISABLE_MOST_OPTIMIZATIONS": "0", "XLA_FLAGS": ""}
     run = subprocess.run(
-        [sys.executable, str(HERE / "linear_propagator.py"), "--perturb", "--duration", "2"],
+        [sys.executable, str(ARCHIVE / "linear_propagator.py"), "--perturb", "--duration", "2"],
         capture_output=True, text=True, env=env, timeout=600, check=True)
     got = json.loads(run.stdout)["perturbed_vs_plain"]
     assert got["integrals"] < 1e-12 and got["contact"] < 1e-10, got
@@ -123,9 +126,9 @@ def test_road_read_is_consistent_in_the_optimised_build():
 
 @pytest.mark.slow
 def test_seed_convergence_reports_each_seed_against_a_finer_step():
-    """``seed_convergence.py`` compares the default run with one at a fraction of its step,
+    """``archive/seed_convergence.py`` compares the default run with one at a fraction of its step,
     seed by seed (0.5 s, 2 seeds: the passive car holds the tolerance on both)."""
-    sys.path.insert(0, str(HERE))
+    sys.path.insert(0, str(ARCHIVE))
     import numpy as np
     import seed_convergence as SC
 

@@ -31,17 +31,23 @@ timed (benchmarks/throughput.py); the only differences are floating-point reasso
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _problem import METRICS
 
-from hics_jax.engine import OUTPUTS, finalize
-from hics_jax.engine import _simulate as S
-from hics_jax.engine._solver import _RK4
-from hics_jax.inputs import RoadBatch, road_batch, stored_road
-from hics_jax.models import build_model
+# archived: _problem.py (the maintained peers) is one folder up
+sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parents[1])]
+from _problem import METRICS  # noqa: E402
+
+from hics_jax.engine import OUTPUTS, finalize  # noqa: E402
+from hics_jax.engine import _simulate as S  # noqa: E402
+from hics_jax.engine._solver import _RK4  # noqa: E402
+from hics_jax.inputs import RoadBatch, road_batch, stored_road  # noqa: E402
+from hics_jax.models import build_model  # noqa: E402
 
 ENGINE = "+unrolled RK4 (engine)"
 RUNGS: dict[str, dict | None] = {

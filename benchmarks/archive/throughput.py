@@ -38,8 +38,6 @@ import argparse
 import datetime
 import functools
 import json
-import platform
-import re
 import subprocess
 import sys
 import time
@@ -51,10 +49,12 @@ import jax.numpy as jnp
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
+# archived: _problem.py (the maintained peers) is one folder up
+sys.path[:0] = [str(HERE), str(HERE.parent)]
 
 import _problem as P  # noqa: E402
 import engine_variants as EV  # noqa: E402
+from _machine import RK4_COMBINE, hwm_mib, machine, reset_hwm  # noqa: E402
 
 import hics_jax as h  # noqa: E402
 
@@ -72,59 +72,7 @@ def log(*a):
 
 
 # ----------------------------------------------------------------------------- machine
-
-
-def machine() -> dict:
-    """CPU model, cores, clock, SIMD width, and the FLOP peak (float64)."""
-    out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-    info = dict(re.findall(r"^([^:\n]+):\s*(.*)$", out, re.M))
-    flags = info.get("Flags", "").split()
-    cores = int(info.get("Core(s) per socket", "1")) * int(info.get("Socket(s)", "1"))
-    mhz = info.get("CPU max MHz") or info.get("CPU MHz")
-    if mhz is None:  # lscpu on this VM gives no clock; /proc/cpuinfo has the nominal one
-        txt = Path("/proc/cpuinfo").read_text()
-        mhz = re.search(r"cpu MHz\s*:\s*([\d.]+)", txt).group(1)
-    ghz = float(mhz) / 1000.0
-    simd = 8 if "avx512f" in flags else 4 if "avx2" in flags else 2  # float64 lanes
-    fma = 2 if "fma" in flags else 1
-    peak = cores * ghz * 1e9 * simd * fma
-    family = int(info.get("CPU family", "0"))
-    # AMD Zen 4/5 (families 25/26) and recent Intel have two FMA pipes per core; the issue's
-    # formula counts one. Both are reported; the fraction is quoted against the formula.
-    pipes = 2 if family in (25, 26) or "avx512f" in flags else 1
-    return {
-        "model": info.get("Model name", platform.processor()),
-        "vendor": info.get("Vendor ID"),
-        "cpu_family": family,
-        "cores": cores,
-        "clock_ghz": ghz,
-        "simd_f64_lanes": simd,
-        "fma": fma,
-        "peak_flops": peak,
-        "peak_flops_two_fma_pipes": peak * pipes,
-        "peak_formula": f"{cores} cores x {ghz:.3f} GHz x {simd} lanes x {fma} (FMA)",
-        "load_avg_start": os.getloadavg(),
-        "python": platform.python_version(),
-        "jax": jax.__version__,
-        "numpy": np.__version__,
-        "devices": [str(d) for d in jax.devices()],
-    }
-
-
-def reset_hwm():
-    try:
-        Path("/proc/self/clear_refs").write_text("5")
-    except OSError:
-        pass
-
-
-def hwm_mib() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmHWM"):
-            return int(line.split()[1]) / 1024.0
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+# machine(), reset_hwm(), hwm_mib(): benchmarks/_machine.py (default_scaling.py uses them too)
 
 
 def spread(xs) -> dict:
@@ -221,7 +169,6 @@ def analytic_field_flops(kind: str) -> dict:
             "elastic": elastic, "outputs": outputs, "total": total}
 
 
-RK4_COMBINE = 44 * (3 * 2 + 8)  # three stage inputs y + a h k, and the final b-weighted sum
 
 
 # ----------------------------------------------------------------------------- gradient
@@ -682,7 +629,8 @@ def main():
     args = _parse_args()
     t_start = time.perf_counter()
     mode, cfg, repeats = _run_config(args)
-    results_dir = HERE / "results"
+    # benchmarks/results: notebook 04 and gpu.py read throughput-full.json there
+    results_dir = HERE.parent / "results"
     results_dir.mkdir(exist_ok=True)
     prev_path = results_dir / "throughput-full.json"
     prev = json.loads(prev_path.read_text()) if prev_path.exists() else {}

@@ -34,7 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
+# archived: _problem.py (the maintained peers) is one folder up
+sys.path[:0] = [str(HERE), str(HERE.parent)]
 
 import _problem as P  # noqa: E402
 import engine_variants as EV  # noqa: E402

@@ -11,15 +11,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
+from pathlib import Path
 
-import _problem as P
-import engine_variants as EV
 import jax
 import numpy as np
-from _problem import METRICS
 
-import hics_jax as h
+# archived: _problem.py (the maintained peers) is one folder up
+sys.path[:0] = [str(Path(__file__).resolve().parent), str(Path(__file__).resolve().parents[1])]
+import _problem as P  # noqa: E402
+import engine_variants as EV  # noqa: E402
+from _problem import METRICS  # noqa: E402
+
+import hics_jax as h  # noqa: E402
 
 h.enable_x64()  # the engine's default precision
 
