@@ -2,17 +2,17 @@
 
 On CPU, XLA's newer fusion emitters take 1.3-1.8x as long to build this engine's solves as
 its classic emitters, and the solves they build run 1.3-1.6x slower (a 14-state car over
-rows of seeds is many small elementwise fusions; ``benchmarks/xla_emitters.py`` measures it,
-``benchmarks/README.md`` has the numbers). So every solve-like program the library compiles
-asks for the classic emitters through ``jax.jit``'s ``compiler_options``, which changes
-nothing for the user's own programs. (Its road generator, FFTs and a layout change, keeps
-XLA's default emitters, which ran it faster.)
+rows of seeds is many small elementwise fusions; ``benchmarks/archive/xla_emitters.py``
+measures it, ``benchmarks/results/HISTORY.md`` has the numbers). So every solve-like program
+the library compiles asks for the classic emitters through ``jax.jit``'s
+``compiler_options``, which changes nothing for the user's own programs. (Its road
+generator, FFTs and a layout change, keeps XLA's default emitters, which ran it faster.)
 
 The same programs also take their matrix products on the calling thread, not Eigen's thread
 pool (``xla_cpu_multi_thread_eigen``): the car's products are 14 x 14 against a few hundred
 seeds at most, too small to split, and handing each to the pool and waiting for it cost more
 than the product. A step of the step pilot (4 seeds) ran 1.4-2.7x faster so; a 2048-seed run
-(a device per core) ran no slower (``benchmarks/README.md``, "2026-12-21").
+(a device per core) ran no slower (``benchmarks/results/HISTORY.md``, "2026-12-21").
 
 - A user's ``XLA_FLAGS`` that sets one of the options wins: the library then asks for
   nothing of that option.
