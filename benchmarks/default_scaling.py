@@ -12,7 +12,7 @@ is fixed when JAX starts, and the peak RSS is then that configuration's):
   times four stages, plus the method's own linear algebra counted by hand (RK4: the stage
   sums, ``_machine.RK4_COMBINE``; Lawson RK4: also ten ``(14, 14) @ (14,)`` products; for
   ``linear-rk4``, XLA's count of one whole compiled step instead), and per seed at the chosen
-  step; the fraction of the CPU's peak by ``throughput.machine()``.
+  step; the fraction of the CPU's peak by ``_machine.machine()``.
 
 ``--big N`` adds one run of N seeds at the default chunking (256) on the most devices, for the
 first model only (a chunk of 65,536 would hold 25 GB of roads: the engine never takes one).
