@@ -62,9 +62,10 @@ from ._params import (
 
 GRADIENT_MODES = ("auto", "reverse", "forward")
 # Forward mode carries one tangent per free parameter through the solve; reverse mode one
-# backward sweep whatever their number. Measured on the paper's cars (benchmarks/README.md),
-# forward mode is the cheaper for up to three parameters (the passive car's three springs:
-# 2.2 against 3.6 forward passes), and about equal for the HIS's three springs.
+# backward sweep whatever their number. Measured on the paper's cars
+# (benchmarks/results/HISTORY.md, "forward-mode gradients"), forward mode is the cheaper for
+# up to three parameters (the passive car's three springs: 2.2 against 3.6 forward passes),
+# and about equal for the HIS's three springs.
 FORWARD_MODE_MAX_FREE = 3
 
 
