@@ -8,6 +8,7 @@ regenerates it. No solves: the modes are eigenvalues of the linearised models.
 from __future__ import annotations
 
 import importlib.util
+import re
 from pathlib import Path
 
 import pytest
@@ -57,3 +58,33 @@ def test_an_unknown_block_is_an_error(tmp_path):
     doc.write_text("<!-- generated:nope -->x<!-- /generated:nope -->\n")
     with pytest.raises(SystemExit, match="unknown generated block 'nope'"):
         DT.stale([doc])
+
+
+BENCH_PATH = re.compile(r"benchmarks/[\w./-]+?\.(?:py|sh|toml|jsonl|json|md|txt|png)(?![\w<*-])")
+REL_PATH = re.compile(r"(?<![\w/.-])(?:results|archive)/[\w./-]+?\.(?:py|json|jsonl|md|txt|png)"
+                      r"(?![\w<*-])")
+# a file a command writes (``--out FILE``, ``> FILE``) need not exist yet
+WRITTEN = re.compile(r"(?:--out|>)\s*$")
+
+
+def _named(pattern: re.Pattern, text: str) -> list[str]:
+    return [m[0] for m in pattern.finditer(text) if not WRITTEN.search(text[:m.start()])]
+
+
+def test_every_benchmark_file_the_docs_name_exists():
+    """The benchmarks' files moved (the one-off studies to ``benchmarks/archive/``): every
+    path the manual, the notebooks, the package and the benchmarks name must be there.
+    ``benchmarks/results/HISTORY.md`` keeps the old paths verbatim and is not checked."""
+    bench = ROOT / "benchmarks"
+    pages = [ROOT / "README.md", ROOT / "CHANGELOG.md", *sorted((ROOT / "docs").glob("*.md")),
+             *sorted((ROOT / "notebooks").glob("*.ipynb")), *sorted(ROOT.glob("hics_jax/**/*.py")),
+             *sorted(bench.glob("*.py")), *sorted(bench.glob("archive/*.py"))]
+    missing = [f"{p.relative_to(ROOT)}: {m}" for p in pages
+               for m in _named(BENCH_PATH, p.read_text()) if not (ROOT / m).exists()]
+    for readme in (bench / "README.md", bench / "archive" / "README.md"):
+        text = readme.read_text()
+        missing += [f"{readme.relative_to(ROOT)}: {m}" for m in _named(BENCH_PATH, text)
+                    if not (ROOT / m).exists()]
+        missing += [f"{readme.relative_to(ROOT)}: {m}" for m in _named(REL_PATH, text)
+                    if not (readme.parent / m).exists() and not (bench / m).exists()]
+    assert missing == [], missing

@@ -2,7 +2,7 @@
 
 At a batch of B seeds (default 4096, where per-call overheads are amortised), the time per
 seed (ns) of, for the current engine (``engine_*``) and for the old one (``before_*``, the
-first rung of benchmarks/engine_variants.py):
+first rung of benchmarks/archive/engine_variants.py):
 
 - ``*_field``: one evaluation of the whole vector field. Engine: ``_vector_field`` on a
   batch-last state (``(14, B)``, ``(2, 15, B)``) with one shared ``RoadBatch``; before: the
@@ -17,8 +17,8 @@ first rung of benchmarks/engine_variants.py):
 plus the road generation and ``road_batch`` build per seed, and XLA's FLOP count per seed
 of one evaluation of the engine's field (and of the old one).
 
-    python benchmarks/breakdown.py --out benchmarks/results/breakdown.json
-    python benchmarks/breakdown.py --smoke      # tiny B, short run, writes nothing
+    python benchmarks/archive/breakdown.py --out benchmarks/archive/results/breakdown.json
+    python benchmarks/archive/breakdown.py --smoke      # tiny B, short run, writes nothing
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def main():
     ap.add_argument("--smoke", action="store_true",
                     help="B = 16, 0.2 s roads and solve, 3 timings each; no file unless --out")
     ap.add_argument("--out", default=None,
-                    help="results JSON (default benchmarks/results/breakdown.json; "
+                    help="results JSON (default benchmarks/archive/results/breakdown.json; "
                          "none with --smoke)")
     args = ap.parse_args()
     B, dur, n = args.batch, args.solve_duration, 30

@@ -26,7 +26,7 @@ a time, reusing the engine's own functions (``_make_road``, ``_initial``, ``_vec
    RK4 *is* the engine.
 
 Every rung is checked against the engine's metrics (same seeds, same step) before it is
-timed (benchmarks/throughput.py); the only differences are floating-point reassociation.
+timed (benchmarks/archive/throughput.py); the only differences are floating-point reassociation.
 """
 
 from __future__ import annotations

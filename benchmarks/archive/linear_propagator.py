@@ -1,7 +1,7 @@
 """A measured lever not yet in the engine: RK4 in propagator form for an exactly linear car.
 
-    python benchmarks/linear_propagator.py [--duration 6] [--batches 64,256,1024]
-    python benchmarks/linear_propagator.py --perturb      # the optimised-build anomaly
+    python benchmarks/archive/linear_propagator.py [--duration 6] [--batches 64,256,1024]
+    python benchmarks/archive/linear_propagator.py --perturb      # the optimised-build anomaly
 
 For a setup whose dynamics are exactly affine (``bs19-passive-linear``: linear dampers,
 bilateral linear tyres, no stops), ``x' = A x + B u(t) + c(t)``, and one RK4 step is exactly

@@ -1,6 +1,6 @@
 """Peak resident memory and throughput of a 100,000-seed sweep (issue 7).
 
-    python benchmarks/memory_sweep.py [--study benchmarks/studies/sweep_100k.toml]
+    python benchmarks/archive/memory_sweep.py [--study benchmarks/archive/studies/sweep_100k.toml]
 
 Runs ``hics sweep`` in a child process (so that its peak RSS is its own), then prints the
 seeds/s over the whole sweep and the child's peak resident set size.

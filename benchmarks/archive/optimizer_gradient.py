@@ -1,6 +1,6 @@
 """The optimiser's value-and-gradient cost in forward and in reverse mode (issue 14).
 
-    python benchmarks/optimizer_gradient.py [--setup bs19-passive] [--free k_f,k_r,arb_f]
+    python benchmarks/archive/optimizer_gradient.py [--setup bs19-passive] [--free k_f,k_r,arb_f]
         [--steps 4] [--seeds 4] [--duration 8]
 
 Runs ``optimize`` twice on the same problem (the library's default scenario, 25 m/s for

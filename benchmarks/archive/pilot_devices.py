@@ -1,6 +1,6 @@
 """The step pilot and small runs on one CPU device against two (issue 14, time to first result).
 
-    XLA_FLAGS=--xla_force_host_platform_device_count=2 python benchmarks/pilot_devices.py \\
+    XLA_FLAGS=--xla_force_host_platform_device_count=2 python benchmarks/archive/pilot_devices.py \\
         [--setup bs19-his] [--scenario lap] [--runs bs19-his]
 
 Part 1 times the step pilot of ``--setup`` on ``--scenario`` (``lap``: the fs-paper lap;

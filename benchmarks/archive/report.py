@@ -1,6 +1,6 @@
 """Markdown tables from a throughput results JSON (for benchmarks/README.md).
 
-    python benchmarks/report.py benchmarks/results/throughput-full.json
+    python benchmarks/archive/report.py benchmarks/results/throughput-full.json
 """
 
 from __future__ import annotations

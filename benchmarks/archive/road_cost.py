@@ -1,6 +1,6 @@
 """Road generation per seed for the paper case (610 m road, two tracks, heights and slopes).
 
-    python benchmarks/road_cost.py [--seeds 1024] [--repeats 5]
+    python benchmarks/archive/road_cost.py [--seeds 1024] [--repeats 5]
 
 Times the engine's per-seed road (``_make_road`` under one ``jit(vmap)``) for a batch, best
 of ``repeats`` after a warm-up, and prints JSON. Point ``PYTHONPATH`` at another checkout to

@@ -1,6 +1,6 @@
 """Does the default step hold the metric tolerance on every seed, not only the pilot's?
 
-    python benchmarks/seed_convergence.py [--setup bs19-his] [--scenario lap] [--seeds 20]
+    python benchmarks/archive/seed_convergence.py [--setup bs19-his] [--scenario lap] [--seeds 20]
         [--factor 8]
 
 Runs ``--setup`` on ``--scenario`` (``lap``: the fs-paper lap; ``constant``: 24 s at 25 m/s)

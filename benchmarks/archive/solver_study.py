@@ -4,7 +4,7 @@ Reference: diffrax Dopri8 at rtol 1e-11 on the same vector field (cross-checked 
 DOP853 at rtol 1e-10 for seed 0). Accuracy is the worst relative error over all 30 metrics
 and the probe seeds. Speed is seeds/s on a batch, run time only (compile reported apart).
 
-    python benchmarks/solver_study.py --seeds 4 --batch 64 --out docs/solver_results.json
+    python benchmarks/archive/solver_study.py --seeds 4 --batch 64 --out docs/solver_results.json
 """
 
 from __future__ import annotations

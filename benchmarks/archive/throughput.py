@@ -13,19 +13,20 @@ the same machine:
   spread (min–max) over the repeats;
 - FLOPs per step and per seed (XLA cost analysis of the engine's batch-last vector field,
   plus an analytic count), the CPU peak from lscpu/cpuinfo, the achieved fraction;
-- the before/after ladder (benchmarks/engine_variants.py): the old engine ("before": per-seed
-  roads, vmapped ``(B, 14)`` field, tableau RK4), then + shared road table, + batch-last
-  state, + unrolled RK4 = the engine; every rung checked against the engine's metrics, then
-  timed interleaved on 1 and 2 devices under one harness; speedup = before / engine;
+- the before/after ladder (benchmarks/archive/engine_variants.py): the old engine
+  ("before": per-seed roads, vmapped ``(B, 14)`` field, tableau RK4), then + shared road
+  table, + batch-last state, + unrolled RK4 = the engine; every rung checked against the
+  engine's metrics, then timed interleaved on 1 and 2 devices under one harness; speedup =
+  before / engine;
 - cost of value_and_grad over 64 seeds for two diffrax adjoints;
 - peak RSS of a 10,000-seed run, in a subprocess.
 
 Accuracy bar: every RMS metric within 0.1% of a tight reference (diffrax Dopri8, rtol 1e-11)
 on the same seeds; each peer is validated against it before it is timed.
 
-    python benchmarks/throughput.py            # full run (~15 min on 2 cores)
-    python benchmarks/throughput.py --quick    # < 5 min, shorter timing runs
-    python benchmarks/throughput.py --smoke    # < 2 min, CI: the scripts still work
+    python benchmarks/archive/throughput.py            # full run (~15 min on 2 cores)
+    python benchmarks/archive/throughput.py --quick    # < 5 min, shorter timing runs
+    python benchmarks/archive/throughput.py --smoke    # < 2 min, CI: the scripts still work
 """
 
 from __future__ import annotations
@@ -406,7 +407,8 @@ def _parse_args():
                     help="override the batch sizes (each timed at 24 s, 4096+ at 6 s)")
     ap.add_argument("--scipy-seeds", type=int, default=None)
     ap.add_argument("--out", default=None, help="results JSON (default benchmarks/results/)")
-    ap.add_argument("--plot", default=None, help="PNG path (full run: benchmarks/throughput.png)")
+    ap.add_argument("--plot", default=None,
+                    help="PNG path (full run: benchmarks/archive/throughput.png)")
     ap.add_argument("--fresh-reference", action="store_true")
     ap.add_argument("--skip", nargs="*", default=[],
                     choices=["scipy", "numba", "gradient", "memory", "ladder", "variants",

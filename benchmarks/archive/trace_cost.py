@@ -1,6 +1,6 @@
 """Issues 14 and 15: what building one engine program costs in Python, before XLA sees it.
 
-    python benchmarks/trace_cost.py [--repeats 3]
+    python benchmarks/archive/trace_cost.py [--repeats 3]
 
 For each default setup, in a fresh process per repeat (so that nothing is cached from an
 earlier program), traces and lowers the jitted chunk solve (1 s, 4 seeds, the a-priori

@@ -1,6 +1,6 @@
 """XLA's classic CPU emitters against its newer fusion emitters, on the engine's programs.
 
-    python benchmarks/xla_emitters.py [--duration 6] [--seeds 256] [--repeats 5]
+    python benchmarks/archive/xla_emitters.py [--duration 6] [--seeds 256] [--repeats 5]
 
 For each model, one process per build (``XLA_FLAGS=--xla_cpu_use_fusion_emitters=...``, so
 every program of the process is built alike): the forward solve (``solve_batch``, jitted,
