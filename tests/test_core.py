@@ -12,7 +12,8 @@ from helpers import run_python
 import hics_jax as h
 from hics_jax import _xla as hics_jax_xla
 from hics_jax.engine import BatchConfig, solve_batch
-from hics_jax.engine import _simulate as S
+from hics_jax.engine import _core as C
+from hics_jax.engine import _executor as E
 
 # 1 s, 2 seeds of the passive car: the fast tier's one compiled solve, shared with
 # tests/test_engine.py and the doctests (see conftest.py).
@@ -90,14 +91,14 @@ def test_the_vector_field_is_traced_once_per_program(name, method, monkeypatch):
     # call the car's dynamics: a nested jit traces them once (XLA inlines it, so the
     # program is unchanged; only the trace is cheaper).
     calls = []
-    real = S.acceleration
+    real = C.acceleration
 
     def counted(*args):
         calls.append(1)
         return real(*args)
 
-    monkeypatch.setattr(S, "acceleration", counted)
-    setup, trace = S.prepare(h.load_setup(name), SHORT)
+    monkeypatch.setattr(C, "acceleration", counted)
+    setup, trace = C.prepare(h.load_setup(name), SHORT)
     cfg = BatchConfig.for_trace(trace, None, h.SolverConfig(method=method, metric_tol=None))
     seeds = jnp.arange(7)  # a batch no other test traces, so that nothing is cached yet
     jax.jit(lambda s: solve_batch(s, trace, seeds, jnp.asarray(0), cfg)).trace(setup)
@@ -114,7 +115,7 @@ def test_driver_checks_compile_one_program_per_model_not_a_hundred():
     code = (
         "import jax, hics_jax as h\n"
         "h.enable_x64()\n"
-        "from hics_jax.engine._simulate import resolve_method\n"
+        "from hics_jax.engine._plan import resolve_method\n"
         "n = []\n"
         "jax.monitoring.register_event_duration_secs_listener(\n"
         "    lambda e, s, **k: n.append(e) if e.endswith('backend_compile_duration') else None)\n"
@@ -139,7 +140,7 @@ def test_the_driver_stability_bound_is_the_models():
                                        float(stability_bound(build_model(s), cfg)), rtol=1e-13)
 
 
-_TRACES: list[str] = []  # traces of the engine's chunk solve (engine/_simulate.py)
+_TRACES: list[str] = []  # traces of the engine's chunk solve (engine/_executor.py)
 
 
 def _on_trace(event, seconds, fun_name="", **_):
@@ -151,7 +152,7 @@ jax.monitoring.register_event_duration_secs_listener(_on_trace)
 
 
 def test_renamed_setup_does_not_recompile(passive):
-    S._compiled_solve.cache_clear()
+    E._compiled_solve.cache_clear()
     _TRACES.clear()
     first = h.simulate(passive, SHORT, 2, devices=1)
     # the run's 2 seeds are padded to the step pilot's batch of 4: one trace serves both
@@ -165,13 +166,13 @@ def test_renamed_setup_does_not_recompile(passive):
     np.testing.assert_array_equal(first.metrics["pitch_rms"], second.metrics["pitch_rms"])
     # Another road class is another road, not another solve: the roads are its input.
     rough = h.simulate(passive, SHORT, 2, devices=1, road=h.RoadSpec(iso_class="C"))
-    assert S._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
+    assert E._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
     assert np.all(rough.metrics["pitch_rms"] > first.metrics["pitch_rms"])
     # A step the user fixes is a run-time argument too: a convergence check over steps
     # compiles nothing more.
     fixed = [h.simulate(passive, SHORT, 2, devices=1, solver=h.SolverConfig(method="rk4", dt=dt))
              for dt in (4e-3, 2e-3)]
-    assert S._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
+    assert E._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
     assert [r.step["rule"] for r in fixed] == ["fixed", "fixed"]
     assert [r.step["step"] for r in fixed] == [4e-3, 2e-3]
     assert np.all(fixed[0].metrics["pitch_rms"] != fixed[1].metrics["pitch_rms"])
@@ -183,7 +184,7 @@ def test_renamed_setup_does_not_recompile(passive):
     others = [h.simulate(passive, h.ConstantSpeed(speed=20.0, duration=1.0), 2, devices=1),
               h.simulate(passive, h.ConstantSpeed(speed=25.0, duration=0.8), 2, devices=1),
               h.simulate(stiffer, SHORT, 2, devices=1)]
-    assert S._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
+    assert E._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
     for r in others:
         assert r.ok.all() and np.all(r.metrics["pitch_rms"] != first.metrics["pitch_rms"])
     assert others[1].step["step"] is not None and others[1].scenario["duration_s"] == 0.8
@@ -281,32 +282,41 @@ def test_cli_cache_dir_follows_the_environment(monkeypatch, tmp_path):
 
 @pytest.mark.slow
 def test_a_stored_step_spares_another_process_the_pilot(passive, tmp_path, monkeypatch):
-    """The CLI keeps the pilot's choices on disk: a second process (here: the in-process
-    memory cleared) takes the same step without a pilot, and the same numbers."""
+    """The CLI keeps the pilot's choices on disk: a second process (here: a fresh cache on
+    the same file) takes the same step without a pilot, and the same numbers."""
+    from hics_jax.engine import StepCache
     from hics_jax.engine import _accuracy as A
 
-    A.remember_steps(tmp_path / "steps.json")
-    try:
-        A._CACHE.clear()
-        first = h.simulate(passive, SHORT, 2, devices=1)
-        assert first.step["rule"] == "pilot"
-        assert (tmp_path / "steps.json").is_file()
-        A._CACHE.clear()
+    store = tmp_path / "steps.json"
+    first = h.simulate(passive, SHORT, 2, devices=1, step_cache=StepCache(store))
+    assert first.step["rule"] == "pilot"
+    assert store.is_file()
 
-        def no_pilot(*args, **kwargs):
-            raise AssertionError("the pilot ran again")
+    def no_pilot(*args, **kwargs):
+        raise AssertionError("the pilot ran again")
 
-        monkeypatch.setattr(A, "pilot_step", no_pilot)
-        again = h.simulate(passive, SHORT, 2, devices=1)
-        assert again.step == first.step
-        np.testing.assert_array_equal(again.metrics["pitch_rms"], first.metrics["pitch_rms"])
-        # time histories do not change the dynamics: the same step, no pilot of their own
-        assert h.simulate(passive, SHORT, 2, devices=1, n_save=11).step == first.step
-        # a damaged store is no store: the pilot measures again
-        (tmp_path / "steps.json").write_text("{not json")
-        A._CACHE.clear()
-        monkeypatch.undo()
-        assert h.simulate(passive, SHORT, 2, devices=1).step == first.step
-    finally:
-        A.remember_steps(None)
-        A._CACHE.clear()
+    monkeypatch.setattr(A, "pilot_step", no_pilot)
+    again = h.simulate(passive, SHORT, 2, devices=1, step_cache=StepCache(store))
+    assert again.step == first.step
+    np.testing.assert_array_equal(again.metrics["pitch_rms"], first.metrics["pitch_rms"])
+    # time histories do not change the dynamics: the same step, no pilot of their own
+    assert h.simulate(passive, SHORT, 2, devices=1, n_save=11,
+                      step_cache=StepCache(store)).step == first.step
+    # a damaged store is no store: the pilot measures again
+    store.write_text("{not json")
+    monkeypatch.undo()
+    assert h.simulate(passive, SHORT, 2, devices=1,
+                      step_cache=StepCache(store)).step == first.step
+
+
+def test_the_step_store_is_keyed_by_the_sources_content_not_their_times(tmp_path):
+    import os
+
+    from hics_jax.engine._step_cache import source_fingerprint
+
+    (tmp_path / "a.py").write_text("x = 1\n")
+    before = source_fingerprint(tmp_path)
+    os.utime(tmp_path / "a.py", (1, 1))  # a checkout, a copy: new times, the same code
+    assert source_fingerprint(tmp_path) == before
+    (tmp_path / "a.py").write_text("x = 2\n")  # an edit
+    assert source_fingerprint(tmp_path) != before

@@ -151,39 +151,41 @@ def test_auto_takes_rk4_where_lawson_holds_no_step(his, default_runs):
 def test_roads_written_into_the_last_table_are_make_roads(monkeypatch, passive):
     # Group by group, into a donated table or a new one: bitwise the roads of all seeds at
     # once, for a chunk of several groups (18 seeds: two of 9) and of one (5: prime).
-    from hics_jax.engine import _simulate as S
+    from hics_jax.engine import _executor as E
+    from hics_jax.engine import _roads as R
+    from hics_jax.engine import _shapes
     from hics_jax.inputs import road_batch
 
-    cfg = S.BatchConfig.for_trace(ONE_SECOND.trace())
+    cfg = h.engine.BatchConfig.for_trace(ONE_SECOND.trace())
     ms = jnp.asarray(0)
     per_seed = 4 * 721 * 8  # 1 s: 35 m of road, 721 nodes of 4 values, generated in float64
     # groups of at most 9 seeds (the paper's road gets 16 at the default size)
-    monkeypatch.setattr(S, "ROAD_GROUP_BYTES", 9 * per_seed)
+    monkeypatch.setattr(R, "ROAD_GROUP_BYTES", 9 * per_seed)
     for n in (18, 5):
         idx = jnp.arange(n) + 3
         # padded to the solve's shape ladder (engine/_shapes.py): 720 nodes in a 1,024 table
-        want = road_batch(jax.vmap(lambda i: S._make_road(i, ms, cfg, jnp.float64))(idx),
-                          S.bucket(720))
+        want = road_batch(jax.vmap(lambda i: R.make_road(i, ms, cfg, jnp.float64))(idx),
+                          _shapes.bucket(720))
         old = jax.tree_util.tree_map(jnp.zeros_like, want)
-        got = jax.jit(lambda t, i: S.make_roads_into(t, i, ms, cfg), donate_argnums=0)(old, idx)
-        fresh = S.make_roads(idx, ms, cfg)
+        got = jax.jit(lambda t, i: R.make_roads_into(t, i, ms, cfg), donate_argnums=0)(old, idx)
+        fresh = R.make_roads(idx, ms, cfg)
         assert got.nodes.shape == want.nodes.shape == fresh.nodes.shape
         assert bool(jnp.all(got.nodes == want.nodes)), n
         assert bool(jnp.all(fresh.nodes == want.nodes)), n
-    assert [S._road_group(n, per_seed) for n in (18, 5, 9, 10, 11)] == [9, 5, 9, 5, 1]
+    assert [R.road_group(n, per_seed) for n in (18, 5, 9, 10, 11)] == [9, 5, 9, 5, 1]
     monkeypatch.undo()
     paper = 4 * 12289 * 8  # the paper's 610 m road, generated in float64
-    assert [S._road_group(n, paper) for n in (256, 128, 20, 6)] == [16, 16, 20, 6]
+    assert [R.road_group(n, paper) for n in (256, 128, 20, 6)] == [16, 16, 20, 6]
     # The driver: every chunk after the first writes into the last one's table, and the
     # seeds' metrics are bitwise those of runs of one chunk each (the same batch shape).
     calls = []
-    into = S._compiled_roads_into
+    into = E._compiled_roads_into
 
     def counted(st, n_dev, dtype):
         calls.append(n_dev)
         return into(st, n_dev, dtype)
 
-    monkeypatch.setattr(S, "_compiled_roads_into", counted)
+    monkeypatch.setattr(E, "_compiled_roads_into", counted)
     fixed = h.SolverConfig(method="rk4", dt=4e-3)
     chunked = h.simulate(passive, ONE_SECOND, 8, chunk_size=4, solver=fixed, devices=1)
     assert calls == [1]  # 2 chunks: the second into the first's table
@@ -221,11 +223,12 @@ def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
     # (reusing the pilot's program).
     code = (
         "import json, numpy as np, hics_jax as h, jax\n"
-        "from hics_jax.engine import _simulate as S\n"
+        "from hics_jax.engine import _executor as E, _plan as P\n"
         "h.enable_x64()\n"
         "assert len(jax.devices()) == 2\n"
-        "used, compiled = [], S._compiled\n"
-        "S._compiled = lambda st, n: (used.append(n), compiled(st, n))[1]\n"
+        "used, compiled = [], E.compiled_chunk\n"
+        "E.compiled_chunk = P.compiled_chunk = (\n"
+        "    lambda st, n: (used.append(n), compiled(st, n))[1])\n"
         "p, sc = h.load_setup('bs19-passive'), h.ConstantSpeed(duration=2.0)\n"
         "r = h.simulate(p, sc, 5, chunk_size=4)\n"
         "small = h.simulate(p, sc, 3)\n"
@@ -286,10 +289,10 @@ def test_a_pilot_shows_its_solves_when_it_runs_long(passive, monkeypatch, capsys
     from hics_jax.engine import _accuracy as A
 
     def pilot(progress, delay):
-        monkeypatch.setattr(A, "_CACHE", {})  # pilot again, on the same compiled solve,
-        monkeypatch.setattr(A, "_STORE", None)  # whatever a CLI test left on disk
         monkeypatch.setattr(A, "PILOT_BAR_DELAY", delay)
-        res = h.simulate(passive, ONE_SECOND, 3, progress=progress)
+        # a fresh step cache: pilot again, on the same compiled solve
+        res = h.simulate(passive, ONE_SECOND, 3, progress=progress,
+                         step_cache=h.engine.StepCache())
         assert res.step["rule"] == "pilot"
         return capsys.readouterr().err
 
@@ -314,9 +317,7 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
     from hics_jax.engine import _accuracy as A
     from hics_jax.engine._stability import setup_stability_bound
 
-    monkeypatch.setattr(A, "_CACHE", {})
-    monkeypatch.setattr(A, "_REFERENCES", {})
-    monkeypatch.setattr(A, "_STORE", None)
+    memory = {"cache": h.engine.StepCache()}  # this "process"'s step cache
     LAWSON_A = 1e4  # Lawson RK4 then holds 0.1% near 0.3 ms, below RK4's stable 0.68 ms
     trace = SHORT.trace()
     lawson = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig(method="lawson4"))
@@ -342,7 +343,7 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
 
     def choose(cfg, against=None, c=1.0, chunk=None):
         return A.choose_step(his, trace, cfg, 0, 1, lambda cf, n: compiled(cf, n, c), roads,
-                             None, chunk, against=against)
+                             None, chunk, against=against, cache=memory["cache"])
 
     tol = lawson.solver.metric_tol
     # Lawson RK4's pilot at a 6-seed chunk's shape (seeds 0-3, 0-1), RK4's at 4 seeds: the
@@ -353,7 +354,7 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
     # An accurate RK4: its largest step holds against the reference, in one solve.
     got = choose(rk4, against=lawson, c=1.0)
     assert calls["rk4"] == [h_rk4] and got.rule == "pilot" and got.step == h_rk4
-    (ref,) = A._REFERENCES.values()
+    (ref,) = memory["cache"]._references.values()
     # second order exactly: the ladder's bound on its finest solve covers that solve's error,
     # and is that error but for the rungs' whole-step rounding (not exactly halves)
     fine_err = LAWSON_A * fine**2 / (1 + LAWSON_A * fine**2)
@@ -362,7 +363,7 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
     assert got.error == pytest.approx(abs(h_rk4**4 - LAWSON_A * fine**2)
                                       / (1 + LAWSON_A * fine**2) + ref.bound, rel=1e-9)
     # A poor one (c huge): down the ladder while a step beats Lawson RK4's, then refused.
-    A._CACHE.clear()  # the accurate RK4's choice, remembered; the reference stays
+    memory["cache"]._choices.clear()  # the accurate RK4's choice, remembered; the reference stays
     calls["rk4"].clear()
     bad = choose(rk4, against=lawson, c=1e12)
     assert bad.rule == "pilot failed" and bad.step is None
@@ -371,21 +372,19 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
                for a, b in zip(calls["rk4"][:-1], calls["rk4"][1:], strict=True))
     assert bad.error > A.SAFETY * tol
     # No Lawson RK4 pilot in this process (its step came from the store): RK4's own ladder.
-    A._CACHE.clear()
-    A._REFERENCES.clear()
+    memory["cache"] = h.engine.StepCache()
     calls["rk4"].clear()
     own = choose(rk4, against=lawson, c=1e3)
     assert own.rule == "pilot" and len(calls["rk4"]) >= 2
     # The store keeps the reference with Lawson RK4's choice: a process that reads that
     # choice checks RK4 against the same reference (the same choice as above, not its own
     # ladder's); and the checked choice is stored apart, so the next process does neither.
-    monkeypatch.setattr(A, "_STORE", tmp_path / "steps.json")
-    A._CACHE.clear()
+    store = tmp_path / "steps.json"
+    memory["cache"] = h.engine.StepCache(store)
     choose(lawson, chunk=6)
 
     def new_process():
-        A._CACHE.clear()
-        A._REFERENCES.clear()
+        memory["cache"] = h.engine.StepCache(store)
         calls["rk4"].clear()
         calls["lawson4"].clear()
 
@@ -474,7 +473,7 @@ def test_fixed_step_beyond_stability_is_refused(his):
     cfg = h.SolverConfig(method="rk4", dt=1e-3)
     with pytest.raises(h.InputError, match="stability bound"):
         h.simulate(his, h.ConstantSpeed(duration=0.5), 2, solver=cfg)
-    from hics_jax.engine._simulate import stability_bound, stable_step
+    from hics_jax.engine._stability import stability_bound, stable_step
 
     model = h.models.build_model(his)
     bound = float(stability_bound(model, h.SolverConfig()))

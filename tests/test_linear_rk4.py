@@ -28,7 +28,7 @@ def test_maps_are_one_rk4_step_of_a_forced_linear_system():
     def v(t):
         return jnp.stack([jnp.sin(7.0 * t), jnp.cos(3.0 * t) + t * t])
 
-    term = h.engine._simulate.diffrax.ODETerm(lambda t, x, _: a @ x + b @ v(t))
+    term = h.engine._core.diffrax.ODETerm(lambda t, x, _: a @ x + b @ v(t))
     want, *_ = _RK4().step(term, t0, t0 + h_step, x0, None, None, False)
     px, pv = rk4_maps(a, b, h_step)
     got = px @ x0 + pv @ jnp.concatenate([v(t0), v(t0 + h_step / 2), v(t0 + h_step)])
@@ -43,13 +43,13 @@ def test_which_setups_are_exactly_linear():
 
 
 def test_a_car_that_is_not_exactly_linear_is_refused_before_any_solve(passive, monkeypatch):
-    from hics_jax.engine import _simulate
+    from hics_jax.engine import _plan, _simulate
 
     def never(*_a, **_k):
         raise AssertionError("compiled a solve before refusing")
 
-    monkeypatch.setattr(_simulate, "choose_step", never)
-    monkeypatch.setattr(_simulate, "_run_chunks", never)
+    monkeypatch.setattr(_plan, "choose_step", never)
+    monkeypatch.setattr(_simulate, "run_chunks", never)
     with pytest.raises(InputError, match="linear-rk4 takes exactly linear setups only"):
         h.simulate(passive, h.ConstantSpeed(duration=1.0), 2,
                    solver=h.SolverConfig(method="linear-rk4"))
@@ -138,17 +138,17 @@ def test_precomputed_maps_fail_a_step_of_another_length_and_a_bare_solver_recomp
     import diffrax
 
     from hics_jax.engine import BatchConfig, make_roads, prepare, track_start
-    from hics_jax.engine import _simulate as S
+    from hics_jax.engine import _core as S
     from hics_jax.engine._linear_rk4 import LinearRK4
 
     setup, trace = prepare(linear, h.ConstantSpeed(duration=1.0))
     cfg = BatchConfig.for_trace(trace, solver=h.SolverConfig(method="linear-rk4"))
     table = make_roads(jnp.arange(2), jnp.asarray(0), cfg)
     model = build_model(setup)
-    x0, ref = S._initial_batch(model, setup.vehicle, trace, table)
+    x0, ref = S.initial_batch(model, setup.vehicle, trace, table)
     args = (model, setup.vehicle, trace, table, ref)
-    y0 = (x0, jnp.zeros((2, 15, 2)), track_start(S._observe(jnp.zeros(()), x0, args)))
-    term = diffrax.ODETerm(S._vector_field)
+    y0 = (x0, jnp.zeros((2, 15, 2)), track_start(S.observe_contact(jnp.zeros(()), x0, args)))
+    term = diffrax.ODETerm(S.vector_field)
     h4, h5 = jnp.asarray(0.004), jnp.asarray(0.005)
 
     def step(solver, h):

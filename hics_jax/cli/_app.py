@@ -98,10 +98,12 @@ def _configure_runtime() -> None:
         # Every program, not only those that took a second: a run also compiles a hundred
         # small ones (its set-up's eager operations, the road generator), 3-4 s in all.
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    if path:  # the steps the pilot chose, next to the compiled solves
-        from ..engine._accuracy import remember_steps
+    if path:  # the steps the pilot chose, by content, next to the compiled solves
+        from pathlib import Path
 
-        remember_steps(os.path.join(os.path.dirname(path.rstrip(os.sep)), "steps.json"))
+        from ..engine import default_step_cache
+
+        default_step_cache.path = Path(os.path.dirname(path.rstrip(os.sep))) / "steps.json"
     enable_x64()
 
 

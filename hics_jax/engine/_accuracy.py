@@ -33,15 +33,14 @@ is checked, not only those more exposed than the pilot's (:func:`seeds_to_check`
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass
-from functools import lru_cache
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ._metrics import CONTACT_METRICS, METRICS
+from ._step_cache import PilotReference, StepChoice, default_step_cache
 
 PILOT_START = 8e-3  # s: the largest step tried; beyond it the road's cells are undersampled
 PILOT_SEEDS = 4  # seeds in the pilot batch
@@ -59,44 +58,6 @@ INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
 # A pilot's bar shows only once it has run this long, unless progress was asked for: most
 # pilots take well under a second, the HIS's lap about 15 s.
 PILOT_BAR_DELAY = 2.0  # s
-
-
-@dataclass(frozen=True)
-class StepChoice:
-    """The step a run took and why.
-
-    Attributes:
-        step: the fixed step, s (None for an adaptive method).
-        error: the measured bound on the worst relative error of the RMS/std metrics at that
-            step (None where nothing was measured).
-        rule: ``"pilot"`` (measured here), ``"pilot failed"`` (no rung held: a diverging
-            setup; the a-priori step was taken), ``"a-priori"`` (the stability rule capped at
-            ``dt_max``: a traced setup, or no tolerance asked), ``"fixed"`` (the user's ``dt``)
-            or ``"adaptive"``.
-        tolerance: the metric tolerance asked for (None: none).
-        exposure: the largest :func:`seed_exposure` of the pilot's seeds at ``step``: a
-            run's seed beyond it is checked by itself (None: not measured).
-    """
-
-    step: float | None
-    error: float | None
-    rule: str
-    tolerance: float | None
-    exposure: float | None = None
-
-    def as_json(self) -> dict:
-        return dict(step=self.step, error=self.error, rule=self.rule, tolerance=self.tolerance,
-                    exposure=self.exposure)
-
-
-@dataclass(frozen=True)
-class PilotReference:
-    """A pilot's finest solve (the metrics of its seeds and the bound on their error), and
-    the step that pilot chose (None until known)."""
-
-    metrics: dict
-    bound: float
-    step: float | None = None
 
 
 def check_step(solve, h: float, reference: PilotReference, tol: float) -> StepChoice:
@@ -376,98 +337,6 @@ def pilot_seeds(n_dev: int, chunk: int | None = None) -> np.ndarray:
     return np.arange(n) % PILOT_SEEDS
 
 
-_CACHE: dict = {}  # (setup digest, config, master seed) -> StepChoice
-_REFERENCES: dict = {}  # the same keys -> PilotReference, for the pilots run in this process
-_STORE = None  # a JSON file (Path) that keeps the choices across processes (the CLI's)
-
-
-def remember_steps(path) -> None:
-    """Keep the step choices in the JSON file ``path`` too, so that another process running
-    the same case takes the same step without a pilot (``None``: this process only).
-
-    An entry is keyed by the setup's and trace's values, the configuration, the master seed
-    and a fingerprint of the package's source, so an edited engine never reads a stale
-    step; runs on a road profile read from a file are never stored (the file may change).
-    """
-    from pathlib import Path
-
-    global _STORE
-    _STORE = None if path is None else Path(path)
-
-
-@lru_cache(maxsize=1)
-def _source_fingerprint() -> str:
-    import hashlib
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    h = hashlib.sha256()
-    for f in sorted(root.rglob("*.py")):
-        st = f.stat()
-        h.update(f"{f.relative_to(root)}|{st.st_size}|{st.st_mtime_ns}".encode())
-    return h.hexdigest()
-
-
-def _store_key(key) -> str | None:
-    import hashlib
-
-    digest, cfg, ms, *tag = key
-    if _STORE is None or cfg.road.profile is not None:
-        return None
-    text = f"{_source_fingerprint()}|{jax.__version__}|{digest}|{cfg!r}|{ms}|{tag!r}"
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
-def _stored(skey: str | None) -> StepChoice | None:
-    if skey is None:
-        return None
-    try:
-        entry = json.loads(_STORE.read_text()).get(skey)
-        return None if entry is None else StepChoice(**entry)
-    except (OSError, ValueError, TypeError):  # no file yet, or a damaged one: measure again
-        return None
-
-
-def _stored_reference(skey: str | None) -> PilotReference | None:
-    """The pilot reference stored with the choice under ``skey`` (see :func:`_store`)."""
-    if skey is None:
-        return None
-    try:
-        entry = json.loads(_STORE.read_text()).get(skey + "/reference")
-        if entry is None:
-            return None
-        metrics = {k: np.asarray(v, float) for k, v in entry["metrics"].items()}
-        return PilotReference(metrics, float(entry["bound"]), entry["step"])
-    except (OSError, ValueError, TypeError, KeyError):
-        return None
-
-
-def _store(skey: str | None, c: StepChoice, reference: PilotReference | None = None) -> None:
-    """Keep ``c`` under ``skey``, and the pilot's reference beside it in the same write, so
-    a process that reads the one reads the other (a check against it then does not depend
-    on which process ran the pilot)."""
-    if skey is None:
-        return
-    from .._io import atomic_write_text
-
-    try:
-        try:
-            table = json.loads(_STORE.read_text())
-        except (OSError, ValueError):
-            table = {}
-        if len(table) > 1024:  # a cache, not a record: start again rather than grow
-            table = {}
-        table[skey] = c.as_json()
-        if reference is not None:
-            table[skey + "/reference"] = dict(
-                metrics={k: np.asarray(v, float).tolist() for k, v in reference.metrics.items()},
-                bound=reference.bound, step=reference.step)
-        _STORE.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(_STORE, json.dumps(table))
-    except OSError:  # a read-only or full cache directory costs the next run a pilot only
-        pass
-
-
 def _digest(tree) -> str:
     import hashlib
 
@@ -499,7 +368,7 @@ def _pilot_bar(progress: bool | None, label: str, what: str = "choosing the step
 
 
 def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key,
-                chunk=None, progress=None, label="", against=None, exposure=None):
+                chunk=None, progress=None, label="", against=None, exposure=None, cache=None):
     """The :class:`StepChoice` for one concrete setup (the driver's hook; see module doc).
 
     Remembered per setup content, trace, configuration and master seed, so a second run of
@@ -519,6 +388,9 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
 
     ``exposure``: ``metrics -> per-seed array`` (:func:`seed_exposure` for the setup); the
     largest over the pilot's seeds at the chosen step is kept in the choice.
+
+    ``cache``: the :class:`~hics_jax.engine.StepCache` the choice is remembered in (default:
+    :data:`~hics_jax.engine.default_step_cache`).
     """
     from ._stability import setup_stability_bound
 
@@ -541,26 +413,20 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     # Saving time histories does not change the dynamics: a run with histories takes the
     # step of the same run without them (so its histories belong to those metrics), and
     # does not pilot again.
+    cache = default_step_cache if cache is None else cache
     key = (_digest((setup, man)), dataclasses.replace(cfg, n_save=0), int(master_seed))
     reference = None
     if against is not None:
         ref_key = (key[0], dataclasses.replace(against, n_save=0), key[2])
         checked = (*key, "against", ref_key[1])
-        if checked in _CACHE:
-            return _CACHE[checked]
-        stored = _stored(_store_key(checked))
+        stored = cache.get(checked)
         if stored is not None:
-            _CACHE[checked] = stored
             return stored
-        reference = _REFERENCES.get(ref_key) or _stored_reference(_store_key(ref_key))
+        reference = cache.reference(ref_key)
         if reference is not None:
             key = checked
-    if key in _CACHE:
-        return _CACHE[key]
-    skey = _store_key(key)
-    stored = _stored(skey)
+    stored = cache.get(key)
     if stored is not None:
-        _CACHE[key] = stored
         return stored
     seeds = jnp.asarray(pilot_seeds(n_dev, chunk))
     ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
@@ -601,17 +467,12 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     if c.step is not None:
         c = StepChoice(whole_step(c.step, float(cfg.duration)), c.error, c.rule, c.tolerance,
                        exposures.get(c.step))
-    if len(_CACHE) > 256:  # together, so that a remembered choice keeps its reference
-        _CACHE.clear()
-        _REFERENCES.clear()
-    _CACHE[key] = c
     reference = None
     if "reference" in keep:  # its distinct seeds only (see pilot_seeds)
         ref = keep["reference"]
         reference = PilotReference(
             {k: np.asarray(v)[:PILOT_SEEDS] for k, v in ref.metrics.items()}, ref.bound, c.step)
-        _REFERENCES[key] = reference
-    _store(skey, c, reference)
+    cache.put(key, c, reference)
     return c
 
 

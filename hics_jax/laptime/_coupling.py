@@ -43,7 +43,7 @@ from .._errors import InputError
 from .._precision import run_dtype
 from .._setup import LapTimeParams, Setup
 from .._xla import filter_jit
-from ..engine import BatchConfig, RoadSpec, SolverConfig, solve_batch
+from ..engine import BatchConfig, Executor, RoadSpec, SolverConfig, seed_indices, solve_batch
 from ..inputs import LapTrace
 from ..inputs._track import Track, load_track
 from ..models import static_wheel_loads
@@ -170,9 +170,7 @@ def lap_trace(lap, mesh: LapMesh, win: _Window, name: str) -> LapTrace:
 def _ride_fn(batch: BatchConfig):
     """The ride's jitted solve, given its roads: keyed without the road spec, so laps on
     every road class share one compile (the roads are generated once per call, outside)."""
-    from ..engine._simulate import _ANY_ROAD
-
-    return _ride_solve(dataclasses.replace(batch, road=_ANY_ROAD))
+    return _ride_solve(dataclasses.replace(batch, road=RoadSpec()))
 
 
 @lru_cache(maxsize=16)
@@ -472,15 +470,10 @@ def lap_time(
         >>> res.lap_time_s.shape  # doctest: +SKIP
         (2,)
     """
-    from ..engine._mappings import release_if_crowded
-    from ..engine._simulate import _compiled_roads, _road_key, _seed_array
-
     cfg = dataclasses.replace(config or LapTimeConfig(), track=track)
-    idx = _seed_array(seeds)
+    idx = seed_indices(seeds)
     dtype = run_dtype(dtype)
     traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(setup))
-    if not traced:  # compiled programs under the kernel's mapping limit (engine/_mappings.py)
-        release_if_crowded()
     setup_d = setup.astype(dtype)
     fixed = _concrete_tree(setup_d) if traced else setup_d
     params = _concrete_tree(_params(fixed, cfg))
@@ -497,10 +490,9 @@ def lap_time(
     v_top = float(jnp.max(base.v_fine))
     win = _window(cfg, base_time, float(mesh.s[-1]), max(v_top, 1.0) * 1.5)
     n_avg = max(round(cfg.average_time / float(win.t_save[1] - win.t_save[0])), 1)
-    ms = jnp.asarray(cfg.master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     ride_fn = _ride_fn(win.batch)
     # the seeds' roads: one generation for every iteration of the fixed point
-    roads = _compiled_roads(_road_key(win.batch), 1, jnp.dtype(dtype))(jnp.asarray(idx), ms)
+    roads = Executor(win.batch, 1, dtype).roads(idx, cfg.master_seed)
     wheelbase = float(fixed.vehicle.wheelbase)
 
     def ride_inputs(s_for, trace):

@@ -1,0 +1,345 @@
+"""The compiled programs of one solve configuration and device count, and the chunk loop.
+
+An :class:`Executor` holds what a run compiles: a road generator and a chunk solve. Every
+number is data to them (the setup, the step, the roads, the trace, the duration), so one
+executor serves every setup of a model structure, every speed and duration within a factor
+of two (engine/_shapes.py), and every seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from functools import lru_cache
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._xla import filter_jit
+from ..inputs import (
+    pad_trace,
+)
+from ._core import BatchSolution, solve_batch
+from ._roads import make_roads, make_roads_into
+from ._shapes import bucket, duration_bucket
+from ._solver import SolverConfig
+from ._spec import BatchConfig, RoadSpec
+
+
+def _road_specs(st: BatchConfig):
+    """How a chunk's roads are split over devices: along their seed axis."""
+    from jax.sharding import PartitionSpec
+
+    if st.solver.adaptive:  # Road, seed first
+        return PartitionSpec("seeds")
+    return PartitionSpec(None, None, "seeds")  # RoadBatch nodes (N1, 4, B)
+
+
+def _sharded(core, n_devices, in_specs, out_specs):
+    from jax.sharding import Mesh
+
+    mesh = Mesh(np.asarray(jax.local_devices()[:n_devices]), ("seeds",))
+    # Each device runs its own while-loop over its seeds: no per-step synchronisation.
+    return jax.shard_map(core, mesh=mesh, in_specs=in_specs, out_specs=out_specs,
+                         check_vma=False)
+
+
+def compiled_chunk(st: BatchConfig, n_devices: int):
+    """The chunk function for ``st``: ``(setup, trace, roads, step) -> BatchSolution``.
+
+    It takes the chunk's roads from :func:`compiled_roads`, so setups on the same seeds
+    share one generation. Every number is data to the program it runs: the setup, the step,
+    the roads, the trace and the duration. Its key (:func:`solve_key`) keeps only what fixes
+    the program: the solver, ``n_save``, and the duration rounded up to a power of two
+    (engine/_shapes.py), which bounds the step budget. The trace is padded to a power of two
+    as the roads are (:func:`make_roads`), so another speed, duration, road class or profile
+    within a factor of two of the length compiles no solve.
+    """
+    fn = _compiled_solve(solve_key(st), n_devices)
+    duration = float(st.duration)
+
+    def run(setup, man, roads, step):
+        man = pad_trace(man, bucket(man.n_points))
+        return fn(setup, man, roads, step, jnp.asarray(duration, man.v.dtype))
+
+    return run
+
+
+_ANY_ROAD = RoadSpec()  # stands in for every road spec in the solve's key
+
+
+def solve_key(st: BatchConfig) -> BatchConfig:
+    """The part of a configuration that fixes a compiled solve's program: the road spec and
+    length are the roads' (an argument), the duration is data below its rung.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.engine import BatchConfig
+        >>> a = BatchConfig.for_trace(hics_jax.ConstantSpeed(speed=25.0, duration=24.0).trace())
+        >>> b = BatchConfig.for_trace(hics_jax.ConstantSpeed(speed=20.0, duration=23.0).trace())
+        >>> solve_key(a) == solve_key(b), solve_key(a).duration
+        (True, 32.0)
+    """
+    return dataclasses.replace(st, road=_ANY_ROAD, road_length=0.0,
+                               duration=duration_bucket(st.duration))
+
+
+@lru_cache(maxsize=32)
+def _compiled_solve(st: BatchConfig, n_devices: int):
+
+    def solve_chunk(setup, man, roads, step, duration):
+        return solve_batch(setup, man, None, None, st, roads=roads, step=step,
+                           duration=duration)
+
+    if n_devices <= 1:
+        return filter_jit(solve_chunk)
+    from jax.sharding import PartitionSpec
+
+    rep, shard = PartitionSpec(), PartitionSpec("seeds")
+    return filter_jit(
+        _sharded(solve_chunk, n_devices, (rep, rep, _road_specs(st), rep, rep), shard))
+
+
+@lru_cache(maxsize=32)
+def _compiled_setups(st: BatchConfig, n_devices: int):
+    """:func:`_compiled_solve` over a leading axis of setups: ``S`` setups of one model
+    structure, their traces, steps and durations stacked, on one chunk of roads: ``S x B``
+    lanes in one program. Each lane's numbers are those of its setup's own run (the same
+    operations, batched); lanes whose run ends earlier (a shorter lap, a larger step) idle
+    in the batched loop until the last one ends."""
+
+    def solve_chunk(setup, man, roads, step, duration):
+        return solve_batch(setup, man, None, None, st, roads=roads, step=step,
+                           duration=duration)
+
+    many = eqx.filter_vmap(solve_chunk, in_axes=(0, 0, None, 0, 0))
+    if n_devices <= 1:
+        return filter_jit(many)
+    from jax.sharding import PartitionSpec
+
+    rep = PartitionSpec()
+    return filter_jit(_sharded(many, n_devices, (rep, rep, _road_specs(st), rep, rep),
+                               PartitionSpec(None, "seeds")))
+
+
+MAX_SETUP_LANES = 32  # setups in one batched call: beyond, the per-step overhead is paid
+
+
+def setup_lanes(n_setups: int) -> int:
+    """Setups a batched call takes, for a run of ``n_setups``: a power of two (so that runs
+    of a few more or fewer setups share the compiled program), at most
+    :data:`MAX_SETUP_LANES`.
+
+    Example:
+        >>> [setup_lanes(n) for n in (2, 3, 20, 100)]
+        [2, 4, 32, 32]
+    """
+    return min(1 << (max(n_setups, 1) - 1).bit_length(), MAX_SETUP_LANES)
+
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+
+
+def _setups_key(job):
+    """Jobs with equal keys run as one batch of setups (:func:`_compiled_setups`): one model
+    structure and solve program, the same roads, traces of one padded shape; a fixed-step
+    method (an adaptive one solves each seed on its own steps already)."""
+    setup, man, cfg, step = job
+    if cfg.solver.adaptive:
+        return None
+    man = pad_trace(man, bucket(man.n_points))
+    leaves, tree = jax.tree_util.tree_flatten((setup, man))
+    shapes = tuple((jnp.shape(x), jnp.result_type(x)) for x in leaves)
+    return (solve_key(cfg), road_key(cfg), step is None, tree, shapes)
+
+
+def solve_jobs(jobs, roads, n_dev: int, lanes: int) -> list:
+    """Every job on one chunk's roads: jobs of one :func:`_setups_key` in batched calls of
+    ``lanes`` setups each, the last padded with repeats (one compiled shape however many
+    setups a round or a group has), a job alone in its own run's program."""
+    groups: dict = {}
+    for j, job in enumerate(jobs):
+        key = _setups_key(job)
+        key = ("alone", j) if key is None else (*key, id(roads[j]))
+        groups.setdefault(key, []).append(j)
+    outs = [None] * len(jobs)
+    for key, members in groups.items():
+        if key[0] == "alone" or len(members) == 1 or lanes == 1:
+            for j in members:
+                setup, man, cfg, step = jobs[j]
+                outs[j] = compiled_chunk(cfg, n_dev)(
+                    setup, man, roads[j], None if step is None else jnp.asarray(step, man.v.dtype))
+            continue
+        for start in range(0, len(members), lanes):
+            part = members[start:start + lanes]
+            batch = [jobs[j] for j in part]
+            batch += [batch[-1]] * (lanes - len(batch))
+            cfg = batch[0][2]
+            dtype = batch[0][1].v.dtype
+            setups = _stack([b[0] for b in batch])
+            traces = _stack([pad_trace(b[1], bucket(b[1].n_points)) for b in batch])
+            steps = None if batch[0][3] is None else jnp.asarray([b[3] for b in batch], dtype)
+            durations = jnp.asarray([b[2].duration for b in batch], dtype)
+            out = _compiled_setups(solve_key(cfg), n_dev)(setups, traces, roads[part[0]], steps,
+                                                          durations)
+            if n_dev > 1:  # split on the host: slicing sharded arrays is a collective program
+                out = jax.device_get(out)
+            for i, j in enumerate(part):
+                outs[j] = jax.tree_util.tree_map(lambda a, i=i: a[i], out)
+    return outs
+
+
+def _jit_roads(generate, st: BatchConfig, n_devices: int, in_specs, **jit_kwargs):
+    """``jax.jit`` of a road generator, its seeds split over ``n_devices`` (shard_map).
+
+    Plain jax.jit, XLA's default emitters: unlike the solves, the road generator (FFTs and
+    a memory-bound layout change) runs 15% faster with them than with the classic ones
+    (2048 paper-case roads over 2 devices: 1.01 against 1.17 s).
+    """
+    if n_devices <= 1:
+        return jax.jit(generate, **jit_kwargs)
+    return jax.jit(_sharded(generate, n_devices, in_specs, _road_specs(st)), **jit_kwargs)
+
+
+@lru_cache(maxsize=32)
+def compiled_roads(st: BatchConfig, n_devices: int, dtype):
+    """One jitted road generator per road spec, road length and layout; keyed on nothing
+    else, so that every setup and solver of one layout share it."""
+    from jax.sharding import PartitionSpec
+
+    def generate_roads(idx, ms):
+        return make_roads(idx, ms, st, dtype)
+
+    return _jit_roads(generate_roads, st, n_devices, (PartitionSpec("seeds"), PartitionSpec()))
+
+
+@lru_cache(maxsize=32)
+def _compiled_roads_into(st: BatchConfig, n_devices: int, dtype):
+    """:func:`compiled_roads` for the next chunk of a fixed-step run, written into the
+    last chunk's table, which it takes over (donated): see :func:`make_roads_into`."""
+    from jax.sharding import PartitionSpec
+
+    def generate_into(table, idx, ms):
+        return make_roads_into(table, idx, ms, st, dtype)
+
+    specs = (_road_specs(st), PartitionSpec("seeds"), PartitionSpec())
+    return _jit_roads(generate_into, st, n_devices, specs, donate_argnums=0)
+
+
+def road_key(st: BatchConfig) -> BatchConfig:
+    """The part of a configuration the roads depend on (the rest set to fixed values)."""
+    layout = SolverConfig(method="tsit5" if st.solver.adaptive else "rk4")
+    return BatchConfig(road=st.road, solver=layout, road_length=st.road_length, duration=0.0)
+
+
+def run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together, label, into=True):
+    """Solve the seeds in equal chunks of ``chunk`` seeds (the last one padded) and join
+    them, with a bar.
+
+    ``jobs`` are ``(setup, trace, config, step)``; each chunk's roads are generated once per road
+    configuration and solved by every job that drives them. ``into=False`` generates every
+    chunk's roads in new memory, with the generator the pilot compiled, not the one that
+    writes into the last chunk's table.
+    """
+    n_chunks = math.ceil(len(idx) / chunk)
+    show = n_chunks > 3 if progress is None else progress
+    bar = None
+    if show:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(idx), unit="seed", desc=label, leave=False)
+    parts = [[] for _ in jobs]
+    ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
+    spare = {}
+    for c in range(n_chunks):
+        part = idx[c * chunk : (c + 1) * chunk]
+        pad = chunk - len(part)
+        # Pad the last chunk with repeats of its first seed so the compiled shape is reused.
+        padded = jnp.asarray(np.concatenate([part, np.full(pad, part[0])]) if pad else part)
+        roads, job_roads = {}, []
+        for _, man, cfg, _ in jobs:
+            key = (road_key(cfg), jnp.dtype(man.v.dtype))
+            if key not in roads:
+                old = spare.pop(key, None)
+                if old is None or key[0].solver.adaptive or not into:
+                    roads[key] = compiled_roads(key[0], n_dev, key[1])(padded, ms)
+                else:  # into the last chunk's table: no new memory to fault in
+                    roads[key] = _compiled_roads_into(key[0], n_dev, key[1])(old, padded, ms)
+            job_roads.append(roads[key])
+        lanes = setup_lanes(len(jobs)) if together else 1
+        for j, out in enumerate(solve_jobs(jobs, job_roads, n_dev, lanes)):
+            if n_dev > 1:
+                # To the host, chunk by chunk. Trimming or joining arrays sharded over devices
+                # is an SPMD program with an all-gather, whose rendezvous, on a 2-core CPU,
+                # can wait 40 s for a device thread held up behind other work and then abort
+                # the process (seen once, in a loaded test run); NumPy needs no collective.
+                # And no chunk's work is still pending when the next one takes its table.
+                out = jax.device_get(out)
+            if pad:
+                n_real = len(part)
+                out = jax.tree_util.tree_map(lambda a, n=n_real: a[:n], out)
+            parts[j].append(out)
+        spare = roads  # the next chunk's roads are written into these tables
+        if bar is not None:
+            bar.update(len(part))
+    if bar is not None:
+        bar.close()
+    if n_dev > 1:
+        return [jax.tree_util.tree_map(lambda *a: jnp.asarray(np.concatenate(a)), *p)
+                for p in parts]
+    return [jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *p) for p in parts]
+
+
+class Executor:
+    """The compiled programs of one solve configuration on ``devices`` devices: a road
+    generator and a chunk solve, both shared by every executor of the same key.
+
+    The public door to the engine's compiled solve, for a caller that runs its own loop (the
+    lap-time fixed point, an optimiser, a benchmark): :func:`simulate` adds chunks, the step
+    pilot, the per-seed check and :class:`Results` on top of the same programs.
+
+    Args:
+        config: the run's :class:`BatchConfig` (:meth:`BatchConfig.for_trace`). Its duration
+            and road length are data to the programs: any run whose duration and road are
+            within a factor of two below them shares the compiled solve.
+        devices: local devices the seeds are split over (a chunk's seeds must divide evenly).
+        dtype: the run's precision (default: the engine's, float64 where enabled).
+
+    Example:
+        >>> import jax.numpy as jnp, hics_jax
+        >>> from hics_jax.engine import BatchConfig, Executor, prepare
+        >>> setup, trace = prepare(hics_jax.load_setup("bs19-passive"),
+        ...                        hics_jax.ConstantSpeed(duration=0.5))
+        >>> ex = Executor(BatchConfig.for_trace(trace))
+        >>> roads = ex.roads(jnp.arange(3))
+        >>> out = ex(setup, trace, roads, step=4e-3)
+        >>> out.metrics["bounce_rms"].shape, out.status.tolist()
+        ((3,), [0, 0, 0])
+    """
+
+    def __init__(self, config: BatchConfig, devices: int = 1, dtype=None):
+        from .._precision import run_dtype
+
+        self.config = config
+        self.devices = int(devices)
+        self.dtype = jnp.dtype(run_dtype(dtype))
+
+    def __repr__(self) -> str:
+        return (f"Executor(solver={self.config.solver.name!r}, duration={self.config.duration}, "
+                f"devices={self.devices}, dtype={self.dtype.name})")
+
+    def roads(self, seeds, master_seed: int = 0):
+        """The roads of ``seeds`` (indices) under ``master_seed``, in the solve's layout."""
+        ms = jnp.asarray(master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
+        gen = compiled_roads(road_key(self.config), self.devices, self.dtype)
+        return gen(jnp.asarray(seeds), ms)
+
+    def __call__(self, setup, trace, roads, step=None) -> BatchSolution:
+        """One chunk: ``setup`` (in the run's dtype) over ``roads`` along ``trace``, at the
+        fixed ``step`` (s; ``None``: the configuration's own rule)."""
+        step = None if step is None else jnp.asarray(step, self.dtype)
+        return compiled_chunk(self.config, self.devices)(setup.nameless(), trace.nameless(),
+                                                         roads, step)

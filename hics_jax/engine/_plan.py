@@ -1,0 +1,267 @@
+"""A run's plan: the setups cast, the method resolved and the step chosen, before any chunk."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import numpy as np
+
+from .._errors import InputError
+from .._setup import Setup
+from ..inputs import (
+    LapTrace,
+)
+from ..models import build_model
+from ._accuracy import (
+    PILOT_SEEDS,
+    StepChoice,
+    choose_step,
+    seed_exposure,
+)
+from ._batching import in_lockstep
+from ._executor import compiled_chunk, compiled_roads, road_key, setup_lanes, solve_jobs
+from ._linear_rk4 import is_exactly_linear
+from ._solver import SolverConfig
+from ._spec import BatchConfig
+from ._stability import setup_stability_bound
+
+
+def is_traced(tree) -> bool:
+    """Whether a transformation (grad, jit, vmap) is tracing through ``tree``.
+
+    The driver's only use of it: reverse mode through diffrax's checkpointed loop inside
+    ``shard_map`` is not supported by equinox, so a traced setup runs on one device, and
+    per-seed warnings wait for concrete values.
+    """
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+def anonymous(setup: Setup, trace: LapTrace) -> tuple[Setup, LapTrace]:
+    """The setup and trace without their names, which are static and would key the jit.
+
+    Two setups equal but for their name then share one compiled function (a sweep over TOML
+    variants of one model compiles once).
+    """
+    return setup.nameless(), trace.nameless()
+
+
+def seed_indices(seeds) -> np.ndarray:
+    if isinstance(seeds, bool):
+        raise InputError(f"seeds: expected a count or an array of indices, got {seeds!r}")
+    if isinstance(seeds, int | np.integer):
+        if seeds < 1:
+            raise InputError(f"seeds: must be >= 1, got {seeds}")
+        return np.arange(int(seeds), dtype=np.int64)
+    arr = np.asarray(seeds)
+    if arr.ndim != 1 or arr.size == 0 or not np.issubdtype(arr.dtype, np.integer):
+        raise InputError("seeds: expected a count or a 1-D array of integer seed indices")
+    if np.any(arr < 0):
+        raise InputError("seeds: seed indices must be >= 0")
+    return arr.astype(np.int64)
+
+
+def model_structure(setup: Setup):
+    """The setup's model with shapes for arrays: enough for its static structure (contact
+    law, damper laws, stops) without computing it."""
+    return eqx.filter_eval_shape(build_model, setup)
+
+
+def resolve_method(setup: Setup, cfg: SolverConfig) -> SolverConfig:
+    """``method="auto"`` made concrete for a setup: RK4; Lawson RK4 where RK4's stable step
+    (``safety`` times the bound) falls below ``STIFF_STEP`` (the HIS); and RK4 in propagator
+    form (``"linear-rk4"``) for an exactly linear setup that is not stiff.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.engine._plan import resolve_method
+        >>> [resolve_method(hics_jax.load_setup(n), hics_jax.SolverConfig()).method
+        ...  for n in ("bs19-passive", "bs19-passive-linear", "bs19-his")]
+        ['rk4', 'linear-rk4', 'lawson4']
+    """
+    if cfg.method != "auto":
+        return cfg
+    from ._solver import STIFF_STEP
+
+    rk4 = dataclasses.replace(cfg, method="rk4")
+    if cfg.safety * float(setup_stability_bound(setup, rk4)) < STIFF_STEP:
+        return dataclasses.replace(cfg, method="lawson4")
+    linear = is_exactly_linear(model_structure(setup))
+    return dataclasses.replace(cfg, method="linear-rk4") if linear else rk4
+
+
+def check_linear(setup: Setup, cfg: SolverConfig) -> None:
+    """Refuse ``linear-rk4`` for a setup that is not exactly linear (a static property, so
+    this holds for a traced setup too)."""
+    if cfg.method == "linear-rk4" and not is_exactly_linear(model_structure(setup)):
+        raise InputError(
+            f"solver: linear-rk4 takes exactly linear setups only (linear dampers, linear "
+            f"tyres, no travel stops); {setup.name} is not (use rk4 or auto)")
+
+
+def _check_forced_step(setup: Setup, cfg: SolverConfig) -> None:
+    """Refuse a fixed ``dt`` beyond the named method's stability bound for this setup."""
+    if cfg.dt is None or cfg.adaptive or cfg.stability_limit is None:
+        return
+    bound = float(setup_stability_bound(setup, cfg))
+    if cfg.dt > bound:
+        raise InputError(
+            f"solver dt: {cfg.dt:g} s is beyond {cfg.name}'s stability bound {bound:.3g} s "
+            f"for {setup.name} (its fastest mode); take a smaller step or let the engine "
+            "choose it (dt=None)"
+        )
+
+
+def kinks(setup: Setup) -> tuple[bool, bool]:
+    """Whether the setup's equations have a kink where a tyre lifts (a unilateral contact
+    law) and where a wheel meets its bump stop (travel stops)."""
+    model = model_structure(setup)
+    return model.tyre.contact != "linear", model.stops is not None
+
+
+def job_step(cfg: BatchConfig, choice: StepChoice) -> tuple[BatchConfig, float | None]:
+    """The configuration a run compiles with, and the step it passes at run time.
+
+    The pilot's step and a step the user fixed are both run-time arguments, so that runs at
+    several steps (a convergence check, a sweep over ``dt``) share one compiled program. A
+    fixed step below ``dt_min`` stays in the program (the run-time path sizes its loop for
+    steps of at least ``dt_min``), as does a diffrax solver object's (it has no step-free
+    form) and the step under a trace (no value to pass).
+    """
+    solver = cfg.solver
+    if choice.rule == "pilot":
+        return cfg, choice.step
+    if (choice.rule == "fixed" and choice.step is not None and isinstance(solver.method, str)
+            and not solver.adaptive and choice.step >= solver.dt_min):
+        return dataclasses.replace(cfg, solver=dataclasses.replace(solver, dt=None)), choice.step
+    return cfg, None
+
+
+def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, master_seed,
+                      chunk: int | None, progress: bool | None = None,
+                      label: str = "", solve_fn=None, roads_fn=None,
+                      cache=None) -> tuple[BatchConfig, StepChoice]:
+    """The pilot's step for the resolved method, with ``"auto"``'s stiff choice checked.
+
+    Lawson RK4 propagates the linearisation exactly and every departure from it explicitly.
+    Where tyres lift often or dampers work past their knees (a very rough road, a stiff
+    roll damping on a lap), that rest is stiff too and Lawson RK4 needs steps below RK4's
+    stability bound, or holds no step at all (``bs19-his`` on class E: no rung down to
+    0.06 ms within 0.1%). RK4 at its own bound then holds the tolerance: ``"auto"`` tries
+    it and keeps the larger step that holds. Where Lawson RK4 diverged even on its finest
+    rungs, RK4 is not tried.
+    """
+    lifts, stops = kinks(setup_c)
+
+    def exposure(metrics):
+        return seed_exposure(metrics, lifts, stops)
+
+    solve_fn = compiled_chunk if solve_fn is None else solve_fn
+    roads_fn = compiled_roads if roads_fn is None else roads_fn
+    choice = choose_step(*anon, cfg, master_seed, 1, solve_fn, roads_fn,
+                         road_key(cfg), chunk, progress, label, exposure=exposure,
+                         cache=cache)
+    if requested.method != "auto" or cfg.solver.method != "lawson4":
+        return cfg, choice
+    if choice.rule == "pilot failed" and not math.isfinite(choice.error):
+        # its finest rungs diverged, not just missed the tolerance: the car does, and RK4's
+        # ladder (from a step far smaller) would only spend minutes showing it again
+        return cfg, choice
+    rk4 = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, method="rk4"))
+    if choice.rule == "pilot" and choice.step > cfg.solver.safety * setup_stability_bound(
+            setup_c, rk4.solver):
+        return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
+    # Where Lawson RK4 held a step, RK4 must hold a larger one to win: its rungs down to
+    # Lawson RK4's step are each checked against Lawson RK4's finest pilot solve, with no
+    # finer rung of their own (the HIS's lap: one solve instead of four, 5.8 s to 3.8 s).
+    # Where Lawson RK4 held none, RK4's own ladder.
+    alt = choose_step(*anon, rk4, master_seed, 1, solve_fn, roads_fn,
+                      road_key(rk4), chunk, progress, label,
+                      against=cfg if choice.rule == "pilot" else None, exposure=exposure,
+                      cache=cache)
+    if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):
+        return rk4, alt
+    return cfg, choice
+
+
+def batches_setups(batch_setups: bool | None) -> bool:
+    """Whether several setups run as one batch (``None``: on an accelerator, not on a CPU).
+
+    On a CPU a lane costs about the same batched or not: 20 HIS setups of 4 seeds on the
+    lap's pilot ladder, batched, ran 1.2x as fast as one after another, and the passive
+    car's RK4 batched ran 0.6x as fast, while each batch size compiles a program of its own
+    (docs/solver.md). A GPU's per-step cost is its launches, which batching pays once.
+    """
+    if batch_setups is None:
+        return jax.default_backend() != "cpu"
+    return bool(batch_setups)
+
+
+def pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
+                    together: bool, step_cache) -> dict:
+    """Every run's resolved configuration and step choice: one after another, or (with
+    ``together``) the pilots of all setups in lockstep (engine/_batching.py), each round of
+    their ladders one batched solve."""
+    def task(i):
+        setup, setup_c, man, cfg = runs[i]
+
+        def choose(solve):
+            requested = cfg.solver
+            resolved = dataclasses.replace(cfg, solver=resolve_method(setup_c, requested))
+            _check_forced_step(setup_c, resolved.solver)
+            compiled = compiled_chunk
+            if solve is not None:
+                def compiled(c, n_dev):
+                    return lambda su, tr, roads, step: solve((su, tr, c, step, roads, n_dev))
+            # The pilot on one device: split over two, its 4 seeds only wait on each other
+            # (the HIS lap's pilot, median of 3: 17 s on one CPU device, 19 s on two, which
+            # take both cores), and its step cannot depend on the device count. A one-device
+            # run shares the pilot's compiled function, as its chunk is the pilot's shape.
+            return _confirmed_choice(setup_c, anonymous(setup_c, man), resolved, requested,
+                                     master_seed, pilot_chunk,
+                                     progress if solve is None else False,
+                                     f"{setup.name} {scenario_name}", solve_fn=compiled,
+                                     roads_fn=roads_of, cache=step_cache)
+        return choose
+
+    memo: dict = {}
+
+    def roads_of(key, n_dev, dtype):
+        gen = compiled_roads(key, n_dev, dtype)
+
+        def make(seeds, ms):  # one array per distinct input, so pilots share a batch
+            k = (key, n_dev, dtype, np.asarray(seeds).tobytes(), int(ms))
+            if k not in memo:
+                memo[k] = gen(seeds, ms)
+            return memo[k]
+        return make
+
+    if not together:
+        return {i: task(i)(None) for i in range(len(runs))}
+
+    def solve_all(reqs):
+        outs = [None] * len(reqs)
+        for n_dev in {r[5] for r in reqs}:
+            mine = [i for i, r in enumerate(reqs) if r[5] == n_dev]
+            solved = solve_jobs([reqs[i][:4] for i in mine], [reqs[i][4] for i in mine],
+                                 n_dev, setup_lanes(len(runs)))
+            for i, out in zip(mine, solved, strict=True):
+                outs[i] = out
+        return outs
+
+    return dict(enumerate(in_lockstep([task(i) for i in range(len(runs))], solve_all)))
+
+
+def device_count(devices: int | None, traced: bool, n_seeds: int) -> int:
+    n_local = len(jax.local_devices())
+    n_dev = n_local if devices is None else int(devices)
+    # Reverse mode through a checkpointed diffrax loop inside shard_map is not supported
+    # by equinox (yet): a traced setup stays on one device. A run of no more seeds than the
+    # pilot's stays on one too: per-step overheads rule there, so two CPU devices are no
+    # faster (the HIS, 24 s, 4 seeds: 0.25 s on one, 0.28 s on two; 8 seeds: 0.29 against
+    # 0.25), and it reuses the pilot's compiled function.
+    if traced or n_seeds <= PILOT_SEEDS:
+        return 1
+    return max(1, min(n_dev, n_local))

@@ -1,0 +1,144 @@
+"""The per-seed accuracy check after a run: seeds the pilot does not speak for, solved again."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._setup import Setup
+from ._accuracy import (
+    INTEGRALS,
+    PILOT_SEEDS,
+    StepChoice,
+    _pilot_bar,
+    check_seeds,
+    coarser_check,
+    pilot_seeds,
+    pilot_start,
+    seed_exposure,
+    seed_ladder,
+    seeds_to_check,
+)
+from ._core import BatchSolution
+from ._executor import run_chunks
+from ._plan import kinks
+from ._stability import setup_stability_bound
+
+
+def checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, idx, master_seed,
+                   n_dev: int, chunk: int, pilot_chunk: int | None, progress, label):
+    """The run's solution with every seed the pilot does not speak for checked by itself
+    (``engine/_accuracy.py``: seeds more exposed to the kinks than the pilot's, or every seed
+    on a kink where the check is coarse, solved again at another step and refined where
+    their own estimate misses), and the counts for the
+    run's ``step`` record: ``seeds_checked``, ``seeds_refined`` (solved again at a finer
+    step, which they keep) and ``seeds_unconverged`` (no step of :func:`seed_ladder` held).
+    """
+    cfg = job[2]
+    found = dict(seeds_checked=0, seeds_refined=0, seeds_unconverged=0)
+    lifts, stops = kinks(setup_c)
+    if not (lifts or stops):
+        return out, found
+    metrics = {k: np.asarray(v) for k, v in out.metrics.items()}
+    h, duration = float(choice.step), float(cfg.duration)
+    solver = cfg.solver
+    h_stable = np.inf if solver.stability_limit is None else (
+        solver.safety * float(setup_stability_bound(setup_c, solver)))
+    h_check = coarser_check(h, pilot_start(h_stable, duration), duration)
+    rows = np.flatnonzero((np.asarray(out.status) == 0) & seeds_to_check(
+        seed_exposure(metrics, lifts, stops), np.asarray(idx), choice.exposure,
+        h_check is not None))
+    if len(rows) == 0:
+        return out, found
+    solved = {}
+    bar = _pilot_bar(progress, label, f"checking {len(rows)} seeds")
+
+    def solve(sub, step):
+        sol = _solve_seeds(job, idx[rows[sub]], step, master_seed, n_dev, chunk, pilot_chunk,
+                           single=len(idx) <= chunk)
+        solved[step] = (sub, sol)
+        if bar is not None:
+            bar.set_postfix_str(f"{len(sub)} at {step * 1e3:.4g} ms", refresh=False)
+            bar.update(1)
+        ok = np.asarray(sol.status) == 0
+        return {k: np.where(ok, np.asarray(sol.metrics[k]), np.nan) for k in INTEGRALS}
+
+    try:
+        check = check_seeds(solve, {k: metrics[k][rows] for k in INTEGRALS}, h, h_check,
+                            float(solver.metric_tol),
+                            seed_ladder(h, h_check is not None, duration),
+                            h_min=float(solver.dt_min))
+    finally:
+        if bar is not None:
+            bar.close()
+    full = jax.tree_util.tree_map(np.array, out)  # writable copies
+    for step, (sub, sol) in solved.items():
+        keep = check.step[sub] == step
+        if step >= h or not keep.any():
+            continue
+        at = rows[sub[keep]]
+        sol = jax.tree_util.tree_map(np.asarray, sol)
+        for k in full.metrics:
+            full.metrics[k][at] = sol.metrics[k][keep]
+        full.status[at] = sol.status[keep]
+        full.num_steps[at] = sol.num_steps[keep]
+        if full.histories is not None:
+            full.histories[at] = sol.histories[keep]
+    found.update(seeds_checked=len(rows), seeds_refined=int(np.sum(check.step < h)),
+                 seeds_unconverged=int(np.sum(~check.converged)))
+    return jax.tree_util.tree_map(jnp.asarray, full), found
+
+
+# Seed-steps of padding that a run of one chunk solves rather than compile a shape of its own
+# for a per-seed check: about what a compile costs on a CPU (5-13 s for a new batch shape on
+# two cores, at about a microsecond a seed-step and core for the paper's cars).
+PAD_SEED_STEPS = 10_000_000
+
+
+def _pads_whole_chunk(n_seeds: int, chunk: int, steps: int) -> bool:
+    """Whether a run of one chunk solves ``n_seeds`` seeds to check as that whole chunk, the
+    rest padded (the run's compiled program), rather than in a shape of their own: while the
+    padded seeds' ``steps`` cost less than a compile would (:data:`PAD_SEED_STEPS`). A small
+    run pads (the 20-seed study would compile a shape for each of its cars and scenarios:
+    70 s more); one chunk of 4,096 seeds does not (the passive car's 344 checked seeds solved
+    as 4,096 at 1.5 times the run's steps: 244 seeds/s in all instead of 418).
+
+    Example:
+        >>> _pads_whole_chunk(72, 256, 7362), _pads_whole_chunk(344, 4096, 9000)
+        (True, False)
+    """
+    padded = (chunk - n_seeds % chunk) % chunk
+    return padded * steps <= PAD_SEED_STEPS
+
+
+def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, chunk: int,
+                 pilot_chunk: int | None, single: bool = False) -> BatchSolution:
+    """``job`` on some of the run's seeds at ``step``: a few in groups of the pilot's batch
+    on one device (the pilot's compiled programs, no new compile), many in the run's chunks
+    (a batch of a few seeds runs about 25 times slower per seed than a chunk of hundreds);
+    ``single``: the run was one chunk."""
+    setup, man, cfg, _ = job
+    if len(seeds) > max(PILOT_SEEDS, chunk // 16):
+        # The run's chunks, and the rest in one of a multiple of an eighth of a chunk: at
+        # most eight more shapes to compile, and at most an eighth of a chunk padded; a run
+        # of one chunk may pad the rest to its own chunk instead (_pads_whole_chunk).
+        pad_whole = single and _pads_whole_chunk(len(seeds), chunk,
+                                                 math.ceil(cfg.duration / step))
+        whole = len(seeds) // chunk * chunk
+        step_c = chunk if pad_whole else max(n_dev, chunk // 8 // n_dev * n_dev)
+        parts = []
+        if whole:
+            parts.append(run_chunks([(setup, man, cfg, step)], seeds[:whole], master_seed,
+                                     n_dev, chunk, False, False, "")[0])
+        if whole < len(seeds):
+            rest = -(-(len(seeds) - whole) // step_c) * step_c
+            parts.append(run_chunks([(setup, man, cfg, step)], seeds[whole:], master_seed,
+                                     n_dev, rest, False, False, "")[0])
+        return jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]),
+                                      *parts)
+    # groups of the pilot's batch on one device: the pilot's solve and road generator
+    return run_chunks([(setup, man, cfg, step)], seeds, master_seed, 1,
+                       len(pilot_seeds(1, pilot_chunk)), False, False, "", into=False)[0]
