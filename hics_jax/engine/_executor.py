@@ -11,14 +11,17 @@ from __future__ import annotations
 import dataclasses
 import math
 from functools import lru_cache
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._setup import Setup
 from .._xla import filter_jit
 from ..inputs import (
+    LapTrace,
     pad_trace,
 )
 from ._core import BatchSolution, solve_batch
@@ -143,11 +146,21 @@ def _stack(trees):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
 
 
-def _setups_key(job):
+class Job(NamedTuple):
+    """One setup's solve, as a chunk takes it: the setup and trace (cast, nameless), the
+    configuration, and the run-time step (s; None: the configuration's own rule)."""
+
+    setup: Setup
+    trace: LapTrace
+    config: BatchConfig
+    step: float | None
+
+
+def _setups_key(job: Job):
     """Jobs with equal keys run as one batch of setups (:func:`_compiled_setups`): one model
     structure and solve program, the same roads, traces of one padded shape; a fixed-step
     method (an adaptive one solves each seed on its own steps already)."""
-    setup, man, cfg, step = job
+    setup, man, cfg, step = job.setup, job.trace, job.config, job.step
     if cfg.solver.adaptive:
         return None
     man = pad_trace(man, bucket(man.n_points))
@@ -177,12 +190,13 @@ def solve_jobs(jobs, roads, n_dev: int, lanes: int) -> list:
             part = members[start:start + lanes]
             batch = [jobs[j] for j in part]
             batch += [batch[-1]] * (lanes - len(batch))
-            cfg = batch[0][2]
-            dtype = batch[0][1].v.dtype
-            setups = _stack([b[0] for b in batch])
-            traces = _stack([pad_trace(b[1], bucket(b[1].n_points)) for b in batch])
-            steps = None if batch[0][3] is None else jnp.asarray([b[3] for b in batch], dtype)
-            durations = jnp.asarray([b[2].duration for b in batch], dtype)
+            cfg = batch[0].config
+            dtype = batch[0].trace.v.dtype
+            setups = _stack([b.setup for b in batch])
+            traces = _stack([pad_trace(b.trace, bucket(b.trace.n_points)) for b in batch])
+            steps = (None if batch[0].step is None
+                     else jnp.asarray([b.step for b in batch], dtype))
+            durations = jnp.asarray([b.config.duration for b in batch], dtype)
             out = _compiled_setups(solve_key(cfg), n_dev)(setups, traces, roads[part[0]], steps,
                                                           durations)
             if n_dev > 1:  # split on the host: slicing sharded arrays is a collective program
@@ -239,7 +253,7 @@ def run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together, label, 
     """Solve the seeds in equal chunks of ``chunk`` seeds (the last one padded) and join
     them, with a bar.
 
-    ``jobs`` are ``(setup, trace, config, step)``; each chunk's roads are generated once per road
+    ``jobs`` are :class:`Job` s; each chunk's roads are generated once per road
     configuration and solved by every job that drives them. ``into=False`` generates every
     chunk's roads in new memory, with the generator the pilot compiled, not the one that
     writes into the last chunk's table.
@@ -260,8 +274,8 @@ def run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together, label, 
         # Pad the last chunk with repeats of its first seed so the compiled shape is reused.
         padded = jnp.asarray(np.concatenate([part, np.full(pad, part[0])]) if pad else part)
         roads, job_roads = {}, []
-        for _, man, cfg, _ in jobs:
-            key = (road_key(cfg), jnp.dtype(man.v.dtype))
+        for job in jobs:
+            key = (road_key(job.config), jnp.dtype(job.trace.v.dtype))
             if key not in roads:
                 old = spare.pop(key, None)
                 if old is None or key[0].solver.adaptive or not into:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from dataclasses import dataclass
 
 import equinox as eqx
 import jax
@@ -22,7 +23,7 @@ from ._accuracy import (
     seed_exposure,
 )
 from ._batching import in_lockstep
-from ._executor import compiled_chunk, compiled_roads, road_key, setup_lanes, solve_jobs
+from ._executor import Job, compiled_chunk, compiled_roads, road_key, setup_lanes, solve_jobs
 from ._linear_rk4 import is_exactly_linear
 from ._solver import SolverConfig
 from ._spec import BatchConfig
@@ -214,7 +215,7 @@ def pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
             compiled = compiled_chunk
             if solve is not None:
                 def compiled(c, n_dev):
-                    return lambda su, tr, roads, step: solve((su, tr, c, step, roads, n_dev))
+                    return lambda su, tr, roads, step: solve((Job(su, tr, c, step), roads, n_dev))
             # The pilot on one device: split over two, its 4 seeds only wait on each other
             # (the HIS lap's pilot, median of 3: 17 s on one CPU device, 19 s on two, which
             # take both cores), and its step cannot depend on the device count. A one-device
@@ -243,10 +244,10 @@ def pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
 
     def solve_all(reqs):
         outs = [None] * len(reqs)
-        for n_dev in {r[5] for r in reqs}:
-            mine = [i for i, r in enumerate(reqs) if r[5] == n_dev]
-            solved = solve_jobs([reqs[i][:4] for i in mine], [reqs[i][4] for i in mine],
-                                 n_dev, setup_lanes(len(runs)))
+        for n_dev in {r[2] for r in reqs}:
+            mine = [i for i, r in enumerate(reqs) if r[2] == n_dev]
+            solved = solve_jobs([reqs[i][0] for i in mine], [reqs[i][1] for i in mine],
+                                n_dev, setup_lanes(len(runs)))
             for i, out in zip(mine, solved, strict=True):
                 outs[i] = out
         return outs
@@ -265,3 +266,91 @@ def device_count(devices: int | None, traced: bool, n_seeds: int) -> int:
     if traced or n_seeds <= PILOT_SEEDS:
         return 1
     return max(1, min(n_dev, n_local))
+
+
+@dataclass(frozen=True)
+class RunLayout:
+    """How a run's seeds are laid out: the same for every setup of the run.
+
+    Attributes:
+        seeds: the seed indices.
+        master_seed: the study's master seed.
+        devices: local devices a chunk is split over.
+        chunk: seeds a chunk.
+        pilot_chunk: the shape of the pilot's batch (None: the pilot's own, on one device).
+        progress: the run's ``progress`` (tqdm bars on stderr).
+        together: several setups run as one batch (:func:`batches_setups`).
+    """
+
+    seeds: np.ndarray
+    master_seed: int
+    devices: int
+    chunk: int
+    pilot_chunk: int | None
+    progress: bool | None
+    together: bool
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """One setup's run, fixed once before any chunk: what its solves take, and why.
+
+    Attributes:
+        name: the run's label (``"<setup> <scenario>"``), for bars and warnings.
+        setup: the setup, cast to the run's dtype (with its name, for the results).
+        job: what a chunk solves (the setup and trace nameless, the resolved
+            configuration, the run-time step).
+        choice: the step choice and its rule (:class:`StepChoice`).
+        lifts, stops: whether the setup's equations have a kink where a tyre lifts and
+            where a wheel meets its bump stop (the per-seed check's business).
+        stable_step: the method's stable step times its safety (s; inf where it has no
+            explicit bound), computed once.
+    """
+
+    name: str
+    setup: Setup
+    job: Job
+    choice: StepChoice
+    lifts: bool
+    stops: bool
+    stable_step: float
+
+    @property
+    def config(self) -> BatchConfig:
+        return self.job.config
+
+
+def plan_runs(runs, layout: RunLayout, scenario_name: str, traced: bool,
+              step_cache) -> list[RunPlan]:
+    """Every run's :class:`RunPlan`: the method resolved and the step chosen (the pilots of
+    several setups in lockstep where ``layout.together``), or, for a setup being
+    differentiated (``traced``: no values for a pilot), the a-priori rule."""
+    for _, setup_c, _, cfg in runs:  # before any solve: a structural refusal costs nothing
+        check_linear(setup_c, cfg.solver)
+    piloted = {} if traced else pilot_together(
+        runs, layout.master_seed, layout.pilot_chunk, layout.progress, scenario_name,
+        layout.together, step_cache)
+    plans = []
+    for i, (setup, setup_c, man, cfg) in enumerate(runs):
+        if traced:
+            if cfg.solver.method == "auto" and is_exactly_linear(model_structure(setup_c)):
+                # linearity is structural, so it is known under a trace too (stiffness is
+                # not; the a-priori rule keeps either method stable, with RK4's region)
+                cfg = dataclasses.replace(
+                    cfg, solver=dataclasses.replace(cfg.solver, method="linear-rk4"))
+            choice = StepChoice(None, None, "fixed" if cfg.solver.dt else (
+                "adaptive" if cfg.solver.adaptive else "a-priori"), cfg.solver.metric_tol)
+            lifts = stops = False
+            h_stable = math.inf
+        else:
+            cfg, choice = piloted[i]
+            lifts, stops = kinks(setup_c)
+            solver = cfg.solver
+            h_stable = math.inf
+            if choice.rule == "pilot" and (lifts or stops) and solver.stability_limit:
+                h_stable = solver.safety * float(setup_stability_bound(setup_c, solver))
+        run_cfg, step = job_step(cfg, choice)
+        plans.append(RunPlan(f"{setup.name} {scenario_name}", setup_c,
+                             Job(*anonymous(setup_c, man), run_cfg, step), choice, lifts, stops,
+                             h_stable))
+    return plans

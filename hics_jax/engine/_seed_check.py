@@ -8,11 +8,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._setup import Setup
 from ._accuracy import (
     INTEGRALS,
     PILOT_SEEDS,
-    StepChoice,
     _pilot_bar,
     check_seeds,
     coarser_check,
@@ -23,13 +21,11 @@ from ._accuracy import (
     seeds_to_check,
 )
 from ._core import BatchSolution
-from ._executor import run_chunks
-from ._plan import kinks
-from ._stability import setup_stability_bound
+from ._executor import Job, run_chunks
+from ._plan import RunLayout, RunPlan
 
 
-def checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, idx, master_seed,
-                   n_dev: int, chunk: int, pilot_chunk: int | None, progress, label):
+def checked_seeds(plan: RunPlan, out: BatchSolution, layout: RunLayout):
     """The run's solution with every seed the pilot does not speak for checked by itself
     (``engine/_accuracy.py``: seeds more exposed to the kinks than the pilot's, or every seed
     on a kink where the check is coarse, solved again at another step and refined where
@@ -37,28 +33,26 @@ def checked_seeds(job, out: BatchSolution, choice: StepChoice, setup_c: Setup, i
     run's ``step`` record: ``seeds_checked``, ``seeds_refined`` (solved again at a finer
     step, which they keep) and ``seeds_unconverged`` (no step of :func:`seed_ladder` held).
     """
-    cfg = job[2]
+    cfg, choice, idx = plan.config, plan.choice, layout.seeds
+    lifts, stops = plan.lifts, plan.stops
     found = dict(seeds_checked=0, seeds_refined=0, seeds_unconverged=0)
-    lifts, stops = kinks(setup_c)
     if not (lifts or stops):
         return out, found
     metrics = {k: np.asarray(v) for k, v in out.metrics.items()}
     h, duration = float(choice.step), float(cfg.duration)
     solver = cfg.solver
-    h_stable = np.inf if solver.stability_limit is None else (
-        solver.safety * float(setup_stability_bound(setup_c, solver)))
-    h_check = coarser_check(h, pilot_start(h_stable, duration), duration)
+    h_check = coarser_check(h, pilot_start(plan.stable_step, duration), duration)
     rows = np.flatnonzero((np.asarray(out.status) == 0) & seeds_to_check(
         seed_exposure(metrics, lifts, stops), np.asarray(idx), choice.exposure,
         h_check is not None))
     if len(rows) == 0:
         return out, found
     solved = {}
-    bar = _pilot_bar(progress, label, f"checking {len(rows)} seeds")
+    bar = _pilot_bar(layout.progress, plan.name, f"checking {len(rows)} seeds")
 
     def solve(sub, step):
-        sol = _solve_seeds(job, idx[rows[sub]], step, master_seed, n_dev, chunk, pilot_chunk,
-                           single=len(idx) <= chunk)
+        sol = _solve_seeds(plan.job._replace(step=step), idx[rows[sub]], layout,
+                           single=len(idx) <= layout.chunk)
         solved[step] = (sub, sol)
         if bar is not None:
             bar.set_postfix_str(f"{len(sub)} at {step * 1e3:.4g} ms", refresh=False)
@@ -114,13 +108,14 @@ def _pads_whole_chunk(n_seeds: int, chunk: int, steps: int) -> bool:
     return padded * steps <= PAD_SEED_STEPS
 
 
-def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, chunk: int,
-                 pilot_chunk: int | None, single: bool = False) -> BatchSolution:
-    """``job`` on some of the run's seeds at ``step``: a few in groups of the pilot's batch
-    on one device (the pilot's compiled programs, no new compile), many in the run's chunks
-    (a batch of a few seeds runs about 25 times slower per seed than a chunk of hundreds);
-    ``single``: the run was one chunk."""
-    setup, man, cfg, _ = job
+def _solve_seeds(job: Job, seeds: np.ndarray, layout: RunLayout,
+                 single: bool = False) -> BatchSolution:
+    """``job`` on some of the run's seeds: a few in groups of the pilot's batch on one device
+    (the pilot's compiled programs, no new compile), many in the run's chunks (a batch of a
+    few seeds runs far slower per seed than a chunk of hundreds); ``single``: the run was
+    one chunk."""
+    cfg, step, chunk, n_dev = job.config, job.step, layout.chunk, layout.devices
+    master_seed = layout.master_seed
     if len(seeds) > max(PILOT_SEEDS, chunk // 16):
         # The run's chunks, and the rest in one of a multiple of an eighth of a chunk: at
         # most eight more shapes to compile, and at most an eighth of a chunk padded; a run
@@ -131,14 +126,14 @@ def _solve_seeds(job, seeds: np.ndarray, step: float, master_seed, n_dev: int, c
         step_c = chunk if pad_whole else max(n_dev, chunk // 8 // n_dev * n_dev)
         parts = []
         if whole:
-            parts.append(run_chunks([(setup, man, cfg, step)], seeds[:whole], master_seed,
-                                     n_dev, chunk, False, False, "")[0])
+            parts.append(run_chunks([job], seeds[:whole], master_seed, n_dev, chunk, False,
+                                    False, "")[0])
         if whole < len(seeds):
             rest = -(-(len(seeds) - whole) // step_c) * step_c
-            parts.append(run_chunks([(setup, man, cfg, step)], seeds[whole:], master_seed,
-                                     n_dev, rest, False, False, "")[0])
+            parts.append(run_chunks([job], seeds[whole:], master_seed, n_dev, rest, False,
+                                    False, "")[0])
         return jax.tree_util.tree_map(lambda *a: np.concatenate([np.asarray(x) for x in a]),
                                       *parts)
     # groups of the pilot's batch on one device: the pilot's solve and road generator
-    return run_chunks([(setup, man, cfg, step)], seeds, master_seed, 1,
-                       len(pilot_seeds(1, pilot_chunk)), False, False, "", into=False)[0]
+    return run_chunks([job], seeds, master_seed, 1, len(pilot_seeds(1, layout.pilot_chunk)),
+                      False, False, "", into=False)[0]

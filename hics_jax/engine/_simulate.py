@@ -24,20 +24,15 @@ from ..inputs._events import check_road_inputs
 from ..inputs._scenario import ConstantSpeed, Lap
 from ._accuracy import (
     PILOT_SEEDS,
-    StepChoice,
 )
 from ._core import STATUS_OK, prepare
 from ._executor import run_chunks
-from ._linear_rk4 import is_exactly_linear
 from ._plan import (
-    anonymous,
+    RunLayout,
     batches_setups,
-    check_linear,
     device_count,
     is_traced,
-    job_step,
-    model_structure,
-    pilot_together,
+    plan_runs,
     seed_indices,
 )
 from ._results import Results
@@ -167,46 +162,26 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
     traced = any(is_traced(r[1]) for r in runs)
     n_dev = device_count(devices, traced, len(idx))
     chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
-    pilot_chunk = chunk if n_dev == 1 else None  # the shape of the pilot's batch
-    for _, setup_c, _, cfg in runs:  # before any solve: a structural refusal costs nothing
-        check_linear(setup_c, cfg.solver)
-    together = batches_setups(batch_setups) and len(runs) > 1
-    piloted = {} if traced else pilot_together(runs, master_seed, pilot_chunk, progress,
-                                                scenario.name, together, step_cache)
-    jobs, choices = [], []
-    for i, (setup, setup_c, man, cfg) in enumerate(runs):
-        anon = anonymous(setup_c, man)
-        if traced:  # no values to run a pilot on: the a-priori rule, inside the trace
-            if cfg.solver.method == "auto" and is_exactly_linear(model_structure(setup_c)):
-                # linearity is structural, so it is known under a trace too (stiffness is
-                # not; the a-priori rule keeps either method stable, with RK4's region)
-                cfg = dataclasses.replace(
-                    cfg, solver=dataclasses.replace(cfg.solver, method="linear-rk4"))
-            choice = StepChoice(None, None, "fixed" if cfg.solver.dt else (
-                "adaptive" if cfg.solver.adaptive else "a-priori"), cfg.solver.metric_tol)
-        else:
-            cfg, choice = piloted[i]
-        jobs.append((*anon, *job_step(cfg, choice)))
-        choices.append(choice)
-        runs[i] = (setup, setup_c, man, cfg)
-    if any(job[-1] is not None for job in jobs):
+    layout = RunLayout(idx, int(master_seed), n_dev, chunk,
+                       chunk if n_dev == 1 else None,  # the shape of the pilot's batch
+                       progress, batches_setups(batch_setups) and len(runs) > 1)
+    plans = plan_runs(runs, layout, scenario.name, traced, step_cache)
+    if any(p.job.step is not None for p in plans):
         # A run of fewer seeds than the pilot's batch (so on one device, as the pilot), at a
         # run-time step (the pilot's or a fixed one), is padded up to it, so that it reuses
         # the pilot's compiled function instead of compiling its own shape: seconds saved,
         # for a few padded seeds' milliseconds.
-        chunk = max(chunk, PILOT_SEEDS)
+        layout = dataclasses.replace(layout, chunk=max(chunk, PILOT_SEEDS))
     label = setups[0].name if len(setups) == 1 else f"{len(setups)} setups"
-    outs = run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together,
-                       f"{label} {scenario.name}")
+    outs = run_chunks([p.job for p in plans], idx, master_seed, n_dev, layout.chunk, progress,
+                      layout.together, f"{label} {scenario.name}")
     results = []
-    for j, ((setup, setup_c, man, cfg), choice) in enumerate(zip(runs, choices, strict=True)):
-        step_info = choice.as_json()
-        if choice.rule == "pilot":
-            outs[j], found = checked_seeds(
-                jobs[j], outs[j], choice, setup_c, idx, master_seed, n_dev, chunk,
-                pilot_chunk, progress, f"{setup.name} {scenario.name}")
+    for setup, plan, out in zip(setups, plans, outs, strict=True):
+        cfg, man = plan.config, plan.job.trace
+        step_info = plan.choice.as_json()
+        if plan.choice.rule == "pilot":
+            out, found = checked_seeds(plan, out, layout)
             step_info.update(found)
-        out = outs[j]
         res = Results(
             setup_name=setup.name,
             model=setup.model,
