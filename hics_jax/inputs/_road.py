@@ -509,8 +509,8 @@ def pad_road(road: Road, n_points: int) -> Road:
     if n_points <= n:
         return road
     idx = _periodic_index(n, n_points)[:-1]
-    return Road(heights=road.heights[..., idx], slopes=road.slopes[..., idx], dx=road.dx,
-                s0=road.s0)
+    # tree_map: a vmapped road's arrays carry a batch axis its constructor does not expect
+    return jax.tree_util.tree_map(lambda a: a[..., idx], road)
 
 
 def road_batch(roads: Road, n_points: int | None = None) -> RoadBatch:
