@@ -56,7 +56,7 @@ MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by ts
 MAX_SEED_HALVINGS = 4
 INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
 # A pilot's bar shows only once it has run this long, unless progress was asked for: most
-# pilots take well under a second, the HIS's lap about 15 s.
+# pilots take well under a second, the HIS's lap several seconds.
 PILOT_BAR_DELAY = 2.0  # s
 
 

@@ -210,8 +210,7 @@ def _jit_roads(generate, st: BatchConfig, n_devices: int, in_specs, **jit_kwargs
     """``jax.jit`` of a road generator, its seeds split over ``n_devices`` (shard_map).
 
     Plain jax.jit, XLA's default emitters: unlike the solves, the road generator (FFTs and
-    a memory-bound layout change) runs 15% faster with them than with the classic ones
-    (2048 paper-case roads over 2 devices: 1.01 against 1.17 s).
+    a memory-bound layout change) runs faster with them than with the classic ones.
     """
     if n_devices <= 1:
         return jax.jit(generate, **jit_kwargs)

@@ -113,8 +113,7 @@ def _step_start(t, x, args):
     A step ends where the next begins, so each step hands its end values on in the solver
     state (as a first-same-as-last method does) instead of the next step computing them
     again: one of the three road and load evaluations a step, and one of its two output
-    evaluations, fewer (the paper's case, 256 seeds on one CPU device: in six alternating
-    runs the step before took 0.94–1.17 times as long, median 1.09; the same metrics, bitwise).
+    evaluations, fewer, for the same metrics, bitwise (CHANGELOG.md has the measurement).
     """
     model, vehicle, trace, road, ref = args
     r, v, loads = excitation(vehicle, trace, road, t)

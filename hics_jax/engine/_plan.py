@@ -176,7 +176,7 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
         return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
     # Where Lawson RK4 held a step, RK4 must hold a larger one to win: its rungs down to
     # Lawson RK4's step are each checked against Lawson RK4's finest pilot solve, with no
-    # finer rung of their own (the HIS's lap: one solve instead of four, 5.8 s to 3.8 s).
+    # finer rung of their own (the HIS's lap: one solve instead of four).
     # Where Lawson RK4 held none, RK4's own ladder.
     alt = choose_step(*anon, rk4, master_seed, 1, solve_fn, roads_fn,
                       road_key(rk4), chunk, progress, label,
@@ -190,10 +190,10 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
 def batches_setups(batch_setups: bool | None) -> bool:
     """Whether several setups run as one batch (``None``: on an accelerator, not on a CPU).
 
-    On a CPU a lane costs about the same batched or not: 20 HIS setups of 4 seeds on the
-    lap's pilot ladder, batched, ran 1.2x as fast as one after another, and the passive
-    car's RK4 batched ran 0.6x as fast, while each batch size compiles a program of its own
-    (docs/solver.md). A GPU's per-step cost is its launches, which batching pays once.
+    On a CPU a lane costs about the same batched or not (XLA's CPU loops are per element),
+    while each batch size compiles a program of its own: batching measured from slower to
+    somewhat faster there (docs/solver.md). A GPU's per-step cost is its launches, which
+    batching pays once.
     """
     if batch_setups is None:
         return jax.default_backend() != "cpu"
@@ -217,9 +217,9 @@ def pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
                 def compiled(c, n_dev):
                     return lambda su, tr, roads, step: solve((Job(su, tr, c, step), roads, n_dev))
             # The pilot on one device: split over two, its 4 seeds only wait on each other
-            # (the HIS lap's pilot, median of 3: 17 s on one CPU device, 19 s on two, which
-            # take both cores), and its step cannot depend on the device count. A one-device
-            # run shares the pilot's compiled function, as its chunk is the pilot's shape.
+            # (two CPU devices ran the HIS lap's pilot no faster than one), and its step
+            # cannot depend on the device count. A one-device run shares the pilot's
+            # compiled function, as its chunk is the pilot's shape.
             return _confirmed_choice(setup_c, anonymous(setup_c, man), resolved, requested,
                                      master_seed, pilot_chunk,
                                      progress if solve is None else False,
@@ -261,8 +261,7 @@ def device_count(devices: int | None, traced: bool, n_seeds: int) -> int:
     # Reverse mode through a checkpointed diffrax loop inside shard_map is not supported
     # by equinox (yet): a traced setup stays on one device. A run of no more seeds than the
     # pilot's stays on one too: per-step overheads rule there, so two CPU devices are no
-    # faster (the HIS, 24 s, 4 seeds: 0.25 s on one, 0.28 s on two; 8 seeds: 0.29 against
-    # 0.25), and it reuses the pilot's compiled function.
+    # faster, and it reuses the pilot's compiled function.
     if traced or n_seeds <= PILOT_SEEDS:
         return 1
     return max(1, min(n_dev, n_local))

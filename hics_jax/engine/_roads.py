@@ -104,8 +104,8 @@ def make_roads_into(
     table a group) into ``table``'s nodes, whatever values they held before (only the shape
     counts). Under ``jax.jit(..., donate_argnums=0)`` the new roads
     take the old table's memory: the driver hands each chunk the last chunk's table, so a
-    run of many chunks neither allocates a table nor faults in fresh pages per chunk
-    (the paper's road, 128 seeds on one CPU device: 1.05 → 0.57 ms a seed, bitwise equal).
+    run of many chunks neither allocates a table nor faults in fresh pages per chunk (about
+    half the road time of a chunk on a CPU, bitwise the same roads).
 
     Example:
         >>> import jax, jax.numpy as jnp, hics_jax

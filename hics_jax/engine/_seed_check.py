@@ -87,8 +87,8 @@ def checked_seeds(plan: RunPlan, out: BatchSolution, layout: RunLayout):
 
 
 # Seed-steps of padding that a run of one chunk solves rather than compile a shape of its own
-# for a per-seed check: about what a compile costs on a CPU (5-13 s for a new batch shape on
-# two cores, at about a microsecond a seed-step and core for the paper's cars).
+# for a per-seed check: about what compiling a new batch shape costs on a CPU, at about a
+# microsecond a seed-step and core for the paper's cars.
 PAD_SEED_STEPS = 10_000_000
 
 
@@ -96,9 +96,9 @@ def _pads_whole_chunk(n_seeds: int, chunk: int, steps: int) -> bool:
     """Whether a run of one chunk solves ``n_seeds`` seeds to check as that whole chunk, the
     rest padded (the run's compiled program), rather than in a shape of their own: while the
     padded seeds' ``steps`` cost less than a compile would (:data:`PAD_SEED_STEPS`). A small
-    run pads (the 20-seed study would compile a shape for each of its cars and scenarios:
-    70 s more); one chunk of 4,096 seeds does not (the passive car's 344 checked seeds solved
-    as 4,096 at 1.5 times the run's steps: 244 seeds/s in all instead of 418).
+    run pads (the 20-seed study would otherwise compile a shape for each of its cars and
+    scenarios); one chunk of 4,096 seeds does not (the passive car's few hundred checked
+    seeds would be solved as 4,096 at 1.5 times the run's steps).
 
     Example:
         >>> _pads_whole_chunk(72, 256, 7362), _pads_whole_chunk(344, 4096, 9000)

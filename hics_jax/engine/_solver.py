@@ -47,7 +47,7 @@ class _RK4(diffrax.AbstractSolver):
     Its four stages are written out rather than read from a Butcher tableau: diffrax's
     generic explicit RK loops over the stages and keeps a ``(4, *state)`` stage buffer, which
     for a state of a few kilobytes per seed costs more than the vector field itself
-    (benchmarks/README.md). The dense output is the cubic Hermite from the first and last
+    (benchmarks/results/HISTORY.md). The dense output is the cubic Hermite from the first and last
     stage, as for diffrax's own RK methods, so ``SaveAt(ts=...)`` works.
     """
 

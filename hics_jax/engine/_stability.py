@@ -83,8 +83,8 @@ def setup_stability_bound(setup, cfg: SolverConfig) -> float:
     """:func:`stability_bound` of ``cfg``'s method for a concrete setup, for the driver.
 
     The model and its linearisation are one compiled program per model structure, shared by
-    every method and setup name: built op by op, they were about a hundred one-op programs,
-    3 s of compiling in a fresh process before its first solve.
+    every method and setup name: built op by op, they would be about a hundred one-op
+    programs, seconds of compiling in a fresh process before its first solve.
 
     Example:
         >>> import hics_jax
