@@ -21,7 +21,7 @@ import equinox as eqx
 import numpy as np
 
 from ._errors import ConfigError
-from ._registry import parameters
+from ._registry import Parameter, parameters
 from ._setup import (
     Damper,
     HISuspension,
@@ -33,7 +33,7 @@ from ._setup import (
     Tyre,
     Vehicle,
 )
-from ._units import parse_quantity
+from ._units import SI_UNITS, parse_quantity
 
 BUILTIN_SETUPS = ("bs19-passive", "bs19-his", "bs19-passive-linear", "bs19-his-linear",
                   # like-for-like cars, derived by hics_jax.study._targets (hics targets)
@@ -43,10 +43,27 @@ BUILTIN_VEHICLES = ("bs19",)
 
 @dataclass(frozen=True)
 class Field:
-    """One config key: its physical kind (see ``SI_UNITS``) and the range it must lie in."""
+    """One config key: its physical kind (see ``SI_UNITS``) and the range it must lie in.
+
+    ``param``, for a key of the parameter registry, adds its physical range (refused
+    outside) and typical range (a warning outside); any other key's magnitude is bounded by
+    :data:`PHYSICAL_MAX` of its kind.
+    """
 
     kind: str
     check: str = "any"  # "any" | "positive" | "nonnegative" | "unit_interval"
+    param: Parameter | None = None
+
+
+# The largest magnitude, SI, a config value of each kind may have: far beyond any car or
+# run (docs/limits.md), small enough that the model's arithmetic stays finite. Registry
+# parameters have their own, narrower ranges.
+PHYSICAL_MAX: dict[str, float] = {
+    "dimensionless": 1e6, "length": 1e6, "mass": 1e6, "inertia": 1e7, "time": 1e8,
+    "velocity": 1e3, "acceleration": 1e4, "stiffness": 1e14, "damping": 1e12,
+    "roll_stiffness": 1e14, "density": 1e5, "area": 1e3, "power": 1e9, "force": 1e9,
+    "angle": 10.0, "inverse_length": 1e6,
+}
 
 
 def _checked(value: Any, field: Field, where: str) -> float:
@@ -57,6 +74,13 @@ def _checked(value: Any, field: Field, where: str) -> float:
         raise ConfigError(f"{where}: must be >= 0, got {value!r}")
     if field.check == "unit_interval" and not 0 <= x <= 1:
         raise ConfigError(f"{where}: must lie in [0, 1], got {value!r}")
+    if field.param is not None:
+        field.param.check_range(x, where)
+    elif abs(x) > PHYSICAL_MAX.get(field.kind, math.inf):
+        unit = SI_UNITS[field.kind].replace("dimensionless", "").strip()
+        raise ConfigError(f"{where}: {x:.6g} {unit} is outside the physical range "
+                          f"(magnitude at most {PHYSICAL_MAX[field.kind]:g} {unit})".replace(
+                              "  ", " ").replace(" )", ")"))
     return x
 
 
@@ -164,8 +188,12 @@ DAMPER_LAWS = ("smooth", "exact", "linear")
 def _registry_schema(model: str) -> dict[str, Field]:
     """A suspension table's scalar keys, from the parameter registry."""
     # area_ratios is a 4x4 array, validated on its own; c_t lives in [tyre]
-    return {p.toml_key: Field(p.kind, p.check) for p in parameters(model)
+    return {p.toml_key: Field(p.kind, p.check, p) for p in parameters(model)
             if p.name != "area_ratios" and p.scope == "suspension"}
+
+
+def _param(model: str, name: str) -> Parameter:
+    return next(p for p in parameters(model) if p.name == name)
 
 
 # Damping of the passive car may also be given as a ratio (Eq. 30): config-only keys.
@@ -180,7 +208,7 @@ TOP_KEYS = ("name", "description", "model", "vehicle", "extends", "passive", "hi
 CONTACT_MODELS = ("linear", "unilateral")
 CONTACT_LAWS = ("exact", "smooth")
 TYRE_SCHEMA: dict[str, Field] = {
-    "damping": _POS("damping", "nonnegative"),
+    "damping": _POS("damping", "nonnegative", _param("passive", "c_t")),
     "width": _POS("force", "positive"),
 }
 # Travel stops at the wheel station: per axle (``_f``/``_r``) or for both axles at once.
@@ -377,6 +405,7 @@ def _passive(table: Any, vehicle: Vehicle, where: str) -> PassiveSuspension:
         c = v.get(f"c_{ax}")
         if c is None:
             c = damping_from_ratio(v[f"zeta_{ax}"], v[f"k_{ax}"], m_corner[ax])
+            _param("passive", f"c_{ax}").check_range(c, f"{where} zeta_{ax}")
         # C_D at the piston gives the wheel rate c after the motion ratio squared.
         rate[ax] = c * v[f"motion_ratio_{ax}"] ** 2
     f = _leaf
@@ -403,6 +432,7 @@ def _area_ratios(value: Any, where: str) -> np.ndarray:
         raise ConfigError(f"{where} area_ratios: expected shape 4x4, got {a.shape}")
     if not np.all(np.isfinite(a)) or not np.all(a > 0):
         raise ConfigError(f"{where} area_ratios: every entry must be finite and > 0")
+    _param("his", "area_ratios").check_range(a, f"{where} area_ratios")
     return a
 
 

@@ -2,7 +2,10 @@
 
 Each :class:`Parameter` says where its value lives in a :class:`~hics_jax.Setup`, its unit
 and physical kind (for configs with units), the range it must lie in, a plausible search
-range, and what it means. The config loader, the setup writer, the optimiser, sweeps and the
+range, and what it means. Two ranges bound a value read from a file or a sweep grid: the
+**physical** range, outside which no car part lies and the model's arithmetic stops meaning
+anything (refused, naming the key), and the **typical** range of Formula Student cars
+(outside it a one-line warning says so). The ranges are listed in docs/limits.md. The config loader, the setup writer, the optimiser, sweeps and the
 command line all read it, so a new parameter is added here once.
 
 Names are wheel- or unit-level and SI. Two names mean different things in the two models:
@@ -14,13 +17,16 @@ passive and an HIS car), write the qualified name ``passive.k_r`` or ``his.k_r``
 
 from __future__ import annotations
 
+import math
+import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-
-import equinox as eqx
+from typing import TYPE_CHECKING
 
 from ._errors import InputError
-from ._setup import Setup
+
+if TYPE_CHECKING:
+    from ._setup import Setup
 
 MODELS = ("passive", "his")
 
@@ -41,6 +47,8 @@ class Parameter:
         scope: ``"suspension"`` (a key of the model's table, read from
             ``setup.suspension``) or ``"setup"`` (read from the whole setup, e.g. the tyre
             damping, set by the ``[tyre]`` table).
+        physical: ``(low, high)``, SI, inclusive: a value outside is refused.
+        typical: ``(low, high)``, SI: a value outside is accepted with a warning.
     """
 
     name: str
@@ -54,6 +62,8 @@ class Parameter:
     _get: Callable = None  # type: ignore[assignment]
     _set: Callable = None  # type: ignore[assignment]
     scope: str = "suspension"
+    physical: tuple[float, float] = (0.0, math.inf)
+    typical: tuple[float, float] = (0.0, math.inf)
 
     @property
     def qualified(self) -> str:
@@ -67,26 +77,67 @@ class Parameter:
         """``setup`` with this parameter replaced (differentiable in ``value``)."""
         if self.scope == "setup":
             return self._set(setup, value)
-        return eqx.tree_at(lambda s: s.suspension, setup, self._set(setup.suspension, value))
+        return _tree_at(lambda s: s.suspension, setup, self._set(setup.suspension, value))
+
+    def check_range(self, value, where: str) -> None:
+        """Refuse a value outside :attr:`physical`; warn, once, of one outside :attr:`typical`.
+
+        ``value`` is SI (a number or an array, every element checked); ``where`` names the
+        key in the messages.
+
+        Example:
+            >>> k = lookup("k_p", "his")["his"]
+            >>> k.check_range(1e300, "[his] k_p")
+            Traceback (most recent call last):
+            ...
+            hics_jax._errors.InputError: [his] k_p: 1e+300 N/m is outside the physical range 0 to 1e+14 N/m
+        """
+        import numpy as np
+
+        def q(v: float) -> str:
+            return f"{v:.6g} {self.unit}".rstrip()
+
+        x = np.asarray(value, float)
+        lo, hi = self.physical
+        bad = x[(x < lo) | (x > hi)]
+        if bad.size:
+            raise InputError(f"{where}: {q(float(bad.flat[0]))} is outside the physical range "
+                             f"{lo:g} to {q(hi)}")
+        lo, hi = self.typical
+        odd = x[(x < lo) | (x > hi)]
+        if odd.size:
+            warnings.warn(f"{where}: {q(float(odd.flat[0]))} lies outside the typical range "
+                          f"{lo:g} to {q(hi)} of a Formula Student car", UnusualValueWarning,
+                          stacklevel=2)
+
+
+class UnusualValueWarning(UserWarning):
+    """A value inside its physical range but outside what Formula Student cars use."""
+
+
+def _tree_at(where, tree, value):
+    import equinox as eqx  # here, not at import: the command line parses before JAX loads
+
+    return eqx.tree_at(where, tree, value)
 
 
 def _attr(name: str):
     return (lambda s: getattr(s, name),
-            lambda s, v: eqx.tree_at(lambda x: getattr(x, name), s, v))
+            lambda s, v: _tree_at(lambda x: getattr(x, name), s, v))
 
 
 def _damper_rate(damper: str):
     """A unit damper's rate ``C_D`` (HIS: the unit's own damping)."""
     return (lambda s: getattr(s, damper).rate,
-            lambda s, v: eqx.tree_at(lambda x: getattr(x, damper).rate, s, v))
+            lambda s, v: _tree_at(lambda x: getattr(x, damper).rate, s, v))
 
 
 def _wheel_damping(axle: str):
     """Passive wheel damping ``c = C_D / MR²``: held at the wheel, the piston rate follows."""
 
     def set_(s, v):
-        return eqx.tree_at(lambda x: getattr(x, f"damper_{axle}").rate, s,
-                           v * getattr(s, f"mr_{axle}") ** 2)
+        return _tree_at(lambda x: getattr(x, f"damper_{axle}").rate, s,
+                        v * getattr(s, f"mr_{axle}") ** 2)
 
     return (lambda s: getattr(s, f"c_{axle}"), set_)
 
@@ -96,24 +147,42 @@ def _motion_ratio(axle: str):
 
     def set_(s, v):
         c = getattr(s, f"c_{axle}")
-        s = eqx.tree_at(lambda x: getattr(x, f"mr_{axle}"), s, v)
-        return eqx.tree_at(lambda x: getattr(x, f"damper_{axle}").rate, s, c * v**2)
+        s = _tree_at(lambda x: getattr(x, f"mr_{axle}"), s, v)
+        return _tree_at(lambda x: getattr(x, f"damper_{axle}").rate, s, c * v**2)
 
     return (lambda s: getattr(s, f"mr_{axle}"), set_)
 
 
+# Physical and typical ranges by kind, SI (docs/limits.md). Physical: orders of magnitude
+# beyond any car part, so that the model's arithmetic stays finite (a stiffness of 1e14 N/m
+# still gives finite frequencies; the solver flags the seeds it cannot follow). Typical:
+# what Formula Student cars are built with, widely read.
+_RANGES = {
+    "spring": ((0.0, 1e14), (1e3, 2e5)),           # passive wheel rate, N/m
+    "unit_spring": ((0.0, 1e14), (1e3, 1e9)),      # HIS unit stiffness, N/m
+    "warp_spring": ((0.0, 1e14), (0.0, 1e8)),
+    "damping": ((0.0, 1e12), (0.0, 2e4)),          # passive wheel damping, N s/m
+    "unit_damping": ((0.0, 1e12), (0.0, 1e8)),     # HIS unit damping rate C_D, N s/m
+    "arb": ((0.0, 1e14), (0.0, 5e6)),              # N m/rad
+    "motion_ratio": ((1e-2, 1e2), (0.3, 3.0)),
+    "area_ratio": ((1e-3, 1e3), (0.1, 10.0)),
+    "tyre_damping": ((0.0, 1e9), (0.0, 5e3)),
+}
+
+
 def _p(model, name, kind, unit, check, toml_key, description, search, access,
-       scope="suspension"):
+       scope="suspension", ranges="spring"):
     get, set_ = access
+    physical, typical = _RANGES[ranges]
     return Parameter(name, model, kind, unit, check, toml_key, description, search, get, set_,
-                     scope)
+                     scope, physical, typical)
 
 
 def _tyre_damping():
     """The tyre damping ``c_t`` of all four tyres (``[tyre] damping``; vehicle c_tf = c_tr)."""
 
     def set_(setup, v):
-        return eqx.tree_at(lambda s: (s.vehicle.c_tf, s.vehicle.c_tr), setup, (v, v))
+        return _tree_at(lambda s: (s.vehicle.c_tf, s.vehicle.c_tr), setup, (v, v))
 
     return (lambda setup: setup.vehicle.c_tf, set_)
 
@@ -125,45 +194,58 @@ PARAMETERS: tuple[Parameter, ...] = (
     _p("passive", "k_r", "stiffness", "N/m", "positive", "k_r",
        "rear spring rate at the wheel", (2e3, 1e5), _attr("k_r")),
     _p("passive", "c_f", "damping", "N*s/m", "nonnegative", "c_f",
-       "front damping at the wheel (low-speed)", (1e2, 1e4), _wheel_damping("f")),
+       "front damping at the wheel (low-speed)", (1e2, 1e4), _wheel_damping("f"),
+       ranges="damping"),
     _p("passive", "c_r", "damping", "N*s/m", "nonnegative", "c_r",
-       "rear damping at the wheel (low-speed)", (1e2, 1e4), _wheel_damping("r")),
+       "rear damping at the wheel (low-speed)", (1e2, 1e4), _wheel_damping("r"),
+       ranges="damping"),
     _p("passive", "arb_f", "roll_stiffness", "N*m/rad", "nonnegative", "arb_f",
-       "front anti-roll bar, roll stiffness at the wheels", (0.0, 1e6), _attr("arb_f")),
+       "front anti-roll bar, roll stiffness at the wheels", (0.0, 1e6), _attr("arb_f"),
+       ranges="arb"),
     _p("passive", "arb_r", "roll_stiffness", "N*m/rad", "nonnegative", "arb_r",
-       "rear anti-roll bar, roll stiffness at the wheels", (0.0, 1e6), _attr("arb_r")),
+       "rear anti-roll bar, roll stiffness at the wheels", (0.0, 1e6), _attr("arb_r"),
+       ranges="arb"),
     _p("passive", "mr_f", "dimensionless", "", "positive", "motion_ratio_f",
-       "front motion ratio, wheel travel per damper travel", (0.5, 3.0), _motion_ratio("f")),
+       "front motion ratio, wheel travel per damper travel", (0.5, 3.0), _motion_ratio("f"),
+       ranges="motion_ratio"),
     _p("passive", "mr_r", "dimensionless", "", "positive", "motion_ratio_r",
-       "rear motion ratio, wheel travel per damper travel", (0.5, 3.0), _motion_ratio("r")),
+       "rear motion ratio, wheel travel per damper travel", (0.5, 3.0), _motion_ratio("r"),
+       ranges="motion_ratio"),
     # HIS: modal unit stiffnesses and dampings (at the units), motion ratios
     _p("his", "k_b", "stiffness", "N/m", "positive", "k_b",
-       "bounce unit stiffness", (1e4, 1e7), _attr("k_b")),
+       "bounce unit stiffness", (1e4, 1e7), _attr("k_b"), ranges="unit_spring"),
     _p("his", "k_p", "stiffness", "N/m", "positive", "k_p",
-       "pitch unit stiffness", (1e4, 1e8), _attr("k_p")),
+       "pitch unit stiffness", (1e4, 1e8), _attr("k_p"), ranges="unit_spring"),
     _p("his", "k_r", "stiffness", "N/m", "positive", "k_r",
-       "roll unit stiffness", (1e4, 1e8), _attr("k_r")),
+       "roll unit stiffness", (1e4, 1e8), _attr("k_r"), ranges="unit_spring"),
     _p("his", "k_w", "stiffness", "N/m", "nonnegative", "k_w",
-       "warp unit stiffness (0: warp is free)", (0.0, 1e6), _attr("k_w")),
+       "warp unit stiffness (0: warp is free)", (0.0, 1e6), _attr("k_w"),
+       ranges="warp_spring"),
     _p("his", "c_b", "damping", "N*s/m", "nonnegative", "c_b",
-       "bounce unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_b")),
+       "bounce unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_b"),
+       ranges="unit_damping"),
     _p("his", "c_p", "damping", "N*s/m", "nonnegative", "c_p",
-       "pitch unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_p")),
+       "pitch unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_p"),
+       ranges="unit_damping"),
     _p("his", "c_r", "damping", "N*s/m", "nonnegative", "c_r",
-       "roll unit damping rate C_D", (1e2, 1e7), _damper_rate("damper_r")),
+       "roll unit damping rate C_D", (1e2, 1e7), _damper_rate("damper_r"),
+       ranges="unit_damping"),
     _p("his", "c_w", "damping", "N*s/m", "nonnegative", "c_w",
-       "warp unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_w")),
+       "warp unit damping rate C_D", (1e2, 1e6), _damper_rate("damper_w"),
+       ranges="unit_damping"),
     _p("his", "mr_f", "dimensionless", "", "positive", "motion_ratio_f",
-       "front motion ratio, wheel travel per cylinder travel", (0.5, 3.0), _attr("mr_f")),
+       "front motion ratio, wheel travel per cylinder travel", (0.5, 3.0), _attr("mr_f"),
+       ranges="motion_ratio"),
     _p("his", "mr_r", "dimensionless", "", "positive", "motion_ratio_r",
-       "rear motion ratio, wheel travel per cylinder travel", (0.5, 3.0), _attr("mr_r")),
+       "rear motion ratio, wheel travel per cylinder travel", (0.5, 3.0), _attr("mr_r"),
+       ranges="motion_ratio"),
     _p("his", "area_ratios", "dimensionless", "", "positive", "area_ratios",
        "4x4 area ratios |T| of the unit chambers over the wheel cylinders", (0.25, 4.0),
-       _attr("area_ratios")),
+       _attr("area_ratios"), ranges="area_ratio"),
     # both models: the tyre's damping (docs/models.md, "Tyre damping")
     *(_p(m, "c_t", "damping", "N*s/m", "nonnegative", "damping",
          "tyre damping, all four tyres ([tyre] damping)", (0.0, 1e3), _tyre_damping(),
-         scope="setup") for m in MODELS),
+         scope="setup", ranges="tyre_damping") for m in MODELS),
 )
 _BY_QUALIFIED = {p.qualified: p for p in PARAMETERS}
 _SAME_IN_BOTH = {"mr_f", "mr_r", "c_t"}  # short names that mean the same in both models

@@ -1,9 +1,13 @@
 """``hics`` entry point: argument parsing, dispatch, JSON output and exit codes.
 
 Exit status (docs/conventions.md): 0 success, 2 bad input (one line naming the key or
-option), 1 an internal error or a file that cannot be written. ``--json`` prints exactly one
-JSON object on stdout; progress and messages go to stderr. Set ``HICS_DEBUG=1`` to see
-tracebacks of internal errors.
+option), 1 an internal error, a file that cannot be written, or a run whose every seed
+failed. ``--json`` prints exactly one JSON object on stdout; progress and messages go to
+stderr. Set ``HICS_DEBUG=1`` to see tracebacks of internal errors.
+
+The arguments are parsed before JAX is imported: the command modules import nothing heavy at
+module level, so ``hics --help`` and every refusal of a bad option are immediate, and the
+memory estimate (:mod:`hics_jax.cli._budget`) runs before anything is allocated.
 """
 
 from __future__ import annotations
@@ -11,12 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
+import warnings
 from types import ModuleType
 from typing import Any
 
 from .._errors import InputError
-from .._io import json_finite
 
 # Each sub-command module exposes NAME, HELP, add_arguments(parser) and run(args) -> dict,
 # plus optionally render(payload) -> str for the human-readable form.
@@ -25,16 +30,74 @@ _COMMAND_MODULES = (
     "_spectral", "_reproduce", "_optimize", "_sweep", "_targets", "_sensitivity", "_laptime",
 )
 
+DESCRIPTION = ("hics: Monte Carlo ride dynamics of a Formula Student car, passive suspension "
+               "against a hydraulically interconnected one (HIS).")
+EPILOG = ("Every command takes --json (one JSON object on stdout) and --max-memory SIZE (also "
+          "$HICS_MAX_MEMORY; default half of this machine's memory). Exit status: 0 success, "
+          "2 bad input (one line naming the option or key), 1 an internal error, a file that "
+          "cannot be written, or a run whose every seed failed. 'hics COMMAND --help' "
+          "describes a command.")
+
+
+def version() -> str:
+    """The installed package's version (the source tree's where it is not installed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("hics_jax")
+    except metadata.PackageNotFoundError:  # run from a source tree
+        from .. import __version__
+
+        return __version__
+
+
+class _Formatter(argparse.HelpFormatter):
+    """Help lines that end with the default, unless the text already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if (action.option_strings and default not in (None, False, argparse.SUPPRESS)
+                and "default" not in text and "%(default)" not in text):
+            text += " (default: %(default)s)"
+        return text
+
+
+def _one_line(message: str, prog: str) -> str:
+    """argparse's message as one line that names the option once.
+
+    Example:
+        >>> _one_line("argument --seeds: --seeds: must be >= 1, got 0", "hics simulate")
+        '--seeds: must be >= 1, got 0'
+        >>> _one_line("argument --event: invalid choice: 'x'", "hics event")
+        "--event: invalid choice: 'x'"
+        >>> _one_line("the following arguments are required: SETUP", "hics modes")
+        'modes: the following arguments are required: SETUP'
+    """
+    m = re.match(r"argument ([^:]+): (.*)", message, re.S)
+    if m:
+        opt, rest = m.group(1), m.group(2)
+        names = opt.split("/")
+        if any(rest.startswith(f"{n}:") for n in names):
+            return rest
+        return f"{names[-1]}: {rest}"
+    command = prog.split(" ", 1)[1] if " " in prog else ""
+    return f"{command}: {message}" if command else message
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # one line, exit 2 (argparse would print usage first)
-        raise InputError(f"{self.prog}: {message}")
+        raise InputError(_one_line(message, self.prog))
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
+    """The ``hics`` parser and its commands' modules (which import nothing heavy)."""
     import importlib
 
-    parser = _Parser(prog="hics", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="hics", description=DESCRIPTION, epilog=EPILOG,
+                     formatter_class=_Formatter)
+    parser.add_argument("--version", action="version", version=f"hics {version()}",
+                        help="print the package version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     handlers: dict[str, Any] = {}
     for modname in _COMMAND_MODULES:
@@ -42,9 +105,14 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
             mod = importlib.import_module(f".{modname}", __package__)
         except ModuleNotFoundError:
             continue
-        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP)
+        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP,
+                           formatter_class=_Formatter)
         mod.add_arguments(p)
-        p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+        p.add_argument("--json", action="store_true",
+                       help="print one JSON object on stdout instead of a table")
+        p.add_argument("--max-memory", default=None, metavar="SIZE",
+                       help="refuse a run whose estimated memory exceeds SIZE (2GB, 512MiB; "
+                            "default: $HICS_MAX_MEMORY, else half of this machine's memory)")
         handlers[mod.NAME] = mod
     return parser, handlers
 
@@ -99,10 +167,91 @@ def _configure_runtime() -> None:
         # small ones (its set-up's eager operations, the road generator), 3-4 s in all.
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     if path:  # the steps the pilot chose, next to the compiled solves
-        from ..engine._accuracy import remember_steps
+        from ..engine import _accuracy
 
-        remember_steps(os.path.join(os.path.dirname(path.rstrip(os.sep)), "steps.json"))
+        _accuracy.remember_steps(os.path.join(os.path.dirname(path.rstrip(os.sep)),
+                                              "steps.json"))
     enable_x64()
+
+
+class _Warnings:
+    """Python warnings as ``hics: warning: ...`` lines on stderr, each text once per run.
+
+    A warning from the library names its key, factor, level or seed itself; a numerical
+    warning from numpy or scipy names only the operation, so the module that raised it is
+    added, never a source line.
+    """
+
+    def __init__(self) -> None:
+        self.seen: set[str] = set()
+
+    def show(self, message, category, filename, lineno, file=None, line=None) -> None:
+        text = " ".join(str(message).split())
+        if issubclass(category, RuntimeWarning) and "hics_jax" not in text:
+            where = os.path.splitext(os.path.basename(str(filename)))[0]
+            text = f"numerical: {text} (in {where})"
+        if text in self.seen:
+            return
+        self.seen.add(text)
+        sys.stderr.write(f"hics: warning: {text}\n")
+
+
+def _failed_seeds(payload: dict) -> str | None:
+    """A ``hics: warning`` for some failed seeds, and the one line of a run whose every seed
+    failed (returned: the command then exits 1)."""
+    n_failed = payload.get("n_failed")
+    seeds = payload.get("n_seed_runs", payload.get("seeds"))
+    if isinstance(n_failed, dict):  # per setup of a comparison
+        runs = [(f"{k}: ", v) for k, v in n_failed.items()]
+    else:
+        runs = [("", n_failed)]
+    if not isinstance(seeds, int) or seeds < 1:
+        return None
+    causes = payload.get("failures") or {}
+    why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in causes.items() if v)
+    why = f" ({why})" if why else ""
+    for label, n in runs:
+        if not isinstance(n, int) or n <= 0:
+            continue
+        if n >= seeds:
+            return f"{label}all {seeds} seeds failed{why}; no metric could be computed"
+        sys.stderr.write(f"hics: warning: {label}{n} of {seeds} seeds failed{why}; the "
+                         "metrics are over the others\n")
+    return None
+
+
+def render_plain(payload: Any, indent: str = "") -> str:
+    """A human-readable form of any payload: one ``key: value`` line per scalar.
+
+    Example:
+        >>> print(render_plain({"a": 1.23456789, "b": {"c": [1, 2]}, "d": None}))
+        a: 1.235
+        b:
+          c: [1, 2]
+        d: -
+    """
+    def scalar(v):
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        if v is None:
+            return "-"
+        if isinstance(v, list) and all(not isinstance(x, dict | list) for x in v):
+            return "[" + ", ".join(str(scalar(x)) for x in v) + "]"
+        return str(v)
+
+    lines = []
+    for k, v in payload.items():
+        if isinstance(v, dict):
+            lines.append(f"{indent}{k}:")
+            lines.append(render_plain(v, indent + "  "))
+        elif isinstance(v, list) and any(isinstance(x, dict) for x in v):
+            lines.append(f"{indent}{k}:")
+            for x in v:
+                lines.append(render_plain(x, indent + "  - ") if isinstance(x, dict)
+                             else f"{indent}  - {scalar(x)}")
+        else:
+            lines.append(f"{indent}{k}: {scalar(v)}")
+    return "\n".join(line for line in lines if line)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,23 +268,18 @@ def main(argv: list[str] | None = None) -> int:
         2
     """
     argv = sys.argv[1:] if argv is None else argv
-    _configure_runtime()
+    shown = _Warnings()
     try:
-        parser, handlers = build_parser()
-        args = parser.parse_args(argv)
-        if args.command is None:
-            parser.print_help(sys.stderr)
-            return 2
-        mod = handlers[args.command]
-        payload = mod.run(args)
-        if args.json:
-            sys.stdout.write(json.dumps(json_finite(payload), allow_nan=False) + "\n")
-        else:
-            render = getattr(mod, "render", None)
-            sys.stdout.write((render(payload) if render else json.dumps(payload, indent=2)) + "\n")
-        return 0
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            warnings.showwarning = shown.show
+            return _main(argv)
     except InputError as err:
         sys.stderr.write(f"hics: error: {err}\n")
+        return 2
+    except MemoryError:
+        sys.stderr.write("hics: error: out of memory; lower the run's sizes or set "
+                         "--max-memory to the memory you can spare\n")
         return 2
     except OSError as err:  # a full disk, a read-only folder: not bad input, but no bug either
         sys.stderr.write(f"hics: error: {' '.join(str(err).split())}\n")
@@ -149,6 +293,36 @@ def main(argv: list[str] | None = None) -> int:
         msg = " ".join(f"{type(err).__name__}: {err}".split())
         sys.stderr.write(f"hics: internal error: {msg} (set HICS_DEBUG=1 for a traceback)\n")
         return 1
+
+
+def _main(argv: list[str]) -> int:
+    parser, handlers = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as stop:  # --help and --version print and stop here, before JAX loads
+        return int(stop.code or 0)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return 2
+    from . import _budget
+
+    _budget.check(args)  # before any allocation: exit 2 naming the option
+    _configure_runtime()
+    mod = handlers[args.command]
+    payload = mod.run(args)
+    if args.json:
+        from .._io import json_finite
+
+        sys.stdout.write(json.dumps(json_finite(payload), allow_nan=False) + "\n")
+    else:
+        render = getattr(mod, "render", None)
+        sys.stdout.write((render(payload) if render else render_plain(payload)) + "\n")
+    sys.stdout.flush()
+    failed = _failed_seeds(payload) if isinstance(payload, dict) else None
+    if failed:
+        sys.stderr.write(f"hics: error: {failed}\n")
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

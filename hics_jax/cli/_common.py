@@ -72,25 +72,37 @@ def positive_int(name: str, minimum: int = 1) -> _IntOption:
 
 def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     if scenario:
-        p.add_argument("--scenario", choices=("constant", "lap"), default="constant")
-        p.add_argument("--track", default="fs-paper", help="lap: fs-paper, a TOML track or a CSV")
+        p.add_argument("--scenario", choices=("constant", "lap"), default="constant",
+                       help="constant speed on a straight road, or a lap of --track")
+        p.add_argument("--track", default="fs-paper",
+                       help="with --scenario lap: fs-paper, a track TOML or a CSV trace")
         p.add_argument("--trace-smoothing", type=nonnegative_float("--trace-smoothing"),
-                       default=0.0, help="s: smooth a CSV trace's steps over this time")
-        p.add_argument("--speed", type=positive_float("--speed"), default=25.0, help="m/s")
-        p.add_argument("--duration", type=positive_float("--duration"), default=24.0, help="s")
-    p.add_argument("--iso-class", default="A", help="ISO 8608 road class A-H (default A)")
-    p.add_argument("--road-level", choices=("upper", "geometric_mean"), default="upper")
+                       default=0.0, help="smooth a CSV trace's steps over this time, s")
+        p.add_argument("--speed", type=positive_float("--speed"), default=25.0,
+                       help="constant speed, m/s")
+        p.add_argument("--duration", type=positive_float("--duration"), default=24.0,
+                       help="constant-speed run length, s")
+    p.add_argument("--iso-class", default="A", help="ISO 8608 road class, A-H")
+    p.add_argument("--road-level", choices=("upper", "geometric_mean"), default="upper",
+                   help="Gd(n0): the class upper bound (Eq. 32) or its geometric mean")
     p.add_argument("--amplitudes", choices=("fixed", "rayleigh"), default="fixed",
-                   help="road amplitudes: fixed (Eq. 32, default) or rayleigh (Gaussian)")
-    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=0)
-    p.add_argument("--solver", default=None, help="engine method (see docs/solver.md)")
-    p.add_argument("--dt", type=positive_float("--dt"), default=None, help="fixed step, s")
-    p.add_argument("--rtol", type=positive_float("--rtol"), default=None)
+                   help="road amplitudes: fixed (Eq. 32) or rayleigh (Gaussian)")
+    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=0,
+                   help="the study's master seed (with a seed index, it fixes each road)")
+    p.add_argument("--solver", default=None,
+                   help="engine method (default: chosen per setup; see docs/solver.md)")
+    p.add_argument("--dt", type=positive_float("--dt"), default=None,
+                   help="fixed step, s (default: chosen by the step pilot)")
+    p.add_argument("--rtol", type=positive_float("--rtol"), default=None,
+                   help="relative tolerance of an adaptive method (default: the method's)")
     p.add_argument("--metric-tol", type=positive_float("--metric-tol"), default=None,
                    help="relative accuracy of the RMS/std metrics the step is chosen for "
                         "(default 1e-3)")
-    p.add_argument("--dtype", choices=("float64", "float32"), default="float64")
-    p.add_argument("--chunk-size", type=positive_int("--chunk-size"), default=256)
+    p.add_argument("--dtype", choices=("float64", "float32"), default="float64",
+                   help="floating-point precision of the solve")
+    p.add_argument("--chunk-size", type=positive_int("--chunk-size"), default=256,
+                   help="seeds per compiled batch; bounds memory (lowered to fit "
+                        "--max-memory)")
     p.add_argument("--progress", action="store_true", help="force the progress bar on")
 
 

@@ -17,14 +17,15 @@ from ._common import (
 
 NAME = "compare"
 HELP = ("compare setup B with setup A on the same road seeds: paired differences b - a, "
-        "ratios b / a with 95%% intervals, and a verdict per metric")
+        "ratios b / a with 95% intervals, and a verdict per metric")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("a", metavar="A", help="the reference setup (built-in name or TOML path)")
     p.add_argument("b", metavar="B", help="the setup compared with it")
     p.add_argument("--seeds", type=positive_int("--seeds"), default=20, help="road seeds (20)")
-    p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0)
+    p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0,
+                   help="index of the first road seed")
     p.add_argument("--threshold", type=positive_float("--threshold"), default=5.0,
                    help="practical-relevance threshold of the verdicts, %% (5)")
     p.add_argument("--metric", action="append", default=None,
@@ -62,6 +63,7 @@ def run(args: argparse.Namespace) -> dict:
         msg = str(err)
         raise InputError(msg.replace("metrics: ", "--metric: ", 1)) from None
     payload = c.as_json()
+    payload["n_failed"] = {"a": c.a.n_failed, "b": c.b.n_failed}
     payload["scenario"] = args.scenario
     payload["scenario_detail"] = c.a.scenario
     return payload

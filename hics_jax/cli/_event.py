@@ -13,7 +13,8 @@ HELP = ("drive a setup over a bump, pothole, kerb or step (alone or on an ISO ro
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
-    p.add_argument("--event", required=True, choices=("bump", "pothole", "kerb", "step"))
+    p.add_argument("--event", required=True, choices=("bump", "pothole", "kerb", "step"),
+                   help="the kind of road event")
     p.add_argument("--height", default="0.02",
                    help="bump/kerb height, pothole depth or step rise, m or with a unit "
                         "('25 mm'; default 0.02 m; a step may be negative)")
@@ -22,7 +23,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default 0.5, 0.3, 0.3, 0.1)")
     p.add_argument("--ramp", default="0.1", help="pothole/kerb edge length, m (default 0.1)")
     p.add_argument("--at", default="10", help="distance of the event's start, m (default 10)")
-    p.add_argument("--track", choices=("left", "right", "both"), default="both")
+    p.add_argument("--track", choices=("left", "right", "both"), default="both",
+                   help="the wheel track(s) the event lies on")
     p.add_argument("--speed", type=positive_float("--speed"), default=10.0, help="m/s")
     p.add_argument("--duration", type=positive_float("--duration"), default=None,
                    help="s (default: until the rear wheels leave the event, plus 3 s)")

@@ -26,7 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
     p.add_argument("--track", default="fs-paper", help="fs-paper or a track TOML (standing start)")
     p.add_argument("--seeds", type=positive_int("--seeds"), default=8, help="road seeds (8)")
-    p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0)
+    p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0,
+                   help="index of the first road seed")
     p.add_argument("--pdy2", type=float, default=None,
                    help="override the vehicle's [laptime] pdy2 (tyre load sensitivity)")
     p.add_argument("--aero-pitch-loss", type=nonnegative_float("--aero-pitch-loss"),
@@ -35,7 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override the relative change of C_L per metre of ride-height rise")
     p.add_argument("--tol", type=positive_float("--tol"), default=5e-3,
                    help="fixed-point tolerance on the lap time, s (5e-3)")
-    p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=15)
+    p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=15,
+                   help="most fixed-point iterations of ride and lap")
     p.add_argument("--relaxation", type=positive_float("--relaxation"), default=0.6,
                    help="share of each iteration's change taken, in (0, 1] (0.6)")
     p.add_argument("--plot", default=None, metavar="FILE.png",

@@ -42,7 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--free", default=None,
                    help="comma-separated parameters (HIS: " + ",".join(names("his"))
                         + "; passive: " + ",".join(names("passive")) + ")")
-    p.add_argument("--scenario", choices=("constant", "lap", "both"), default=None)
+    p.add_argument("--scenario", choices=("constant", "lap", "both"), default=None,
+                   help="what the objective is taken over (constant)")
     p.add_argument("--speed", type=positive_float("--speed"), default=None, help="m/s (25)")
     p.add_argument("--duration", type=positive_float("--duration"), default=None,
                    help="constant-speed run length, s (8)")
@@ -56,7 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=positive_int("--steps", 0), default=None, help="(40)")
     p.add_argument("--lr", type=positive_float("--lr"), default=None,
                    help="Adam learning rate in log units (0.05)")
-    p.add_argument("--clip-norm", type=positive_float("--clip-norm"), default=None)
+    p.add_argument("--clip-norm", type=positive_float("--clip-norm"), default=None,
+                   help="gradient clipping norm, log units (1.0)")
     p.add_argument("--val-every", type=positive_int("--val-every"), default=None, help="(5)")
     p.add_argument("--patience", type=positive_int("--patience"), default=None,
                    help="validations without improvement before stopping (3)")
@@ -70,7 +72,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    default=None, help="static aero ride-height change limit, m (0.040)")
     p.add_argument("--aero-speed", type=positive_float("--aero-speed"), default=None,
                    help="speed of the ride-height limit, m/s (25)")
-    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=None)
+    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=None,
+                   help="the study's master seed (0)")
     p.add_argument("--objective", choices=("grip-pitch", "laptime"), default=None,
                    help="grip-pitch (default), or laptime: the mean ride-coupled lap time "
                         "on --track (hics laptime's), under the same limits")
@@ -78,7 +81,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="adam (default) or the gradient-free random-search baseline")
     p.add_argument("--samples", type=positive_int("--samples"), default=None,
                    help="random search: number of forward evaluations (100)")
-    p.add_argument("--search-seed", type=positive_int("--search-seed", 0), default=None)
+    p.add_argument("--search-seed", type=positive_int("--search-seed", 0), default=None,
+                   help="random search: seed of the samples drawn (0)")
     p.add_argument("--out", default=None, help="write the best setup to this TOML file")
     p.add_argument("--checkpoint", default=None, help="JSON checkpoint, written every step")
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")

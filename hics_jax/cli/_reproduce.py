@@ -14,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="reproduce_out", help="output folder (default reproduce_out)")
     p.add_argument("--seeds", type=positive_int("--seeds", 2), default=20,
                    help="road seeds per run (default 20, as in the paper)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument("--no-like-for-like", action="store_true",
                    help="skip the like-for-like pairs (bs19-his-matched, the -targets cars)")
     p.add_argument("--sensitivity", default=None,

@@ -19,9 +19,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--factor", action="append", default=None,
                    help="a factor to vary (repeatable; default all built-in ones); a "
                         "parameter name such as his.c_r scales it by 0.03 ... 3")
-    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=0)
-    p.add_argument("--process-id", type=positive_int("--process-id", 0), default=0)
-    p.add_argument("--num-processes", type=positive_int("--num-processes"), default=1)
+    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=0,
+                   help="the study's master seed")
+    p.add_argument("--process-id", type=positive_int("--process-id", 0), default=0,
+                   help="this process's index, below --num-processes")
+    p.add_argument("--num-processes", type=positive_int("--num-processes"), default=1,
+                   help="processes sharing the runs")
     p.add_argument("--no-figures", action="store_true", help="skip the tornado figures")
 
 

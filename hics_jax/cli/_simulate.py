@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import warnings
 
 import numpy as np
 
@@ -23,8 +22,10 @@ HELP = "simulate a setup over N random ISO 8608 roads and report its metrics (do
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
     p.add_argument("--seeds", type=positive_int("--seeds"), default=None,
-                   help="road seeds (default 20; 1 with --road-file, where every seed is alike)")
-    p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0)
+                   help="road seeds (default 20; with --road-file only 1, since every seed "
+                        "would drive the same profile)")
+    p.add_argument("--seed-offset", type=positive_int("--seed-offset", 0), default=0,
+                   help="index of the first road seed")
     p.add_argument("--per-seed", action="store_true", help="also list every seed's metrics")
     p.add_argument("--out", default=None, help="write the per-seed results to a .nc file")
     p.add_argument("--road-file", default=None, metavar="PROFILE.csv",
@@ -43,6 +44,9 @@ def run(args: argparse.Namespace) -> dict:
     scenario = scenario_from_args(args)
     if args.detrend and not args.road_file:
         raise InputError("--detrend: only with --road-file")
+    if args.road_file and args.seeds not in (None, 1):
+        raise InputError(f"--seeds: a --road-file run has one seed (every seed would drive the "
+                         f"same profile), got {args.seeds}")
     if args.seeds is None:
         args.seeds = 1 if args.road_file else 20
     road = road_from_args(args)
@@ -51,22 +55,17 @@ def run(args: argparse.Namespace) -> dict:
 
         road = replace(road, file=args.road_file, detrend=args.detrend)
     seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        res = simulate(
-            setup, scenario, seeds,
-            master_seed=args.master_seed,
-            road=road,
-            solver=solver_from_args(args),
-            chunk_size=args.chunk_size,
-            dtype=dtype_from_args(args),
-            progress=True if args.progress else None,
-        )
-    import sys
-
-    for w in caught:
-        sys.stderr.write(f"hics: warning: {w.message}\n")
+    res = simulate(
+        setup, scenario, seeds,
+        master_seed=args.master_seed,
+        road=road,
+        solver=solver_from_args(args),
+        chunk_size=args.chunk_size,
+        dtype=dtype_from_args(args),
+        progress=True if args.progress else None,
+    )
     agg = res.aggregate()
+    status = np.asarray(res.status)
     payload = {
         "setup": setup.name,
         "model": setup.model,
@@ -78,6 +77,7 @@ def run(args: argparse.Namespace) -> dict:
         "road_file": args.road_file,
         "step": res.step,
         "n_failed": res.n_failed,
+        "failures": failure_counts(status),
         "failed_seeds": [int(s) for s, ok in zip(res.seeds, res.ok, strict=True) if not ok],
         "solver": res.solver,
         "dtype": res.dtype,
@@ -93,6 +93,16 @@ def run(args: argparse.Namespace) -> dict:
     return payload
 
 
+def failure_counts(status) -> dict[str, int]:
+    """Failed seeds by cause, from the engine's per-seed status codes."""
+    from ..engine import STATUS_DIVERGED, STATUS_NONFINITE, STATUS_SOLVER_FAILED
+
+    status = np.asarray(status)
+    return {"solver_failed": int(np.sum(status == STATUS_SOLVER_FAILED)),
+            "non_finite": int(np.sum(status == STATUS_NONFINITE)),
+            "diverged": int(np.sum(status == STATUS_DIVERGED))}
+
+
 def render(payload: dict) -> str:
     lines = [
         f"{payload['setup']} on {payload['scenario']}: {payload['seeds']} seeds "
@@ -101,5 +111,8 @@ def render(payload: dict) -> str:
     ]
     for k, v in payload["metrics"].items():
         lo, hi = v["ci95"]
+        if v["mean"] is None or v["mean"] != v["mean"]:
+            lines.append(f"{k:<24}{'-':>13}{'-':>13}   (no seed succeeded)")
+            continue
         lines.append(f"{k:<24}{v['mean']:>13.5g}{v['std']:>13.4g}   [{lo:.5g}, {hi:.5g}]")
     return "\n".join(lines)

@@ -11,10 +11,12 @@ HELP = "expected time-std and RMS of every output from the frequency response (l
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("setup", metavar="SETUP")
-    p.add_argument("--speed", type=positive_float("--speed"), default=25.0)
-    p.add_argument("--duration", type=positive_float("--duration"), default=24.0)
-    p.add_argument("--iso-class", default="A")
+    p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
+    p.add_argument("--speed", type=positive_float("--speed"), default=25.0,
+                   help="constant speed, m/s")
+    p.add_argument("--duration", type=positive_float("--duration"), default=24.0,
+                   help="run length the finite-time std is taken over, s")
+    p.add_argument("--iso-class", default="A", help="ISO 8608 road class, A-H")
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -46,3 +48,16 @@ def run(args: argparse.Namespace) -> dict:
         "iso_class": args.iso_class.upper(),
         "metrics": metrics,
     }
+
+
+def render(payload: dict) -> str:
+    m = payload["metrics"]
+    outs = [k[:-4] for k in m if k.endswith("_std") and not k.endswith("_std_stationary")]
+    lines = [f"{payload['setup']} ({payload['model']}{', linear' if payload['linear'] else ''})"
+             f" at {payload['speed_mps']:g} m/s for {payload['duration_s']:g} s on ISO class "
+             f"{payload['iso_class']}: expected from the frequency response",
+             f"{'output':<24}{'std':>13}{'rms':>13}{'std, stationary':>18}"]
+    for o in outs:
+        lines.append(f"{o:<24}{m[o + '_std']:>13.5g}{m[o + '_rms']:>13.5g}"
+                     f"{m[o + '_std_stationary']:>18.5g}")
+    return "\n".join(lines)

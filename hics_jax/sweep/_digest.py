@@ -83,13 +83,49 @@ def digest_of(parts: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def describe_change(old: dict[str, Any], new: dict[str, Any], most: int = 3) -> str | None:
-    """One phrase naming the first part that differs and up to ``most`` of its keys.
+def first_difference(a: Any, b: Any, path: str = "") -> tuple[str, Any, Any] | None:
+    """The path of the first leaf that differs between two JSON-like values, and both leaves.
+
+    Example:
+        >>> first_difference({"grid": [{"points": [1, 2, 3]}]}, {"grid": [{"points": [1, 2, 4]}]})
+        ('grid[0].points[2]', 3, 4)
+        >>> first_difference({"a": 1}, {"a": 1}) is None
+        True
+    """
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in list(a) + [k for k in b if k not in a]:
+            sub = f"{path}.{k}" if path else str(k)
+            if k not in b:
+                return sub, a[k], "(absent)"
+            if k not in a:
+                return sub, "(absent)", b[k]
+            found = first_difference(a[k], b[k], sub)
+            if found:
+                return found
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):
+            found = first_difference(x, y, f"{path}[{i}]")
+            if found:
+                return found
+        if len(a) != len(b):
+            return f"{path} length", len(a), len(b)
+        return None
+    return None if a == b else (path, a, b)
+
+
+def describe_change(old: dict[str, Any], new: dict[str, Any],
+                    units: dict[str, str] | None = None) -> str | None:
+    """One phrase naming the first part that differs, the first differing path in it and
+    both values (``units`` maps a path to the unit its values are written in).
 
     Example:
         >>> describe_change({"setup 'x.toml'": {"k_f": 1.0, "k_r": 2.0}},
         ...                 {"setup 'x.toml'": {"k_f": 1.5, "k_r": 2.0}})
         "setup 'x.toml' changed since the sweep started (k_f: 1.0 -> 1.5)"
+        >>> describe_change({"study": {"points": [[4e5], [4.1e5]]}},
+        ...                 {"study": {"points": [[4e5], [4.2e5]]}}, {"points[1][0]": "N/m"})
+        'study changed since the sweep started (points[1][0]: 410000.0 N/m -> 420000.0 N/m)'
         >>> describe_change({"a": {}}, {"a": {}}) is None
         True
     """
@@ -98,18 +134,36 @@ def describe_change(old: dict[str, Any], new: dict[str, Any], most: int = 3) -> 
             return f"{part} is no longer in the study"
         if part not in old:
             return f"{part} was not in the study when the sweep started"
-        a, b = old[part], new[part]
-        if a == b:
+        found = first_difference(old[part], new[part])
+        if found is None:
             continue
-        if not (isinstance(a, dict) and isinstance(b, dict)):
-            return f"{part} changed since the sweep started"
-        keys = [k for k in list(a) + [k for k in b if k not in a] if a.get(k) != b.get(k)]
-        shown = ", ".join(f"{k}: {_short(a.get(k))} -> {_short(b.get(k))}" for k in keys[:most])
-        more = f" and {len(keys) - most} more" if len(keys) > most else ""
-        return f"{part} changed since the sweep started ({shown}{more})"
+        path, a, b = found
+        unit = (units or {}).get(path)
+        sa, sb = _pair(a, b)
+        if unit:
+            sa, sb = f"{sa} {unit}", f"{sb} {unit}"
+        where = f"{path}: " if path else ""
+        return f"{part} changed since the sweep started ({where}{sa} -> {sb})"
     return None
 
 
-def _short(v: Any) -> str:
-    text = json.dumps(v) if not isinstance(v, str) else v
-    return text if len(text) <= 40 else text[:37] + "..."
+def _pair(a: Any, b: Any, width: int = 40) -> tuple[str, str]:
+    """Both values as text; long texts are cut around their first difference, so the two
+    never read alike.
+
+    Example:
+        >>> _pair("x" * 60 + "a", "x" * 60 + "b")
+        ('...xxxxxxxxxxxxxxxxxxxxa', '...xxxxxxxxxxxxxxxxxxxxb')
+    """
+    sa = a if isinstance(a, str) else json.dumps(a)
+    sb = b if isinstance(b, str) else json.dumps(b)
+    if max(len(sa), len(sb)) <= width:
+        return sa, sb
+    i = next((k for k, (x, y) in enumerate(zip(sa, sb, strict=False)) if x != y),
+             min(len(sa), len(sb)))
+    lo = max(0, i - width // 2)
+
+    def cut(t: str) -> str:
+        return ("..." if lo else "") + t[lo:lo + width] + ("..." if len(t) > lo + width else "")
+
+    return cut(sa), cut(sb)

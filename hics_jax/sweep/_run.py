@@ -55,7 +55,8 @@ def _check_same_study(study: SweepStudy, out: Path, manifest: Path, what: str) -
     have = _read_manifest(manifest)
     if have.get("digest") == study.digest:
         return
-    change = describe_change(have["parts"], study.parts) if "parts" in have else None
+    change = (describe_change(have["parts"], study.parts, _point_units(study))
+              if "parts" in have else None)
     if change is None:
         change = f"it belongs to a different study (digest {have.get('digest')}, " \
                  f"this study {study.digest})"
@@ -63,8 +64,24 @@ def _check_same_study(study: SweepStudy, out: Path, manifest: Path, what: str) -
                      "(start again with overwrite=True, or use another out folder)")
 
 
+def _point_units(study: SweepStudy) -> dict[str, str]:
+    """The SI unit of each grid value, by its path in the study's description."""
+    from .._registry import kind_of
+    from .._units import SI_UNITS
+
+    units = {}
+    for j, nm in enumerate(study.param_names):
+        unit = SI_UNITS[kind_of(nm)].replace("dimensionless", "")
+        for i in range(len(study.points)):
+            units[f"points[{i}][{j}]"] = unit
+    return units
+
+
 def _prepare_out(study: SweepStudy, out: Path, resume: bool, overwrite: bool,
                  num_processes: int) -> None:
+    if resume and overwrite:
+        raise InputError("resume, overwrite: give one, not both (resume continues the folder's "
+                         "sweep, overwrite discards it)")
     manifest = out / "manifest.json"
     if out.exists() and any(out.iterdir()):
         if overwrite:
@@ -319,5 +336,6 @@ def assemble(study: SweepStudy, out: str | Path) -> dict:
         mean = np.where(n_ok > 0, tot / np.maximum(n_ok, 1), np.nan)
         agg[k] = [None if not np.isfinite(x) else float(x) for x in mean.ravel()]
     return {"results": str(path), "failed_seeds": int((~ok).sum()),
+            "n_failed": int((~ok).sum()), "n_seed_runs": int(ok.size),
             "failed_points": failed_points, "points": n_set * n_sc * n_pt,
             "point_means": agg, "point_ok_seeds": [int(x) for x in n_ok.ravel()]}
