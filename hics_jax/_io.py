@@ -18,7 +18,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_text",
+           "tidy_float"]
 
 
 def _tmp_name(path: Path) -> Path:
@@ -138,3 +139,29 @@ def json_finite(obj: Any) -> Any:
     if isinstance(obj, list | tuple):
         return [json_finite(v) for v in obj]
     return obj
+
+
+def tidy_float(x: float, ulps: int = 4) -> float:
+    """``x`` with the rounding noise of arithmetic taken out, for files people read.
+
+    The value written is the shortest decimal of at most 15 significant digits within
+    ``ulps`` units in the last place of ``x``, where there is one, else ``x`` itself:
+    ``0.35000000000000003`` (a sum of two lengths) is written ``0.35``, and a ratio of
+    ``2.999999999999999`` (through a square root and back) ``3.0``, while a value that
+    really has 16 or 17 significant digits keeps them. ``repr`` of the result is the text
+    written, and reads back to the same float.
+
+    Example:
+        >>> tidy_float(0.35000000000000003), tidy_float(2.999999999999999), tidy_float(0.1 + 0.2)
+        (0.35, 3.0, 0.3)
+        >>> tidy_float(7001.123456789), tidy_float(1 / 3) == 1 / 3
+        (7001.123456789, True)
+    """
+    x = float(x)
+    if not math.isfinite(x) or x == 0.0:
+        return x
+    for digits in range(1, 16):
+        y = float(f"{x:.{digits}g}")
+        if abs(y - x) <= ulps * math.ulp(x):
+            return y
+    return x

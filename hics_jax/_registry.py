@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ._errors import InputError
+from ._errors import ConfigError, InputError
 
 if TYPE_CHECKING:
     from ._setup import Setup
@@ -90,7 +90,7 @@ class Parameter:
             >>> k.check_range(1e300, "[his] k_p")
             Traceback (most recent call last):
             ...
-            hics_jax._errors.InputError: [his] k_p: 1e+300 N/m is outside the physical range 0 to 1e+14 N/m
+            hics_jax._errors.ConfigError: [his] k_p: 1e+300 N/m is outside the physical range 0 to 1e+14 N/m
         """
         import numpy as np
 
@@ -101,7 +101,7 @@ class Parameter:
         lo, hi = self.physical
         bad = x[(x < lo) | (x > hi)]
         if bad.size:
-            raise InputError(f"{where}: {q(float(bad.flat[0]))} is outside the physical range "
+            raise ConfigError(f"{where}: {q(float(bad.flat[0]))} is outside the physical range "
                              f"{lo:g} to {q(hi)}")
         lo, hi = self.typical
         odd = x[(x < lo) | (x > hi)]

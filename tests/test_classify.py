@@ -98,6 +98,6 @@ def test_too_short_to_classify(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "too short" in err and err.count("\n") == 1
     assert main(["road-classify", str(csv), "--dx", "-1"]) == 2
-    assert "--dx: must be > 0" in capsys.readouterr().err
+    assert "--dx: must be a finite number > 0" in capsys.readouterr().err
     assert main(["road-classify", str(csv), "--nperseg", "4"]) == 2
     assert "--nperseg" in capsys.readouterr().err

@@ -84,8 +84,15 @@ BAD_CASES = [
     (('knee_velocity = "0.2 m/s"', 'knee_velocity = "0.2 m"'), ["knee_velocity", "dimension"]),
     (('model = "passive"', 'model = "semi-active"'), ["model"]),
     (('c_f = "794 N*s/m"', 'c_f = "794 N*s/m"\nzeta_f = 0.6'), ["c_f", "zeta_f"]),
-    # so large that the damper's asymmetry, 1 - 1/sqrt(ratio), rounds to 1 (found by the fuzz)
-    (("rebound_ratio = 3.0", "rebound_ratio = 1e33"), ["rebound_ratio", "too large"]),
+    # so large that the damper's asymmetry, 1 - 1/sqrt(ratio), rounds to 1 (found by the fuzz):
+    # now outside the physical range of a dimensionless value, refused before that
+    (("rebound_ratio = 3.0", "rebound_ratio = 1e33"), ["rebound_ratio", "physical range"]),
+    # the registry's physical ranges: absurd magnitudes name their key
+    (('k_f = "7138 N/m"', 'k_f = "1e300 N/m"'), ["k_f", "physical range", "1e+14 N/m"]),
+    (('k_f = "7138 N/m"', 'k_f = "2e14 N/m"'), ["k_f", "physical range"]),
+    (('c_f = "794 N*s/m"', 'c_f = "1e13 N*s/m"'), ["c_f", "physical range"]),
+    (('motion_ratio_f = 2.0', 'motion_ratio_f = 1e-3'), ["motion_ratio_f", "physical range"]),
+    (('c_f = "794 N*s/m"', 'zeta_f = 1e12'), ["zeta_f", "physical range"]),
 ]
 
 
@@ -191,3 +198,49 @@ def test_deeply_nested_toml_is_bad_input_not_a_crash(tmp_path, capsys, kind, com
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("hics: error: deep.toml: invalid ")
     assert err[0].endswith("(arrays or tables nested too deeply)")
+
+
+def test_his_stiffness_of_1e300_is_refused_naming_the_key(tmp_path, capsys):
+    """The issue's case: k_p = 1e300 gave 150-digit frequencies and numpy warnings."""
+    text = (CFG / "bs19-his.toml").read_text()
+    import re
+
+    new = re.sub(r'(?m)^k_p = .*$', 'k_p = "1e300 N/m"', text, count=1)
+    assert new != text
+    p = write(tmp_path, new)
+    assert main(["modes", str(p)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert "k_p" in err and "physical range" in err and "Warning" not in err
+
+
+def test_atypical_value_warns_once_naming_the_key(tmp_path, capsys):
+    """Inside the physical range but outside the typical one: loaded, with one warning line."""
+    import warnings
+
+    from hics_jax._registry import UnusualValueWarning
+
+    text = (CFG / "bs19-passive.toml").read_text().replace('k_f = "7138 N/m"', 'k_f = "5e6 N/m"')
+    p = write(tmp_path, text)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        s = load_setup(p)
+    assert float(s.suspension.k_f) == 5e6
+    unusual = [w for w in caught if issubclass(w.category, UnusualValueWarning)]
+    assert len(unusual) == 1 and "k_f" in str(unusual[0].message)
+    assert main(["modes", str(p), "--json"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hics: warning: ") and "k_f" in err[0], err
+    assert "typical range" in err[0]
+
+
+def test_builtins_load_without_a_warning():
+    """The ranges were chosen so that every built-in setup is typical."""
+    import warnings
+
+    from hics_jax._config import BUILTIN_SETUPS
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in BUILTIN_SETUPS:
+            load_setup(name)

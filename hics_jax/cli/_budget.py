@@ -184,7 +184,7 @@ def check(args: argparse.Namespace) -> None:
         >>> check(args)  # doctest: +ELLIPSIS
         Traceback (most recent call last):
         ...
-        hics_jax._errors.InputError: --at: the run needs about ... TiB of memory (...), over the \
+        hics_jax._errors.InputError: --at: the run needs about ... of memory (...), over the \
 budget of 1.9 GiB (--max-memory); ...
     """
     budget = Budget.resolve(getattr(args, "max_memory", None))

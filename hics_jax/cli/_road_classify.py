@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from ._common import positive_float, positive_int
+
 NAME = "road-classify"
 HELP = "estimate the ISO 8608 class, Gd(n0) and waviness of a measured road profile CSV"
 
@@ -12,11 +14,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("profile", metavar="PROFILE.csv", help="CSV with columns s, left, right (m)")
     p.add_argument("--detrend", action="store_true",
                    help="remove each track's linear trend as well as its mean")
-    p.add_argument("--dx", type=float, default=None,
+    p.add_argument("--dx", type=positive_float("--dx"), default=None,
                    help="resample onto this step, m (default: the file's own, if uniform)")
-    p.add_argument("--nperseg", type=int, default=None,
+    p.add_argument("--nperseg", type=positive_int("--nperseg", 16), default=None,
                    help="Welch segment length in samples (default: a quarter of the profile, "
                         "rounded down to a power of two)")
+    p.add_argument("--band", nargs=2, type=float, default=None, metavar=("LO", "HI"),
+                   help="fit over this band, cycles/m (default: the part of ISO 8608's "
+                        "0.011-2.83 in which the profile has content, detected)")
     p.add_argument("--plot", default=None, help="PNG file: the PSDs over the ISO class bands")
 
 
@@ -25,11 +30,12 @@ def run(args: argparse.Namespace) -> dict:
     from ..inputs import classify_profile, load_profile, plot_classification
 
     try:
-        prof = load_profile(args.profile, dx=args.dx, detrend=args.detrend)
-        res = classify_profile(prof, nperseg=args.nperseg)
+        prof = load_profile(args.profile, dx=args.dx, detrend=args.detrend,
+                            max_points=_max_points(args))
+        res = classify_profile(prof, band=args.band, nperseg=args.nperseg)
     except InputError as err:  # name the option, not the keyword argument
         msg = str(err)
-        for key in ("dx", "nperseg"):
+        for key in ("dx", "nperseg", "band"):
             if msg.startswith(f"{key}:"):
                 msg = f"--{key}" + msg[len(key):]
         raise InputError(msg) from None
@@ -52,17 +58,30 @@ def run(args: argparse.Namespace) -> dict:
         "length_m": prof.span,
         "resampled": prof.resampled,
         "detrended": prof.detrended,
+        "band": list(res.band),
+        "band_detected": res.band_detected,
         "method": res.method(),
         "plot": plot,
     }
 
 
+def _max_points(args) -> int:
+    """The most grid points a resampled profile may have under the memory budget."""
+    from .._limits import BASE_BYTES, Budget
+
+    budget = Budget.resolve(args.max_memory)
+    # Heights and slopes of two tracks, the spline's coefficients and Welch's segments.
+    return max(int((budget.bytes - BASE_BYTES) // 400), 16)
+
+
 def render(payload: dict) -> str:
+    lo, hi = payload["band"]
     lines = [
         f"{payload['file']}: ISO 8608 class {payload['iso_class']}, "
         f"Gd(n0) = {payload['gd_n0_m3'] * 1e6:.4g}e-6 m³, w = {payload['waviness']:.3f} "
         f"({payload['length_m']:.1f} m at {payload['dx_m']:.4g} m"
-        f"{', resampled' if payload['resampled'] else ''})",
+        f"{', resampled' if payload['resampled'] else ''}; fitted over {lo:.3g}-{hi:.3g} "
+        f"cycles/m{', detected' if payload['band_detected'] else ''})",
     ]
     for name, tr in payload["tracks"].items():
         lines.append(f"  {name:<6} class {tr['iso_class']}, Gd(n0) = {tr['gd_n0_m3'] * 1e6:.4g}e-6"

@@ -214,12 +214,18 @@ def fit_power_law(n, masks, means) -> TrackClass:
 
     n = np.asarray(n, float)
     m = np.asarray(means, float)
-    if len(masks) < MIN_BANDS or np.any(m <= 0) or not np.all(np.isfinite(m)):
+    if len(masks) < MIN_BANDS:
         raise InputError(
-            f"profile: only {len(masks)} octave band(s) of the ISO band hold a usable PSD, "
+            f"profile: only {len(masks)} octave band(s) of the band fitted hold two Welch bins, "
             f"need {MIN_BANDS} so that the fit reaches below n0 = 0.1 cycles/m; the profile is "
-            "too short (or flat) to classify (about 100 m is the least, 1 km is better)"
+            "too short to classify (about 100 m is the least, 1 km is better)"
         )
+    if not np.all(np.isfinite(m)):
+        raise InputError("profile: its PSD is not finite (heights too large to square); "
+                         "check the file's values")
+    if np.any(m <= 0):
+        raise InputError(f"profile: {int(np.sum(m <= 0))} of {len(masks)} octave bands hold no "
+                         "content (a flat or constant profile cannot be classified)")
     y = np.log10(m)
 
     def cost(w):
@@ -256,6 +262,59 @@ def fit_power_law(n, masks, means) -> TrackClass:
     )
 
 
+# A band whose PSD lies below this share of the power law fitted to the others has lost its
+# content (a profiler's high-pass filter below, its footprint or sampling above): left out.
+CONTENT_SHARE = 0.7
+_THIRD_OCTAVE = 2.0 ** (1.0 / 3.0)
+
+
+def detect_band(n, gd, band=ISO_BAND) -> tuple[float, float]:
+    """The part of ``band`` in which a PSD follows a power law: the band to fit over.
+
+    A measured profile is usually high-pass filtered by its profiler (and its smallest
+    wavelengths may be smoothed away), so the PSD falls below the road's power law at the
+    ends of the ISO band; a fit over the whole band then reads ``Gd(n0)`` and ``w`` low. The
+    band's lower end is raised a third of an octave at a time while the PSD's mean over its
+    lowest third-octave lies below :data:`CONTENT_SHARE` of the power law fitted to the
+    octaves in use, and the upper end lowered likewise (below that share, or above its
+    inverse: a noise floor), keeping at least :data:`MIN_BANDS` octaves, so that the fit
+    still brackets ``n0``.
+
+    Example:
+        >>> n = np.linspace(0.0, 5.0, 20001)
+        >>> gd = np.where(n > 0.03, 1e-4 * (np.maximum(n, 1e-9) / 0.1) ** -2.0, 1e-12)
+        >>> lo, hi = detect_band(n, gd)
+        >>> bool(0.03 <= lo < 0.03 * 2 ** (1 / 3) * 1.01), hi
+        (True, 2.83)
+    """
+    lo, hi = (float(b) for b in band)
+    n = np.asarray(n, float)
+    gd = np.asarray(gd, float)
+    for _ in range(64):
+        masks, means, _ = octave_bands(n, gd, (lo, hi))
+        if len(masks) < MIN_BANDS or np.any(means <= 0) or not np.all(np.isfinite(means)):
+            break
+        fit = fit_power_law(n, masks, means)
+
+        def ratio(a: float, b: float) -> float:  # PSD over the power law, bins in [a, b)
+            sel = (n >= a) & (n < b) & (n > 0)
+            if not sel.any():
+                return 1.0
+            model = fit.gd_n0_m3 * (n[sel] / N0) ** -fit.waviness
+            return float(np.mean(gd[sel]) / np.mean(model))
+
+        room = hi / (lo * _THIRD_OCTAVE) >= 2.0**MIN_BANDS
+        top = lo * 2.0 ** len(masks)  # the top octave in use ends here (<= hi)
+        if ratio(lo, lo * _THIRD_OCTAVE) < CONTENT_SHARE and room:
+            lo *= _THIRD_OCTAVE
+        elif (not CONTENT_SHARE <= ratio(top / _THIRD_OCTAVE, top) <= 1.0 / CONTENT_SHARE
+              and room):
+            hi = top / _THIRD_OCTAVE
+        else:
+            break
+    return lo, hi
+
+
 @dataclass(frozen=True)
 class Classification:
     """ISO 8608 classification of a two-track profile.
@@ -266,6 +325,8 @@ class Classification:
         n: Welch frequencies, cycles/m; psd: ``(2, F)`` left and right Welch PSDs, m³.
         nperseg, dx: the Welch segment length (samples) and the grid step, m.
         band: the band fitted over, cycles/m.
+        band_detected: whether ``band`` was found from the profile's content
+            (:func:`detect_band`) rather than given.
     """
 
     overall: TrackClass
@@ -276,6 +337,7 @@ class Classification:
     nperseg: int
     dx: float
     band: tuple[float, float]
+    band_detected: bool = False
 
     def method(self) -> dict:
         return {
@@ -287,15 +349,19 @@ class Classification:
             "fit": "ordinary least squares of log10 Gd on log10(n/n0) over octave-band means",
             "n0_cpm": N0,
             "band_cpm": list(self.band),
+            "band_from": "detected from the profile's content" if self.band_detected
+                         else "given",
         }
 
 
-def classify_profile(profile, band=ISO_BAND, nperseg: int | None = None) -> Classification:
+def classify_profile(profile, band=None, nperseg: int | None = None) -> Classification:
     """Estimate the ISO 8608 class, ``Gd(n0)`` and waviness of a profile (module docstring).
 
     Args:
         profile: a :class:`~hics_jax.inputs.RoadProfile` or :class:`~hics_jax.inputs.Road`.
-        band: the band to fit over, cycles/m (default ISO 8608's 0.011–2.83).
+        band: the band to fit over, cycles/m; by default the part of ISO 8608's 0.011–2.83
+            in which the profile has content (:func:`detect_band`, from the mean PSD of
+            both tracks).
         nperseg: Welch segment length in samples (default :func:`default_nperseg`).
 
     Example:
@@ -307,8 +373,13 @@ def classify_profile(profile, band=ISO_BAND, nperseg: int | None = None) -> Clas
     """
     h = np.asarray(profile.heights, float)
     dx = float(profile.dx)
-    lo, hi = (float(b) for b in band)
-    if not (0 < lo < hi):
+    detected = band is None
+    try:
+        lo, hi = (float(b) for b in (ISO_BAND if detected else band))
+    except (TypeError, ValueError):
+        raise InputError(f"band: expected two frequencies (lo, hi) in cycles/m, got {band!r}"
+                         ) from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
         raise InputError(f"band: need 0 < lo < hi (cycles/m), got {band!r}")
     if hi > 0.5 / dx:
         raise InputError(f"band: its top {hi} cycles/m is above the profile's Nyquist "
@@ -319,11 +390,13 @@ def classify_profile(profile, band=ISO_BAND, nperseg: int | None = None) -> Clas
                          f"got {nperseg}")
     n, psd_l = welch_road_psd(h[0], dx, nperseg)
     _, psd_r = welch_road_psd(h[1], dx, nperseg)
+    if detected:
+        lo, hi = detect_band(n, 0.5 * (psd_l + psd_r), (lo, hi))
     fits = [fit_power_law(n, *octave_bands(n, p, (lo, hi))[:2])
             for p in (0.5 * (psd_l + psd_r), psd_l, psd_r)]
     return Classification(
         overall=fits[0], left=fits[1], right=fits[2], n=n, psd=np.stack([psd_l, psd_r]),
-        nperseg=nperseg, dx=dx, band=(lo, hi),
+        nperseg=nperseg, dx=dx, band=(lo, hi), band_detected=detected,
     )
 
 

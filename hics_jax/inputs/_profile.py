@@ -35,6 +35,13 @@ from .._errors import InputError
 from ._road import Road
 
 PROFILE_COLUMNS = ("s", "left", "right")
+# Ranges of a file's values (docs/limits.md). Physical: refused, naming the line. A distance
+# beyond 10,000 km or a height beyond 10 km is no road survey (and its squares overflow the
+# classifier's PSD). Typical: a road's heights about their mean (or trend) stay within two
+# metres; beyond it, a warning names the line.
+S_PHYSICAL = 1e7  # m
+HEIGHT_PHYSICAL = 1e4  # m
+HEIGHT_TYPICAL = 2.0  # m, about the mean (or the trend)
 _UNIFORM_RTOL = 1e-4  # steps that agree to this fraction of the mean step count as uniform
 _MIN_ROWS = 4  # a not-a-knot cubic spline needs four samples
 
@@ -134,7 +141,7 @@ def _spline_slopes(h: np.ndarray, dx: float) -> np.ndarray:
 
 
 def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>",
-                        lines=None) -> RoadProfile:
+                        lines=None, max_points: int | None = None) -> RoadProfile:
     """Build a :class:`RoadProfile` from sample arrays (the same rules as :func:`load_profile`).
 
     Args:
@@ -145,6 +152,7 @@ def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>
         detrend: remove each track's least-squares line as well as its mean.
         path: named in error messages.
         lines: the file line of each sample, for error messages (default: the sample index).
+        max_points: refuse a resampling onto more grid points than this (a memory bound).
 
     Example:
         >>> import numpy as np
@@ -158,11 +166,17 @@ def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>
     lines = np.arange(1, s.size + 1) if lines is None else np.asarray(lines)
     if s.ndim != 1 or h.shape != (2, s.size):
         raise InputError(f"{path}: s, left and right must be 1-D arrays of one length")
-    for name, col in (("s", s), ("left", h[0]), ("right", h[1])):
+    for name, col, limit in (("s", s, S_PHYSICAL), ("left", h[0], HEIGHT_PHYSICAL),
+                             ("right", h[1], HEIGHT_PHYSICAL)):
         bad = np.flatnonzero(~np.isfinite(col))
         if bad.size:
             raise InputError(f"{path}: line {lines[bad[0]]}: {name} is {float(col[bad[0]])!r}, "
                              "expected a finite number")
+        bad = np.flatnonzero(np.abs(col) > limit)
+        if bad.size:
+            raise InputError(f"{path}: line {lines[bad[0]]}: {name} = {float(col[bad[0]]):.6g} m "
+                             f"is outside the physical range of a road survey (|{name}| <= "
+                             f"{limit:g} m)")
     steps = np.diff(s)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
@@ -187,7 +201,10 @@ def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>
     if resample:
         from scipy.interpolate import CubicSpline
 
-        n = math.floor((s[-1] - s[0]) / dx + 1e-9) + 1
+        n = math.floor(min((s[-1] - s[0]) / dx, 1e18) + 1e-9) + 1
+        if max_points is not None and n > max_points:
+            raise InputError(f"dx: resampling {s[-1] - s[0]:.6g} m at {dx:g} m makes {n:.3g} "
+                             f"grid points, over the {max_points:.3g} the memory budget allows")
         if n < _MIN_ROWS:
             raise InputError(f"{path}: line {lines[-1]}: profile too short: "
                              f"{s[-1] - s[0]:.4g} m holds fewer than {_MIN_ROWS} steps of {dx} m")
@@ -206,10 +223,29 @@ def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>
         mean = mean - slope * x.mean()
     else:
         h = h - mean[:, None]
+    _warn_if_unusual(h, s, dx, lines, path, resample)
     return RoadProfile(
         h, _spline_slopes(h, dx), dx, s_start=float(s[0]), path=path, last_line=int(lines[-1]),
         resampled=resample, detrended=detrend, removed_mean=mean, removed_slope=slope,
     )
+
+
+def _warn_if_unusual(h: np.ndarray, s: np.ndarray, dx: float, lines, path, resampled: bool):
+    """One warning naming the line of the largest excursion beyond :data:`HEIGHT_TYPICAL`."""
+    import warnings
+
+    peak = np.abs(h)
+    j = np.unravel_index(int(np.argmax(peak)), peak.shape)
+    if not peak[j] > HEIGHT_TYPICAL:
+        return
+    k = j[1]
+    if resampled:  # the file's row nearest the grid node
+        k = int(np.clip(np.searchsorted(s, s[0] + dx * k), 0, s.size - 1))
+    track = ("left", "right")[j[0]]
+    warnings.warn(f"{path}: line {lines[k]}: {track} lies {float(h[j]):+.3g} m from the "
+                  f"track's mean, beyond the +-{HEIGHT_TYPICAL:g} "
+                  "m typical of a road profile (a survey on a grade? detrending removes its trend)",
+                  UserWarning, stacklevel=3)
 
 
 def read_profile_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -262,7 +298,7 @@ def read_profile_csv(path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
     return arr[:, 0], arr[:, 1], arr[:, 2], np.asarray(lines, int)
 
 
-def load_profile(path, *, dx=None, detrend=False) -> RoadProfile:
+def load_profile(path, *, dx=None, detrend=False, max_points: int | None = None) -> RoadProfile:
     """Read a measured profile CSV (columns ``s, left, right`` in m) into a :class:`RoadProfile`.
 
     Args:
@@ -270,6 +306,7 @@ def load_profile(path, *, dx=None, detrend=False) -> RoadProfile:
         dx: resample onto this step, m (default: the file's own step if uniform, else its
             median step, by not-a-knot cubic spline).
         detrend: also remove each track's linear trend (the mean is always removed).
+        max_points: refuse a resampling onto more grid points than this (a memory bound).
 
     Raises:
         InputError: naming the file and the line, for a bad header, a row that is not three
@@ -288,7 +325,8 @@ def load_profile(path, *, dx=None, detrend=False) -> RoadProfile:
         True
     """
     s, left, right, lines = read_profile_csv(path)
-    return profile_from_arrays(s, left, right, dx=dx, detrend=detrend, path=str(path), lines=lines)
+    return profile_from_arrays(s, left, right, dx=dx, detrend=detrend, path=str(path), lines=lines,
+                               max_points=max_points)
 
 
 def check_profile_covers(profile: RoadProfile, distance: float, wheelbase: float | None,

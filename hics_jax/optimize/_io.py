@@ -1,10 +1,10 @@
 """Write a Setup back as a complete, self-contained setup TOML (inline ``[vehicle]`` table).
 
 The parameter registry says which keys a suspension table has and their units; the text is
-written by ``tomli_w``. Every value is in SI with its unit and full float precision, so
-``load_setup(write_setup_toml(s, path))`` reproduces ``s`` to the last bit, up to the
-``rebound_ratio`` round trip of the damper asymmetry (``e = 1 - 1/sqrt(ratio)``), which is
-exact to about 1e-16.
+written by ``tomli_w``. Every value is in SI with its unit, as the shortest decimal within
+4 units in the last place (:func:`hics_jax._io.tidy_float`: ``0.35 m``, not
+``0.35000000000000003 m``), so ``load_setup(write_setup_toml(s, path))`` reproduces ``s`` to
+about 1e-15, and a value typed in a file to the last bit.
 """
 
 from __future__ import annotations
@@ -14,14 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from .._config import LAPSIM_SCHEMA, LAPTIME_SCHEMA, VEHICLE_SCHEMA
-from .._io import atomic_write_text
+from .._io import atomic_write_text, tidy_float
 from .._registry import parameters
 from .._setup import Damper, HISuspension, Setup, Vehicle
 from .._units import SI_UNITS
 
 
 def _num(x) -> float:
-    return float(np.asarray(x))
+    return tidy_float(float(np.asarray(x)))  # 0.35, not 0.35000000000000003
 
 
 def _q(x, kind: str) -> str | float:
@@ -47,7 +47,7 @@ def _damper_table(d: Damper) -> dict:
     return {
         "law": d.law,
         "knee_velocity": _q(d.knee, "velocity"),
-        "rebound_ratio": 1.0 / (g * g),
+        "rebound_ratio": tidy_float(1.0 / (g * g)),
         "high_speed_ratio": _num(d.high_speed_ratio),
         "progressivity": float(d.progressivity),
         "smoothing": _q(d.smoothing, "velocity"),

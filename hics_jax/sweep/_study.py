@@ -375,3 +375,5 @@ def _check_points(param_names, points: np.ndarray, loaded, where: str) -> None:
         may_be_zero = short == "k_w" or short.startswith(("c_", "arb_"))
         if np.any(col < 0) or (not may_be_zero and np.any(col <= 0)):
             raise ConfigError(f"{where} {nm}: values must be {'>= 0' if may_be_zero else '> 0'}")
+        for p in registry.lookup(nm, models).values():  # the registry's physical range
+            p.check_range(col, f"{where} {nm}")
