@@ -276,9 +276,9 @@ def detect_band(n, gd, band=ISO_BAND) -> tuple[float, float]:
     ends of the ISO band; a fit over the whole band then reads ``Gd(n0)`` and ``w`` low. The
     band's lower end is raised a third of an octave at a time while the PSD's mean over its
     lowest third-octave lies below :data:`CONTENT_SHARE` of the power law fitted to the
-    octaves in use, and the upper end lowered likewise (below that share, or above its
-    inverse: a noise floor), keeping at least :data:`MIN_BANDS` octaves, so that the fit
-    still brackets ``n0``.
+    octaves above it; then the upper end is lowered likewise (below that share of the law
+    fitted to the octaves below it, or above its inverse: a noise floor). At least
+    :data:`MIN_BANDS` octaves are kept, so that the fit still brackets ``n0``.
 
     Example:
         >>> n = np.linspace(0.0, 5.0, 20001)
@@ -290,29 +290,63 @@ def detect_band(n, gd, band=ISO_BAND) -> tuple[float, float]:
     lo, hi = (float(b) for b in band)
     n = np.asarray(n, float)
     gd = np.asarray(gd, float)
-    for _ in range(64):
-        masks, means, _ = octave_bands(n, gd, (lo, hi))
-        if len(masks) < MIN_BANDS or np.any(means <= 0) or not np.all(np.isfinite(means)):
-            break
-        fit = fit_power_law(n, masks, means)
 
-        def ratio(a: float, b: float) -> float:  # PSD over the power law, bins in [a, b)
-            sel = (n >= a) & (n < b) & (n > 0)
-            if not sel.any():
-                return 1.0
-            model = fit.gd_n0_m3 * (n[sel] / N0) ** -fit.waviness
-            return float(np.mean(gd[sel]) / np.mean(model))
+    live = n > 0
 
-        room = hi / (lo * _THIRD_OCTAVE) >= 2.0**MIN_BANDS
-        top = lo * 2.0 ** len(masks)  # the top octave in use ends here (<= hi)
-        if ratio(lo, lo * _THIRD_OCTAVE) < CONTENT_SHARE and room:
-            lo *= _THIRD_OCTAVE
-        elif (not CONTENT_SHARE <= ratio(top / _THIRD_OCTAVE, top) <= 1.0 / CONTENT_SHARE
-              and room):
-            hi = top / _THIRD_OCTAVE
-        else:
+    def ratio(sel, ref: tuple[float, float]) -> float:
+        """The PSD's mean over the bins ``sel`` against the power law fitted over ``ref``."""
+        masks, means, _ = octave_bands(n, gd, ref)
+        if len(masks) < 2 or not sel.any() or np.any(means <= 0) \
+                or not np.all(np.isfinite(means)):
+            return 1.0  # too little to judge by: keep the band
+        g0, w = _power_law(n, masks, means)
+        return float(np.mean(gd[sel]) / np.mean(g0 * (n[sel] / N0) ** -w))
+
+    def lowest(a: float) -> np.ndarray:  # the bins of [a, a 2^(1/3)), or the first above a
+        sel = live & (n >= a) & (n < a * _THIRD_OCTAVE)
+        return sel if sel.any() else live & (n == n[live & (n >= a)].min(initial=np.inf))
+
+    def highest(b: float) -> np.ndarray:  # the bins of [b 2^(-1/3), b), or the last below b
+        sel = live & (n >= b / _THIRD_OCTAVE) & (n < b)
+        return sel if sel.any() else live & (n == n[live & (n < b)].max(initial=-np.inf))
+
+    while True:
+        sel = lowest(lo)
+        new = max(lo * _THIRD_OCTAVE, float(n[sel].max(initial=lo)) * (1 + 1e-9))
+        if (_octaves(n, new, hi) < MIN_BANDS
+                or ratio(sel, (2.0 * new, hi)) >= CONTENT_SHARE):
             break
+        lo = new
+    while True:
+        top = lo * 2.0 ** math.floor(math.log2(hi / lo) + 1e-9)  # the top octave's end
+        sel = highest(top)
+        new = min(top / _THIRD_OCTAVE, float(n[sel].min(initial=top)))
+        if _octaves(n, lo, new) < MIN_BANDS:
+            break
+        if CONTENT_SHARE <= ratio(sel, (lo, new / 2.0)) <= 1.0 / CONTENT_SHARE:
+            break
+        hi = new
     return lo, hi
+
+
+def _power_law(n, masks, means) -> tuple[float, float]:
+    """``(Gd(n0), w)`` of the least-squares fit of :func:`fit_power_law`, any band count."""
+    from scipy.optimize import minimize_scalar
+
+    y = np.log10(np.asarray(means, float))
+
+    def cost(w):
+        r = y - np.log10(_band_model(n, masks, w))
+        return float(np.sum((r - r.mean()) ** 2))
+
+    w = float(minimize_scalar(cost, bounds=(0.5, 5.0), method="bounded",
+                              options={"xatol": 1e-8}).x)
+    return 10.0 ** float(np.mean(y - np.log10(_band_model(n, masks, w)))), w
+
+
+def _octaves(n, lo: float, hi: float) -> int:
+    """Octaves of ``[lo, hi)`` that hold at least two PSD bins (those a fit can use)."""
+    return len(octave_bands(n, np.ones_like(n), (lo, hi))[0])
 
 
 @dataclass(frozen=True)
