@@ -105,7 +105,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
             mod = importlib.import_module(f".{modname}", __package__)
         except ModuleNotFoundError:
             continue
-        p = sub.add_parser(mod.NAME, help=mod.HELP, description=mod.HELP,
+        # help= is %-formatted by argparse, description= is not
+        p = sub.add_parser(mod.NAME, help=mod.HELP.replace("%", "%%"), description=mod.HELP,
                            formatter_class=_Formatter)
         mod.add_arguments(p)
         p.add_argument("--json", action="store_true",

@@ -70,15 +70,50 @@ def positive_int(name: str, minimum: int = 1) -> _IntOption:
     return _IntOption(name, minimum)
 
 
+@dataclass(frozen=True)
+class _Between:
+    lo: float
+    hi: float
+    lo_open: bool = True
+
+    def __call__(self, x: float) -> bool:
+        return (self.lo < x if self.lo_open else self.lo <= x) and x <= self.hi
+
+
+def float_in(name: str, lo: float, hi: float, unit: str = "", lo_open: bool = True
+             ) -> _FloatOption:
+    """A number in ``(lo, hi]`` (``[lo, hi]`` with ``lo_open=False``): the option's physical
+    range, outside which no run makes sense (docs/limits.md).
+
+    Example:
+        >>> float_in("--speed", 0, 150, "m/s")("40")
+        40.0
+        >>> float_in("--speed", 0, 150, "m/s")("1e9")
+        Traceback (most recent call last):
+        ...
+        argparse.ArgumentTypeError: --speed: must be a finite number in (0, 150] m/s, got '1e9'
+    """
+    rule = f"in {'(' if lo_open else '['}{lo:g}, {hi:g}] {unit}".rstrip()
+    return _FloatOption(name, _Between(lo, hi, lo_open), rule)
+
+
+# Physical ranges of the run options (docs/limits.md): beyond them a run means nothing (a
+# Formula Student car at 150 m/s) or never ends (a fixed step of 1e-30 s).
+SPEED_MAX = 150.0  # m/s
+DT_RANGE = (1e-7, 0.1)  # s, a fixed step
+RTOL_RANGE = (1e-14, 0.5)
+
+
 def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     if scenario:
         p.add_argument("--scenario", choices=("constant", "lap"), default="constant",
                        help="constant speed on a straight road, or a lap of --track")
         p.add_argument("--track", default="fs-paper",
                        help="with --scenario lap: fs-paper, a track TOML or a CSV trace")
-        p.add_argument("--trace-smoothing", type=nonnegative_float("--trace-smoothing"),
+        p.add_argument("--trace-smoothing", type=float_in("--trace-smoothing", 0, 100, "s",
+                                                          lo_open=False),
                        default=0.0, help="smooth a CSV trace's steps over this time, s")
-        p.add_argument("--speed", type=positive_float("--speed"), default=25.0,
+        p.add_argument("--speed", type=float_in("--speed", 0, SPEED_MAX, "m/s"), default=25.0,
                        help="constant speed, m/s")
         p.add_argument("--duration", type=positive_float("--duration"), default=24.0,
                        help="constant-speed run length, s")
@@ -91,9 +126,9 @@ def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
                    help="the study's master seed (with a seed index, it fixes each road)")
     p.add_argument("--solver", default=None,
                    help="engine method (default: chosen per setup; see docs/solver.md)")
-    p.add_argument("--dt", type=positive_float("--dt"), default=None,
+    p.add_argument("--dt", type=float_in("--dt", *DT_RANGE, "s", lo_open=False), default=None,
                    help="fixed step, s (default: chosen by the step pilot)")
-    p.add_argument("--rtol", type=positive_float("--rtol"), default=None,
+    p.add_argument("--rtol", type=float_in("--rtol", *RTOL_RANGE, lo_open=False), default=None,
                    help="relative tolerance of an adaptive method (default: the method's)")
     p.add_argument("--metric-tol", type=positive_float("--metric-tol"), default=None,
                    help="relative accuracy of the RMS/std metrics the step is chosen for "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import positive_float, positive_int
+from ._common import SPEED_MAX, float_in, positive_float, positive_int
 
 NAME = "event"
 HELP = ("drive a setup over a bump, pothole, kerb or step (alone or on an ISO road) and report "
@@ -25,7 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--at", default="10", help="distance of the event's start, m (default 10)")
     p.add_argument("--track", choices=("left", "right", "both"), default="both",
                    help="the wheel track(s) the event lies on")
-    p.add_argument("--speed", type=positive_float("--speed"), default=10.0, help="m/s")
+    p.add_argument("--speed", type=float_in("--speed", 0, SPEED_MAX, "m/s"), default=10.0,
+                   help="constant speed, m/s")
     p.add_argument("--duration", type=positive_float("--duration"), default=None,
                    help="s (default: until the rear wheels leave the event, plus 3 s)")
     p.add_argument("--iso-class", default=None,
@@ -33,7 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=positive_int("--seeds"), default=1,
                    help="random-road seeds (with --iso-class)")
     p.add_argument("--dx", default="0.01", help="road grid step, m (default 0.01)")
-    p.add_argument("--threshold", type=float, default=0.05,
+    p.add_argument("--threshold", type=float_in("--threshold", 0, 1), default=0.05,
                    help="settling band, fraction of the peak (default 0.05)")
     p.add_argument("--plot", default=None, help="PNG file: the response against time")
 

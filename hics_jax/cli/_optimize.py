@@ -30,7 +30,7 @@ from typing import Any
 
 from .._errors import InputError
 from .._registry import names
-from ._common import as_flags, positive_float, positive_int
+from ._common import SPEED_MAX, as_flags, float_in, positive_float, positive_int
 
 NAME = "optimize"
 HELP = ("tune the suspension for grip and pitch, or for lap time, with optax, under roll and "
@@ -44,7 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         + "; passive: " + ",".join(names("passive")) + ")")
     p.add_argument("--scenario", choices=("constant", "lap", "both"), default=None,
                    help="what the objective is taken over (constant)")
-    p.add_argument("--speed", type=positive_float("--speed"), default=None, help="m/s (25)")
+    p.add_argument("--speed", type=float_in("--speed", 0, SPEED_MAX, "m/s"), default=None,
+                   help="m/s (25)")
     p.add_argument("--duration", type=positive_float("--duration"), default=None,
                    help="constant-speed run length, s (8)")
     p.add_argument("--track", default=None, help="lap track (fs-paper)")
