@@ -5,8 +5,9 @@ and physical kind (for configs with units), the range it must lie in, a plausibl
 range, and what it means. Two ranges bound a value read from a file or a sweep grid: the
 **physical** range, outside which no car part lies and the model's arithmetic stops meaning
 anything (refused, naming the key), and the **typical** range of Formula Student cars
-(outside it a one-line warning says so). The ranges are listed in docs/limits.md. The config loader, the setup writer, the optimiser, sweeps and the
-command line all read it, so a new parameter is added here once.
+(outside it a one-line warning says so); docs/limits.md lists them. The config loader, the
+setup writer, the optimiser, sweeps and the command line all read it, so a new parameter is
+added here once.
 
 Names are wheel- or unit-level and SI. Two names mean different things in the two models:
 ``k_r`` and ``c_r`` are the rear wheel rate and damping of the passive car but the roll
@@ -90,7 +91,8 @@ class Parameter:
             >>> k.check_range(1e300, "[his] k_p")
             Traceback (most recent call last):
             ...
-            hics_jax._errors.ConfigError: [his] k_p: 1e+300 N/m is outside the physical range 0 to 1e+14 N/m
+            hics_jax._errors.ConfigError: [his] k_p: 1e+300 N/m is outside the physical range \
+0 to 1e+14 N/m
         """
         import numpy as np
 

@@ -265,3 +265,187 @@ def test_the_checks_can_fail(tmp_path, capsys, passive):
         physical_setup(bad)
     assert names_a_key("vehicle m: must be > 0", {"m"})
     assert not names_a_key("fuzz.toml: invalid TOML", {"k_f"})
+
+
+# --- Numeric options over many orders of magnitude ---------------------------------------
+# Every command's numeric options, each drawn from 1e-30 to 1e30 (either sign), zero, and
+# the non-numbers: the command either runs (exit 0, finite results) or is refused with exit 2
+# and one line naming the option; never exit 1, a traceback or a run over the memory budget.
+# The commands that would compile a solve of their own stop where they would call the engine
+# (after every check of their options, the memory estimate included): reaching it counts as
+# accepted. road, lap, spectral and road-classify really run.
+
+class ReachedTheEngine(BaseException):
+    """Raised in place of a solve: not an Exception, so the CLI's handlers let it through."""
+
+
+def _engine_stub(*args, **kwargs):
+    raise ReachedTheEngine
+
+
+SURVEY = Path(__file__).resolve().parents[1] / "examples" / "roads" / "survey_class_b.csv"
+NUMERIC_OPTIONS = {
+    "simulate": (["simulate", "bs19-his"],
+                 ["--seeds", "--seed-offset", "--speed", "--duration", "--trace-smoothing",
+                  "--master-seed", "--dt", "--rtol", "--metric-tol", "--chunk-size"]),
+    "compare": (["compare", "bs19-passive", "bs19-his"],
+                ["--seeds", "--seed-offset", "--threshold", "--speed", "--duration", "--dt",
+                 "--rtol", "--metric-tol"]),
+    "event": (["event", "bs19-his", "--event", "bump"],
+              ["--height", "--length", "--ramp", "--at", "--speed", "--duration", "--dx",
+               "--threshold"]),
+    "laptime": (["laptime", "bs19-passive"],
+                ["--seeds", "--seed-offset", "--aero-pitch-loss", "--tol",
+                 "--max-iterations", "--relaxation", "--dt", "--rtol"]),
+    "optimize": (["optimize", "bs19-his"],
+                 ["--speed", "--duration", "--seeds", "--val-seeds", "--val-offset", "--steps",
+                  "--lr", "--clip-norm", "--val-every", "--patience", "--bound-factor",
+                  "--roll-limit", "--ride-height-limit", "--aero-speed", "--master-seed",
+                  "--samples", "--search-seed"]),
+    "sensitivity": (["sensitivity"], ["--seeds", "--master-seed", "--process-id",
+                                      "--num-processes"]),
+    "reproduce": (["reproduce"], ["--seeds"]),
+    "road": (["road", "--length", "50"],
+             ["--length", "--seed", "--master-seed", "--dx", "--track-width"]),
+    "lap": (["lap", "bs19"], ["--ds", "--dt"]),
+    "spectral": (["spectral", "bs19-his-linear"], ["--speed", "--duration"]),
+    "road-classify": (["road-classify", str(SURVEY)], ["--dx", "--nperseg"]),
+}
+OPTIONS = [(cmd, opt) for cmd, (_, opts) in NUMERIC_OPTIONS.items() for opt in opts]
+
+magnitudes = st.builds(lambda sign, e: sign * 10.0**e, st.sampled_from([1.0, -1.0]),
+                       st.floats(-30.0, 30.0))
+option_values = st.one_of(
+    magnitudes.map(lambda x: f"{x:.6g}"),
+    magnitudes.map(lambda x: str(int(x)) if abs(x) < 1e18 else f"{x:.3g}"),
+    st.sampled_from(["0", "-0", "nan", "inf", "-inf", "1e400", "1e-400", "abc", "", "1,5",
+                     "0x10", "2 km", "1e308"]),
+)
+
+
+def finite_numbers(obj) -> bool:
+    """Whether no number in the payload is non-finite (null in JSON stands for NaN)."""
+    if isinstance(obj, float):
+        return math.isfinite(obj)
+    if isinstance(obj, dict):
+        return all(finite_numbers(v) for v in obj.values())
+    if isinstance(obj, list):
+        return all(finite_numbers(v) for v in obj)
+    return True
+
+
+# What a run's results must hold, per command that really runs (the payload's key figures).
+RESULT_KEYS = {"road": ("rms_left_m", "rms_right_m", "n_points"),
+               "lap": ("lap_time_s", "distance_m", "v_max_mps"),
+               "spectral": ("metrics",),
+               "road-classify": ("gd_n0_m3", "waviness", "band")}
+
+
+@pytest.fixture
+def stubbed_engine(monkeypatch, tmp_path):
+    import hics_jax.laptime
+    import hics_jax.optimize
+    import hics_jax.response
+    import hics_jax.study
+    import hics_jax.study._sensitivity
+
+    for mod, name in ((hics_jax, "simulate"), (hics_jax.study, "compare_setups"),
+                      (hics_jax.study, "compare_lap_times"), (hics_jax.study, "reproduce"),
+                      (hics_jax.study._sensitivity, "sensitivity"),
+                      (hics_jax.response, "event_response"), (hics_jax.laptime, "lap_time"),
+                      (hics_jax.optimize, "optimize"), (hics_jax.optimize, "random_search")):
+        monkeypatch.setattr(mod, name, _engine_stub)
+    monkeypatch.setenv("HICS_MAX_MEMORY", "2GB")  # the fuzz itself stays small
+    monkeypatch.chdir(tmp_path)  # outputs of the commands that run land here
+
+
+def check_option(capsys, cmd: str, opt: str, value: str, tmp_path) -> str:
+    base, _ = NUMERIC_OPTIONS[cmd]
+    argv = [*base, f"{opt}={value}", "--json"]
+    if cmd == "road":
+        argv += ["--out", str(tmp_path / "r.csv")]
+    capsys.readouterr()
+    try:
+        rc = main(argv)
+    except ReachedTheEngine:
+        return "engine"
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert all(line.startswith(("hics: error: ", "hics: warning: ")) for line in lines), (argv,
+                                                                                         lines)
+    assert "Traceback" not in err, (argv, err)
+    if rc == 0:
+        payload = json.loads(out)
+        for k in RESULT_KEYS[cmd]:
+            assert payload[k] is not None and finite_numbers(payload[k]), (argv, k, payload[k])
+        return "ran"
+    assert rc == 2, (argv, rc, lines)
+    errors = [line for line in lines if line.startswith("hics: error: ")]
+    assert len(errors) == 1, (argv, lines)
+    assert opt in errors[0], (argv, errors[0])  # names the option it refused
+    return "refused"
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@given(choice=st.sampled_from(OPTIONS), value=option_values)
+def test_numeric_options_fast(stubbed_engine, capsys, tmp_path, choice, value):
+    """The fast tier: few examples (the slow tier draws many more)."""
+    check_option(capsys, *choice, value, tmp_path)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
+@given(choice=st.sampled_from(OPTIONS), value=option_values)
+@pytest.mark.slow
+def test_numeric_options_slow(stubbed_engine, capsys, tmp_path, choice, value):
+    check_option(capsys, *choice, value, tmp_path)
+
+
+def test_numeric_option_checks_can_fail(stubbed_engine, capsys, tmp_path):
+    """The property is not vacuous: an option refused without its name fails it, and each
+    outcome occurs."""
+    assert check_option(capsys, "simulate", "--seeds", "0", tmp_path) == "refused"
+    assert check_option(capsys, "simulate", "--seeds", "3", tmp_path) == "engine"
+    assert check_option(capsys, "lap", "--ds", "0.5", tmp_path) == "ran"
+    NUMERIC_OPTIONS["_probe"] = (["simulate", "bs19-his", "--speed=1e9"], [])
+    try:  # refused for --speed, which is not the option drawn: the check must fail
+        with pytest.raises(AssertionError):
+            check_option(capsys, "_probe", "--duration", "1", tmp_path)
+    finally:
+        NUMERIC_OPTIONS.pop("_probe")
+
+
+# --- The issue's bad inputs, each a test --------------------------------------------------
+
+def test_road_csv_with_1e300_is_refused_naming_the_line(tmp_path, capsys):
+    lines = SURVEY.read_text().splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith("s,"))
+    row = head + 101
+    s, _left, right = lines[row].split(",")
+    lines[row] = f"{s},1e300,{right}"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    for argv in (["road-classify", str(bad)],
+                 ["simulate", "bs19-his", "--road-file", str(bad), "--duration", "1"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, err
+        assert f"line {row + 1}:" in err[0] and "left" in err[0] and "physical range" in err[0]
+        assert "octave" not in err[0] and "overflow" not in err[0]
+
+
+def test_road_classify_reports_the_band_it_fitted(capsys):
+    """The shipped survey is class B (Gd(n0) = 7.7e-5 m³, w = 2), high-pass filtered at
+    0.02 cycles/m: the detected band recovers it, the whole ISO band reads it 40% low."""
+    assert main(["road-classify", str(SURVEY), "--json"]) == 0
+    auto = json.loads(capsys.readouterr().out)
+    lo, hi = auto["band"]
+    assert auto["band_detected"] is True and 0.02 < lo < 0.04 and hi == 2.83
+    assert auto["iso_class"] == "B"
+    assert abs(auto["gd_n0_m3"] / 7.7e-5 - 1) < 0.1 and abs(auto["waviness"] - 2) < 0.1
+    assert main(["road-classify", str(SURVEY), "--band", "0.011", "2.83", "--json"]) == 0
+    full = json.loads(capsys.readouterr().out)
+    assert full["band"] == [0.011, 2.83] and full["band_detected"] is False
+    assert full["gd_n0_m3"] / 7.7e-5 < 0.7 and full["waviness"] < 1.8
+    assert main(["road-classify", str(SURVEY), "--band", "2", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hics: error: --band:")

@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 
 from hics_jax import InputError
-from hics_jax._limits import (
+from hics_jax.cli import _budget, main
+from hics_jax.cli._app import build_parser
+from hics_jax.cli._limits import (
     ENV,
     Budget,
     format_size,
@@ -18,9 +20,6 @@ from hics_jax._limits import (
     parse_size,
     road_bytes,
 )
-from hics_jax.cli import main
-from hics_jax.cli import _budget
-from hics_jax.cli._app import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -60,14 +59,14 @@ def test_budget_defaults_to_half_the_machine_and_obeys_env_and_option(monkeypatc
     (["event", "bs19-his", "--event", "bump", "--at", "1e7"], "--at"),
     (["simulate", "bs19-his", "--duration", "1e5", "--seeds", "2", "--max-memory", "4GB"],
      "--duration"),
-    (["simulate", "bs19-his", "--duration", "1e9"], "--duration"),
+    (["simulate", "bs19-his", "--duration", "5e5"], "--duration"),
     (["road", "--length", "1e9"], "--length"),
     (["road", "--length", "1000", "--dx", "1e-9"], "--dx"),
-    (["event", "bs19-his", "--event", "step", "--duration", "1e7"], "--duration"),
-    (["compare", "bs19-his", "bs19-passive", "--duration", "1e8"], "--duration"),
+    (["event", "bs19-his", "--event", "step", "--duration", "1e6"], "--duration"),
+    (["compare", "bs19-his", "bs19-passive", "--duration", "9e5"], "--duration"),
     (["simulate", "bs19-his", "--seeds", "100000000000"], "--seeds"),
     (["lap", "bs19", "--ds", "1e-9"], "--ds"),
-    (["optimize", "bs19-his", "--duration", "1e6"], "--duration"),
+    (["optimize", "bs19-his", "--duration", "9e5"], "--duration"),
 ])
 def test_over_budget_refused_before_allocating(argv, option, capsys):
     t0 = time.perf_counter()
@@ -76,6 +75,16 @@ def test_over_budget_refused_before_allocating(argv, option, capsys):
     assert line.startswith(f"hics: error: {option}: the run needs about "), line
     assert "over the budget of" in line and "--max-memory" in line
     assert time.perf_counter() - t0 < 5.0
+
+
+def test_durations_beyond_the_physical_range_are_refused(capsys):
+    """``--duration 1e9`` (the issue's MemoryError, exit 1) is outside the range outright."""
+    for cmd in (["simulate", "bs19-his"], ["spectral", "bs19-his"],
+                ["event", "bs19-his", "--event", "bump"]):
+        assert main([*cmd, "--duration", "1e9"]) == 2
+        line = one_error_line(capsys)
+        assert line == "hics: error: --duration: must be a finite number in (0, 1e+06] s, " \
+                       "got '1e9'", line
 
 
 def test_budget_from_the_environment_is_named(monkeypatch, capsys):
@@ -99,7 +108,7 @@ def test_event_at_1e7_exits_2_fast_and_small():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                        timeout=60)
     wall = time.perf_counter() - t0
-    rc, inside, rss_kb = r.stdout.split()
+    rc, _inside, rss_kb = r.stdout.split()
     assert rc == "2", r.stderr
     assert r.stderr.startswith("hics: error: --at: the run needs about ")
     assert r.stderr.count("\n") == 1
@@ -129,7 +138,7 @@ def test_estimate_is_an_upper_bound_of_a_measured_run():
     """``hics road --length 1e5`` (2e6 nodes) peaked at 0.61 GB of resident memory, and
     ``hics simulate --duration 4000 --seeds 1`` (1e5 m of road) at 0.78 GB; the estimates
     are above both, and within a factor of two."""
-    from hics_jax._limits import BASE_BYTES, ROAD_FILE_NODE_BYTES
+    from hics_jax.cli._limits import BASE_BYTES, ROAD_FILE_NODE_BYTES
 
     road = BASE_BYTES + 1.25 * 2e6 * ROAD_FILE_NODE_BYTES
     assert 0.61e9 < road < 2 * 0.61e9

@@ -13,7 +13,7 @@ import argparse
 import math
 import sys
 
-from .._limits import (
+from ._limits import (
     BASE_BYTES,
     Budget,
     history_bytes,
@@ -83,7 +83,7 @@ def _event(args, budget: Budget) -> None:
     length = _DEFAULT_LENGTH[args.event] if args.length is None else _metres(args.length,
                                                                               "--length")
     ramp = _metres(args.ramp, "--ramp")
-    for opt, x in (("--at", at), ("--length", length), ("--ramp", ramp)):
+    for x in (at, length, ramp):
         if not (math.isfinite(x) and x >= 0):
             return  # the library refuses these with its own message
     if not (math.isfinite(dx) and dx > 0):
@@ -99,8 +99,8 @@ def _event(args, budget: Budget) -> None:
     need = BASE_BYTES + roads + hist
     if need <= budget.bytes:
         return
-    grow = {"--at": at / 10.0, "--length": length / 0.5, "--dx": 0.01 / dx,
-            "--seeds": float(seeds)}
+    grow = {"--at": at / 10.0, "--length": length / 0.5, "--ramp": ramp / 0.1,
+            "--dx": 0.01 / dx, "--seeds": float(seeds)}
     if args.duration is not None:
         grow["--duration"] = duration / (end / speed + 3.0)
     budget.check(need, _blame(grow), f"a {road_nodes(road_length, dx):.3g}-node road and "
@@ -108,7 +108,7 @@ def _event(args, budget: Budget) -> None:
 
 
 def _road(args, budget: Budget) -> None:
-    from .._limits import ROAD_FILE_NODE_BYTES
+    from ._limits import ROAD_FILE_NODE_BYTES
     from ._road import _length
 
     length, dx = _length(args.length, "--length"), _length(args.dx, "--dx")

@@ -100,6 +100,7 @@ def float_in(name: str, lo: float, hi: float, unit: str = "", lo_open: bool = Tr
 # Physical ranges of the run options (docs/limits.md): beyond them a run means nothing (a
 # Formula Student car at 150 m/s) or never ends (a fixed step of 1e-30 s).
 SPEED_MAX = 150.0  # m/s
+DURATION_MAX = 1e6  # s: 11 days of driving
 DT_RANGE = (1e-7, 0.1)  # s, a fixed step
 RTOL_RANGE = (1e-14, 0.5)
 
@@ -115,7 +116,8 @@ def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
                        default=0.0, help="smooth a CSV trace's steps over this time, s")
         p.add_argument("--speed", type=float_in("--speed", 0, SPEED_MAX, "m/s"), default=25.0,
                        help="constant speed, m/s")
-        p.add_argument("--duration", type=positive_float("--duration"), default=24.0,
+        p.add_argument("--duration", type=float_in("--duration", 0, DURATION_MAX, "s"),
+                       default=24.0,
                        help="constant-speed run length, s")
     p.add_argument("--iso-class", default="A", help="ISO 8608 road class, A-H")
     p.add_argument("--road-level", choices=("upper", "geometric_mean"), default="upper",
@@ -130,7 +132,7 @@ def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
                    help="fixed step, s (default: chosen by the step pilot)")
     p.add_argument("--rtol", type=float_in("--rtol", *RTOL_RANGE, lo_open=False), default=None,
                    help="relative tolerance of an adaptive method (default: the method's)")
-    p.add_argument("--metric-tol", type=positive_float("--metric-tol"), default=None,
+    p.add_argument("--metric-tol", type=float_in("--metric-tol", 0, 0.5), default=None,
                    help="relative accuracy of the RMS/std metrics the step is chosen for "
                         "(default 1e-3)")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import SPEED_MAX, float_in, positive_float, positive_int
+from ._common import DURATION_MAX, SPEED_MAX, float_in, positive_int
 
 NAME = "event"
 HELP = ("drive a setup over a bump, pothole, kerb or step (alone or on an ISO road) and report "
@@ -27,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the wheel track(s) the event lies on")
     p.add_argument("--speed", type=float_in("--speed", 0, SPEED_MAX, "m/s"), default=10.0,
                    help="constant speed, m/s")
-    p.add_argument("--duration", type=positive_float("--duration"), default=None,
+    p.add_argument("--duration", type=float_in("--duration", 0, DURATION_MAX, "s"), default=None,
                    help="s (default: until the rear wheels leave the event, plus 3 s)")
     p.add_argument("--iso-class", default=None,
                    help="add the event to a random ISO 8608 road of this class (default: flat)")

@@ -30,7 +30,14 @@ from typing import Any
 
 from .._errors import InputError
 from .._registry import names
-from ._common import SPEED_MAX, as_flags, float_in, positive_float, positive_int
+from ._common import (
+    DURATION_MAX,
+    SPEED_MAX,
+    as_flags,
+    float_in,
+    positive_float,
+    positive_int,
+)
 
 NAME = "optimize"
 HELP = ("tune the suspension for grip and pitch, or for lap time, with optax, under roll and "
@@ -46,7 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="what the objective is taken over (constant)")
     p.add_argument("--speed", type=float_in("--speed", 0, SPEED_MAX, "m/s"), default=None,
                    help="m/s (25)")
-    p.add_argument("--duration", type=positive_float("--duration"), default=None,
+    p.add_argument("--duration", type=float_in("--duration", 0, DURATION_MAX, "s"), default=None,
                    help="constant-speed run length, s (8)")
     p.add_argument("--track", default=None, help="lap track (fs-paper)")
     p.add_argument("--seeds", type=positive_int("--seeds"), default=None,
@@ -128,8 +135,11 @@ def run(args: argparse.Namespace) -> dict:
     scenarios = make_scenarios(cfg["scenario"], speed=cfg["speed"], duration=cfg["duration"],
                                track=cfg["track"])
     problem = Problem(scenarios=scenarios, master_seed=int(cfg["master_seed"]))
-    weights, limits = weights_and_limits(cfg)
-    train = train_config(cfg)
+    try:  # the settings' own checks, spelt as this command's flags
+        weights, limits = weights_and_limits(cfg)
+        train = train_config(cfg)
+    except InputError as err:
+        raise as_flags(err, *_SETTING_FLAGS) from None
     progress = False if args.no_progress else True
     objective = cfg["objective"]
     laptime = None
@@ -153,6 +163,10 @@ def run(args: argparse.Namespace) -> dict:
     _write_outputs(args, cfg, setup, res, payload)
     sys.stderr.flush()
     return payload
+
+
+_SETTING_FLAGS = ("bound_factor", "lr", "clip_norm", "steps", "seeds", "val_seeds",
+                  "val_offset", "val_every", "patience", "w_grip", "w_pitch", "aero_speed")
 
 
 def _checked(args: argparse.Namespace, cfg: dict, model: str):

@@ -38,6 +38,8 @@ def run(args: argparse.Namespace) -> dict:
         for key in ("dx", "nperseg", "band"):
             if msg.startswith(f"{key}:"):
                 msg = f"--{key}" + msg[len(key):]
+        if args.dx is not None and msg.startswith("profile:"):  # the grid the user chose
+            msg = f"--dx: resampled at {args.dx:g} m, the{msg[len('profile:'):]}"
         raise InputError(msg) from None
     plot = None
     if args.plot:
@@ -67,7 +69,7 @@ def run(args: argparse.Namespace) -> dict:
 
 def _max_points(args) -> int:
     """The most grid points a resampled profile may have under the memory budget."""
-    from .._limits import BASE_BYTES, Budget
+    from ._limits import BASE_BYTES, Budget
 
     budget = Budget.resolve(args.max_memory)
     # Heights and slopes of two tracks, the spline's coefficients and Welch's segments.

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import SPEED_MAX, float_in, positive_float
+from ._common import DURATION_MAX, SPEED_MAX, float_in
 
 NAME = "spectral"
 HELP = "expected time-std and RMS of every output from the frequency response (linear model)"
@@ -14,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("setup", metavar="SETUP", help="built-in name or setup TOML path")
     p.add_argument("--speed", type=float_in("--speed", 0, SPEED_MAX, "m/s"), default=25.0,
                    help="constant speed, m/s")
-    p.add_argument("--duration", type=positive_float("--duration"), default=24.0,
+    p.add_argument("--duration", type=float_in("--duration", 0, DURATION_MAX, "s"), default=24.0,
                    help="run length the finite-time std is taken over, s")
     p.add_argument("--iso-class", default="A", help="ISO 8608 road class, A-H")
 

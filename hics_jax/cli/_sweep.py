@@ -7,6 +7,7 @@ import os
 
 from ._common import as_flags, positive_int
 
+
 def _env_int(name: str, default: int) -> int:
     """An integer default from the environment; a bad value is refused when parsed."""
     text = os.environ.get(name, "").strip()

@@ -415,6 +415,8 @@ def classify_profile(profile, band=None, nperseg: int | None = None) -> Classifi
                          ) from None
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
         raise InputError(f"band: need 0 < lo < hi (cycles/m), got {band!r}")
+    if detected:  # the ISO band, up to the profile's Nyquist frequency
+        hi = min(hi, 0.5 / dx)
     if hi > 0.5 / dx:
         raise InputError(f"band: its top {hi} cycles/m is above the profile's Nyquist "
                          f"frequency {0.5 / dx:.4g} cycles/m (dx = {dx} m)")

@@ -20,7 +20,7 @@ import os
 import re
 from dataclasses import dataclass
 
-from ._errors import InputError
+from .._errors import InputError
 
 DEFAULT_SHARE = 0.5  # of the machine's memory, when neither the option nor the variable is set
 ENV = "HICS_MAX_MEMORY"
