@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Any
-
-import pint
+from typing import TYPE_CHECKING, Any
 
 from ._errors import ConfigError
+
+if TYPE_CHECKING:
+    import pint
 
 # Names of the SI unit each kind of quantity is stored in; pint checks the dimension.
 SI_UNITS: dict[str, str] = {
@@ -37,7 +38,13 @@ SI_UNITS: dict[str, str] = {
 
 @lru_cache(maxsize=1)
 def unit_registry() -> pint.UnitRegistry:
-    """The package's one pint registry (building one is slow, so it is cached)."""
+    """The package's one pint registry (building one is slow, so it is cached).
+
+    pint is imported here, on the first string with a unit, not with the module: a plain
+    number (and ``hics --help``, or a refusal of a size) never pays its 0.25 s import.
+    """
+    import pint
+
     return pint.UnitRegistry()
 
 
@@ -73,7 +80,7 @@ def parse_quantity(value: Any, kind: str, where: str) -> float:
             q = ureg.Quantity(value.strip())
         except Exception as err:  # pint raises several unrelated types for bad strings
             raise ConfigError(f"{where}: cannot parse {value!r} as a quantity ({err})") from None
-        if not isinstance(q, pint.Quantity):
+        if not isinstance(q, type(ureg.Quantity(1.0))):
             q = ureg.Quantity(float(q), "dimensionless")
         target = ureg.Quantity(1.0, si)
         if q.dimensionality != target.dimensionality:
