@@ -34,11 +34,13 @@ def subparsers():
 
 
 def test_help_is_fast_and_does_not_import_jax():
-    t0 = time.perf_counter()
-    r = run_cli("--help")
-    wall = time.perf_counter() - t0
-    assert r.returncode == 0 and "usage: hics" in r.stdout
-    assert wall < 1.0, wall  # measured 0.23 s; JAX alone takes 1 s to import
+    walls = []
+    for _ in range(3):  # the best of three: the machine may be busy with other work
+        t0 = time.perf_counter()
+        r = run_cli("--help")
+        walls.append(time.perf_counter() - t0)
+        assert r.returncode == 0 and "usage: hics" in r.stdout
+    assert min(walls) < 1.0, walls  # measured 0.23 s idle; importing JAX alone takes 1 s
     code = ("import sys; from hics_jax.cli import main; main(['simulate', '--help']); "
             "print('JAX', 'jax' in sys.modules)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -208,3 +210,24 @@ def test_physical_option_ranges_refused_naming_the_option(capsys):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith(f"hics: error: {opt}:"), err
+
+
+def test_numerical_warnings_name_the_study_run_they_came_from(monkeypatch, capsys):
+    """hics sensitivity let raw RuntimeWarnings through with source lines and no factor."""
+    import sys as _sys
+
+    import hics_jax.study._sensitivity as sens
+
+    def fake(out, seeds, **kw):
+        _sys.stderr.write("[sensitivity] run 3/40: bs19-his c_r x3 on constant, class A\n")
+        warnings.warn("overflow encountered in square", RuntimeWarning, stacklevel=1)
+        return {"process_id": 0, "runs_computed": 1}
+
+    monkeypatch.setattr(sens, "sensitivity", fake)
+    assert main(["sensitivity", "--seeds", "3", "--out", "x"]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[0] == "[sensitivity] run 3/40: bs19-his c_r x3 on constant, class A"
+    assert len(err) == 2 and err[1].startswith("hics: warning: numerical: overflow encountered "
+                                               "in square (in ")
+    assert err[1].endswith(", during sensitivity run 3/40: bs19-his c_r x3 on constant, "
+                           "class A)"), err[1]

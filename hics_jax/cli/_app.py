@@ -180,21 +180,45 @@ class _Warnings:
 
     A warning from the library names its key, factor, level or seed itself; a numerical
     warning from numpy or scipy names only the operation, so the module that raised it is
-    added, never a source line.
+    added, never a source line, and the run it happened in: the last progress line of a
+    study (``[sensitivity] run 3/40: bs19-his c_r x3 on constant, class A``), which names the
+    factor and level.
     """
 
     def __init__(self) -> None:
         self.seen: set[str] = set()
+        self.context: str | None = None
 
     def show(self, message, category, filename, lineno, file=None, line=None) -> None:
         text = " ".join(str(message).split())
         if issubclass(category, RuntimeWarning) and "hics_jax" not in text:
             where = os.path.splitext(os.path.basename(str(filename)))[0]
-            text = f"numerical: {text} (in {where})"
+            during = f", during {self.context}" if self.context else ""
+            text = f"numerical: {text} (in {where}{during})"
         if text in self.seen:
             return
         self.seen.add(text)
         sys.stderr.write(f"hics: warning: {text}\n")
+
+
+class _Progress:
+    """stderr, passed through, remembering the last ``[study] run ...`` progress line so that
+    a warning can say which run (factor, level, seed chunk) it came from."""
+
+    _RUN = re.compile(r"^\[(\w+)\] (run .*)$")
+
+    def __init__(self, stream, shown: _Warnings) -> None:
+        self._stream, self._shown = stream, shown
+
+    def write(self, text: str) -> int:
+        for line in text.splitlines():
+            m = self._RUN.match(line.strip())
+            if m:
+                self._shown.context = f"{m.group(1)} {m.group(2)}"
+        return self._stream.write(text)
+
+    def __getattr__(self, name):  # flush, isatty, fileno, encoding ...
+        return getattr(self._stream, name)
 
 
 def _failed_seeds(payload: dict) -> str | None:
@@ -270,11 +294,16 @@ def main(argv: list[str] | None = None) -> int:
     """
     argv = sys.argv[1:] if argv is None else argv
     shown = _Warnings()
+    stderr = sys.stderr
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
             warnings.showwarning = shown.show
-            return _main(argv)
+            sys.stderr = _Progress(stderr, shown)
+            try:
+                return _main(argv)
+            finally:
+                sys.stderr = stderr
     except InputError as err:
         sys.stderr.write(f"hics: error: {err}\n")
         return 2
