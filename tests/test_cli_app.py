@@ -231,3 +231,14 @@ def test_numerical_warnings_name_the_study_run_they_came_from(monkeypatch, capsy
                                                "in square (in ")
     assert err[1].endswith(", during sensitivity run 3/40: bs19-his c_r x3 on constant, "
                            "class A)"), err[1]
+
+
+def test_failed_seed_counts_per_run():
+    from hics_jax.cli._app import _failed_seeds
+
+    assert _failed_seeds({"n_failed": 4, "seeds": 4}).startswith("all 4 seeds failed")
+    assert _failed_seeds({"n_failed": {"a": 4, "b": 4}, "seeds": 4}).startswith("all 4")
+    assert _failed_seeds({"n_failed": {"a": 4, "b": 0}, "seeds": 4}) is None  # a warning only
+    assert _failed_seeds({"n_failed": 0, "seeds": 4}) is None
+    assert _failed_seeds({"n_failed": 8, "n_seed_runs": 8, "seeds": 2}).startswith("all 8")
+    assert _failed_seeds({"seeds": 4}) is None

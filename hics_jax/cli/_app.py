@@ -222,26 +222,30 @@ class _Progress:
 
 
 def _failed_seeds(payload: dict) -> str | None:
-    """A ``hics: warning`` for some failed seeds, and the one line of a run whose every seed
-    failed (returned: the command then exits 1)."""
+    """A ``hics: warning`` for each run with failed seeds, and the one line of a command
+    whose every seed failed (returned: the command then exits 1).
+
+    ``n_failed`` is a count, or a count per run (``{"a": 0, "b": 4}`` of a comparison, one per
+    setup and scenario of a reproduction); ``seeds`` (or ``n_seed_runs``) the seeds of a run.
+    """
     n_failed = payload.get("n_failed")
     seeds = payload.get("n_seed_runs", payload.get("seeds"))
-    if isinstance(n_failed, dict):  # per setup of a comparison
-        runs = [(f"{k}: ", v) for k, v in n_failed.items()]
-    else:
-        runs = [("", n_failed)]
-    if not isinstance(seeds, int) or seeds < 1:
+    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
         return None
+    runs = n_failed.items() if isinstance(n_failed, dict) else [("", n_failed)]
+    runs = [(f"{k}: " if k else "", n) for k, n in runs if isinstance(n, int) and n > 0]
     causes = payload.get("failures") or {}
     why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in causes.items() if v)
     why = f" ({why})" if why else ""
+    every = (isinstance(n_failed, int) and n_failed >= seeds) or (
+        isinstance(n_failed, dict) and n_failed and len(runs) == len(n_failed)
+        and all(n >= seeds for _, n in runs))
+    if every:
+        return f"all {seeds} seeds failed{why}; no metric could be computed"
     for label, n in runs:
-        if not isinstance(n, int) or n <= 0:
-            continue
-        if n >= seeds:
-            return f"{label}all {seeds} seeds failed{why}; no metric could be computed"
-        sys.stderr.write(f"hics: warning: {label}{n} of {seeds} seeds failed{why}; the "
-                         "metrics are over the others\n")
+        what = f"all {seeds}" if n >= seeds else f"{n} of {seeds}"
+        sys.stderr.write(f"hics: warning: {label}{what} seeds failed{why}; the metrics are "
+                         "over the others\n")
     return None
 
 
