@@ -100,8 +100,10 @@ def test_event_at_1e7_exits_2_fast_and_small():
             "t0 = time.perf_counter()\n"
             "from hics_jax.cli import main\n"
             "rc = main(['event', 'bs19-his', '--event', 'bump', '--at', '1e7'])\n"
+            "hwm = [line.split()[1] for line in open('/proc/self/status')"
+            " if line.startswith('VmHWM:')]\n"
             "print(rc, time.perf_counter() - t0,"
-            " resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+            " hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     env.pop(ENV, None)
     t0 = time.perf_counter()
@@ -113,6 +115,8 @@ def test_event_at_1e7_exits_2_fast_and_small():
     assert r.stderr.startswith("hics: error: --at: the run needs about ")
     assert r.stderr.count("\n") == 1
     assert wall < 2.0, wall  # the whole process, interpreter start included
+    # the kernel's high-water mark of this process's own memory (getrusage's would include
+    # the pytest process it was forked from)
     assert int(rss_kb) * 1024 < 500 * 2**20, rss_kb
 
 

@@ -147,8 +147,9 @@ def _seeds_only(args, budget: Budget, runs: int = 1) -> None:
 
 
 def _optimize(args, budget: Budget) -> None:
-    seeds = sum(x for x in (args.seeds, args.val_seeds) if x is not None) or 24
-    budget.check(BASE_BYTES + seed_bytes(seeds), "--seeds", "per-seed results")
+    train, val = args.seeds or 12, args.val_seeds or 12
+    budget.check(BASE_BYTES + seed_bytes(train + val),
+                 "--val-seeds" if val > train else "--seeds", "per-seed results")
     if args.speed is None and args.duration is None:
         return
     speed = float(args.speed or 25.0)

@@ -9,6 +9,7 @@ from .._errors import InputError
 from .._io import atomic_write
 from ._common import as_flags
 
+TRACK_WIDTH_MAX = 100.0  # m: the coherence model's physical range (docs/limits.md)
 NAME = "road"
 HELP = "generate an ISO 8608 road profile (left and right tracks) and write it as CSV"
 
@@ -60,6 +61,9 @@ def run(args: argparse.Namespace) -> dict:
     width = None
     if args.track_width is not None:
         width = _length(args.track_width, "--track-width")
+        if not 0 <= width <= TRACK_WIDTH_MAX:  # a car's track, not a motorway's width
+            raise InputError(f"--track-width: must lie in [0, {TRACK_WIDTH_MAX:g}] m, "
+                             f"got {width:g} m")
     for opt, val in (("--seed", args.seed), ("--master-seed", args.master_seed)):
         if not 0 <= val < 2**32:
             raise InputError(f"{opt}: must be an integer in [0, 2^32), got {val}")

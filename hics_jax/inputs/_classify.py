@@ -420,6 +420,9 @@ def classify_profile(profile, band=None, nperseg: int | None = None) -> Classifi
     if hi > 0.5 / dx:
         raise InputError(f"band: its top {hi} cycles/m is above the profile's Nyquist "
                          f"frequency {0.5 / dx:.4g} cycles/m (dx = {dx} m)")
+    if nperseg is None and h.shape[-1] < 4 * 16:  # four of the shortest Welch segments
+        raise InputError(f"profile: only {h.shape[-1]} samples, too few to classify (at least "
+                         "64; about 100 m of profile is the least, 1 km is better)")
     nperseg = default_nperseg(h.shape[-1]) if nperseg is None else int(nperseg)
     if not 16 <= nperseg <= h.shape[-1]:
         raise InputError(f"nperseg: must be between 16 and the {h.shape[-1]} samples, "

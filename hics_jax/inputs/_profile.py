@@ -190,6 +190,7 @@ def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>
         )
     mean_step = (s[-1] - s[0]) / (s.size - 1)
     uniform = bool(np.max(np.abs(steps - mean_step)) <= _UNIFORM_RTOL * mean_step)
+    given_dx = dx is not None
     if dx is not None:
         dx = float(dx)
         if not (math.isfinite(dx) and dx > 0):
@@ -206,7 +207,8 @@ def profile_from_arrays(s, left, right, *, dx=None, detrend=False, path="<array>
             raise InputError(f"dx: resampling {s[-1] - s[0]:.6g} m at {dx:g} m makes {n:.3g} "
                              f"grid points, over the {max_points:.3g} the memory budget allows")
         if n < _MIN_ROWS:
-            raise InputError(f"{path}: line {lines[-1]}: profile too short: "
+            where = "dx: too coarse for the profile: " if given_dx else ""
+            raise InputError(f"{where}{path}: line {lines[-1]}: profile too short: "
                              f"{s[-1] - s[0]:.4g} m holds fewer than {_MIN_ROWS} steps of {dx} m")
         grid = s[0] + dx * np.arange(n)
         h = CubicSpline(s, h, axis=-1, bc_type="not-a-knot")(grid)
