@@ -30,7 +30,14 @@ from typing import Any
 
 from .._errors import InputError
 from .._registry import names
-from ._common import as_flags, positive_float, positive_int
+from ._common import (
+    DURATION_MAX,
+    SPEED_MAX,
+    as_flags,
+    float_in,
+    positive_float,
+    positive_int,
+)
 
 NAME = "optimize"
 HELP = ("tune the suspension for grip and pitch, or for lap time, with optax, under roll and "
@@ -42,9 +49,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--free", default=None,
                    help="comma-separated parameters (HIS: " + ",".join(names("his"))
                         + "; passive: " + ",".join(names("passive")) + ")")
-    p.add_argument("--scenario", choices=("constant", "lap", "both"), default=None)
-    p.add_argument("--speed", type=positive_float("--speed"), default=None, help="m/s (25)")
-    p.add_argument("--duration", type=positive_float("--duration"), default=None,
+    p.add_argument("--scenario", choices=("constant", "lap", "both"), default=None,
+                   help="what the objective is taken over (constant)")
+    p.add_argument("--speed", type=float_in("--speed", 0, SPEED_MAX, "m/s"), default=None,
+                   help="m/s (25)")
+    p.add_argument("--duration", type=float_in("--duration", 0, DURATION_MAX, "s"), default=None,
                    help="constant-speed run length, s (8)")
     p.add_argument("--track", default=None, help="lap track (fs-paper)")
     p.add_argument("--seeds", type=positive_int("--seeds"), default=None,
@@ -56,7 +65,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=positive_int("--steps", 0), default=None, help="(40)")
     p.add_argument("--lr", type=positive_float("--lr"), default=None,
                    help="Adam learning rate in log units (0.05)")
-    p.add_argument("--clip-norm", type=positive_float("--clip-norm"), default=None)
+    p.add_argument("--clip-norm", type=positive_float("--clip-norm"), default=None,
+                   help="gradient clipping norm, log units (1.0)")
     p.add_argument("--val-every", type=positive_int("--val-every"), default=None, help="(5)")
     p.add_argument("--patience", type=positive_int("--patience"), default=None,
                    help="validations without improvement before stopping (3)")
@@ -70,7 +80,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    default=None, help="static aero ride-height change limit, m (0.040)")
     p.add_argument("--aero-speed", type=positive_float("--aero-speed"), default=None,
                    help="speed of the ride-height limit, m/s (25)")
-    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=None)
+    p.add_argument("--master-seed", type=positive_int("--master-seed", 0), default=None,
+                   help="the study's master seed (0)")
     p.add_argument("--objective", choices=("grip-pitch", "laptime"), default=None,
                    help="grip-pitch (default), or laptime: the mean ride-coupled lap time "
                         "on --track (hics laptime's), under the same limits")
@@ -78,7 +89,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="adam (default) or the gradient-free random-search baseline")
     p.add_argument("--samples", type=positive_int("--samples"), default=None,
                    help="random search: number of forward evaluations (100)")
-    p.add_argument("--search-seed", type=positive_int("--search-seed", 0), default=None)
+    p.add_argument("--search-seed", type=positive_int("--search-seed", 0), default=None,
+                   help="random search: seed of the samples drawn (0)")
     p.add_argument("--out", default=None, help="write the best setup to this TOML file")
     p.add_argument("--checkpoint", default=None, help="JSON checkpoint, written every step")
     p.add_argument("--resume", action="store_true", help="continue from --checkpoint")
@@ -123,8 +135,11 @@ def run(args: argparse.Namespace) -> dict:
     scenarios = make_scenarios(cfg["scenario"], speed=cfg["speed"], duration=cfg["duration"],
                                track=cfg["track"])
     problem = Problem(scenarios=scenarios, master_seed=int(cfg["master_seed"]))
-    weights, limits = weights_and_limits(cfg)
-    train = train_config(cfg)
+    try:  # the settings' own checks, spelt as this command's flags
+        weights, limits = weights_and_limits(cfg)
+        train = train_config(cfg)
+    except InputError as err:
+        raise as_flags(err, *_SETTING_FLAGS) from None
     progress = False if args.no_progress else True
     objective = cfg["objective"]
     laptime = None
@@ -148,6 +163,10 @@ def run(args: argparse.Namespace) -> dict:
     _write_outputs(args, cfg, setup, res, payload)
     sys.stderr.flush()
     return payload
+
+
+_SETTING_FLAGS = ("bound_factor", "lr", "clip_norm", "steps", "seeds", "val_seeds",
+                  "val_offset", "val_every", "patience", "w_grip", "w_pitch", "aero_speed")
 
 
 def _checked(args: argparse.Namespace, cfg: dict, model: str):
