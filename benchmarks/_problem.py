@@ -6,7 +6,7 @@ start and the metric reference ``o_ref``), then the peers re-implement the *same
 field by hand:
 
 - the 7-DOF equations ``M q'' = -K q - Dᵀ Pᵀ f_D(P D q') + Eᵀ(k_t y + c_t (y' - x_w')) + Q``;
-- the smooth damper law of ``hics_jax.models._damper.damper_force_smooth`` (λ = 1 form:
+- the smooth damper law of ``hics_jax.models.damper_force_smooth`` (λ = 1 form:
   three square roots per element), or the linear law ``C_D v`` (``bs19-passive-linear``);
 - the cubic-Hermite road interpolation of ``hics_jax.inputs.road_eval`` (front wheels at
   ``s + wheelbase``, rear at ``s``, ``s = v t``);
@@ -29,8 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import hics_jax as h
-from hics_jax.engine import OUTPUTS
-from hics_jax.engine import _simulate as S
+from hics_jax.engine import OUTPUTS, BatchConfig, prepare, stable_step
 from hics_jax.inputs import iso8608_road, stored_road
 from hics_jax.models import build_model, generalized_loads
 
@@ -42,26 +41,10 @@ N_OUT = len(OUTPUTS)  # 15
 # ----------------------------------------------------------------------------- export
 
 
-def road_length(man, wheelbase: float) -> float:
-    """The engine's road length for a run, whichever rule the installed engine uses."""
-    import dataclasses
-
-    names = {f.name for f in dataclasses.fields(S._Static)}
-    if "wheelbase_hint" in names:  # older engine: distance + wheelbase + margin
-        return float(man.distance) + wheelbase + S.RoadSpec().margin
-    return float(man.distance) + S.RoadSpec().margin
-
-
-def static_config(setup_c, man, **kw):
-    """The engine's ``_Static`` for a constant-speed run of ``man`` (either engine version)."""
-    import dataclasses
-
-    names = {f.name for f in dataclasses.fields(S._Static)}
-    wb = float(setup_c.vehicle.wheelbase)
-    extra = {"wheelbase_hint": wb} if "wheelbase_hint" in names else {}
-    return S._Static(road=S.RoadSpec(), solver=kw.pop("solver", h.SolverConfig()),
-                     road_length=road_length(man, wb), duration=float(man.lap_time),
-                     **extra, **kw)
+def road_length(trace) -> float:
+    """The engine's road length for a run of ``trace``: the distance driven plus the road
+    spec's margin (:meth:`hics_jax.engine.BatchConfig.for_trace`)."""
+    return BatchConfig.for_trace(trace).road_length
 
 
 # The metrics every contender computes: the RMS and std integrals of the 15 outputs (the
@@ -80,7 +63,7 @@ def bench_setup(setup_name: str):
 def export_model(setup_name: str, speed: float = 25.0, duration: float = 24.0) -> dict:
     """Model matrices, damper parameters, loads, and the engine's automatic RK4 step."""
     setup = bench_setup(setup_name)
-    setup_c, man = S.prepare(setup, h.ConstantSpeed(speed=speed, duration=duration))
+    setup_c, man = prepare(setup, h.ConstantSpeed(speed=speed, duration=duration))
     model = build_model(setup_c)
     veh = setup_c.vehicle
     damp = np.array(
@@ -119,8 +102,8 @@ def export_model(setup_name: str, speed: float = 25.0, duration: float = 24.0) -
         "wheelbase": wheelbase,
         "speed": float(speed),
         "duration": float(duration),
-        "road_length": road_length(man, wheelbase),
-        "dt_auto": float(S.stable_step(model, h.SolverConfig())),
+        "road_length": road_length(man),
+        "dt_auto": float(stable_step(model, h.SolverConfig(method="rk4"))),
     }
 
 

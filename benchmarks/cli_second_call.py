@@ -45,13 +45,13 @@ def one_call(model: str, seeds: int, duration: float, cache: str) -> dict:
     return out
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", default="bs19-passive,bs19-his")
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--duration", type=float, default=24.0)
     ap.add_argument("--out", default=str(HERE / "results" / "cli_second_call.json"))
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     res = {}
     for model in args.models.split(","):
         with tempfile.TemporaryDirectory() as cache:

@@ -1,6 +1,7 @@
 """What one compiled solve costs to build: tracing and lowering, then XLA's compile.
 
-    python benchmarks/compile_cost.py [--setups bs19-passive,bs19-his] [--out FILE]
+    python benchmarks/compile_cost.py [--setups bs19-passive,bs19-his] [--programs forward,grad]
+        [--out FILE]
 
 For each setup, at its default method (RK4 for the passive cars, Lawson RK4 for the HIS),
 two programs of :func:`hics_jax.engine.solve_batch` on 8 seeds of a 2 s run with the step
@@ -60,12 +61,15 @@ print(json.dumps({"setup": name, "method": method, "program": program,
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--setups", default="bs19-passive,bs19-his")
+    ap.add_argument("--programs", default="forward,grad", help="which programs to build")
     ap.add_argument("--out", default=None, help="write the rows as JSON here")
     args = ap.parse_args(argv)
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     rows = []
     for name in args.setups.split(","):
-        for program in ("forward", "grad"):
+        for program in args.programs.split(","):
+            if program not in ("forward", "grad"):
+                ap.error(f"--programs: expected forward or grad, got {program!r}")
             out = subprocess.run([sys.executable, "-c", ONE, name, program], env=env,
                                  capture_output=True, text=True, check=True)
             row = json.loads(out.stdout.strip().splitlines()[-1])

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import hics_jax as h
-from hics_jax.engine import BatchConfig, compiler_options, prepare, solve_batch
+from hics_jax.engine import BatchConfig, Executor, compiler_options, prepare, solve_batch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
@@ -100,39 +100,30 @@ def paired_ratios(engine, peer, seeds: int, pairs: int) -> dict:
 
 
 def roads_and_solve(setup, sc, seeds: int, res, chunk: int = 256) -> dict:
-    """The second call's two parts timed apart, with the driver's own compiled functions and
-    chunks (every device): generating the roads, and solving on them. The Numba peer is
-    handed its roads, so its seeds/s compares with the solve's."""
-    import dataclasses
-
-    from hics_jax.engine import _simulate as S
-
-    setup_c, trace = S.prepare(setup, sc)
-    cfg = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig())
-    cfg = dataclasses.replace(cfg, solver=S.resolve_method(setup_c, cfg.solver))
+    """The second call's two parts timed apart, with the engine's public compiled programs
+    (:class:`hics_jax.engine.Executor`, every device) in chunks as the driver takes them:
+    generating the roads, and solving on them. The Numba peer is handed its roads, so its
+    seeds/s compares with the solve's. Each chunk's roads are generated in new memory (the
+    driver writes a later chunk's into the last one's table, a little faster)."""
+    setup_c, trace = prepare(setup, sc)
+    # the method the default resolved to, as the run's own configuration holds it
+    cfg = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig(method=res.solver))
     n_dev = len(jax.local_devices())
     chunk = max(n_dev, min(chunk, seeds) // n_dev * n_dev)
-    make = S._compiled_roads(S._road_key(cfg), n_dev, jnp.float64)
-    solve = S._compiled(cfg, n_dev)
-    anon = S._anonymous(setup_c, trace)
-    step = jnp.asarray(res.step["step"])
-    ms = jnp.asarray(0, jnp.int64)
+    ex = Executor(cfg, devices=n_dev)
+    step = res.step["step"]
     idx = [jnp.arange(c, c + chunk) for c in range(0, seeds, chunk)]
-    into = S._compiled_roads_into(S._road_key(cfg), n_dev, jnp.float64)
-    table = make(idx[0], ms)
-    jax.block_until_ready(solve(*anon, table, step))  # compiled already: a check
-    table = jax.block_until_ready(into(table, idx[0], ms))
-    # As the driver does: the first chunk's roads in new memory, every later chunk's written
-    # into the last one's table; then the solve of each chunk (on one table: a fixed-step
-    # solve costs the same whatever its seeds).
+    table = jax.block_until_ready(ex.roads(idx[0]))
+    jax.block_until_ready(ex(setup_c, trace, table, step))  # compiled already: a check
     t = time.perf_counter()
-    table = jax.block_until_ready(make(idx[0], ms))
-    for i in idx[1:]:
-        table = jax.block_until_ready(into(table, i, ms))
+    for i in idx:
+        table = jax.block_until_ready(ex.roads(i))
     t_roads = time.perf_counter() - t
+    # the solve of each chunk on one table: a fixed-step solve costs the same whatever its
+    # seeds
     t = time.perf_counter()
     for _ in idx:
-        jax.block_until_ready(solve(*anon, table, step))
+        jax.block_until_ready(ex(setup_c, trace, table, step))
     t_solve = time.perf_counter() - t
     n = chunk * len(idx)
     return {"roads_s": t_roads, "solve_s": t_solve, "solve_seeds_per_s": n / t_solve,
@@ -190,7 +181,7 @@ def race(name: str, seeds: int, duration: float, grad_seeds: int, numba: bool = 
     return out
 
 
-def main() -> None:
+def main(argv=None) -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--seeds", type=int, default=256)
     p.add_argument("--grad-seeds", type=int, default=16)
@@ -206,7 +197,7 @@ def main() -> None:
                    help="this many alternating bs19-his/bs19-passive calls (after the races), "
                         "their throughput ratio per pair")
     p.add_argument("--no-grad", action="store_true")
-    args = p.parse_args()
+    args = p.parse_args(argv)
     h.enable_x64()
     out = {"load": os.getloadavg(), "models": {}}
     for name in args.models.split(","):

@@ -39,21 +39,22 @@ LAWSON_MATVECS = 10  # (14, 14) @ (14,) products per Lawson RK4 step (engine/_la
 
 def _batch_state(setup, B: int, drive: bool = False):
     """The engine's ``(args, y0)`` for ``B`` seeds of ``setup`` on the paper's road, batch last
-    (``drive``: the vehicle as the engine's solve holds it)."""
+    (``drive``: the vehicle as the engine's solve holds it, :func:`hics_jax.engine.drive`)."""
     import jax.numpy as jnp
 
     import hics_jax as h
-    from hics_jax.engine import _simulate as S
+    from hics_jax import engine as E
     from hics_jax.models import build_model
 
-    setup_c, man = S.prepare(setup, h.ConstantSpeed())
-    st = S.BatchConfig.for_trace(man, None, h.SolverConfig(method="rk4"))
-    roads = S.make_roads(jnp.arange(B), jnp.asarray(0), st, jnp.float64)
+    setup_c, man = E.prepare(setup, h.ConstantSpeed())
+    st = E.BatchConfig.for_trace(man, None, h.SolverConfig(method="rk4"))
+    roads = E.make_roads(jnp.arange(B), jnp.asarray(0), st, jnp.float64)
     model = build_model(setup_c)
-    veh = S._drive(setup_c.vehicle) if drive else setup_c.vehicle
-    x0, ref = S._initial_batch(model, veh, man, roads)
+    veh = E.drive(setup_c.vehicle) if drive else setup_c.vehicle
+    x0, ref = E.initial_batch(model, veh, man, roads)
     args = (model, veh, man, roads, ref)
-    y0 = (x0, jnp.zeros((2, len(S.OUTPUTS), B)), S.track_start(S._observe(jnp.zeros(()), x0, args)))
+    y0 = (x0, jnp.zeros((2, len(E.OUTPUTS), B)),
+          E.track_start(E.observe_contact(jnp.zeros(()), x0, args)))
     return args, y0
 
 
@@ -69,27 +70,27 @@ def _field_flops(setup, B: int = 256) -> float:
     import jax
     import jax.numpy as jnp
 
-    from hics_jax.engine import _simulate as S
+    from hics_jax.engine import vector_field
 
     args, y0 = _batch_state(setup, B)
-    f = jax.jit(lambda t, y, a: S._vector_field(t, y, a))
+    f = jax.jit(lambda t, y, a: vector_field(t, y, a))
     return _flops(f, jnp.asarray(1.0), y0, args, per=B)
 
 
 def _linear_step_flops(setup, h_step: float, B: int = 256) -> float:
-    """XLA's FLOPs for one step of ``linear-rk4`` (``engine/_linear_rk4.py``: the propagator
-    product, the road at two points, the outputs, the integrals and the contact tracking),
-    per seed; the step's maps are precomputed, as the engine does for a fixed step."""
+    """XLA's FLOPs for one step of ``linear-rk4`` (the propagator product, the road at two
+    points, the outputs, the integrals and the contact tracking), per seed; the step's maps
+    are precomputed, as the engine does for a fixed step."""
     import diffrax
     import jax
     import jax.numpy as jnp
 
-    from hics_jax.engine import _simulate as S
-    from hics_jax.engine._linear_rk4 import LinearRK4
+    import hics_jax as h
+    from hics_jax.engine import vector_field
 
     args, y0 = _batch_state(setup, B, drive=True)
-    term = diffrax.ODETerm(S._vector_field)
-    solver = LinearRK4().with_maps(args, jnp.asarray(h_step))
+    term = diffrax.ODETerm(vector_field)
+    solver = h.SolverConfig(method="linear-rk4").solver().with_maps(args, jnp.asarray(h_step))
     t0, t1 = jnp.asarray(0.0), jnp.asarray(h_step)
     state = solver.init(term, t0, t1, y0, args)
     f = jax.jit(lambda y, s: solver.step(term, t0, t1, y, args, s, False)[0])
@@ -156,7 +157,7 @@ def child(args) -> None:
     print(json.dumps({"result": out}), flush=True)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", default="bs19-passive-linear,bs19-passive,bs19-his")
     ap.add_argument("--devices", default="1,2")
@@ -167,7 +168,7 @@ def main() -> None:
     ap.add_argument("--out", default=str(HERE / "results" / "default_scaling.json"))
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--model", help=argparse.SUPPRESS)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     args.batches = [int(b) for b in args.batches.split(",")]
     if args.child:
         child(args)

@@ -26,8 +26,7 @@ import jax
 import jax.numpy as jnp
 
 import hics_jax as h
-from hics_jax.engine import BatchConfig, compiler_options, prepare, solve_batch
-from hics_jax.engine._accuracy import whole_step
+from hics_jax.engine import BatchConfig, compiler_options, prepare, solve_batch, whole_step
 
 
 def params(kind, model):
@@ -46,7 +45,7 @@ def _time(fn, p):
     return time.perf_counter() - t, time.process_time() - c
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("setup")
     ap.add_argument("dt", type=float)
@@ -57,7 +56,7 @@ def main() -> None:
     ap.add_argument("--forward", action="store_true")
     ap.add_argument("--direct", action="store_true")
     ap.add_argument("--repeats", type=int, default=7)
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     h.enable_x64()
     sc = h.ConstantSpeed(duration=a.duration)
     s_c, trace = prepare(h.load_setup(a.setup), sc)

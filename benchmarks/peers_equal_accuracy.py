@@ -2,6 +2,7 @@
 
     XLA_FLAGS=--xla_force_host_platform_device_count=2 \\
         python benchmarks/peers_equal_accuracy.py [--duration 6] [--seeds 0,1] [--batch 64]
+        [--models ...] [--scipy RK45,LSODA,BDF] [--diffrax tsit5,dopri5,kvaerno5] [--rtols ...]
 
 On the bench models (linear tyres, smooth dampers: ``_problem.bench_setup``), for each peer:
 walk its tolerance ladder from loose to tight until every RMS/std metric of every checked seed
@@ -61,7 +62,7 @@ def engine(setup, sc, seeds, solver):
     return r, first, time.perf_counter() - t0
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=6.0)
     ap.add_argument("--seeds", default="0,1")
@@ -69,7 +70,10 @@ def main():
     ap.add_argument("--models", default="bs19-passive,bs19-his")
     ap.add_argument("--scipy", default="RK45,LSODA,BDF", help="scipy methods ('' for none)")
     ap.add_argument("--diffrax", default="tsit5,dopri5,kvaerno5", help="diffrax methods")
-    a = ap.parse_args()
+    ap.add_argument("--rtols", default=",".join(f"{r:g}" for r in LADDER),
+                    help="the tolerance ladder, loose to tight")
+    a = ap.parse_args(argv)
+    ladder = tuple(float(r) for r in a.rtols.split(","))
     seeds = [int(s) for s in a.seeds.split(",")]
     sc = h.ConstantSpeed(duration=a.duration)
     out = {"duration_s": a.duration, "check_seeds": seeds, "batch": a.batch,
@@ -84,7 +88,7 @@ def main():
         # scipy: one seed at a time; the engine's roads, exported (the same realisation)
         for method in [m for m in a.scipy.split(",") if m]:
             row = None
-            for rtol in LADDER:
+            for rtol in ladder:
                 t0 = time.perf_counter()
                 ms, nf = zip(*[P.scipy_seed(prob, road, j, rtol, method=method)
                                for j in range(len(seeds))], strict=True)
@@ -95,14 +99,14 @@ def main():
                     row = {"rtol": rtol, "error": e, "s_per_seed": dt,
                            "seeds_per_s": 1.0 / dt, "nfev": list(nf)}
                     break
-                if dt * len(LADDER) > 600:  # a peer this slow is not worth the next rung
+                if dt * len(ladder) > 600:  # a peer this slow is not worth the next rung
                     break
             res[f"scipy {method}"] = row or {"note": "no rung met the bar in time"}
             print(json.dumps({name: {f"scipy {method}": res[f"scipy {method}"]}}), flush=True)
         batch = list(range(a.batch))
         for method in [m for m in a.diffrax.split(",") if m]:
             row = None
-            for rtol in LADDER:
+            for rtol in ladder:
                 cfg = h.SolverConfig(method=method, rtol=rtol, atol=rtol * 1e-3)
                 try:
                     r, first, second = engine(setup, sc, seeds, cfg)

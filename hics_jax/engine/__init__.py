@@ -1,15 +1,30 @@
-"""The batched engine: diffrax solves over road seeds, online metrics, results, spectra."""
+"""The batched engine: diffrax solves over road seeds, online metrics, results, spectra.
+
+Beyond the driver (:func:`simulate`) and its compiled programs (:class:`Executor`), a few of
+the solve's own parts are public so that a caller can count, time or differentiate them on
+their own (the benchmarks count one vector-field evaluation's FLOPs with XLA's
+``cost_analysis``): :func:`vector_field` and :func:`observe_contact` with their ``args``
+``(model, drive(vehicle), trace, roads, o_ref)``, :func:`initial_batch` for the start state
+and ``o_ref``, :func:`drive` for the vehicle as a solve holds it, :func:`stable_step` for the
+a-priori fixed step and :func:`whole_step` for the step a run takes (whole steps of its
+duration).
+"""
 
 from .._xla import compiler_options
+from ._accuracy import whole_step
 from ._core import (
     STATUS_DIVERGED,
     STATUS_NONFINITE,
     STATUS_OK,
     STATUS_SOLVER_FAILED,
     BatchSolution,
+    initial_batch,
+    observe_contact,
     prepare,
     solve_batch,
+    vector_field,
 )
+from ._excitation import Drive, drive
 from ._executor import Executor
 from ._mappings import release_if_crowded
 from ._metrics import (
@@ -32,6 +47,7 @@ from ._simulate import simulate, simulate_setups
 from ._solver import SolverConfig
 from ._spec import BatchConfig, RoadSpec
 from ._spectral import spectral_prediction
+from ._stability import stable_step
 from ._step_cache import StepCache, StepChoice, default_step_cache
 
 __all__ = [
@@ -44,6 +60,7 @@ __all__ = [
     "STATUS_SOLVER_FAILED",
     "BatchConfig",
     "BatchSolution",
+    "Drive",
     "Executor",
     "Results",
     "RoadSpec",
@@ -53,11 +70,14 @@ __all__ = [
     "compiler_options",
     "contact_observation",
     "default_step_cache",
+    "drive",
     "finalize",
     "finalize_tracking",
+    "initial_batch",
     "lifted_time",
     "make_roads",
     "make_roads_into",
+    "observe_contact",
     "output_matrices",
     "outputs",
     "prepare",
@@ -67,7 +87,10 @@ __all__ = [
     "simulate_setups",
     "solve_batch",
     "spectral_prediction",
+    "stable_step",
     "summarize",
     "track_start",
     "track_step",
+    "vector_field",
+    "whole_step",
 ]
