@@ -71,6 +71,19 @@ class Results:
     def n_failed(self) -> int:
         return int((~self.ok).sum())
 
+    def masked(self) -> dict[str, np.ndarray]:
+        """Per-seed metrics as float arrays, NaN where the seed failed: the one way a
+        failed seed is kept out of paired statistics (which drop NaN on either side).
+
+        Example:
+            >>> r = Results("car", "passive", {}, np.arange(3), 0,
+            ...             {"bounce_rms": np.array([1.0, 2.0, 3.0])}, np.array([0, 3, 0]))
+            >>> r.masked()["bounce_rms"].tolist()
+            [1.0, nan, 3.0]
+        """
+        ok = self.ok
+        return {k: np.where(ok, np.asarray(v, float), np.nan) for k, v in self.metrics.items()}
+
     def per_seed(self) -> dict[str, list]:
         """Per-seed values; failed seeds are ``None`` (never a bare NaN)."""
         ok = self.ok
