@@ -38,7 +38,7 @@ if TYPE_CHECKING:  # the names, for readers and type checkers; at run time they 
         simulate,
         solve_batch,
     )
-    from .inputs._scenario import ConstantSpeed, Lap
+    from .inputs import ConstantSpeed, Lap
     from .laptime import LapTimeConfig, LapTimeResult, lap_time
 
 # Where each public name lives. Importing the package imports none of them (nor JAX), so the

@@ -19,11 +19,13 @@ from .._errors import InputError
 from .._precision import run_dtype
 from .._setup import Setup
 from ..inputs import (
+    ConstantSpeed,
+    Lap,
     LapTrace,
     Road,
     RoadBatch,
+    trace_astype,
 )
-from ..inputs._scenario import ConstantSpeed, Lap, trace_astype
 from ..models import acceleration, build_model, static_equilibrium
 from ._accuracy import (
     WHOLE_STEP_SLACK,

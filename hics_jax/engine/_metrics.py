@@ -32,8 +32,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ..models import CarModel, total_tyre_loads, tyre_loads, tyre_loads_linear
-from ..models._geometry import WHEELS
+from ..models import WHEELS, CarModel, total_tyre_loads, tyre_loads, tyre_loads_linear
 
 OUTPUTS: tuple[str, ...] = (
     "bounce",

@@ -10,11 +10,11 @@ from .._precision import run_dtype
 from ..inputs import (
     Road,
     RoadBatch,
+    compose_road,
     iso8608_road,
     pad_road,
     road_batch,
 )
-from ..inputs._events import compose_road
 from ._shapes import bucket
 from ._spec import BatchConfig
 

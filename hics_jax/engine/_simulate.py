@@ -20,8 +20,7 @@ from jaxtyping import Array, Int
 from .._concrete import concrete_float
 from .._errors import InputError
 from .._setup import Setup
-from ..inputs._events import check_road_inputs
-from ..inputs._scenario import ConstantSpeed, Lap
+from ..inputs import ConstantSpeed, Lap, check_road_inputs
 from ._accuracy import (
     PILOT_SEEDS,
 )

@@ -6,11 +6,13 @@ from dataclasses import dataclass, field
 
 from .._errors import InputError
 from ..inputs import (
+    AMPLITUDES,
+    ISO_BAND,
     LapTrace,
+    RoadEvent,
+    RoadProfile,
+    load_profile,
 )
-from ..inputs._events import RoadEvent
-from ..inputs._profile import RoadProfile, load_profile
-from ..inputs._road import AMPLITUDES, ISO_BAND
 from ._solver import SolverConfig
 
 

@@ -24,8 +24,7 @@ import numpy as np
 
 from .._errors import InputError
 from .._setup import Setup
-from ..inputs import road_spectrum
-from ..inputs._scenario import ConstantSpeed
+from ..inputs import ConstantSpeed, road_spectrum
 from ..models import (
     build_model,
     generalized_loads,

@@ -25,7 +25,7 @@ from ._classify import (
     plot_classification,
     power_law_profile,
 )
-from ._events import EVENT_KINDS, RoadEvent, event_heights
+from ._events import EVENT_KINDS, RoadEvent, check_road_inputs, compose_road, event_heights
 from ._lapsim import LapSimResult, PointMass, simulate_lap
 from ._plots import (
     ggv_envelope,
@@ -44,6 +44,7 @@ from ._profile import (
     read_profile_csv,
 )
 from ._road import (
+    AMPLITUDES,
     ISO_BAND,
     ISO_CLASSES,
     N0,
@@ -62,6 +63,7 @@ from ._road import (
     road_spectrum,
     stored_road,
 )
+from ._scenario import ConstantSpeed, Lap, trace_astype
 from ._trace import (
     STEP_JERK,
     TRACE_COLUMNS,
@@ -78,6 +80,7 @@ from ._trace import (
 from ._track import BUILTIN_TRACKS, Segment, Track, load_track, track_from_dict
 
 __all__ = [
+    "AMPLITUDES",
     "BUILTIN_TRACKS",
     "CLASS_LIMITS",
     "EVENT_KINDS",
@@ -88,6 +91,8 @@ __all__ = [
     "STEP_JERK",
     "TRACE_COLUMNS",
     "Classification",
+    "ConstantSpeed",
+    "Lap",
     "LapSimResult",
     "LapTrace",
     "PointMass",
@@ -99,7 +104,9 @@ __all__ = [
     "TraceSample",
     "Track",
     "TrackClass",
+    "check_road_inputs",
     "classify_profile",
+    "compose_road",
     "eq32_class_of",
     "event_heights",
     "ggv_envelope",
@@ -132,6 +139,7 @@ __all__ = [
     "simulate_lap",
     "smooth_trace",
     "stored_road",
+    "trace_astype",
     "trace_eval",
     "trace_from_arrays",
     "track_from_dict",

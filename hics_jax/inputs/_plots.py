@@ -12,25 +12,14 @@ import numpy as np
 
 from .._constants import GRAVITY as G
 from .._errors import InputError
+from .._plotting import new_figure, save_figure
 from ._lapsim import LapSimResult, PointMass
 from ._road import ISO_BAND, Road, iso_psd
 from ._trace import LapTrace
 
-
-def _figure(*size):
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=size, layout="constrained")
-
-
-def _save(fig, path: Path | str, dpi: int = 120) -> Path:
-    path = Path(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=dpi)
-    except OSError as err:
-        raise InputError(f"path: cannot write {path} ({err})") from None
-    return path
+# the package's one way to make and write a figure, under the names this module uses
+_figure = new_figure
+_save = save_figure
 
 
 def welch_psd(x: np.ndarray, dx: float, segment: int = 4096) -> tuple[np.ndarray, np.ndarray]:

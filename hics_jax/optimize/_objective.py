@@ -30,9 +30,8 @@ from .._constants import GRAVITY
 from .._errors import InputError
 from .._setup import Setup, Vehicle
 from ..engine import BatchConfig, RoadSpec, SolverConfig, prepare, simulate, solve_batch
-from ..inputs._scenario import ConstantSpeed, Lap
-from ..inputs._trace import LapTrace
-from ..models._geometry import WHEELS
+from ..inputs import ConstantSpeed, Lap, LapTrace
+from ..models import WHEELS
 
 SCENARIOS = ("constant", "lap", "both")
 Terms = dict[str, dict[str, Array]]

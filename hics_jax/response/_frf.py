@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..models._geometry import WHEELS
+from ..models import WHEELS
 
 FRF_OUTPUTS = ("bounce", "roll", "pitch", "wheel_road", "tyre_load")
 FRF_UNITS = {"bounce": "m/m", "roll": "rad/m", "pitch": "rad/m", "wheel_road": "m/m",
@@ -116,7 +116,8 @@ def plot_frf(results, path, outputs=FRF_OUTPUTS):
         >>> p.suffix, p.stat().st_size > 0
         ('.png', True)
     """
-    from ..inputs._plots import _figure, _save
+    from .._plotting import new_figure as _figure
+    from .._plotting import save_figure as _save
 
     results = list(results)
     fig = _figure(12, 2.1 * len(outputs) + 0.8)
@@ -179,7 +180,8 @@ def plot_modes(setup, path, amplitude: float = 0.12):
         >>> p.suffix, p.stat().st_size > 0
         ('.png', True)
     """
-    from ..inputs._plots import _figure, _save
+    from .._plotting import new_figure as _figure
+    from .._plotting import save_figure as _save
     from ..models import modes
 
     veh = setup.vehicle

@@ -28,7 +28,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .._errors import InputError
-from ..models._geometry import WHEELS
+from ..models import WHEELS
 
 BODY = ("bounce", "roll", "pitch")
 SETTLE_HOLD_S = 0.5  # a settled signal stays in its band this long before the run ends
@@ -172,8 +172,7 @@ def event_response(
     import jax.numpy as jnp
 
     from ..engine import RoadSpec, SolverConfig, simulate
-    from ..inputs import RoadEvent, event_heights
-    from ..inputs._scenario import ConstantSpeed
+    from ..inputs import ConstantSpeed, RoadEvent, event_heights
     from ..models import build_model, corner_matrix, static_equilibrium
 
     events = tuple(events)
@@ -259,7 +258,8 @@ def plot_event_response(resp: EventResponse, path, seed: int = 0):
         >>> p.suffix, p.stat().st_size > 0
         ('.png', True)
     """
-    from ..inputs._plots import _figure, _save
+    from .._plotting import new_figure as _figure
+    from .._plotting import save_figure as _save
 
     fig = _figure(9, 10)
     axes = fig.subplots(5, 1, sharex=True)
