@@ -66,6 +66,21 @@ def _release_compiled_programs():
     release_if_crowded(KEEP_BELOW)
 
 
+# ``HICS_TEST_COMPILE_NAMES=<prefix>``: each worker appends the name of every program XLA
+# builds (a persistent-cache hit included) to ``<prefix>.<worker>.txt``, one a line, so that
+# the suite's distinct compiled solves can be counted (``grep -c solve_chunk``).
+_COMPILE_NAMES = os.environ.get("HICS_TEST_COMPILE_NAMES")
+if _COMPILE_NAMES:
+
+    def _on_compile(event: str, seconds: float, fun_name: str = "", **_kwargs) -> None:
+        if event == "/jax/core/compile/backend_compile_duration":
+            worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+            with open(f"{_COMPILE_NAMES}.{worker}.txt", "a") as fh:
+                fh.write(f"{fun_name}\t{seconds:.3f}\n")
+
+    jax.monitoring.register_event_duration_secs_listener(_on_compile)
+
+
 # ``HICS_TEST_COMPILE_LOG=<prefix>``: each worker writes, per test, the seconds JAX spent
 # tracing, lowering and compiling (a persistent-cache hit counts as a compile), so that the
 # suite's time can be split into compile and run. Off by default.
