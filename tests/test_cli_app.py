@@ -242,3 +242,24 @@ def test_failed_seed_counts_per_run():
     assert _failed_seeds({"n_failed": 0, "seeds": 4}) is None
     assert _failed_seeds({"n_failed": 8, "n_seed_runs": 8, "seeds": 2}).startswith("all 8")
     assert _failed_seeds({"seeds": 4}) is None
+
+
+@pytest.mark.slow
+def test_a_real_run_whose_every_seed_fails_exits_1(tmp_path, capsys):
+    """A spring of 1e14 N/m (inside the physical range, far outside the typical one): the
+    solver cannot follow it, every seed fails, and the command says so and exits 1."""
+    from hics_jax._config import config_dir
+
+    text = (config_dir() / "bs19-passive.toml").read_text()
+    assert 'k_f = "7138 N/m"' in text
+    p = tmp_path / "stiff.toml"
+    p.write_text(text.replace('k_f = "7138 N/m"', 'k_f = "1e14 N/m"'))
+    rc = main(["simulate", str(p), "--seeds", "2", "--duration", "0.3", "--json"])
+    captured = capsys.readouterr()
+    payload = json.loads(captured.out)
+    assert rc == 1 and payload["n_failed"] == 2
+    assert all(v["mean"] is None for v in payload["metrics"].values())
+    err = captured.err.strip().splitlines()
+    assert err[0].startswith("hics: warning: ") and "k_f" in err[0]  # the typical range
+    assert err[-1].startswith("hics: error: all 2 seeds failed (") and err[-1].endswith(
+        "no metric could be computed"), err
