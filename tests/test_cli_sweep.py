@@ -67,3 +67,17 @@ def test_grid_values_outside_the_physical_range_are_refused(tmp_path, capsys):
     assert main(["sweep", str(path), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "k_b" in err[0] and "physical range" in err[0], err
+
+
+def test_a_sweep_over_the_memory_budget_is_refused_naming_the_study_key(tmp_path, capsys):
+    path = tmp_path / "study.toml"
+    path.write_text(STUDY.format(last="450 N/mm").replace('duration = "1 s"',
+                                                          'duration = "20000 s"'))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--max-memory", "2GB"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hics: error: grid chunk_size: the run needs"), err
+    path.write_text(STUDY.format(last="450 N/mm").replace("seeds = 2", "seeds = 10000000"))
+    assert main(["sweep", str(path), "--out", str(tmp_path / "o"), "--max-memory", "2GB"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("hics: error: grid seeds: the run needs"), err
+    assert not (tmp_path / "o").exists()

@@ -192,3 +192,23 @@ budget of 1.9 GiB (--max-memory); ...
     estimate = _ESTIMATES.get(args.command)
     if estimate is not None:
         estimate(args, budget)
+
+
+def check_sweep(study, max_memory: str | None) -> None:
+    """A sweep study's estimate: every seed run's results, and one chunk's roads per
+    constant-speed scenario. The message names the study's key."""
+    budget = Budget.resolve(max_memory)
+    n_points = max(len(study.points), 1)
+    runs = len(study.setups) * len(study.scenarios) * n_points * study.seeds
+    budget.check(BASE_BYTES + seed_bytes(runs), f"{study.name} seeds",
+                 f"the results of {runs:.3g} seed runs")
+    chunk = min(study.chunk_size, study.seeds)
+    for label, sc in study.scenarios:
+        if not hasattr(sc, "speed"):
+            continue  # a lap: the track's length, bounded by its file
+        length = float(sc.speed) * float(sc.duration) + float(study.road.margin)
+        need = BASE_BYTES + road_bytes(length, float(study.road.dx), chunk)
+        opt = f"{study.name} scenario {label!r} duration" if chunk == 1 else \
+            f"{study.name} chunk_size"
+        budget.check(need, opt, f"{road_nodes(length, study.road.dx):.3g} road nodes a seed, "
+                                f"{chunk} seeds a chunk")

@@ -61,6 +61,9 @@ def run(args: argparse.Namespace) -> dict:
     if pid >= nproc:
         raise InputError(f"--process-id: {pid} is not below --num-processes {nproc}")
     study = load_study(args.study)
+    from ._budget import check_sweep
+
+    check_sweep(study, args.max_memory)  # before any chunk is computed
     try:
         return run_sweep(study, args.out, resume=args.resume, overwrite=args.overwrite,
                          process_id=pid, num_processes=nproc,
