@@ -140,12 +140,17 @@ def test_a_smaller_chunk_is_chosen_where_it_fits(capsys):
 
 def test_estimate_is_an_upper_bound_of_a_measured_run():
     """``hics road --length 1e5`` (2e6 nodes) peaked at 0.61 GB of resident memory, and
-    ``hics simulate --duration 4000 --seeds 1`` (1e5 m of road) at 0.78 GB; the estimates
-    are above both, and within a factor of two."""
+    ``hics simulate bs19-passive --seeds 1`` at 0.78 GB with ``--duration 4000`` (1e5 m of
+    road) and 1.17 GB with ``--duration 8000``: 196 B per road node. The estimates are above
+    each, within a factor of two, and grow faster than the measured runs."""
     from hics_jax.cli._limits import BASE_BYTES, ROAD_FILE_NODE_BYTES
 
     road = BASE_BYTES + 1.25 * 2e6 * ROAD_FILE_NODE_BYTES
     assert 0.61e9 < road < 2 * 0.61e9
-    sim = BASE_BYTES + road_bytes(25 * 4000 + 10, 0.05, 1)
-    assert 0.78e9 < sim < 2 * 0.78e9
-    assert format_size(sim) == "905.2 MiB"
+    measured = {4000: 0.78e9, 8000: 1.17e9}
+    est = {d: BASE_BYTES + road_bytes(25 * d + 10, 0.05, 1) for d in measured}
+    for d in measured:
+        assert measured[d] < est[d] < 2 * measured[d], d
+    slope = (measured[8000] - measured[4000]) / 2e6
+    assert (est[8000] - est[4000]) / 2e6 > slope  # per node, so large runs stay bounded
+    assert format_size(est[4000]) == "1.0 GiB"

@@ -26,9 +26,10 @@ DEFAULT_SHARE = 0.5  # of the machine's memory, when neither the option nor the 
 ENV = "HICS_MAX_MEMORY"
 BASE_BYTES = 600 * 2**20  # the interpreter, JAX, XLA and a compiled solve: not scaled
 
-# Bytes per road node and seed while a road is built: left and right heights and slopes
-# (4 values), and the generator's FFT coefficients and temporaries, about three tables more.
-ROAD_NODE_BYTES = 4 * 8 * 4
+# Bytes per road node and seed while a road is built and driven: left and right heights and
+# slopes (4 float64 values), and the generator's FFT coefficients and temporaries, about five
+# tables more. Measured: 196 B per node between 4000 s and 8000 s runs at 25 m/s.
+ROAD_NODE_BYTES = 4 * 8 * 6
 # Bytes per node of a road written by ``hics road``: heights and slopes, the complex
 # spectrum, the (N, 3) table and savetxt's text, at float64.
 ROAD_FILE_NODE_BYTES = 200
@@ -154,7 +155,7 @@ def road_bytes(length: float, dx: float, seeds_at_once: int) -> float:
 
     Example:
         >>> format_size(road_bytes(610.0, 0.05, 256))  # the paper's road, one 256-seed chunk
-        '476.6 MiB'
+        '714.8 MiB'
     """
     return 1.25 * road_nodes(length, dx) * ROAD_NODE_BYTES * max(int(seeds_at_once), 1)
 
