@@ -81,3 +81,30 @@ def test_modules_built_in_python_are_validated_like_configs(passive):
         dataclasses.replace(passive.suspension, k_f=np.float64(0.0))
     with pytest.raises(h.InputError, match="Damper knee"):
         dataclasses.replace(passive.suspension.damper_f, knee=np.float64(np.nan))
+
+
+def test_written_toml_has_no_arithmetic_rounding_noise(his):
+    """``hics optimize --out`` wrote ``rebound_ratio = 2.999999999999999`` and ``h_cg =
+    "0.35000000000000003 m"`` (350 mm through pint): the shortest decimal within a few ulps."""
+    import re
+    import tomllib
+
+    text = setup_toml(his)
+    t = tomllib.loads(text)
+    assert t["vehicle"]["geometry"]["h_cg"] == "0.35 m"
+    assert t["his"]["damper_b"]["rebound_ratio"] == 3.0
+    longest = max(len(m.group().lstrip("-").replace(".", "").lstrip("0"))
+                  for m in re.finditer(r"-?\d+\.\d+", text))
+    assert longest <= 15, longest
+    # and it still loads back, to within the rounding taken out
+    import tempfile
+    from pathlib import Path
+
+    import jax
+
+    from hics_jax.optimize._io import write_setup_toml
+
+    p = write_setup_toml(his, Path(tempfile.mkdtemp()) / "s.toml")
+    for leaf_a, leaf_b in zip(jax.tree_util.tree_leaves(his),
+                              jax.tree_util.tree_leaves(h.load_setup(p)), strict=True):
+        np.testing.assert_allclose(np.asarray(leaf_b), np.asarray(leaf_a), rtol=1e-14, atol=0)
