@@ -302,6 +302,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
+            # a library's notice to its own developers is not the user's business
+            for category in (DeprecationWarning, PendingDeprecationWarning):
+                warnings.filterwarnings("ignore", category=category)
             warnings.showwarning = shown.show
             sys.stderr = _Progress(stderr, shown)
             try:
