@@ -69,14 +69,17 @@ def test_every_argument_has_help_and_options_show_their_default():
             assert a.help, (name, a.option_strings or a.dest)
         text = p.format_help()
         assert "%%" not in text and "%(" not in text, name
-        for a in p._actions:  # an option with a default says it, in the text or appended
-            if a.option_strings and a.default not in (None, False, argparse.SUPPRESS):
-                assert "default" in a.help or str(a.default) in text, (name, a.option_strings)
+        formatter = p._get_formatter()
+        for a in p._actions:  # an option with a default (0 included) says it
+            if (a.option_strings and a.default is not None and a.default is not False
+                    and a.default != argparse.SUPPRESS):
+                assert "default" in formatter._get_help_string(a), (name, a.option_strings)
     compare = subparsers()["compare"].format_help()
     assert "95% intervals" in " ".join(compare.split())
     simulate = " ".join(subparsers()["simulate"].format_help().split())
     assert "constant speed, m/s (default: 25.0)" in simulate
     assert "constant-speed run length, s (default: 24.0)" in simulate
+    assert "index of the first road seed (default: 0)" in simulate
 
 
 @pytest.mark.parametrize(("message", "line"), [
