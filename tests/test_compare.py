@@ -81,3 +81,27 @@ def test_different_vehicles_are_refused(tmp_path, capsys, monkeypatch):
     assert main(["compare", "bs19-passive", "bs19-his", *RUN, "--threshold", "150"]) == 2
     assert main(["compare", "bs19-passive", "bs19-his", *RUN, "--metric", "nope"]) == 2
     assert "--metric" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_json_per_seed_values_reproduce_every_interval_with_scipy(capsys):
+    """The per-seed values ``hics compare --json`` writes are enough to recompute its
+    intervals without hics_jax: the difference's with scipy's paired t test, the ratio's
+    with the delta method's t interval on ``b - r a``."""
+    assert main(["compare", "bs19-passive", "bs19-his", "--duration", "0.5", "--seeds", "4",
+                 "--seed-offset", "3", "--metric", "roll_rms", "--metric", "pitch_std",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["seed_indices"] == [3, 4, 5, 6]
+    assert set(out["per_seed"]) == {"roll_rms", "pitch_std"}
+    for name, m in out["metrics"].items():
+        a, b = (np.asarray(out["per_seed"][name][k]) for k in "ab")
+        assert a.size == b.size == out["seeds"] == 4
+        np.testing.assert_allclose([a.mean(), b.mean()], [m["a_mean"], m["b_mean"]],
+                                   rtol=1e-12)
+        ci = stats.ttest_rel(b, a).confidence_interval(0.95)
+        np.testing.assert_allclose(m["diff_ci95"], [ci.low, ci.high], rtol=1e-10)
+        r = b.mean() / a.mean()
+        e = (b - r * a) / a.mean()
+        lo, hi = stats.t.interval(0.95, e.size - 1, loc=r, scale=stats.sem(e))
+        np.testing.assert_allclose(m["ratio_ci95"], [lo, hi], rtol=1e-10)

@@ -45,10 +45,22 @@ class SetupComparison:
     threshold: float
     metrics: dict[str, MetricComparison]
 
+    def per_seed(self) -> dict[str, dict[str, list[float]]]:
+        """Each compared metric's values on the paired seeds, ``{name: {"a": [...], "b":
+        [...]}}`` in the order of :attr:`seeds`: every interval of :meth:`as_json` is a
+        function of these alone, so anyone can recompute it (``tests/test_compare.py`` does,
+        with scipy.stats)."""
+        both = np.isin(np.asarray(self.a.seeds), self.seeds)
+        return {k: {"a": np.asarray(self.a.metrics[k], float)[both].tolist(),
+                    "b": np.asarray(self.b.metrics[k], float)[both].tolist()}
+                for k in self.metrics}
+
     def as_json(self) -> dict:
         return {"a": self.a.setup_name, "b": self.b.setup_name, "scenario": self.a.scenario,
                 "seeds": int(self.seeds.size), "threshold": self.threshold,
-                "metrics": {k: m.as_json() for k, m in self.metrics.items()}}
+                "metrics": {k: m.as_json() for k, m in self.metrics.items()},
+                "seed_indices": np.asarray(self.seeds).astype(int).tolist(),
+                "per_seed": self.per_seed()}
 
 
 def _same_vehicle(a: Setup, b: Setup) -> None:
