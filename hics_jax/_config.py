@@ -37,7 +37,9 @@ from ._units import parse_quantity
 
 BUILTIN_SETUPS = ("bs19-passive", "bs19-his", "bs19-passive-linear", "bs19-his-linear",
                   # like-for-like cars, derived by hics_jax.study._targets (hics targets)
-                  "bs19-his-matched", "bs19-his-targets", "bs19-passive-targets")
+                  "bs19-his-matched", "bs19-his-targets", "bs19-passive-targets",
+                  # a car that could be built (docs/parameters.md), derived the same way
+                  "fs-realistic-passive", "fs-realistic-his")
 BUILTIN_VEHICLES = ("bs19",)
 
 

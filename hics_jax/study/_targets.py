@@ -179,13 +179,123 @@ def _wheel_equivalent(passive: Setup, his: Setup) -> np.ndarray:
     return mr2 * np.array([k_wheels, k_wheels, k_roll, c_wheels, c_wheels, c_wheels])
 
 
-def his_matched(passive: Setup | None = None, his: Setup | None = None) -> Setup:
-    """The HIS whose bounce, pitch and roll modes are the passive car's (frequency and ζ).
+WARP_SOLVED = ("c_w",)
+
+
+def _wheel_part(shape) -> np.ndarray:
+    return np.real(np.asarray(shape, complex))[3:]
+
+
+def _shape_mac(a: np.ndarray, b: np.ndarray, weight: np.ndarray | None = None) -> float:
+    """Modal assurance criterion of two real shapes, ``weight``-weighted (mass: the MAC of
+    kinetic energies), 1 for the same shape and 0 for orthogonal ones."""
+    w = np.ones_like(a) if weight is None else weight
+    return float((a @ (w * b)) ** 2 / ((a @ (w * a)) * (b @ (w * b))))
+
+
+def wheel_mode_targets(passive: Setup, his: Setup) -> dict[str, dict[str, float]]:
+    """Each HIS wheel mode's damping ratio against the passive car's, mode by mode.
+
+    A HIS wheel mode rarely has one passive counterpart: the warp mode (front and rear wheels
+    in anti-phase, diagonally) is half front tramp and half rear tramp. So its target is the
+    passive wheel modes' damping ratios weighted by the MAC of the wheel shapes (the
+    wheels' part of each mode): ``ζ* = Σ MAC_j ζ_j / Σ MAC_j``.
+
+    Returns:
+        ``{label: {"zeta", "target_zeta", "rel_diff", "frequency_hz"}}``.
+
+    Example:
+        >>> import hics_jax
+        >>> t = wheel_mode_targets(hics_jax.load_setup("bs19-passive"),
+        ...                        hics_jax.load_setup("bs19-his-matched"))
+        >>> abs(t["wheel_warp"]["rel_diff"]) < 0.01  # c_w matches it (his_matched)
+        True
+    """
+    pw = [(_wheel_part(m.shape), m.damping_ratio) for m in modes(passive)
+          if m.label.startswith("wheel")]
+    out = {}
+    for m in modes(his):
+        if not m.label.startswith("wheel") or m.label in out:
+            continue
+        w = _wheel_part(m.shape)
+        macs = np.array([_shape_mac(w, x) for x, _ in pw])
+        target = float(macs @ np.array([z for _, z in pw]) / macs.sum())
+        out[m.label] = {"zeta": m.damping_ratio, "target_zeta": target,
+                        "rel_diff": m.damping_ratio / target - 1, "frequency_hz":
+                        m.frequency_hz}
+    return out
+
+
+def body_mode_mac(a: Setup, b: Setup) -> dict[str, float]:
+    """The mass-weighted MAC of each body mode's shape (all seven coordinates) between two
+    cars on one vehicle: 1 when ``b`` moves as ``a`` does in that mode.
+
+    Example:
+        >>> import hics_jax
+        >>> p = hics_jax.load_setup("bs19-passive")
+        >>> body_mode_mac(p, p)
+        {'pitch': 1.0, 'bounce': 1.0, 'roll': 1.0}
+    """
+    mass = np.asarray(build_model(a).mass, float)
+    sa = {m.label: np.real(np.asarray(m.shape, complex)) for m in reversed(modes(a))}
+    sb = {m.label: np.real(np.asarray(m.shape, complex)) for m in reversed(modes(b))}
+    return {k: round(_shape_mac(sa[k], sb[k], mass), 12) for k in
+            [m.label for m in modes(a) if m.label in BODY_MODES] if k in sb}
+
+
+def like_for_like(passive: Setup, his: Setup) -> dict:
+    """What a HIS matched to a passive car matches, and by how much it misses the rest: the
+    body modes (frequency, ζ), the body mode shapes' mass-weighted MAC, the wheel modes' ζ
+    (:func:`wheel_mode_targets`) and the static gradients.
+
+    Example:
+        >>> import hics_jax
+        >>> r = like_for_like(hics_jax.load_setup("bs19-passive"),
+        ...                   hics_jax.load_setup("bs19-his-matched"))
+        >>> sorted(r)
+        ['body_modes', 'gradients', 'mode_shape_mac', 'wheel_modes']
+    """
+    a, b = body_modes(passive), body_modes(his)
+    ga, gb = gradients(passive), gradients(his)
+    return {
+        "body_modes": {k: {"passive": list(a[k]), "his": list(b[k]),
+                           "rel_diff": [b[k][i] / a[k][i] - 1 for i in (0, 1)]}
+                       for k in a if k in b},
+        "mode_shape_mac": body_mode_mac(passive, his),
+        "wheel_modes": wheel_mode_targets(passive, his),
+        "gradients": {"roll_deg_per_g": {"passive": ga[0], "his": gb[0]},
+                      "pitch_deg_per_g": {"passive": ga[1], "his": gb[1]}},
+    }
+
+
+def _warp_residual(passive_wheels: list, setup: Setup) -> float:
+    for m in modes(setup):
+        if m.label == "wheel_warp":
+            w = _wheel_part(m.shape)
+            macs = np.array([_shape_mac(w, x) for x, _ in passive_wheels])
+            target = macs @ np.array([z for _, z in passive_wheels]) / macs.sum()
+            return m.damping_ratio / target - 1.0
+    return 10.0  # the warp mode lost its label mid-solve: far from the target
+
+
+def his_matched(passive: Setup | None = None, his: Setup | None = None, *,
+                name: str = "bs19-his-matched", warp: bool = True) -> Setup:
+    """The HIS whose bounce, pitch and roll modes are the passive car's (frequency and ζ),
+    and whose warp wheel mode has the passive wheel modes' ζ.
+
+    Seven rates solve seven equations together: ``k_b k_p k_r c_b c_p`` for the body modes'
+    frequencies and the bounce and pitch ζ, ``c_w`` for the warp mode's damping ratio
+    against its MAC-weighted passive counterpart (:func:`wheel_mode_targets`; the warp mode
+    is half front, half rear tramp), and ``c_r`` for the roll pair: the one roll damper sets
+    both the body roll mode's ζ and the wheels' roll mode's, which cannot both match, so
+    their relative misses are made equal and opposite (about ±10% on BS19).
+    Without the warp damper the paper's ``c_w`` = 500 N s/m leaves the warp mode at ζ 0.016
+    against the passive car's 0.23-0.31 in tramp. ``warp=False`` keeps the HIS's ``c_w``.
 
     Args:
         passive: the car to match (default ``bs19-passive``).
-        his: the HIS whose warp unit, area ratios, motion ratios, dampers' shapes and tyres
-            are kept (default ``bs19-his``).
+        his: the HIS whose warp stiffness, area ratios, motion ratios, dampers' shapes and
+            tyres are kept (default ``bs19-his``).
 
     Example:
         >>> import hics_jax
@@ -197,13 +307,29 @@ def his_matched(passive: Setup | None = None, his: Setup | None = None) -> Setup
     passive = load_setup("bs19-passive") if passive is None else passive
     his = load_setup("bs19-his") if his is None else his
     target = body_modes(passive)
+    pw = [(_wheel_part(m.shape), m.damping_ratio) for m in modes(passive)
+          if m.label.startswith("wheel")]
+    names = HIS_SOLVED + (WARP_SOLVED if warp else ())
 
     def residual(x):
-        s = _with(his, dict(zip(HIS_SOLVED, x, strict=True)), "bs19-his-matched")
-        return _mode_residual(s, target, BODY_MODES, (0, 1))
+        s = _with(his, dict(zip(names, x, strict=True)), name)
+        r = _mode_residual(s, target, BODY_MODES, (0, 1))
+        if not warp:
+            return r
+        # c_r damps the body roll mode (on the tyres) and the wheels' roll mode at once and
+        # cannot give both the passive car's ratio: split the miss evenly, in log.
+        wr = wheel_mode_targets(passive, s).get("wheel_roll")
+        if wr is not None and r[5] > -1:
+            r[5] = math.log1p(r[5]) + math.log1p(wr["rel_diff"])
+        return np.append(r, _warp_residual(pw, s))
 
-    x = _solve(residual, _wheel_equivalent(passive, his), "bs19-his-matched")
-    return _with(his, dict(zip(HIS_SOLVED, x, strict=True)), "bs19-his-matched")
+    x0 = _wheel_equivalent(passive, his)
+    if warp:  # start from the front tramp's ζ on the wheels' own mass and the tyres
+        m_w, k_t = float(passive.vehicle.m_f), float(passive.vehicle.k_tf)
+        x0 = np.append(x0, float(his.suspension.mr_f) ** 2 * 4 *
+                       damping_from_ratio(0.27, k_t, m_w))
+    x = _solve(residual, x0, name)
+    return _with(his, dict(zip(names, x, strict=True)), name)
 
 
 # Body coordinate (x, phi, theta) of each HIS unit's own mode, and the unit's index.
@@ -325,10 +451,147 @@ def passive_targets(passive: Setup | None = None) -> Setup:
     return _with(stiff, c, name)
 
 
+# --- a car that could be built: fs-realistic-passive and fs-realistic-his -------------------
+#
+# BS19's masses, inertias, wheelbase, tracks, CG and roll-centre heights, tyres and aero,
+# with a suspension laid out by FS design rules (docs/parameters.md, "A car that could be
+# built"), not by the paper's tables.
+REALISTIC_RIDE_HZ = {"f": 3.0, "r": 3.3}  # corner ride frequencies: FS 3-5 Hz; rear +10%
+REALISTIC_MR = 1.0  # wheel travel per damper (cylinder) travel
+STOP_GAP = 0.025  # m of free bump and droop travel from the static ride height
+STOP_RAMP = 0.005  # m: the stop's progressive length, so travel ends near 30 mm
+# The stop's asymptotic rate at the wheel: 10x the stiffer (rear) wheel rate, so that at
+# one ramp of compression (F = rate ramp / 2) a stop carries 900 N more, about the whole
+# downforce of 25 m/s on one wheel or a 1.6 g stop's load transfer; tests/test_targets.py
+# checks that no wheel passes its stops by more than the ramp on the fs-paper lap.
+STOP_RATE_PER_WHEEL_RATE = 10.0
+REALISTIC_VEHICLE = "fs-realistic"
+
+
+def ride_to_wheel_rate(f_hz: float, m_corner: float, k_tyre: float) -> float:
+    """The wheel rate whose series combination with the tyre gives a ride frequency.
+
+    Ride rate ``k_ride = (2π f)² m`` (the corner on spring and tyre in series); the wheel
+    rate ``k = k_ride k_t / (k_t - k_ride)`` (Milliken & Milliken, *Race Car Vehicle
+    Dynamics*, 1995, §16.2).
+
+    Example:
+        >>> round(ride_to_wheel_rate(3.0, 54.72, 85000.0))
+        25197
+    """
+    k_ride = (2 * math.pi * f_hz) ** 2 * m_corner
+    if not k_ride < k_tyre:
+        raise InputError(f"ride frequency {f_hz} Hz: needs a ride rate {k_ride:.0f} N/m "
+                         f"above the tyre's {k_tyre:.0f} N/m")
+    return k_ride * k_tyre / (k_tyre - k_ride)
+
+
+def realistic_stops(k_wheel_max: float):
+    """Symmetric bump and droop stops, ``STOP_GAP`` free travel each way (see above)."""
+    from .._setup import TravelStops
+
+    rate = STOP_RATE_PER_WHEEL_RATE * k_wheel_max
+    return TravelStops.symmetric(gap_bump=STOP_GAP, rate_bump=rate, gap_droop=STOP_GAP,
+                                 rate_droop=rate, ramp=STOP_RAMP)
+
+
+def realistic_passive(passive: Setup | None = None) -> Setup:
+    """``fs-realistic-passive``: BS19 with an FS suspension by design rules.
+
+    - Springs: wheel rates for corner ride frequencies of 3.0 Hz front and 3.3 Hz rear
+      (:func:`ride_to_wheel_rate`, the sprung corner masses, the tyres in series);
+    - motion ratio 1 (the dampers' rates are at the wheel);
+    - ARBs (the paper's front/rear ratio) for a roll gradient of 0.5 deg/g, and the pitch
+      centre's height (anti-dive and anti-squat geometry, the sprung CG to pitch-axis
+      distance ``dz_pitch``) for 0.75 deg/g, solved together (the paper's targets, §3.1);
+    - dampers by Eq. (30) per corner at :data:`ZETA_TARGET`, as the paper's passive car;
+    - stops at ±25 mm with a 5 mm ramp (:func:`realistic_stops`).
+
+    Example:
+        >>> import hics_jax
+        >>> s = hics_jax.load_setup("fs-realistic-passive")
+        >>> [round(g, 3) for g in gradients(s)], float(s.vehicle.h_pc) > 0
+        ([0.5, 0.75], True)
+    """
+    import dataclasses
+
+    passive = load_setup("bs19-passive") if passive is None else passive
+    name = "fs-realistic-passive"
+    v = passive.vehicle
+    share = float(v.sprung_front_share)
+    m_corner = {"f": float(v.m) * share / 2, "r": float(v.m) * (1 - share) / 2}
+    k_t = {"f": float(v.k_tf), "r": float(v.k_tr)}
+    k = {a: ride_to_wheel_rate(REALISTIC_RIDE_HZ[a], m_corner[a], k_t[a]) for a in "fr"}
+    base = _with(passive, {"k_f": k["f"], "k_r": k["r"], "mr_f": REALISTIC_MR,
+                           "mr_r": REALISTIC_MR}, name)
+    arb = np.array([float(base.suspension.arb_f), float(base.suspension.arb_r)])
+
+    def build(x):
+        sa, dz = x
+        s = _with(base, {"arb_f": arb[0] * sa, "arb_r": arb[1] * sa}, name)
+        veh = dataclasses.replace(s.vehicle, dz_pitch=np.asarray(dz, np.float64),
+                                  name="FS realistic")
+        return dataclasses.replace(s, vehicle=veh)
+
+    def residual(x):
+        roll, pitch = gradients(build(x))
+        return np.array([roll / ROLL_TARGET - 1, pitch / PITCH_TARGET - 1])
+
+    stiff = build(_solve(residual, np.array([1.0, float(v.dz_pitch) * 0.7]), name))
+    c = {f"c_{a}": damping_from_ratio(ZETA_TARGET, k[a], m_corner[a]) for a in "fr"}
+    out = _with(stiff, c, name)
+    return dataclasses.replace(out, stops=realistic_stops(max(k.values())))
+
+
+def realistic_his(passive: Setup | None = None, his: Setup | None = None) -> Setup:
+    """``fs-realistic-his``: the HIS matched to ``fs-realistic-passive`` in all its modes.
+
+    The paper's HIS layout (warp free, area ratios 1) on the realistic vehicle at motion
+    ratio 1 with the same stops, its seven unit rates from :func:`his_matched`: the body
+    modes, the warp mode's damping and the roll pair.
+
+    Example:
+        >>> import hics_jax
+        >>> s = hics_jax.load_setup("fs-realistic-his")
+        >>> float(s.suspension.k_w), float(s.suspension.mr_f)
+        (0.0, 1.0)
+    """
+    import dataclasses
+
+    passive = realistic_passive() if passive is None else passive
+    his = load_setup("bs19-his") if his is None else his
+    his = _with(his, {"mr_f": REALISTIC_MR, "mr_r": REALISTIC_MR}, "fs-realistic-his")
+    his = dataclasses.replace(his, vehicle=passive.vehicle, stops=passive.stops)
+    return his_matched(passive, his, name="fs-realistic-his")
+
+
+def realistic_vehicle_toml(passive: Setup | None = None) -> str:
+    """``configs/vehicles/fs-realistic.toml``: BS19's file with the derived pitch axis."""
+    import re
+
+    passive = realistic_passive() if passive is None else passive
+    text = (config_dir() / "vehicles" / "bs19.toml").read_text()
+    dz = float(passive.vehicle.dz_pitch)
+    h_pc = float(passive.vehicle.h_pc)
+    text, n = re.subn(r'(?m)^dz_pitch = .*$',
+                      f'dz_pitch = "{dz!r} m"  # derived: 0.75 deg/g; pitch centre '
+                      f'{1e3 * h_pc:.1f} mm above ground', text)
+    text, m = re.subn(r'(?m)^name = .*$', 'name = "FS realistic"', text)
+    if n != 1 or m != 1:
+        raise InputError("vehicles/bs19.toml: no single dz_pitch or name line to derive from")
+    head = ("# BS19's masses, geometry, tyres and aero with the pitch axis of a buildable FS\n"
+            "# car (docs/parameters.md, \"A car that could be built\"). Derived by\n"
+            "# hics_jax.study._targets (hics targets --write). Do not edit by hand.\n")
+    return head + "\n".join(ln for ln in text.splitlines()
+                            if not ln.startswith("# BlueStreamline") and
+                            not ln.startswith("# docs/parameters.md says")) + "\n"
+
+
 DERIVED = {
-    "bs19-his-matched": ("bs19-his", his_matched, HIS_SOLVED,
+    "bs19-his-matched": ("bs19-his", his_matched, HIS_SOLVED + WARP_SOLVED,
                          "bs19-his with the passive car's bounce, pitch and roll modes "
-                         "(frequency and damping ratio)"),
+                         "(frequency and damping ratio) and its wheel modes' damping "
+                         "through the warp unit (c_w)"),
     "bs19-his-targets": ("bs19-his", his_targets, HIS_SOLVED,
                          "bs19-his at the paper's targets: roll 0.5 deg/g, pitch 0.75 deg/g, "
                          "bounce 2 Hz, unit dampings by Eq. (30) per mode at zeta = "
@@ -337,7 +600,16 @@ DERIVED = {
                              ("k_f", "k_r", "c_f", "c_r", "arb_f", "arb_r"),
                              "bs19-passive at bounce 2 Hz and roll 0.5 deg/g (pitch follows), "
                              f"dampings by Eq. (30) per corner at zeta = {ZETA_TARGET}"),
+    "fs-realistic-passive": ("bs19-passive", realistic_passive,
+                             ("k_f", "k_r", "c_f", "c_r", "arb_f", "arb_r", "mr_f", "mr_r"),
+                             "A buildable FS car: BS19's masses and geometry, ride 3.0/3.3 "
+                             "Hz, motion ratio 1, roll 0.5 deg/g and pitch 0.75 deg/g (the "
+                             "pitch centre above ground), Eq. (30) dampers, +-25 mm stops"),
+    "fs-realistic-his": ("bs19-his", realistic_his, HIS_SOLVED + WARP_SOLVED + ("mr_f", "mr_r"),
+                         "The HIS matched to fs-realistic-passive in its body modes and its "
+                         "wheel modes' damping, on the same vehicle and stops"),
 }
+REALISTIC = ("fs-realistic-passive", "fs-realistic-his")
 
 
 def derived_toml(name: str) -> str:
@@ -357,10 +629,22 @@ def derived_toml(name: str) -> str:
     lines += ["# Derived by hics_jax.study._targets; regenerate with `hics targets --write`",
               "# (docs/parameters.md, \"Like-for-like setups\"). Do not edit by hand.",
               "",
-              f'name = "{name}"', f'extends = "{base}"', "", f"[{model}]"]
+              f'name = "{name}"', f'extends = "{base}"']
+    if name in REALISTIC:
+        lines.append(f'vehicle = "vehicles/{REALISTIC_VEHICLE}.toml"')
+    lines += ["", f"[{model}]"]
     for k in keys:
         p = registry.lookup(k, model)[model]
-        lines.append(f'{p.toml_key} = "{float(p.get(setup))!r} {p.unit}"')
+        x = float(p.get(setup))
+        lines.append(f'{p.toml_key} = "{x!r} {p.unit}"' if p.unit else f"{p.toml_key} = {x!r}")
+    if setup.stops is not None:
+        st = setup.stops
+        lines += ["", "[stops]  # at the wheel station, from the static ride height"]
+        for k in ("gap_bump", "rate_bump", "gap_droop", "rate_droop"):
+            for ax in "fr":
+                unit = "m" if k.startswith("gap") else "N/m"
+                lines.append(f'{k}_{ax} = "{float(getattr(st, f"{k}_{ax}"))!r} {unit}"')
+        lines.append(f'ramp = "{float(st.ramp)!r} m"')
     d = design_summary(setup)
     lines += ["", "# Linearised result (hics modes):"]
     lines += [f"#   {k} = {v:.6g}" for k, v in d.items()]
@@ -368,10 +652,15 @@ def derived_toml(name: str) -> str:
 
 
 def write_builtins(folder: str | Path | None = None) -> list[Path]:
-    """Write the three derived built-ins' TOML files (default: the package's configs)."""
+    """Write the derived built-ins' TOML files and the realistic vehicle file (default: the
+    package's configs folder)."""
     folder = config_dir() if folder is None else Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = []
+    vehicle = folder / "vehicles" / f"{REALISTIC_VEHICLE}.toml"
+    vehicle.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(vehicle, realistic_vehicle_toml())
+    out.append(vehicle)
     for name in DERIVED:
         path = folder / f"{name}.toml"
         atomic_write_text(path, derived_toml(name))
