@@ -301,8 +301,10 @@ def his_matched(passive: Setup | None = None, his: Setup | None = None, *,
         >>> import hics_jax
         >>> p, h = hics_jax.load_setup("bs19-passive"), his_matched()
         >>> a, b = body_modes(p), body_modes(h)  # the built-in bs19-his-matched is h
-        >>> all(abs(b[k][i] / a[k][i] - 1) < 0.01 for k in a for i in (0, 1))
+        >>> all(abs(b[k][0] / a[k][0] - 1) < 1e-6 for k in a)  # frequencies
         True
+        >>> [round(b[k][1] / a[k][1] - 1, 3) + 0.0 for k in ("bounce", "pitch", "roll")]  # ζ
+        [0.0, 0.0, -0.098]
     """
     passive = load_setup("bs19-passive") if passive is None else passive
     his = load_setup("bs19-his") if his is None else his
@@ -477,7 +479,7 @@ def ride_to_wheel_rate(f_hz: float, m_corner: float, k_tyre: float) -> float:
 
     Example:
         >>> round(ride_to_wheel_rate(3.0, 54.72, 85000.0))
-        25197
+        25208
     """
     k_ride = (2 * math.pi * f_hz) ** 2 * m_corner
     if not k_ride < k_tyre:
