@@ -28,7 +28,25 @@ Factors (:func:`default_factors`; names of registry parameters may be added):
 - ``lap_smoothing``: the lap's accelerations smoothed over a window (the lap only);
 - ``cars``: the like-for-like pairs, ``matched`` (``bs19-passive`` against
   ``bs19-his-matched``) and ``targets`` (``bs19-passive-targets`` against
-  ``bs19-his-targets``).
+  ``bs19-his-targets``), and the car that could be built, ``realistic``
+  (``fs-realistic-passive`` against ``fs-realistic-his``);
+- ``a3_columns``: Table A3's pitch and roll columns swapped (``k_p`` with ``k_r`` and
+  ``c_p`` with ``c_r``; :func:`a3_columns`), against ``printed``;
+- ``aero_front_share``: the downforce's front share 0.44, 0.52, 0.56 (0.48, ``a2/(a1+a2)``,
+  is the baseline): the paper gives no aero balance;
+- ``stops``: ±25 mm bump and droop stops (the realistic car's, :data:`STOPS`) against none;
+- ``warp_damping``: the HIS warp damper ``matched`` to the passive car's wheel modes (ζ,
+  :func:`~hics_jax.study._targets.his_matched`) against ``none`` (the paper's 500 N s/m);
+- ``tyre_law``: the tyre's ``exact`` unilateral law against the ``smooth`` one;
+- ``gravity``: the body weight's moment in roll and pitch ``off`` (the paper's equations).
+
+Beyond one factor at a time, the **reading space** (:func:`reading_grid`): for each pair of
+:data:`PAIRS`, every combination of the four readings nobody can settle from the paper
+(``a3_columns`` × ``aero_front_share`` {0.44, 0.48, 0.52, 0.56} × ``stops`` ×
+``warp_damping``; ``a3_columns`` only for the paper's pair, whose HIS rates are Table A3's),
+and for the paper's pair also every one-factor level. ``"robustness"`` gives, per pair and
+claim, the share of that space where the claim holds, fails or stays undecided, and the
+readings that flip it (:func:`decide`).
 """
 
 from __future__ import annotations
@@ -50,11 +68,11 @@ from .. import _registry as registry
 from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_bytes, atomic_write_text, json_finite
-from ..engine import METRICS, RoadSpec, simulate
+from ..engine import METRICS, RoadSpec, simulate, simulate_setups
 from ..inputs._scenario import ConstantSpeed, Lap
 from ..sweep._digest import digest_of, file_sha256, flat_fields
-from ._claims import CLAIMS, evaluate_claim
-from ._targets import his_reading
+from ._claims import CLAIMS, EQUAL_BAND, evaluate_claim
+from ._targets import his_reading, warp_matched
 
 BASE_SETUPS = {"passive": "bs19-passive", "his": "bs19-his"}
 SCALES = (0.03, 0.1, 0.3, 3.0)
@@ -234,17 +252,197 @@ def road_factor(spec: str) -> Factor:
 
 
 def _cars() -> Factor:
-    pairs = (("bs19-passive", "bs19-his-matched"), ("bs19-passive-targets", "bs19-his-targets"))
+    names = ("matched", "targets", "realistic")
 
     def apply(v: Variant, i: int) -> Variant:
-        p, h = pairs[i]
+        p, h = PAIRS[names[i]]
         return dataclasses.replace(v, setups={"passive": load_setup(p), "his": load_setup(h)})
 
-    return Factor("cars", ("matched", "targets"), apply)
+    return Factor("cars", names, apply)
+
+
+# --- the readings nobody can settle from the paper ------------------------------------------
+
+PAIRS = {"paper": ("bs19-passive", "bs19-his"),
+         "matched": ("bs19-passive", "bs19-his-matched"),
+         "targets": ("bs19-passive-targets", "bs19-his-targets"),
+         "realistic": ("fs-realistic-passive", "fs-realistic-his")}
+A3_COLUMNS = ("printed", "swapped")
+AERO_SHARES = (0.44, 0.48, 0.52, 0.56)  # a2/(a1+a2) = 0.48 ± 0.08 of the balance
+STOPS_LEVELS = ("off", "on")
+WARP_LEVELS = ("none", "matched")
+WARP_NONE = 500.0  # N s/m: Table A3's c_w, the paper's warp damper
+READINGS = ("a3_columns", "aero_front_share", "stops", "warp_damping")
+# What the shipped cars of each pair read (the grid's baseline cell).
+PAIR_BASELINE = {
+    "paper": {"a3_columns": "printed", "aero_front_share": 0.48, "stops": "off",
+              "warp_damping": "none"},
+    "matched": {"aero_front_share": 0.48, "stops": "off", "warp_damping": "matched"},
+    "targets": {"aero_front_share": 0.48, "stops": "off", "warp_damping": "none"},
+    "realistic": {"aero_front_share": 0.48, "stops": "on", "warp_damping": "matched"},
+}
+
+
+def _stops_part():
+    """The ±25 mm stops of ``fs-realistic-passive`` (one part for every car that gets
+    stops): 25 mm free travel each way, a 5 mm ramp, 10x that car's rear wheel rate."""
+    return load_setup("fs-realistic-passive").stops
+
+
+def a3_columns(setup, reading: str | dict = "swapped"):
+    """Table A3's HIS unit columns, read as printed, with pitch and roll swapped, or by a
+    mapping ``{key: source key}`` (``{"k_p": "k_r", "k_r": "k_p"}``: the swap's stiffnesses).
+
+    The swap moves ``k_p``↔``k_r`` and ``c_p``↔``c_r``: it gives roll 6.0 Hz and pitch
+    3.3 Hz against the paper's 5.9 and 3.63 Hz (as printed: 4.0 and 4.9 Hz).
+
+    Raises:
+        InputError: a key that is no HIS unit rate, or a reading that leaves a unit without
+            stiffness (its ``k`` at 0 N/m), one line naming the key.
+
+    Example:
+        >>> import hics_jax
+        >>> h = hics_jax.load_setup("bs19-his")
+        >>> s = a3_columns(h, "swapped")
+        >>> float(s.suspension.k_p), float(s.suspension.k_r)
+        (587510.0, 3851000.0)
+        >>> a3_columns(h, {"k_r": "k_w"})
+        Traceback (most recent call last):
+        ...
+        hics_jax._errors.InputError: a3_columns: reading k_r from k_w leaves the roll unit without stiffness (his.k_r = 0 N/m)
+    """
+    if setup.model != "his":
+        return setup
+    if reading == "printed":
+        return setup
+    if reading == "swapped":
+        reading = {"k_p": "k_r", "k_r": "k_p", "c_p": "c_r", "c_r": "c_p"}
+    if not isinstance(reading, dict):
+        raise InputError(f"a3_columns: expected one of {', '.join(A3_COLUMNS)} or a "
+                         f"mapping, got {reading!r}")
+    rates = [f"{k}_{u}" for k in "kc" for u in "bprw"]
+    bad = [k for kv in reading.items() for k in kv if k not in rates]
+    if bad:
+        raise InputError(f"a3_columns: his.{bad[0]} is no HIS unit rate "
+                         f"(rates: {', '.join(rates)})")
+    old = {k: float(registry.get_value(setup, k)) for k in rates}
+    new = {k: old[src] for k, src in reading.items()}
+    unit = {"b": "bounce", "p": "pitch", "r": "roll"}
+    for k, v in new.items():
+        if k[0] == "k" and k[2] in unit and not v > 0:
+            raise InputError(f"a3_columns: reading {k} from {reading[k]} leaves the "
+                             f"{unit[k[2]]} unit without stiffness (his.{k} = {v:g} N/m)")
+    for k, v in new.items():
+        setup = registry.set_value(setup, k, np.asarray(v))
+    return setup
+
+
+def _with_vehicle(setups: dict, **changes) -> dict:
+    return {k: dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, **changes))
+            for k, s in setups.items()}
+
+
+@dataclass
+class _WarpCache:
+    """Matched warp dampers, solved once per HIS and passive car (a few seconds each)."""
+
+    solved: dict = field(default_factory=dict)
+
+    def matched(self, passive, his):
+        key = digest_of({"p": flat_fields(passive.nameless()),
+                         "h": flat_fields(his.nameless())})
+        if key not in self.solved:
+            from ._targets import wheel_mode_targets
+
+            warp = wheel_mode_targets(passive, his).get("wheel_warp")
+            if warp is not None and abs(warp["rel_diff"]) < 1e-6:
+                return his  # already matched (the shipped car): keep its digest
+            self.solved[key] = float(registry.get_value(warp_matched(passive, his), "c_w"))
+        return registry.set_value(his, "c_w", np.asarray(self.solved[key]))
+
+
+_WARP = _WarpCache()
+
+
+def apply_readings(v: Variant, readings: dict) -> Variant:
+    """The variant under the readings named (any of :data:`READINGS`); the rest as they are."""
+    setups = dict(v.setups)
+    if "a3_columns" in readings:
+        setups["his"] = a3_columns(setups["his"], readings["a3_columns"])
+    if "aero_front_share" in readings:
+        setups = _with_vehicle(setups, aero_front_share=np.asarray(
+            float(readings["aero_front_share"])))
+    if "stops" in readings:
+        st = {"off": None, "on": _stops_part()}
+        if readings["stops"] not in st:
+            raise InputError(f"stops: expected off or on, got {readings['stops']!r}")
+        setups = {k: dataclasses.replace(s, stops=st[readings["stops"]])
+                  for k, s in setups.items()}
+    if "warp_damping" in readings and setups["his"].model == "his":
+        w = readings["warp_damping"]
+        if w == "none":
+            setups["his"] = registry.set_value(setups["his"], "c_w", np.asarray(WARP_NONE))
+        elif w == "matched":
+            setups["his"] = _WARP.matched(setups["passive"], setups["his"])
+        else:
+            raise InputError(f"warp_damping: expected none or matched, got {w!r}")
+    return dataclasses.replace(v, setups=setups)
+
+
+def _reading_factor(name: str, values: tuple, labels: tuple[str, ...]) -> Factor:
+    return Factor(name, labels, lambda v, i: apply_readings(v, {name: values[i]}))
+
+
+def _tyre_law() -> Factor:
+    def apply(v: Variant, i: int) -> Variant:
+        out = {k: dataclasses.replace(s, tyre=dataclasses.replace(s.tyre, law="exact"))
+               for k, s in v.setups.items()}
+        return dataclasses.replace(v, setups=out)
+
+    return Factor("tyre_law", ("exact",), apply)
+
+
+def _gravity() -> Factor:
+    def apply(v: Variant, i: int) -> Variant:
+        return dataclasses.replace(v, setups={k: dataclasses.replace(s, body_gravity=False)
+                                              for k, s in v.setups.items()})
+
+    return Factor("gravity", ("off",), apply)
+
+
+def reading_grid(pair: str) -> list[dict]:
+    """Every combination of the four readings for one pair (a dict per cell); the paper's
+    pair has 32 cells (``a3_columns`` too), the derived pairs 16.
+
+    Example:
+        >>> len(reading_grid("paper")), len(reading_grid("realistic"))
+        (32, 16)
+        >>> reading_grid("matched")[0]
+        {'aero_front_share': 0.44, 'stops': 'off', 'warp_damping': 'none'}
+    """
+    if pair not in PAIRS:
+        raise InputError(f"pair {pair!r}: unknown (pairs: {', '.join(PAIRS)})")
+    axes = {"a3_columns": A3_COLUMNS, "aero_front_share": AERO_SHARES,
+            "stops": STOPS_LEVELS, "warp_damping": WARP_LEVELS}
+    names = [k for k in READINGS if k in PAIR_BASELINE[pair]]
+    cells = [{}]
+    for k in names:
+        cells = [{**c, k: x} for c in cells for x in axes[k]]
+    return cells
+
+
+def cell_label(pair: str, cell: dict) -> str:
+    """The readings of a cell that differ from the pair's shipped cars ("baseline": none)."""
+    base = PAIR_BASELINE[pair]
+    diff = [f"{k}={cell[k]:g}" if isinstance(cell[k], float) else f"{k}={cell[k]}"
+            for k in READINGS if k in cell and cell[k] != base[k]]
+    return ", ".join(diff) or "baseline"
 
 
 BUILTIN_FACTORS = ("his.c_r", "his.c_p", "his.c_b", "his.c_w", "his_reading", "his_area_split",
-                   "c_t", "tyre_contact", "tracks", "road_class", "lap_smoothing", "cars")
+                   "c_t", "tyre_contact", "tracks", "road_class", "lap_smoothing", "cars",
+                   "a3_columns", "aero_front_share", "stops", "warp_damping", "tyre_law",
+                   "gravity")
 
 
 def default_factors(out: Path, names: tuple[str, ...] | None = None) -> list[Factor]:
@@ -265,6 +463,12 @@ def default_factors(out: Path, names: tuple[str, ...] | None = None) -> list[Fac
         "c_t": lambda: _values_factor("c_t", "c_t", (100.0, 250.0, 500.0), "N*s/m"),
         "tyre_contact": _tyre_contact, "tracks": _tracks, "road_class": _road_class,
         "lap_smoothing": lambda: _lap_smoothing(out), "cars": _cars,
+        "a3_columns": lambda: _reading_factor("a3_columns", ("swapped",), ("swapped",)),
+        "aero_front_share": lambda: _reading_factor(
+            "aero_front_share", (0.44, 0.52, 0.56), ("0.44", "0.52", "0.56")),
+        "stops": lambda: _reading_factor("stops", ("on",), ("on",)),
+        "warp_damping": lambda: _reading_factor("warp_damping", ("matched",), ("matched",)),
+        "tyre_law": _tyre_law, "gravity": _gravity,
     }
     out_list = []
     for n in names or BUILTIN_FACTORS:
@@ -295,26 +499,218 @@ def _unit_key(setup, scenario, road: RoadSpec, seeds: int, master_seed: int) -> 
     return digest_of(parts)
 
 
+def _unit_bytes(res, seeds: int) -> bytes:
+    """A run's per-seed metrics and status; a pilot that failed is kept as such, so that the
+    level is *not evaluable* rather than judged on seeds no step was chosen for."""
+    buf = io.BytesIO()
+    rule = (res.step or {}).get("rule", "") if res is not None else "error"
+    if res is None:
+        metrics = np.full((len(METRICS), seeds), np.nan)
+        status = np.ones(seeds, np.int32)
+    else:
+        metrics = np.stack([np.asarray(res.metrics[k], np.float64) for k in METRICS])
+        status = np.asarray(res.status, np.int32)
+    np.savez(buf, metrics=metrics, status=status, rule=np.asarray(str(rule)))
+    return buf.getvalue()
+
+
 def _run_unit(setup, scenario, road, seeds: int, master_seed: int) -> bytes:
     res = simulate(setup, scenario, seeds, master_seed=master_seed, road=road, progress=False)
-    buf = io.BytesIO()
-    np.savez(buf, metrics=np.stack([np.asarray(res.metrics[k], np.float64) for k in METRICS]),
-             status=np.asarray(res.status, np.int32))
-    return buf.getvalue()
+    return _unit_bytes(res, seeds)
+
+
+def _run_group(units: list, scenario, road, seeds: int, master_seed: int) -> list[bytes]:
+    """Several setups on one scenario, road and seeds: ONE ``simulate_setups`` call (the
+    roads generated once, the engine free to batch setups that share a model structure).
+    A call that fails falls back to one run per setup, and a setup whose run fails is kept
+    as a unit of failed seeds (so not evaluable), never as a verdict."""
+    try:
+        runs = simulate_setups(list(units), scenario, seeds, master_seed=master_seed,
+                               road=road, progress=False)
+        return [_unit_bytes(r, seeds) for r in runs]
+    except Exception:  # noqa: BLE001 - one bad setup must not stop the others
+        out = []
+        for u in units:
+            try:
+                out.append(_run_unit(u, scenario, road, seeds, master_seed))
+            except Exception:  # noqa: BLE001
+                out.append(_unit_bytes(None, seeds))
+        return out
 
 
 def _load_unit(path: Path) -> tuple[dict[str, np.ndarray], int]:
     """A unit's metrics, NaN on failed seeds, and how many seeds went unstable unflagged.
 
     A seed whose bounce RMS exceeds :data:`IMPLAUSIBLE_BOUNCE` diverged although the solver
-    reported success; it is counted as failed (NaN), not as data, and reported.
+    reported success; it is counted as failed (NaN), not as data, and reported. A unit whose
+    pilot failed has every seed failed.
     """
     with np.load(path) as z:
         bounce = z["metrics"][METRICS.index("bounce_rms")]
         unstable = (z["status"] == 0) & ~(bounce <= IMPLAUSIBLE_BOUNCE)
         ok = (z["status"] == 0) & ~unstable
+        if "rule" in z.files and str(z["rule"]) in ("pilot failed", "error"):
+            ok = np.zeros_like(ok)
         return ({k: np.where(ok, z["metrics"][i], np.nan) for i, k in enumerate(METRICS)},
                 int(unstable.sum()))
+
+
+# --- the reading space: shares, flips and power ----------------------------------------------
+
+SPREAD_CLAIMS = ("C3", "C5")  # the "less spread" / "more consistent" halves
+SPREAD_BAND = 0.10  # the spread ratio's 95% interval asked for: ±10 %
+
+
+def _decide_check(ch: dict) -> str:
+    """One check: ``holds`` (its rule passed), ``fails`` (its interval shows the opposite, or
+    a practical equality within ±10 % where a difference was claimed), else ``undecided``."""
+    if ch["passed"]:
+        return "holds"
+    lo, hi = ch["rel_ci95"]
+    equal = -EQUAL_BAND < lo and hi < EQUAL_BAND
+    test = ch["test"]
+    if test == "about equal":
+        out = lo >= EQUAL_BAND or hi <= -EQUAL_BAND
+    elif test == "HIS greater":
+        out = ch["diff_ci95"][1] < 0 or equal
+    elif test == "HIS smaller":
+        out = ch["diff_ci95"][0] > 0 or equal
+    else:  # HIS less spread
+        slo, shi = ch["spread_ratio_ci95"]
+        out = slo > 1 or (1 - SPREAD_BAND < slo and shi < 1 + SPREAD_BAND)
+    return "fails" if out else "undecided"
+
+
+def decide(claim: dict) -> str:
+    """A claim's outcome at one reading: ``holds`` when every check holds, ``fails`` when a
+    check fails (:func:`_decide_check`), else ``undecided`` (not evaluable included).
+
+    Example:
+        >>> ch = {"test": "HIS greater", "passed": False, "rel_ci95": [-0.3, -0.2],
+        ...       "diff_ci95": [-0.02, -0.01], "spread_ratio_ci95": [0.8, 1.2]}
+        >>> decide({"holds": False, "checks": [ch]})
+        'fails'
+        >>> decide({"holds": False, "checks": [{**ch, "diff_ci95": [-0.01, 0.01],
+        ...                                     "rel_ci95": [-0.2, 0.2]}]})
+        'undecided'
+    """
+    if claim["holds"] is None or not claim["checks"]:
+        return "undecided"
+    got = [_decide_check(ch) for ch in claim["checks"]]
+    return "fails" if "fails" in got else "holds" if all(g == "holds" for g in got) else \
+        "undecided"
+
+
+def _pair_space(pair: str, cells: list[dict], fs: list[Factor], claims: dict) -> list:
+    """``[(label, claims)]``: the pair's reading points, its shipped cars first. The paper's
+    pair adds every one-factor level (``cars``, which changes the pair, aside)."""
+    pts = [(cell_label(pair, c), claims[(f"grid:{pair}", j)]) for j, c in enumerate(cells)]
+    pts.sort(key=lambda x: x[0] != "baseline")
+    if pair == "paper":
+        seen = {lab for lab, _ in pts}
+        for f in fs:
+            if f.name == "cars":
+                continue
+            for i, lev in enumerate(f.levels):
+                lab = f"{f.name}={lev}"
+                if lab not in seen:
+                    seen.add(lab)
+                    pts.append((lab, claims[(f.name, i)]))
+    return pts
+
+
+def robustness(points: list) -> dict:
+    """Per claim: the shares of the reading points where it holds, fails and is undecided,
+    and the points whose decided outcome is the opposite of the shipped cars' (the first
+    point). Each point counts once.
+
+    Example:
+        >>> c = lambda ok: {"C1": {"holds": ok, "checks": [{"test": "about equal",
+        ...     "passed": ok, "rel_ci95": [0.0, 0.05] if ok else [0.2, 0.3],
+        ...     "diff_ci95": [0, 1], "spread_ratio_ci95": [1, 1]}]}}
+        >>> r = robustness([("baseline", c(True)), ("stops=on", c(False)), ("x", c(True))])
+        >>> r["C1"]["holds"], r["C1"]["fails"], r["C1"]["flipped_by"]
+        (0.6667, 0.3333, ['stops=on'])
+    """
+    out = {}
+    for cid in points[0][1]:
+        got = [(lab, decide(cl[cid])) for lab, cl in points]
+        base = got[0][1]
+        n = len(got)
+        out[cid] = {k: round(sum(g == k for _, g in got) / n, 4)
+                    for k in ("holds", "fails", "undecided")}
+        out[cid]["flipped_by"] = [lab for lab, g in got[1:] if "undecided" not in (g, base)
+                                  and g != base]
+        out[cid]["baseline"] = base
+        out[cid]["points"] = n
+    return out
+
+
+def spread_power(claims: dict, seeds: int) -> dict:
+    """For the spread halves (C3, C5) at a pair's shipped cars: the spread ratio, its 95%
+    interval's relative half-width, and the seeds a ±10 % interval needs (the half-width
+    falls as ``1/sqrt(n)``: ``n* = n (h / 0.10)²``); ``"underpowered"`` when fewer ran.
+
+    Example:
+        >>> ch = {"test": "HIS less spread", "spread_ratio": 0.8,
+        ...       "spread_ratio_ci95": [0.64, 0.96]}
+        >>> spread_power({"C3": {"holds": True, "checks": [ch]}}, 12)["C3"]
+        {'spread_ratio': 0.8, 'rel_halfwidth': 0.2, 'seeds': 12, 'seeds_needed': 48, 'underpowered': True}
+    """
+    out = {}
+    for cid in SPREAD_CLAIMS:
+        c = claims.get(cid)
+        ch = next((x for x in (c or {}).get("checks", []) if x["test"] == "HIS less spread"),
+                  None)
+        if ch is None or not all(map(math.isfinite, [ch["spread_ratio"],
+                                                     *ch["spread_ratio_ci95"]])):
+            out[cid] = {"spread_ratio": None, "rel_halfwidth": None, "seeds": seeds,
+                        "seeds_needed": None, "underpowered": True}
+            continue
+        lo, hi = ch["spread_ratio_ci95"]
+        h = (hi - lo) / (2 * ch["spread_ratio"])
+        need = max(3, math.ceil(seeds * (h / SPREAD_BAND) ** 2 - 1e-9))
+        out[cid] = {"spread_ratio": round(ch["spread_ratio"], 4), "rel_halfwidth": round(h, 4),
+                    "seeds": seeds, "seeds_needed": need, "underpowered": seeds < need}
+    return out
+
+
+def _robustness_markdown(rob: dict, power: dict, space: dict, seeds: int) -> str:
+    lines = ["", "# Robustness over the reading space", "",
+             f"Seeds per run: {seeds}. Each pair's reading space is every combination of the "
+             "readings the paper leaves open: Table A3's pitch/roll columns (printed or "
+             "swapped; the paper's pair only), the aero front share (0.44, 0.48, 0.52, "
+             "0.56), ±25 mm stops (off, on) and the warp damper (none, matched). The "
+             "paper's pair adds every one-factor level above. A claim *holds* where every "
+             "check passes, *fails* where a check's interval shows the opposite (or an "
+             "equality within ±10 % where a difference is claimed), and is *undecided* "
+             "otherwise (not evaluable included). Flipped by: the readings whose decided "
+             "outcome is the opposite of the shipped cars'.", ""]
+    for pr, r in rob.items():
+        lines += [f"## {pr}: {PAIRS[pr][0]} against {PAIRS[pr][1]} "
+                  f"({len(space[pr])} readings)", "",
+                  "| claim | shipped cars | holds | fails | undecided | flipped by |",
+                  "|---|---|---|---|---|---|"]
+        for cid, c in r.items():
+            fl = c["flipped_by"]
+            shown = "; ".join(fl[:6]) + (f"; and {len(fl) - 6} more" if len(fl) > 6 else "")
+            lines.append(f"| {cid} ({CLAIMS[cid][1]}) | {c['baseline']} | "
+                         f"{100 * c['holds']:.0f}% | {100 * c['fails']:.0f}% | "
+                         f"{100 * c['undecided']:.0f}% | {shown or '—'} |")
+        lines.append("")
+    lines += ["## Seeds the spread halves need", "",
+              "The spread ratio's 95% interval at the shipped cars, and the seeds a ±10% "
+              "interval needs (the half-width falls as 1/sqrt(n)). Underpowered: fewer ran.",
+              "", "| pair | claim | spread ratio | half-width | seeds | needed | verdict |",
+              "|---|---|---|---|---|---|---|"]
+    for pr, pw in power.items():
+        for cid, x in pw.items():
+            hw = "—" if x["rel_halfwidth"] is None else f"±{100 * x['rel_halfwidth']:.0f}%"
+            sr = "—" if x["spread_ratio"] is None else f"{x['spread_ratio']:.3f}"
+            lines.append(f"| {pr} | {cid} | {sr} | {hw} | {x['seeds']} | "
+                         f"{x['seeds_needed'] or '—'} | "
+                         f"{'underpowered' if x['underpowered'] else 'powered'} |")
+    return "\n".join(lines) + "\n"
 
 
 def _log(msg: str, quiet: bool) -> None:
@@ -334,6 +730,7 @@ def sensitivity(
     quiet: bool = False,
     figures: bool = True,
     wait_timeout: float = 3600.0,
+    pairs: tuple[str, ...] | None = None,
 ) -> dict:
     """Run the one-factor-at-a-time study and write its table and figures to ``out``.
 
@@ -349,10 +746,14 @@ def sensitivity(
             the rest and assembles.
         quiet: no progress on stderr.
         figures: write the tornado figures.
+        pairs: the pairs whose reading grid is run (default all of :data:`PAIRS`; ``()``
+            for the one-factor study alone).
 
     Returns:
         ``{"baseline": {claim: verdict}, "factors": [{"name", "levels"}], "verdicts":
-        {claim: {factor: [verdict per level]}}, ...}`` with the files written.
+        {claim: {factor: [verdict per level]}}, "robustness": {pair: {claim: {"holds",
+        "fails", "undecided", "flipped_by"}}}, "power": {pair: {claim: ...}}, ...}`` with the
+        files written.
 
     Raises:
         InputError: an unknown factor (one line, naming it), or fewer than 3 seeds.
@@ -370,11 +771,21 @@ def sensitivity(
     out = Path(out)
     (out / "units").mkdir(parents=True, exist_ok=True)
     fs = default_factors(out, factors)
+    pairs = tuple(PAIRS) if pairs is None else tuple(pairs)
+    for pr in pairs:
+        if pr not in PAIRS:
+            raise InputError(f"pairs: unknown pair {pr!r} (pairs: {', '.join(PAIRS)})")
     base = _baseline(scenarios)
-    # Every variant of the study: the baseline, then each factor's levels.
+    # Every variant of the study: the baseline, then each factor's levels, then each pair's
+    # reading grid (the paper's pair's baseline cell is the baseline itself).
     variants: list[tuple[str, int, Variant]] = [("baseline", 0, base)]
     for f in fs:
         variants += [(f.name, i, f.apply(base, i)) for i in range(len(f.levels))]
+    grids = {pr: reading_grid(pr) for pr in pairs}
+    for pr, cells in grids.items():
+        pv = dataclasses.replace(base, setups={m: load_setup(n) for m, n in
+                                               zip(("passive", "his"), PAIRS[pr], strict=True)})
+        variants += [(f"grid:{pr}", j, apply_readings(pv, c)) for j, c in enumerate(cells)]
     # Its units, deduplicated by content.
     keys: dict[tuple[str, int, str, str], str] = {}
     units: dict[str, tuple] = {}
@@ -389,13 +800,24 @@ def sensitivity(
     todo = [k for k in mine if not (out / "units" / f"{k}.npz").exists()]
     _log(f"{len(variants)} variants, {len(units)} distinct runs ({len(todo)} to compute, "
          f"{seeds} seeds each)", quiet)
-    for j, k in enumerate(todo):
-        s, sc, road = units[k]
+    # One simulate_setups call per (scenario, road): the seam through which the engine's
+    # batching of setups reaches the study. Each unit is still written alone (resumable).
+    groups: dict[str, list[str]] = {}
+    for k in todo:
+        _, sc, road = units[k]
+        groups.setdefault(digest_of({"scenario": _scenario_parts(sc),
+                                     "road": flat_fields(road)}), []).append(k)
+    done = 0
+    for gk in sorted(groups, key=lambda g: groups[g][0]):
+        ks = groups[gk]
+        _, sc, road = units[ks[0]]
         t1 = time.perf_counter()
-        atomic_write_bytes(out / "units" / f"{k}.npz", _run_unit(s, sc, road, seeds,
-                                                                 master_seed))
-        _log(f"run {j + 1}/{len(todo)}: {s.name} on {sc.name}, class {road.iso_class}"
-             f"{', coherent' if road.track_width else ''} "
+        blobs = _run_group([units[k][0] for k in ks], sc, road, seeds, master_seed)
+        for k, blob in zip(ks, blobs, strict=True):
+            atomic_write_bytes(out / "units" / f"{k}.npz", blob)
+        done += len(ks)
+        _log(f"runs {done}/{len(todo)}: {len(ks)} setups on {sc.name}, class "
+             f"{road.iso_class}{', coherent' if road.track_width else ''} "
              f"({time.perf_counter() - t1:.1f} s)", quiet)
     summary = {"out": str(out), "seeds": seeds, "runs_total": len(units),
                "runs_computed": len(todo), "process_id": process_id,
@@ -418,8 +840,20 @@ def sensitivity(
         claims[(fname, i)] = level_claims({k: d for k, (d, _) in loaded.items()})
         implausible[(fname, i)] = [f"{scen} {model} ({n} of {seeds} seeds)"
                                    for (scen, model), (_, n) in loaded.items() if n]
-    result = _assemble(out, fs, claims, seeds, figures)
-    result.update(_level_notes(out, fs, [(f, i) for f, i, _ in variants], claims, implausible))
+    oat = [(f, i) for f, i, _ in variants if not f.startswith("grid:")]
+    result = _assemble(out, fs, {k: claims[k] for k in oat}, seeds, figures)
+    result.update(_level_notes(out, fs, oat, claims, implausible))
+    space = {pr: _pair_space(pr, grids[pr], fs, claims) for pr in pairs}
+    result["robustness"] = {pr: robustness(pts) for pr, pts in space.items()}
+    result["reading_space"] = {pr: [lab for lab, _ in pts] for pr, pts in space.items()}
+    result["power"] = {pr: spread_power(pts[0][1], seeds) for pr, pts in space.items()}
+    result["grid_not_evaluable"] = {
+        f"{pr} {lab}": {cid: c["not_evaluable"] for cid, c in cl.items() if c["holds"] is None}
+        for pr, pts in space.items() for lab, cl in pts
+        if any(c["holds"] is None for c in cl.values())}
+    path = out / "sensitivity.md"
+    atomic_write_text(path, path.read_text() + _robustness_markdown(
+        result["robustness"], result["power"], space, seeds))
     result.update(summary)
     result["wall_time_s"] = time.perf_counter() - t0
     atomic_write_text(out / "sensitivity.json", json.dumps(json_finite(result), indent=1))
@@ -621,5 +1055,6 @@ def _tornados(folder: Path, fs, base, effects, flips) -> list[Path]:
     return paths
 
 
-__all__ = ["BUILTIN_FACTORS", "Factor", "default_factors", "road_factor", "scale_factor",
-           "sensitivity"]
+__all__ = ["BUILTIN_FACTORS", "PAIRS", "Factor", "a3_columns", "apply_readings", "decide",
+           "default_factors", "reading_grid", "road_factor", "robustness", "scale_factor",
+           "sensitivity", "spread_power"]

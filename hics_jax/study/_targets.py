@@ -334,6 +334,30 @@ def his_matched(passive: Setup | None = None, his: Setup | None = None, *,
     return _with(his, dict(zip(names, x, strict=True)), name)
 
 
+def warp_matched(passive: Setup, his: Setup) -> Setup:
+    """The HIS with only its warp damper ``c_w`` solved, so that its warp wheel mode has the
+    passive car's MAC-weighted wheel-mode ζ (:func:`wheel_mode_targets`); every other rate
+    is kept (``hics sensitivity``'s ``warp_damping = matched`` on any HIS).
+
+    Example:
+        >>> import hics_jax
+        >>> p, h = hics_jax.load_setup("bs19-passive"), hics_jax.load_setup("bs19-his")
+        >>> t = wheel_mode_targets(p, warp_matched(p, h))["wheel_warp"]
+        >>> abs(t["rel_diff"]) < 1e-6
+        True
+    """
+    pw = [(_wheel_part(m.shape), m.damping_ratio) for m in modes(passive)
+          if m.label.startswith("wheel")]
+
+    def residual(x):
+        return np.array([_warp_residual(pw, _with(his, {"c_w": x[0]}, his.name))])
+
+    m_w, k_t = float(passive.vehicle.m_f), float(passive.vehicle.k_tf)
+    x0 = float(his.suspension.mr_f) ** 2 * 4 * damping_from_ratio(0.27, k_t, m_w)
+    c_w = _solve(residual, np.array([x0]), f"{his.name} warp damping")
+    return _with(his, {"c_w": c_w[0]}, his.name)
+
+
 # Body coordinate (x, phi, theta) of each HIS unit's own mode, and the unit's index.
 _UNIT_OF_MODE = {"bounce": (0, 0), "roll": (1, 2), "pitch": (2, 1)}
 
@@ -724,6 +748,7 @@ __all__ = [
     "BODY_MODES",
     "DERIVED",
     "ZETA_TARGET",
+    "body_mode_mac",
     "body_modes",
     "derived_toml",
     "design_summary",
@@ -731,9 +756,14 @@ __all__ = [
     "his_matched",
     "his_reading",
     "his_targets",
+    "like_for_like",
     "passive_targets",
+    "realistic_his",
+    "realistic_passive",
     "pitch_gradient",
     "stiffness_reading_table",
     "unit_modal_mass",
+    "warp_matched",
+    "wheel_mode_targets",
     "write_builtins",
 ]
