@@ -439,6 +439,9 @@ def cell_label(pair: str, cell: dict) -> str:
     return ", ".join(diff) or "baseline"
 
 
+# The factors that are readings of the paper (docs/parameters.md lists each as a choice).
+READING_FACTORS = ("a3_columns", "aero_front_share", "stops", "warp_damping", "tyre_law",
+                   "gravity", "his_reading", "tyre_contact", "c_t", "tracks")
 BUILTIN_FACTORS = ("his.c_r", "his.c_p", "his.c_b", "his.c_w", "his_reading", "his_area_split",
                    "c_t", "tyre_contact", "tracks", "road_class", "lap_smoothing", "cars",
                    "a3_columns", "aero_front_share", "stops", "warp_damping", "tyre_law",
@@ -603,13 +606,15 @@ def decide(claim: dict) -> str:
 
 def _pair_space(pair: str, cells: list[dict], fs: list[Factor], claims: dict) -> list:
     """``[(label, claims)]``: the pair's reading points, its shipped cars first. The paper's
-    pair adds every one-factor level (``cars``, which changes the pair, aside)."""
+    pair adds every one-factor level of a reading (:data:`READING_FACTORS`): the damper
+    scalings, road classes and lap smoothing change the car or its input, not how the paper
+    is read, and stay in the one-factor table only."""
     pts = [(cell_label(pair, c), claims[(f"grid:{pair}", j)]) for j, c in enumerate(cells)]
     pts.sort(key=lambda x: x[0] != "baseline")
     if pair == "paper":
         seen = {lab for lab, _ in pts}
         for f in fs:
-            if f.name == "cars":
+            if f.name not in READING_FACTORS:
                 continue
             for i, lev in enumerate(f.levels):
                 lab = f"{f.name}={lev}"
@@ -731,6 +736,7 @@ def sensitivity(
     figures: bool = True,
     wait_timeout: float = 3600.0,
     pairs: tuple[str, ...] | None = None,
+    max_batch: int | None = None,
 ) -> dict:
     """Run the one-factor-at-a-time study and write its table and figures to ``out``.
 
@@ -748,6 +754,9 @@ def sensitivity(
         figures: write the tornado figures.
         pairs: the pairs whose reading grid is run (default all of :data:`PAIRS`; ``()``
             for the one-factor study alone).
+        max_batch: at most this many setups per ``simulate_setups`` call (default: a whole
+            group, one call per scenario and road); smaller saves finished units sooner,
+            so that a killed run loses less.
 
     Returns:
         ``{"baseline": {claim: verdict}, "factors": [{"name", "levels"}], "verdicts":
@@ -807,9 +816,15 @@ def sensitivity(
         _, sc, road = units[k]
         groups.setdefault(digest_of({"scenario": _scenario_parts(sc),
                                      "road": flat_fields(road)}), []).append(k)
-    done = 0
+    batches = []
     for gk in sorted(groups, key=lambda g: groups[g][0]):
-        ks = groups[gk]
+        # setups of one model structure side by side, so that a batch shares its programs
+        ks = sorted(groups[gk], key=lambda k: (units[k][0].model, units[k][0].stops is None,
+                                                units[k][0].tyre.law, k))
+        step = max_batch or len(ks)
+        batches += [ks[i:i + step] for i in range(0, len(ks), step)]
+    done = 0
+    for ks in batches:
         _, sc, road = units[ks[0]]
         t1 = time.perf_counter()
         blobs = _run_group([units[k][0] for k in ks], sc, road, seeds, master_seed)
