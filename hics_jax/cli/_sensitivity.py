@@ -8,7 +8,8 @@ from ._common import positive_int
 
 NAME = "sensitivity"
 HELP = ("every claim's verdict (C1-C7) under one-factor-at-a-time changes of dampings, "
-        "readings, tyres, roads and lap input; table, Markdown and a tornado figure per claim")
+        "readings, tyres, roads and lap input, and its share of the reading space per pair "
+        "(robustness); table, Markdown and a tornado figure per claim")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -23,6 +24,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--process-id", type=positive_int("--process-id", 0), default=0)
     p.add_argument("--num-processes", type=positive_int("--num-processes"), default=1)
     p.add_argument("--no-figures", action="store_true", help="skip the tornado figures")
+    p.add_argument("--pairs", default=None,
+                   help="comma-separated pairs whose reading grid is run (default all: "
+                        "paper,matched,targets,realistic; 'none' for the one-factor study "
+                        "alone)")
+    p.add_argument("--max-batch", type=positive_int("--max-batch"), default=None,
+                   help="at most this many setups per batched engine call (default: one "
+                        "call per scenario and road)")
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -32,14 +40,17 @@ def run(args: argparse.Namespace) -> dict:
     if args.process_id >= args.num_processes:
         raise InputError(f"--process-id: must be < --num-processes ({args.num_processes}), "
                          f"got {args.process_id}")
+    pairs = None if args.pairs is None else () if args.pairs == "none" else tuple(
+        x.strip() for x in args.pairs.split(","))
     try:
-        return sensitivity(args.out, args.seeds,
+        return sensitivity(args.out, args.seeds, pairs=pairs, max_batch=args.max_batch,
                            factors=tuple(args.factor) if args.factor else None,
                            master_seed=args.master_seed, process_id=args.process_id,
                            num_processes=args.num_processes, figures=not args.no_figures,
                            quiet=False)
     except InputError as err:
         msg = str(err)
+        msg = msg.replace("pairs: ", "--pairs: ", 1) if msg.startswith("pairs:") else msg
         raise InputError(msg.replace("sensitivity factor", "--factor", 1)) from None
 
 
@@ -59,5 +70,13 @@ def render(payload: dict) -> str:
     for k, bad in payload.get("not_evaluable", {}).items():
         lines.append(f"not evaluable at {k} (fewer than 2 seeds succeeded on both cars): "
                      f"{', '.join(bad)}")
+    for pr, rob in payload.get("robustness", {}).items():
+        lines.append(f"reading space, {pr} ({len(payload['reading_space'][pr])} readings): "
+                     "holds / fails / undecided")
+        for cid, c in rob.items():
+            under = payload["power"][pr].get(cid, {}).get("underpowered")
+            lines.append(f"  {cid:<4}{100 * c['holds']:>5.0f}%{100 * c['fails']:>6.0f}%"
+                         f"{100 * c['undecided']:>6.0f}%  flipped by {len(c['flipped_by'])}"
+                         f"{'  (spread half underpowered)' if under else ''}")
     lines.append(f"wrote {payload['out']}/sensitivity.md")
     return "\n".join(lines)

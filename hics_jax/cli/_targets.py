@@ -5,13 +5,13 @@ from __future__ import annotations
 import argparse
 
 NAME = "targets"
-HELP = ("derive bs19-his-matched, bs19-his-targets and bs19-passive-targets "
-        "(docs/parameters.md); --write regenerates their TOML files")
+HELP = ("derive bs19-his-matched, bs19-his-targets, bs19-passive-targets and the "
+        "fs-realistic pair (docs/parameters.md); --write regenerates their TOML files")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--write", action="store_true",
-                   help="write the three TOML files into the package's configs folder")
+                   help="write the derived TOML files into the package's configs folder")
     p.add_argument("--out", default=None, help="write them into this folder instead")
 
 
@@ -25,6 +25,11 @@ def run(args: argparse.Namespace) -> dict:
     for name, (_, fn, _, _) in T.DERIVED.items():
         payload["setups"][name] = T.design_summary(fn())
     payload["eq30_readings"] = T.stiffness_reading_table()
+    # What each matched HIS matches, and by how much it misses the rest (docs/parameters.md)
+    payload["like_for_like"] = {
+        h: T.like_for_like(load_setup(p), load_setup(h))
+        for p, h in (("bs19-passive", "bs19-his-matched"),
+                     ("fs-realistic-passive", "fs-realistic-his"))}
     if args.write or args.out:
         payload["written"] = [str(p) for p in T.write_builtins(args.out)]
     return payload
@@ -44,6 +49,12 @@ def render(payload: dict) -> str:
     for r in payload["eq30_readings"]:
         lines.append(f"  {r['unit']:<7} c = {r['c']:>9.0f} N s/m: zeta {r['zeta_n_per_m']:.4g} "
                      f"(k in N/m), {r['zeta_n_per_mm']:.4g} (k in N/mm)")
+    for h, r in payload.get("like_for_like", {}).items():
+        mac = ", ".join(f"{k} {v:.3f}" for k, v in r["mode_shape_mac"].items())
+        lines.append(f"{h}: body mode shapes' MAC against the passive car: {mac}")
+        for k, w in r["wheel_modes"].items():
+            lines.append(f"  {k:<18} zeta {w['zeta']:.3f} against {w['target_zeta']:.3f} "
+                         f"({100 * w['rel_diff']:+.1f}%)")
     for p in payload.get("written", []):
         lines.append(f"wrote {p}")
     return "\n".join(lines)
