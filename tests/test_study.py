@@ -126,7 +126,7 @@ def test_reproduce_end_to_end(tmp_path, monkeypatch):
     for f in expected:
         assert (out / f).is_file() and (out / f).stat().st_size > 0, f
     # the like-for-like verdicts, and the lap split into manoeuvres and road
-    assert sorted(summary["claims_like_for_like"]) == ["matched", "targets"]
+    assert sorted(summary["claims_like_for_like"]) == ["matched", "realistic", "targets"]
     assert all(len(v) == 7 for v in summary["claims_like_for_like"].values())
     dec = summary["lap_decomposition"]["his"]
     assert {"roll_rel_rms", "pitch_rel_rms", "wheel_road_FL_rms"} <= set(dec)

@@ -27,7 +27,9 @@ from ._figures import plot_dampers, plot_delay, plot_rms_over_seeds, plot_time_r
 SETUPS = {"passive": "bs19-passive", "his": "bs19-his"}
 # The like-for-like pairs (docs/parameters.md): the same study, claims only.
 LIKE_FOR_LIKE = {"matched": {"passive": "bs19-passive", "his": "bs19-his-matched"},
-                 "targets": {"passive": "bs19-passive-targets", "his": "bs19-his-targets"}}
+                 "targets": {"passive": "bs19-passive-targets", "his": "bs19-his-targets"},
+                 # a car that could be built (docs/parameters.md), matched in all its modes
+                 "realistic": {"passive": "fs-realistic-passive", "his": "fs-realistic-his"}}
 # Paper's Tables A2/A3, with docs/parameters.md's reading of the swapped roll/pitch of Table A2.
 PAPER_MODES = {
     "passive": {"bounce": 1.76, "roll": 5.9, "pitch": 1.9, "warp": 1.9},
@@ -123,7 +125,8 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
         quiet: no progress on stderr.
         like_for_like: also judge the claims on the like-for-like pairs (``bs19-passive``
             against ``bs19-his-matched``; ``bs19-passive-targets`` against
-            ``bs19-his-targets``) on the same seeds, for the claim-by-claim table.
+            ``bs19-his-targets``) and the realistic pair (``fs-realistic-passive`` against
+            ``fs-realistic-his``) on the same seeds, for the claim-by-claim table.
         sensitivity: a ``sensitivity.json`` of ``hics sensitivity`` (or its folder), whose
             factors that flip each verdict the claim-by-claim table then names.
 
@@ -287,7 +290,9 @@ def _claim_by_claim(claims: dict, others: dict, flips: dict | None) -> list[str]
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Pairs: matched = bs19-passive against bs19-his-matched (the same bounce, "
               "pitch and roll modes); targets = bs19-passive-targets against bs19-his-targets "
-              "(the paper's design targets; docs/parameters.md). The same seeds and the same "
+              "(the paper's design targets; docs/parameters.md); realistic = "
+              "fs-realistic-passive against fs-realistic-his (a car that could be built: ride "
+              "3.0/3.3 Hz, +-25 mm stops; docs/parameters.md). The same seeds and the same "
               "paired rules for every pair."]
     return lines
 
