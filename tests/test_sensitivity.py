@@ -227,3 +227,9 @@ def test_a_small_reading_grid_runs_grouped_and_reports_robustness(tmp_path, monk
     assert saved["robustness"] == json.loads(json.dumps(s["robustness"]))
     assert "# Robustness over the reading space" in (tmp_path / "out" /
                                                      "sensitivity.md").read_text()
+
+
+def test_an_unknown_pair_is_refused_naming_the_option(capsys):
+    assert main(["sensitivity", "--pairs", "paper,bogus", "--seeds", "3", "--json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--pairs" in err and "bogus" in err and len(err.splitlines()) == 1

@@ -1,0 +1,68 @@
+"""Issue 39: the wall time of ``hics sensitivity`` from empty caches.
+
+Runs ``hics sensitivity`` in a fresh process with an empty persistent compile cache
+(``HICS_CACHE_DIR`` in a temporary directory) and an empty output folder, so that every
+unit is solved and every program compiled, and writes the wall time, the number of runs
+and the machine's load to ``benchmarks/results/sensitivity_wall_<tag>.json``.
+
+    python benchmarks/sensitivity_wall.py --seeds 12                     # the default study
+    python benchmarks/sensitivity_wall.py --seeds 6 --robustness-only    # the reading space
+
+``--robustness-only`` runs the readings (``READING_FACTORS``) and every pair's grid, not
+the damper scalings, road classes and lap smoothing (the robustness run of
+docs/reproduction.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=12)
+    ap.add_argument("--robustness-only", action="store_true")
+    ap.add_argument("--pairs", default=None)
+    ap.add_argument("--max-batch", type=int, default=None)
+    ap.add_argument("--tag", default=time.strftime("%d%b_%H%M").lower())
+    args = ap.parse_args()
+    sys.path.insert(0, str(HERE.parent))
+    from hics_jax.study._sensitivity import READING_FACTORS
+
+    with tempfile.TemporaryDirectory() as cache, tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-m", "hics_jax.cli", "sensitivity", "--seeds",
+               str(args.seeds), "--out", out, "--no-figures", "--json"]
+        if args.robustness_only:
+            cmd += [x for f in READING_FACTORS for x in ("--factor", f)]
+        if args.pairs:
+            cmd += ["--pairs", args.pairs]
+        if args.max_batch:
+            cmd += ["--max-batch", str(args.max_batch)]
+        env = dict(os.environ, HICS_CACHE_DIR=cache)
+        load0 = os.getloadavg()
+        t0 = time.perf_counter()
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if p.returncode != 0:
+            raise SystemExit(p.stderr[-3000:])
+        res = json.loads(p.stdout)
+    row = {"seeds": args.seeds, "robustness_only": args.robustness_only, "wall_s": wall,
+           "runs_total": res["runs_total"], "cpu_count": os.cpu_count(),
+           "loadavg_before": load0, "loadavg_after": os.getloadavg(),
+           "command": " ".join(cmd[1:]).replace(out, "OUT")}
+    path = HERE / "results" / f"sensitivity_wall_{args.tag}.json"
+    path.write_text(json.dumps(row, indent=1))
+    print(json.dumps(row, indent=1))
+
+
+if __name__ == "__main__":
+    main()
