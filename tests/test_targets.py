@@ -123,7 +123,7 @@ def test_matched_his_wheel_modes_are_damped_like_the_passive_cars(pair):
     assert zeta < 0.3 * target
     # the report agrees with this check, and names what stays different: the shapes
     r = T.like_for_like(p, h)
-    for label, (zeta, target) in got.items():
+    for label, (_, target) in got.items():
         assert r["wheel_modes"][label]["target_zeta"] == pytest.approx(target, rel=1e-9)
     assert r["mode_shape_mac"]["roll"] > 0.99
     assert 0.4 < r["mode_shape_mac"]["bounce"] < 0.7  # interconnection moves the body apart
@@ -186,8 +186,8 @@ def test_realistic_cars_stay_within_their_stops_on_the_lap():
         assert d.max() > 0.015  # the lap does load the suspension: braking and downforce
 
 
-@pytest.mark.parametrize("key, value", [("gap_bump_f", "-0.025 m"), ("gap_droop", "0 m"),
-                                        ("gap_bump", "-0.03 m")])
+@pytest.mark.parametrize("key, value", [("gap_bump_f", "-0.025 m"), ("gap_droop_r", "0 m"),
+                                        ("gap_bump_r", "-0.03 m")])
 def test_realistic_car_with_inverted_or_touching_stops_is_refused(tmp_path, capsys, key,
                                                                     value):
     """A bump stop below the droop stop (a negative gap) or one touching the static ride
@@ -197,8 +197,6 @@ def test_realistic_car_with_inverted_or_touching_stops_is_refused(tmp_path, caps
     cfg = tmp_path / "bad.toml"
     lines = ['name = "bad"', 'extends = "fs-realistic-passive"', "", "[stops]",
              f'{key} = "{value}"']
-    if key == "gap_bump":  # a both-axle key may not sit beside the per-axle ones
-        lines = lines[:3] + ['[stops]', f'{key} = "{value}"']
     cfg.write_text("\n".join(lines) + "\n")
     with pytest.raises(hics_jax.InputError, match=key):
         hics_jax.load_setup(cfg)

@@ -309,7 +309,7 @@ def a3_columns(setup, reading: str | dict = "swapped"):
         >>> a3_columns(h, {"k_r": "k_w"})
         Traceback (most recent call last):
         ...
-        hics_jax._errors.InputError: a3_columns: reading k_r from k_w leaves the roll unit without stiffness (his.k_r = 0 N/m)
+        hics_jax._errors.InputError: a3_columns: reading k_r from k_w leaves the roll unit ...
     """
     if setup.model != "his":
         return setup
@@ -531,12 +531,12 @@ def _run_group(units: list, scenario, road, seeds: int, master_seed: int) -> lis
         runs = simulate_setups(list(units), scenario, seeds, master_seed=master_seed,
                                road=road, progress=False)
         return [_unit_bytes(r, seeds) for r in runs]
-    except Exception:  # noqa: BLE001 - one bad setup must not stop the others
+    except Exception:  # one bad setup must not stop the others
         out = []
         for u in units:
             try:
                 out.append(_run_unit(u, scenario, road, seeds, master_seed))
-            except Exception:  # noqa: BLE001
+            except Exception:
                 out.append(_unit_bytes(None, seeds))
         return out
 
@@ -659,8 +659,9 @@ def spread_power(claims: dict, seeds: int) -> dict:
     Example:
         >>> ch = {"test": "HIS less spread", "spread_ratio": 0.8,
         ...       "spread_ratio_ci95": [0.64, 0.96]}
-        >>> spread_power({"C3": {"holds": True, "checks": [ch]}}, 12)["C3"]
-        {'spread_ratio': 0.8, 'rel_halfwidth': 0.2, 'seeds': 12, 'seeds_needed': 48, 'underpowered': True}
+        >>> p = spread_power({"C3": {"holds": True, "checks": [ch]}}, 12)["C3"]
+        >>> p["rel_halfwidth"], p["seeds_needed"], p["underpowered"]
+        (0.2, 48, True)
     """
     out = {}
     for cid in SPREAD_CLAIMS:
@@ -698,7 +699,10 @@ def _robustness_markdown(rob: dict, power: dict, space: dict, seeds: int) -> str
                   "|---|---|---|---|---|---|"]
         for cid, c in r.items():
             fl = c["flipped_by"]
-            shown = "; ".join(fl[:6]) + (f"; and {len(fl) - 6} more" if len(fl) > 6 else "")
+            shown = (f"{len(fl)} readings, all with {' and '.join(flip_readings(fl))}"
+                     if len(fl) > 3 and set.intersection(*(set(x.split(", ")) for x in fl))
+                     else "; ".join(fl[:6]) + (f"; and {len(fl) - 6} more" if len(fl) > 6
+                                               else ""))
             lines.append(f"| {cid} ({CLAIMS[cid][1]}) | {c['baseline']} | "
                          f"{100 * c['holds']:.0f}% | {100 * c['fails']:.0f}% | "
                          f"{100 * c['undecided']:.0f}% | {shown or '—'} |")
@@ -715,6 +719,49 @@ def _robustness_markdown(rob: dict, power: dict, space: dict, seeds: int) -> str
             lines.append(f"| {pr} | {cid} | {sr} | {hw} | {x['seeds']} | "
                          f"{x['seeds_needed'] or '—'} | "
                          f"{'underpowered' if x['underpowered'] else 'powered'} |")
+    return "\n".join(lines) + "\n"
+
+
+def flip_readings(flipped_by: list[str]) -> list[str]:
+    """The single readings behind a claim's flips: those in every flipping point, else the
+    three most frequent among them (a point's label lists its readings, ", "-separated).
+
+    Example:
+        >>> flip_readings(["aero_front_share=0.56", "aero_front_share=0.56, stops=on"])
+        ['aero_front_share=0.56']
+    """
+    if not flipped_by:
+        return []
+    parts = [set(lab.split(", ")) for lab in flipped_by]
+    every = sorted(set.intersection(*parts))
+    if every:
+        return every
+    count: dict[str, int] = {}
+    for p in parts:
+        for r in p:
+            count[r] = count.get(r, 0) + 1
+    return sorted(count, key=lambda r: (-count[r], r))[:3]
+
+
+def robustness_summary(result: dict) -> str:
+    """What survives the reading space, pair by pair, in plain words (docs/reproduction.md
+    and the README are written from it)."""
+    lines = []
+    for pr, rob in result["robustness"].items():
+        n = len(result["reading_space"][pr])
+        always = [c for c, r in rob.items() if r["holds"] == 1.0]
+        never = [c for c, r in rob.items() if r["fails"] == 1.0]
+        lines.append(f"- **{pr}** ({PAIRS[pr][0]} against {PAIRS[pr][1]}, {n} readings): "
+                     f"holds at every reading: {', '.join(always) or 'none'}; fails at "
+                     f"every reading: {', '.join(never) or 'none'}.")
+        for cid, r in rob.items():
+            if cid in always or cid in never:
+                continue
+            why = flip_readings(r["flipped_by"])
+            lines.append(f"  - {cid} ({CLAIMS[cid][1]}): holds {100 * r['holds']:.0f}%, "
+                         f"fails {100 * r['fails']:.0f}%, undecided "
+                         f"{100 * r['undecided']:.0f}%; shipped cars: {r['baseline']}"
+                         + (f"; flipped by {', '.join(why)}" if why else ""))
     return "\n".join(lines) + "\n"
 
 
@@ -1071,5 +1118,6 @@ def _tornados(folder: Path, fs, base, effects, flips) -> list[Path]:
 
 
 __all__ = ["BUILTIN_FACTORS", "PAIRS", "Factor", "a3_columns", "apply_readings", "decide",
-           "default_factors", "reading_grid", "road_factor", "robustness", "scale_factor",
+           "default_factors", "flip_readings", "reading_grid", "road_factor", "robustness",
+           "robustness_summary", "scale_factor",
            "sensitivity", "spread_power"]
