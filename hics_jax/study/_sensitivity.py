@@ -342,30 +342,37 @@ def _with_vehicle(setups: dict, **changes) -> dict:
             for k, s in setups.items()}
 
 
-@dataclass
-class _WarpCache:
-    """Matched warp dampers, solved once per HIS and passive car (a few seconds each)."""
+def _warp_key(passive, his) -> str:
+    """What the warp damper's solve reads: the linear model, so neither the aero balance
+    nor the stops (which carry no force at rest)."""
+    def parts(x):
+        return {k: v for k, v in flat_fields(x.nameless()).items()
+                if k != "vehicle.aero_front_share" and not k.startswith("stops")}
 
-    solved: dict = field(default_factory=dict)
-
-    def matched(self, passive, his):
-        key = digest_of({"p": flat_fields(passive.nameless()),
-                         "h": flat_fields(his.nameless())})
-        if key not in self.solved:
-            from ._targets import wheel_mode_targets
-
-            warp = wheel_mode_targets(passive, his).get("wheel_warp")
-            if warp is not None and abs(warp["rel_diff"]) < 1e-6:
-                return his  # already matched (the shipped car): keep its digest
-            self.solved[key] = float(registry.get_value(warp_matched(passive, his), "c_w"))
-        return registry.set_value(his, "c_w", np.asarray(self.solved[key]))
+    return digest_of({"p": parts(passive), "h": parts(his)})
 
 
-_WARP = _WarpCache()
+def _matched_warp(passive, his, cache: dict | None):
+    """``his`` with its warp damper matched to ``passive`` (:func:`warp_matched`), solved
+    once per linear model when a ``cache`` dict is given; a car already matched (the
+    shipped ``bs19-his-matched`` and ``fs-realistic-his``) is returned as it is."""
+    from ._targets import wheel_mode_targets
+
+    warp = wheel_mode_targets(passive, his).get("wheel_warp")
+    if warp is not None and abs(warp["rel_diff"]) < 1e-6:
+        return his
+    key = _warp_key(passive, his)
+    c_w = None if cache is None else cache.get(key)
+    if c_w is None:
+        c_w = float(registry.get_value(warp_matched(passive, his), "c_w"))
+        if cache is not None:
+            cache[key] = c_w
+    return registry.set_value(his, "c_w", np.asarray(c_w))
 
 
-def apply_readings(v: Variant, readings: dict) -> Variant:
-    """The variant under the readings named (any of :data:`READINGS`); the rest as they are."""
+def apply_readings(v: Variant, readings: dict, cache: dict | None = None) -> Variant:
+    """The variant under the readings named (any of :data:`READINGS`); the rest as they are.
+    ``cache``: a dict that keeps matched warp dampers between calls (one study's)."""
     setups = dict(v.setups)
     if "a3_columns" in readings:
         setups["his"] = a3_columns(setups["his"], readings["a3_columns"])
@@ -383,14 +390,15 @@ def apply_readings(v: Variant, readings: dict) -> Variant:
         if w == "none":
             setups["his"] = registry.set_value(setups["his"], "c_w", np.asarray(WARP_NONE))
         elif w == "matched":
-            setups["his"] = _WARP.matched(setups["passive"], setups["his"])
+            setups["his"] = _matched_warp(setups["passive"], setups["his"], cache)
         else:
             raise InputError(f"warp_damping: expected none or matched, got {w!r}")
     return dataclasses.replace(v, setups=setups)
 
 
-def _reading_factor(name: str, values: tuple, labels: tuple[str, ...]) -> Factor:
-    return Factor(name, labels, lambda v, i: apply_readings(v, {name: values[i]}))
+def _reading_factor(name: str, values: tuple, labels: tuple[str, ...],
+                    cache: dict | None = None) -> Factor:
+    return Factor(name, labels, lambda v, i: apply_readings(v, {name: values[i]}, cache))
 
 
 def _tyre_law() -> Factor:
@@ -448,7 +456,8 @@ BUILTIN_FACTORS = ("his.c_r", "his.c_p", "his.c_b", "his.c_w", "his_reading", "h
                    "gravity")
 
 
-def default_factors(out: Path, names: tuple[str, ...] | None = None) -> list[Factor]:
+def default_factors(out: Path, names: tuple[str, ...] | None = None,
+                    cache: dict | None = None) -> list[Factor]:
     """The factors by name (default :data:`BUILTIN_FACTORS`); a registry parameter name
     not among them is a :func:`scale_factor`, and ``road.FIELD=V1,V2`` a
     :func:`road_factor`.
@@ -470,7 +479,8 @@ def default_factors(out: Path, names: tuple[str, ...] | None = None) -> list[Fac
         "aero_front_share": lambda: _reading_factor(
             "aero_front_share", (0.44, 0.52, 0.56), ("0.44", "0.52", "0.56")),
         "stops": lambda: _reading_factor("stops", ("on",), ("on",)),
-        "warp_damping": lambda: _reading_factor("warp_damping", ("matched",), ("matched",)),
+        "warp_damping": lambda: _reading_factor("warp_damping", ("matched",), ("matched",),
+                                                cache),
         "tyre_law": _tyre_law, "gravity": _gravity,
     }
     out_list = []
@@ -826,7 +836,8 @@ def sensitivity(
     t0 = time.perf_counter()
     out = Path(out)
     (out / "units").mkdir(parents=True, exist_ok=True)
-    fs = default_factors(out, factors)
+    warp_cache: dict = {}  # matched warp dampers, solved once per linear model
+    fs = default_factors(out, factors, warp_cache)
     pairs = tuple(PAIRS) if pairs is None else tuple(pairs)
     for pr in pairs:
         if pr not in PAIRS:
@@ -841,7 +852,8 @@ def sensitivity(
     for pr, cells in grids.items():
         pv = dataclasses.replace(base, setups={m: load_setup(n) for m, n in
                                                zip(("passive", "his"), PAIRS[pr], strict=True)})
-        variants += [(f"grid:{pr}", j, apply_readings(pv, c)) for j, c in enumerate(cells)]
+        variants += [(f"grid:{pr}", j, apply_readings(pv, c, warp_cache))
+                     for j, c in enumerate(cells)]
     # Its units, deduplicated by content.
     keys: dict[tuple[str, int, str, str], str] = {}
     units: dict[str, tuple] = {}
