@@ -225,8 +225,14 @@ def test_a_small_reading_grid_runs_grouped_and_reports_robustness(tmp_path, monk
     assert set(s["power"]["realistic"]) == {"C3", "C5"}
     saved = json.loads((tmp_path / "out" / "sensitivity.json").read_text())
     assert saved["robustness"] == json.loads(json.dumps(s["robustness"]))
-    assert "# Robustness over the reading space" in (tmp_path / "out" /
-                                                     "sensitivity.md").read_text()
+    md = (tmp_path / "out" / "sensitivity.md").read_text()
+    assert "# Robustness over the reading space" in md
+    assert "## realistic: fs-realistic-passive against fs-realistic-his (4 readings)" in md
+    for cid, c in rob.items():  # one row per claim: its shares, and what flips it
+        part = md.split("# Robustness over the reading space")[1]
+        row = next(ln for ln in part.splitlines() if ln.startswith(f"| {cid} ("))
+        assert f"| {100 * c['holds']:.0f}% | {100 * c['fails']:.0f}% |" in row
+        assert all(f in row for f in c["flipped_by"]) or "readings, all with" in row
 
 
 def test_an_unknown_pair_is_refused_naming_the_option(capsys):
