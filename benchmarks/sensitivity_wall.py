@@ -32,6 +32,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=12)
     ap.add_argument("--robustness-only", action="store_true")
     ap.add_argument("--pairs", default=None)
+    ap.add_argument("--factor", action="append", default=None,
+                    help="only these factors (repeatable), as hics sensitivity --factor")
     ap.add_argument("--max-batch", type=int, default=None)
     ap.add_argument("--tag", default=time.strftime("%d%b_%H%M").lower())
     args = ap.parse_args()
@@ -43,6 +45,8 @@ def main() -> None:
                str(args.seeds), "--out", out, "--no-figures", "--json"]
         if args.robustness_only:
             cmd += [x for f in READING_FACTORS for x in ("--factor", f)]
+        for f in args.factor or ():
+            cmd += ["--factor", f]
         if args.pairs:
             cmd += ["--pairs", args.pairs]
         if args.max_batch:
@@ -55,7 +59,8 @@ def main() -> None:
         if p.returncode != 0:
             raise SystemExit(p.stderr[-3000:])
         res = json.loads(p.stdout)
-    row = {"seeds": args.seeds, "robustness_only": args.robustness_only, "wall_s": wall,
+    row = {"seeds": args.seeds, "robustness_only": args.robustness_only,
+           "factors": args.factor, "pairs": args.pairs, "wall_s": wall,
            "runs_total": res["runs_total"], "cpu_count": os.cpu_count(),
            "loadavg_before": load0, "loadavg_after": os.getloadavg(),
            "command": " ".join(cmd[1:]).replace(out, "OUT")}
