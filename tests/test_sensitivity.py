@@ -62,7 +62,7 @@ def test_a_level_with_too_few_seeds_is_not_evaluable_and_flips_nothing(tmp_path)
     assert all(c["holds"] is not None for c in claims[("baseline", 0)].values())
     fs = [Factor("f", ("broken", "fine"), lambda v, i: v)]
     res = _assemble(tmp_path, fs, claims, 6, figures=True)
-    lap_claims = [c for c, (scen, _) in CLAIMS.items() if scen == "lap"]
+    lap_claims = [c for c, claim in CLAIMS.items() if claim.scenario == "lap"]
     for cid in CLAIMS:
         want = NOT_EVALUABLE if cid in lap_claims else res["baseline"][cid]
         assert res["verdicts"][cid]["f"] == [want, res["baseline"][cid]], cid

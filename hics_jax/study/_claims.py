@@ -20,7 +20,9 @@ interval comes from :mod:`hics_jax._stats`.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -120,14 +122,46 @@ def less_spread(c: Comparison) -> bool:
     return c.spread_ci[1] < 1.0
 
 
+@dataclass(frozen=True)
+class Rule:
+    """A decision rule on one paired comparison: its name in the report, and the test."""
+
+    name: str
+    passes: Callable[[Comparison], bool]
+
+
+HIS_GREATER = Rule("HIS greater", greater)
+HIS_SMALLER = Rule("HIS smaller", smaller)
+ABOUT_EQUAL = Rule("about equal", about_equal)
+HIS_LESS_SPREAD = Rule("HIS less spread", less_spread)
+
+
+class Claim(NamedTuple):
+    """One of the paper's claims: where it is judged, what it says, and the checks that
+    must all pass, each a metric and a :class:`Rule` (the paper's figures: RMS of all
+    samples, the front-left wheel)."""
+
+    scenario: str
+    text: str
+    checks: tuple[tuple[str, Rule], ...]
+
+    @property
+    def metric(self) -> str:
+        """The metric of its first check: what a one-number summary of the claim shows."""
+        return self.checks[0][0]
+
+
 CLAIMS = {
-    "C1": ("constant", "bounce is about equal"),
-    "C2": ("constant", "HIS rolls more"),
-    "C3": ("constant", "HIS has lower wheel-road RMS and less spread over seeds"),
-    "C4": ("constant", "HIS pitches more"),
-    "C5": ("lap", "HIS has lower wheel-road RMS and is more consistent"),
-    "C6": ("lap", "bounce is about equal and HIS rolls more"),
-    "C7": ("lap", "HIS pitches less"),
+    "C1": Claim("constant", "bounce is about equal", (("bounce_rms", ABOUT_EQUAL),)),
+    "C2": Claim("constant", "HIS rolls more", (("roll_rms", HIS_GREATER),)),
+    "C3": Claim("constant", "HIS has lower wheel-road RMS and less spread over seeds",
+                (("wheel_road_FL_rms", HIS_SMALLER), ("wheel_road_FL_rms", HIS_LESS_SPREAD))),
+    "C4": Claim("constant", "HIS pitches more", (("pitch_rms", HIS_GREATER),)),
+    "C5": Claim("lap", "HIS has lower wheel-road RMS and is more consistent",
+                (("wheel_road_FL_rms", HIS_SMALLER), ("wheel_road_FL_rms", HIS_LESS_SPREAD))),
+    "C6": Claim("lap", "bounce is about equal and HIS rolls more",
+                (("bounce_rms", ABOUT_EQUAL), ("roll_rms", HIS_GREATER))),
+    "C7": Claim("lap", "HIS pitches less", (("pitch_rms", HIS_SMALLER),)),
 }
 
 
@@ -160,29 +194,18 @@ def evaluate_claim(cid: str, per_seed: dict[tuple[str, str], dict[str, np.ndarra
     Raises:
         InputError: fewer than 2 seeds succeeded on both cars in the claim's scenario.
     """
-    scen, text = CLAIMS[cid]
-
-    def cmp(metric: str) -> Comparison:
-        return compare(metric, per_seed[(scen, "his")][metric], per_seed[(scen, "passive")][metric])
-
-    if cid == "C1":
-        parts = [(cmp("bounce_rms"), about_equal, "about equal")]
-    elif cid == "C2":
-        parts = [(cmp("roll_rms"), greater, "HIS greater")]
-    elif cid in ("C3", "C5"):
-        c = cmp("wheel_road_FL_rms")
-        parts = [(c, smaller, "HIS smaller"), (c, less_spread, "HIS less spread")]
-    elif cid == "C4":
-        parts = [(cmp("pitch_rms"), greater, "HIS greater")]
-    elif cid == "C6":
-        parts = [(cmp("bounce_rms"), about_equal, "about equal"),
-                 (cmp("roll_rms"), greater, "HIS greater")]
-    else:  # C7
-        parts = [(cmp("pitch_rms"), smaller, "HIS smaller")]
-    checks = [{"metric": c.metric, "test": name, "passed": bool(rule(c)), **_as_dict(c)}
-              for c, rule, name in parts]
-    return {"scenario": scen, "claim": text, "holds": all(ch["passed"] for ch in checks),
-            "checks": checks}
+    claim = CLAIMS[cid]
+    his, passive = per_seed[(claim.scenario, "his")], per_seed[(claim.scenario, "passive")]
+    compared: dict[str, Comparison] = {}  # one comparison a metric, however many rules
+    checks = []
+    for metric, rule in claim.checks:
+        if metric not in compared:
+            compared[metric] = compare(metric, his[metric], passive[metric])
+        c = compared[metric]
+        checks.append({"metric": metric, "test": rule.name, "passed": bool(rule.passes(c)),
+                       **_as_dict(c)})
+    return {"scenario": claim.scenario, "claim": claim.text,
+            "holds": all(ch["passed"] for ch in checks), "checks": checks}
 
 
 def _as_dict(c: Comparison) -> dict:

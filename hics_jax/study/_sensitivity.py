@@ -77,10 +77,7 @@ from ._targets import his_reading, warp_matched
 BASE_SETUPS = {"passive": "bs19-passive", "his": "bs19-his"}
 SCALES = (0.03, 0.1, 0.3, 3.0)
 # What each claim's tornado bar shows: its first check's metric and scenario.
-CLAIM_METRIC = {cid: ("bounce_rms" if cid in ("C1", "C6") else
-                      "roll_rms" if cid == "C2" else
-                      "pitch_rms" if cid in ("C4", "C7") else "wheel_road_FL_rms")
-                for cid in CLAIMS}
+CLAIM_METRIC = {cid: claim.metric for cid, claim in CLAIMS.items()}
 
 
 @dataclass
@@ -999,7 +996,7 @@ def level_claims(per_seed: dict[tuple[str, str], dict[str, np.ndarray]]) -> dict
         'wheel_road_FL_rms: need at least 2 seeds that succeeded on both cars to compare, got 0'
     """
     out = {}
-    for cid, (scen, text) in CLAIMS.items():
+    for cid, (scen, text, _) in CLAIMS.items():
         try:
             out[cid] = evaluate_claim(cid, per_seed)
         except InputError as err:
