@@ -22,7 +22,7 @@ def test_decision_rules_on_known_samples():
     assert about_equal(c)  # 1 % apart: detectably greater, but about equal
     narrow = 1.0 + 0.3 * (base - 1.0)
     c = compare("m", narrow, base)
-    assert less_spread(c) and c.spread_ratio == pytest.approx(0.3, rel=1e-9)
+    assert less_spread(c) and c.spread.estimate == pytest.approx(0.3, rel=1e-9)
     # Too few seeds to tell: nothing is claimed.
     c = compare("m", base[:3] + 0.01, base[3:6])
     assert not greater(c) and not smaller(c)
@@ -36,7 +36,7 @@ def test_claims_pair_the_seeds():
     passive = road + rng.normal(0, 0.002, 20)
     his = 0.98 * road + rng.normal(0, 0.002, 20)
     c = compare("m", his, passive)
-    assert smaller(c) and c.relevance == "equal within the threshold"
+    assert smaller(c) and c.verdict == "equal within the threshold"
     assert _stats.welch_difference(passive, his).hi > 0  # Welch: undecided
     # 15% less spread on every road: Pitman's paired interval sees it, the F interval not.
     his = 1.0 + 0.85 * (road - 1.0) + rng.normal(0, 0.002, 20)

@@ -26,100 +26,50 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .. import _stats
-from .._errors import InputError
+from ._paired import PairedComparison, paired
 
 EQUAL_BAND = 0.10  # "about equal" means within ±10 %
 
 
-@dataclass(frozen=True)
-class Comparison:
-    """HIS against passive on one metric: means, their 95% CIs and the difference."""
-
-    metric: str
-    his_mean: float
-    his_ci: tuple[float, float]
-    passive_mean: float
-    passive_ci: tuple[float, float]
-    diff_ci: tuple[float, float]  # HIS - passive
-    rel_ci: tuple[float, float]  # HIS / passive - 1 (paired, delta method)
-    spread_ratio: float  # std over seeds, HIS / passive
-    spread_ci: tuple[float, float]  # Pitman's paired interval
-    spread_p: float  # Pitman–Morgan p-value of equal spreads
-    relevance: str  # the ratio HIS / passive read at ±EQUAL_BAND
-    n: int
-
-
-def _ci(x: np.ndarray) -> tuple[float, float]:
-    m = _stats.mean_interval(x)
-    return (m.lo, m.hi)
+Comparison = PairedComparison  # HIS (b) against passive (a), as every claim reads it
 
 
 def compare(metric: str, his: np.ndarray, passive: np.ndarray) -> Comparison:
-    """Compare the paired per-seed values of one metric (entry ``i`` of both is seed ``i``;
-    a seed that failed on either car is NaN there and dropped from both).
+    """Compare the paired per-seed values of one metric, HIS against passive (entry ``i`` of
+    both is seed ``i``; a seed that failed on either car is NaN there and dropped from both):
+    :func:`~hics_jax.study._paired.paired` with ``a`` = passive, ``b`` = HIS.
 
     Example:
         >>> import numpy as np
         >>> his = np.array([1.10, 1.20, 1.15, 1.25, 1.18])
         >>> passive = np.array([1.00, 1.05, 0.98, 1.02, 1.01])
         >>> c = compare("roll_rms", his, passive)
-        >>> c.n, round(c.his_mean, 3), round(c.passive_mean, 3)
+        >>> c.n, round(c.b_mean, 3), round(c.a_mean, 3)
         (5, 1.176, 1.012)
-        >>> c.diff_ci[0] > 0  # the 95% CI of HIS - passive excludes 0: HIS rolls more
+        >>> bool(c.diff.lo > 0)  # the 95% CI of HIS - passive excludes 0: HIS rolls more
         True
-        >>> c.spread_ci[0] < 1 < c.spread_ci[1]  # 5 seeds cannot tell the spreads apart
+        >>> bool(c.spread.lo < 1 < c.spread.hi)  # 5 seeds cannot tell the spreads apart
         True
-        >>> c.relevance  # HIS / passive = 1.16, its CI beyond +10%
+        >>> c.verdict  # HIS / passive = 1.16, its CI beyond +10%
         'higher'
     """
-    his, passive = np.asarray(his, float).ravel(), np.asarray(passive, float).ravel()
-    if his.shape != passive.shape:
-        raise InputError(
-            f"{metric}: paired samples need one value per seed for both cars, got "
-            f"{his.size} (HIS) and {passive.size} (passive)"
-        )
-    ok = np.isfinite(his) & np.isfinite(passive)
-    his, passive = his[ok], passive[ok]
-    if his.size < 2:  # (a spread interval needs 3: below that it is NaN and never passes)
-        raise InputError(
-            f"{metric}: need at least 2 seeds that succeeded on both cars to compare, got "
-            f"{his.size}"
-        )
-    diff = _stats.paired_difference(passive, his)
-    ratio = _stats.paired_ratio(passive, his)
-    rel = _stats.Interval(ratio.estimate - 1, ratio.lo - 1, ratio.hi - 1)
-    spread = _stats.paired_spread_ratio(passive, his)
-    return Comparison(
-        metric=metric,
-        his_mean=float(his.mean()),
-        his_ci=_ci(his),
-        passive_mean=float(passive.mean()),
-        passive_ci=_ci(passive),
-        diff_ci=(diff.lo, diff.hi),
-        rel_ci=(rel.lo, rel.hi),
-        spread_ratio=spread.estimate,
-        spread_ci=(spread.lo, spread.hi),
-        spread_p=_stats.pitman_morgan(passive, his),
-        relevance=_stats.relevance_verdict(ratio, EQUAL_BAND),
-        n=int(his.size),
-    )
+    return paired(metric, passive, his, EQUAL_BAND)
 
 
 def greater(c: Comparison) -> bool:
-    return c.diff_ci[0] > 0
+    return c.diff.lo > 0
 
 
 def smaller(c: Comparison) -> bool:
-    return c.diff_ci[1] < 0
+    return c.diff.hi < 0
 
 
 def about_equal(c: Comparison) -> bool:
-    return -EQUAL_BAND < c.rel_ci[0] and c.rel_ci[1] < EQUAL_BAND
+    return -EQUAL_BAND < c.rel.lo and c.rel.hi < EQUAL_BAND
 
 
 def less_spread(c: Comparison) -> bool:
-    return c.spread_ci[1] < 1.0
+    return c.spread.hi < 1.0
 
 
 @dataclass(frozen=True)
@@ -210,11 +160,11 @@ def evaluate_claim(cid: str, per_seed: dict[tuple[str, str], dict[str, np.ndarra
 
 def _as_dict(c: Comparison) -> dict:
     return {
-        "his_mean": c.his_mean, "his_ci95": list(c.his_ci),
-        "passive_mean": c.passive_mean, "passive_ci95": list(c.passive_ci),
-        "diff_ci95": list(c.diff_ci), "rel_ci95": list(c.rel_ci),
-        "spread_ratio": c.spread_ratio, "spread_ratio_ci95": list(c.spread_ci),
-        "spread_pitman_morgan_p": c.spread_p, "relevance_10pct": c.relevance, "n": c.n,
+        "his_mean": c.b_mean, "his_ci95": list(c.b_ci),
+        "passive_mean": c.a_mean, "passive_ci95": list(c.a_ci),
+        "diff_ci95": [c.diff.lo, c.diff.hi], "rel_ci95": [c.rel.lo, c.rel.hi],
+        "spread_ratio": c.spread.estimate, "spread_ratio_ci95": [c.spread.lo, c.spread.hi],
+        "spread_pitman_morgan_p": c.spread_p, "relevance_10pct": c.verdict, "n": c.n,
     }
 
 

@@ -13,26 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import _stats
 from .._errors import InputError
 from .._setup import Setup
 from ..engine import METRICS, Results, RoadSpec, SolverConfig, simulate_setups
+from ._paired import PairedComparison, paired
 
-
-@dataclass(frozen=True)
-class MetricComparison:
-    """One metric of ``b`` against ``a`` over paired seeds."""
-
-    a_mean: float
-    b_mean: float
-    diff: _stats.Interval  # mean of b - a
-    ratio: _stats.Interval  # mean(b) / mean(a)
-    verdict: str  # b is "lower" / "higher" / "equal within the threshold" / "undecided"
-
-    def as_json(self) -> dict:
-        return {"a_mean": self.a_mean, "b_mean": self.b_mean, "diff_mean": self.diff.estimate,
-                "diff_ci95": self.diff.ci, "ratio_mean": self.ratio.estimate,
-                "ratio_ci95": self.ratio.ci, "verdict": self.verdict}
+MetricComparison = PairedComparison  # one metric of ``b`` against ``a`` (study/_paired.py)
 
 
 @dataclass(frozen=True)
@@ -137,21 +123,8 @@ def compare_setups(
         raise InputError(
             f"compare: {int(both.sum())} seed(s) succeeded on both setups; need at least 2"
         )
-    out = {}
-    for n in names:
-        xa = np.asarray(ra.metrics[n], float)[both]
-        xb = np.asarray(rb.metrics[n], float)[both]
-        diff = _stats.paired_difference(xa, xb)
-        if xa.mean() != 0:
-            ratio = _stats.paired_ratio(xa, xb)
-            verdict = _stats.relevance_verdict(ratio, threshold)
-        else:  # a metric that is zero on a (a wheel never lifted): no ratio to read
-            ratio = _stats.Interval(np.nan, np.nan, np.nan)
-            same = diff.lo == diff.hi == 0.0
-            verdict = "equal within the threshold" if same else (
-                "higher" if diff.lo > 0 else "undecided")
-        out[n] = MetricComparison(a_mean=float(xa.mean()), b_mean=float(xb.mean()), diff=diff,
-                                  ratio=ratio, verdict=verdict)
+    out = {n: paired(n, np.asarray(ra.metrics[n], float)[both],
+                     np.asarray(rb.metrics[n], float)[both], threshold) for n in names}
     return SetupComparison(a=ra, b=rb, seeds=np.asarray(ra.seeds)[both], threshold=threshold,
                            metrics=out)
 
@@ -185,8 +158,5 @@ def compare_lap_times(
     xb = np.asarray(rb.lap_time_s, float)
     if xa.size < 2:
         raise InputError("compare: a paired lap-time difference needs at least 2 seeds")
-    ratio = _stats.paired_ratio(xa, xb)
-    comp = MetricComparison(a_mean=float(xa.mean()), b_mean=float(xb.mean()),
-                            diff=_stats.paired_difference(xa, xb), ratio=ratio,
-                            verdict=_stats.relevance_verdict(ratio, threshold))
+    comp = paired("lap_time_s", xa, xb, threshold)
     return comp, ra, rb
