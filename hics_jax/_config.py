@@ -444,7 +444,7 @@ def _his(table: Any, where: str) -> HISuspension:
     area = scalars.pop("area_ratios", None)
     v = parse_table(scalars, HIS_SCHEMA, where)
     a = _area_ratios(area, where)
-    from .models._his import modal_signs
+    from .models import modal_signs
 
     t = modal_signs() * a
     if abs(np.linalg.det(t)) < 1e-9 * np.abs(t).max() ** 4:

@@ -97,6 +97,41 @@ def test_no_import_cycles():
     assert cycle is None, " -> ".join(cycle)
 
 
+def _subpackage(mod: str) -> str:
+    """``hics_jax.engine._core`` -> ``engine``; a module of the package root -> ``""``."""
+    parts = mod.split(".")
+    is_package = MODULES[mod].name == "__init__.py"
+    return parts[1] if len(parts) > 2 or (len(parts) == 2 and is_package) else ""
+
+
+def private_reaches(graph: dict[str, set[str]]) -> list[tuple[str, str]]:
+    """Imports of another subpackage's private module: ``(importer, imported)``. The
+    package root's own private modules (``hics_jax._errors``, ``hics_jax._setup``) are
+    shared by every subpackage and do not count; a subpackage's are its own business."""
+    out = []
+    for mod, deps in graph.items():
+        for dep in deps:
+            parts = dep.split(".")
+            if (len(parts) >= 3 and parts[1] != _subpackage(mod)
+                    and any(p.startswith("_") for p in parts[2:])):
+                out.append((mod, dep))
+    return sorted(out)
+
+
+def test_private_reaches_are_found():
+    graph = {"hics_jax.study._sensitivity": {"hics_jax.engine._core", "hics_jax.engine",
+                                             "hics_jax._errors", "hics_jax.study._claims"}}
+    assert private_reaches(graph) == [("hics_jax.study._sensitivity", "hics_jax.engine._core")]
+
+
+def test_no_module_imports_another_subpackages_private_module():
+    # Each subpackage is used through its ``__init__``: what another part needs is exported
+    # there, so a module can be split or renamed inside its subpackage without breaking
+    # the rest.
+    found = private_reaches(GRAPH)
+    assert not found, "\n".join(f"{m} imports {d}" for m, d in found)
+
+
 FLAG = re.compile(r"(?<![\w-])--[a-z]")
 MESSAGE_CALLS = {"InputError", "ConfigError", "ValueError", "TypeError", "warn", "RuntimeError",
                  "OSError", "write", "print"}

@@ -144,7 +144,7 @@ def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
 
 
 def scenario_from_args(args):
-    from ..inputs._scenario import ConstantSpeed, Lap
+    from ..inputs import ConstantSpeed, Lap
 
     if getattr(args, "scenario", "constant") == "lap":
         return Lap(track=args.track, smoothing=args.trace_smoothing)

@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> dict:
     import numpy as np
 
     from .. import load_setup
-    from ..models._geometry import WHEELS
+    from ..models import WHEELS
     from ..response import BAND_HZ, FRF_OUTPUTS, FRF_UNITS, plot_frf, transmissibility
 
     if len(args.setups) > 2:

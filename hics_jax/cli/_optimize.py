@@ -102,7 +102,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _settings(args: argparse.Namespace) -> dict[str, Any]:
     """Defaults (from the library's dataclasses), then the config file, then the flags."""
-    from ..optimize._settings import optimize_defaults, read_optimize_config
+    from ..optimize import optimize_defaults, read_optimize_config
 
     cfg = optimize_defaults()
     if args.config is not None:
@@ -125,8 +125,14 @@ def run(args: argparse.Namespace) -> dict:
     import time
 
     from .. import load_setup
-    from ..optimize import Problem, make_scenarios, optimize, random_search
-    from ..optimize._settings import train_config, weights_and_limits
+    from ..optimize import (
+        Problem,
+        make_scenarios,
+        optimize,
+        random_search,
+        train_config,
+        weights_and_limits,
+    )
 
     t0 = time.perf_counter()
     cfg = _settings(args)
@@ -172,8 +178,7 @@ _SETTING_FLAGS = ("bound_factor", "lr", "clip_norm", "steps", "seeds", "val_seed
 def _checked(args: argparse.Namespace, cfg: dict, model: str):
     """The free parameters, once every setting that can be refused before a solve is checked
     (one line, exit 2)."""
-    from ..optimize import parse_free
-    from ..optimize._laptime import OBJECTIVES
+    from ..optimize import OBJECTIVES, parse_free
 
     try:
         free = parse_free(cfg["free"], model)
@@ -221,8 +226,7 @@ def _payload(setup, cfg: dict, res, problem, train, weights, scenarios, t0: floa
 
 def _write_outputs(args, cfg: dict, setup, res, payload: dict) -> None:
     """The best setup's TOML and the report, where asked; their paths go in ``payload``."""
-    from ..optimize import write_setup_toml
-    from ..optimize._report import write_report
+    from ..optimize import write_report, write_setup_toml
 
     if args.out:
         import dataclasses

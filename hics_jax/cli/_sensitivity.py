@@ -38,7 +38,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict:
     from .._errors import InputError
-    from ..study._sensitivity import sensitivity
+    from ..study import sensitivity
 
     if args.process_id >= args.num_processes:
         raise InputError(f"--process-id: must be < --num-processes ({args.num_processes}), "

@@ -31,6 +31,7 @@ from ._metrics import (
     CONTACT_METRICS,
     METRICS,
     OUTPUTS,
+    UNITS,
     contact_observation,
     finalize,
     finalize_tracking,
@@ -41,7 +42,7 @@ from ._metrics import (
     track_step,
 )
 from ._plan import seed_indices
-from ._results import Results, summarize
+from ._results import STATUS_MEANING, Results, summarize
 from ._roads import make_roads, make_roads_into
 from ._simulate import simulate, simulate_setups
 from ._solver import SolverConfig
@@ -55,9 +56,11 @@ __all__ = [
     "METRICS",
     "OUTPUTS",
     "STATUS_DIVERGED",
+    "STATUS_MEANING",
     "STATUS_NONFINITE",
     "STATUS_OK",
     "STATUS_SOLVER_FAILED",
+    "UNITS",
     "BatchConfig",
     "BatchSolution",
     "Drive",

@@ -15,6 +15,7 @@ from ._constraints import (
     roll_gradient,
 )
 from ._io import setup_toml, write_setup_toml
+from ._laptime import OBJECTIVES
 from ._objective import (
     SCENARIOS,
     Problem,
@@ -36,12 +37,19 @@ from ._params import (
     parse_free,
     set_values,
 )
-from ._settings import optimize_defaults, read_optimize_config
+from ._report import write_report
+from ._settings import (
+    optimize_defaults,
+    read_optimize_config,
+    train_config,
+    weights_and_limits,
+)
 from ._train import OptimizeResult, TrainConfig, make_optimizer, optimize, random_search
 
 __all__ = [
     "DEFAULT_FREE",
     "HIS_PARAMS",
+    "OBJECTIVES",
     "PASSIVE_PARAMS",
     "SCENARIOS",
     "Limits",
@@ -71,5 +79,8 @@ __all__ = [
     "static_wheel_loads",
     "summarize_terms",
     "terms_from_metrics",
+    "train_config",
+    "weights_and_limits",
+    "write_report",
     "write_setup_toml",
 ]

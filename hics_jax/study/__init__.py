@@ -5,6 +5,7 @@ from ._claims import CLAIMS, compare, evaluate_claims
 from ._compare import MetricComparison, SetupComparison, compare_lap_times, compare_setups
 from ._paired import PairedComparison, paired
 from ._reproduce import reproduce
+from ._sensitivity import sensitivity
 
 __all__ = [
     "CLAIMS",
@@ -17,4 +18,5 @@ __all__ = [
     "evaluate_claims",
     "paired",
     "reproduce",
+    "sensitivity",
 ]

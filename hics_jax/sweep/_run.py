@@ -32,9 +32,8 @@ import numpy as np
 from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_path, atomic_write_bytes, atomic_write_text
-from ..engine import METRICS, simulate
-from ..engine._results import STATUS_MEANING
-from ..optimize._params import set_values
+from ..engine import METRICS, STATUS_MEANING, simulate
+from ..optimize import set_values
 from ._digest import describe_change
 from ._study import SweepStudy
 
@@ -293,7 +292,7 @@ def assemble(study: SweepStudy, out: str | Path) -> dict:
     import xarray as xr
 
     out = Path(out)
-    from ..engine._metrics import UNITS
+    from ..engine import UNITS
 
     n_set, n_sc, n_pt = len(study.setups), len(study.scenarios), max(len(study.points), 1)
     shape = (n_set, n_sc, n_pt, study.seeds)

@@ -56,8 +56,7 @@ from .._config import BUILTIN_SETUPS, Field, config_dir, load_setup, parse_table
 from .._errors import ConfigError, InputError
 from .._units import parse_quantity
 from ..engine import RoadSpec, SolverConfig
-from ..inputs._scenario import ConstantSpeed, Lap
-from ..inputs._track import BUILTIN_TRACKS
+from ..inputs import BUILTIN_TRACKS, ConstantSpeed, Lap
 from ._digest import digest_of, file_sha256, flat_fields
 
 TOP_KEYS = ("name", "description", "setups", "seeds", "seed_offset", "chunk_size",
