@@ -5,6 +5,7 @@ A load-sensitive tyre (:mod:`._tyre`), an aero map (:mod:`._aero`), the point-ma
 """
 
 from ._aero import aero_factor, check_aero
+from ._axle import AxleCar, calibrate_mu, steady_transfer
 from ._coupling import (
     TERMS,
     LapTimeConfig,
@@ -13,10 +14,17 @@ from ._coupling import (
     lap_time,
     lap_trace,
 )
+from ._implicit import AxleLapConfig, AxleLapResult, axle_lap_time
 from ._lapsim import SOFTMIN_WIDTH, LapCar, LapMesh, build_mesh, run_lap, soft_min
 from ._tyre import check_friction, friction, grip_change
 
 __all__ = [
+    "AxleCar",
+    "AxleLapConfig",
+    "AxleLapResult",
+    "axle_lap_time",
+    "calibrate_mu",
+    "steady_transfer",
     "SOFTMIN_WIDTH",
     "TERMS",
     "LapCar",
