@@ -50,6 +50,9 @@ TRACTION_ITERATIONS = 8  # fixed count: the limits' implicit longitudinal load t
 AXLE_SOFTMIN = 0.01  # relative width of the soft minimum of the two axles' cornering limits
 LIFT_SOFTMIN = 20.0  # N: width of the soft clip of an axle's lateral transfer at half its load
 POWER_MAX = 1.0e6  # W: the most power at the wheels a lap-time car is allowed
+# μ0 at which bs19-passive's axle-limited base lap on fs-paper is the paper's 19.62 s
+# (calibrate_mu, tol 1e-5; pdy2 = -0.2, 60 kW; docs/laptime.md, "The axle-limited lap")
+BS19_MU = 1.2733
 
 
 def steady_transfer(setup: Setup) -> tuple[Array, Array]:
@@ -268,6 +271,26 @@ class LapCar(eqx.Module):
                 / self._axle_corner_u(kappa, aero, dgrip[1], 1))
 
 
+def safe_sqrt(u):
+    """``sqrt(max(u, 0))`` with a zero (not an infinite) derivative at 0: the standing
+    start's ``v = 0`` would otherwise send ``inf · 0 = nan`` into every gradient."""
+    pos = u > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, u, 1.0)), 0.0)
+
+
+def safe_interp(x, xp, fp):
+    """``jnp.interp`` whose derivative in ``xp`` stays finite where ``xp`` repeats (the
+    jerk-limited grid's last samples, clamped at the finish, have zero length)."""
+    n = xp.shape[0]
+    i = jnp.clip(jnp.searchsorted(xp, x, side="right"), 1, n - 1)
+    x0, x1 = xp[i - 1], xp[i]
+    dx = x1 - x0
+    pos = dx > 0
+    w = jnp.where(pos, (x - x0) / jnp.where(pos, dx, 1.0), 1.0)
+    w = jnp.clip(w, 0.0, 1.0)
+    return fp[i - 1] + w * (fp[i] - fp[i - 1])
+
+
 def _ellipse(g, f_lat):
     """The longitudinal force left on an axle of grip ``g`` carrying ``f_lat`` (a friction
     circle: ``sqrt(g² - f_lat²)``, 0 beyond it), N."""
@@ -331,7 +354,7 @@ def _heun_scan(u0, ulim, ds, kappa, aero, dgrip, rate):
     return jnp.concatenate([u_first[None], rest])
 
 
-def soft_min(a, b, width: float = SOFTMIN_WIDTH):
+def soft_min(a, b, width=SOFTMIN_WIDTH):
     """``½(a + b) - ½ sqrt((a - b)² + width²)``: C∞, below ``min(a, b)`` by at most ``width/2``.
 
     Example:
@@ -360,7 +383,7 @@ def raw_lap(car: LapCar, mesh: LapMesh, aero, dgrip) -> RawLap:
                        dgrip[:, ::-1], car.brake)[::-1]
     # The standing start is u = 0 exactly; elsewhere the soft minimum joins the two passes.
     u = jnp.maximum(soft_min(u_fwd, u_bwd, mesh.softmin_width), 0.0).at[0].set(u_fwd[0])
-    v = jnp.sqrt(jnp.maximum(u, 0.0))
+    v = safe_sqrt(u)
     dt_int = 2.0 * h / jnp.maximum(v[:-1] + v[1:], _SMALL)
     t = jnp.concatenate([jnp.zeros(1, s.dtype), jnp.cumsum(dt_int)])
     return RawLap(u=u, t=t, u_limit=ulim)
@@ -416,10 +439,10 @@ def run_lap(car: LapCar, mesh: LapMesh, aero=None, dgrip=None) -> Lap:
     raw = raw_lap(car, mesh, aero, dgrip)
     s = mesh.s
     if mesh.n_grid == 0:
-        return Lap(lap_time=raw.t[-1], s_fine=s, t_fine=raw.t, v_fine=jnp.sqrt(raw.u),
+        return Lap(lap_time=raw.t[-1], s_fine=s, t_fine=raw.t, v_fine=safe_sqrt(raw.u),
                    t_mesh=raw.t, raw=raw)
     # the numpy lap's _sample_lap and _smooth_lap, on a grid of fixed size
-    v = jnp.sqrt(raw.u)
+    v = safe_sqrt(raw.u)
     a_int = jnp.diff(raw.u) / (2.0 * jnp.diff(s))
     t_raw = raw.t
     tg = jnp.linspace(0.0, 1.0, mesh.n_grid + 1, dtype=dtype) * t_raw[-1]
@@ -431,7 +454,7 @@ def run_lap(car: LapCar, mesh: LapMesh, aero=None, dgrip=None) -> Lap:
     dt_new = 2.0 * jnp.diff(sg) / jnp.maximum(vf[:-1] + vf[1:], 1e-300)
     t_new = jnp.concatenate([jnp.zeros(1, dtype), jnp.cumsum(dt_new)])
     return Lap(lap_time=t_new[-1], s_fine=sg, t_fine=t_new, v_fine=vf,
-               t_mesh=jnp.interp(s, sg, t_new), raw=raw)
+               t_mesh=safe_interp(s, sg, t_new), raw=raw)
 
 
 @filter_jit
@@ -517,3 +540,52 @@ def calibrate_mu(setup: Setup, track: Track | str = "fs-paper", target: float = 
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if lap(mid) > target else (lo, mid)
     return 0.5 * (lo + hi)
+
+
+def lltd_curve(setup: Setup, param: str, scales, track: Track | str = "fs-paper", *,
+               mu: float | None = None, keep_total: str | None = None) -> list[dict]:
+    """The axle-limited base lap of ``setup`` as one roll-stiffness parameter is scaled:
+    the lateral load transfer distribution (LLTD) curve.
+
+    Args:
+        setup: any setup (passive or HIS; e.g. ``fs-realistic-passive`` once built).
+        param: a suspension field, e.g. ``"arb_f"`` (passive) or ``"k_r"`` (the HIS roll
+            unit).
+        scales: factors applied to ``param``.
+        track: the track.
+        mu: ``μ0`` to use (default the vehicle's ``[lapsim] mu``).
+        keep_total: another field (e.g. ``"arb_r"``) moved so that ``param + keep_total``
+            stays at its baseline sum: a front/rear split at a constant total.
+
+    Returns:
+        Per scale ``{"scale", "lltd_front", "lap_time_s", "front_limited_share"}``, the last
+        the share of mesh intervals in corners where the front axle saturates first.
+    """
+    out = []
+    base_val = float(getattr(setup.suspension, param))
+    total = None if keep_total is None else base_val + float(getattr(setup.suspension,
+                                                                     keep_total))
+    mesh = None
+    for sc in scales:
+        vals = {param: np.asarray(base_val * float(sc))}
+        if total is not None:
+            other = total - base_val * float(sc)
+            if not other > 0:
+                raise InputError(f"lltd_curve {keep_total}: the split leaves it at {other:g}")
+            vals[keep_total] = np.asarray(other)
+        s = dataclasses.replace(setup, suspension=dataclasses.replace(setup.suspension, **vals))
+        car = LapCar.from_setup(s)
+        if mu is not None:
+            car = dataclasses.replace(car, mu=jnp.asarray(mu, car.mass.dtype))
+        if mesh is None:
+            mesh = build_mesh(car, track)
+        t = float(run_lap(car, mesh).lap_time)
+        chi = np.asarray(car.lateral_transfer)
+        b1, b2 = float(s.vehicle.b1), float(s.vehicle.b2)
+        lltd = chi[0] * 2 * b1 / (chi[0] * 2 * b1 + chi[1] * 2 * b2)
+        kap = np.asarray(mesh.kappa)
+        ratio = np.asarray(car.limiting_axle(mesh.kappa))
+        corner = np.abs(kap) > 1e-3
+        out.append({"scale": float(sc), "lltd_front": float(lltd), "lap_time_s": t,
+                    "front_limited_share": float(np.mean(ratio[corner] < 1.0))})
+    return out

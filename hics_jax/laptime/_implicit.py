@@ -46,7 +46,7 @@ from ..inputs import LapTrace
 from ..inputs._track import Track, load_track
 from ..models import static_wheel_loads
 from ._aero import aero_factor, check_aero, heave_pitch, ride_heights
-from ._axle import POWER_MAX, LapCar, LapMesh, build_mesh, run_lap
+from ._axle import POWER_MAX, LapCar, LapMesh, build_mesh, run_lap, safe_interp
 from ._coupling import LapTimeNotConverged
 from ._tyre import check_friction
 
@@ -179,12 +179,12 @@ def lap_trace(lap, mesh: LapMesh, n_points: int, dt: float) -> LapTrace:
     """The lap on a fixed time grid, then its final speed held to the end (JAX, smooth in
     the lap: no mask switches at the lap's end, the held speed has no acceleration)."""
     t_u = jnp.arange(n_points, dtype=lap.t_fine.dtype) * dt
-    v_u = jnp.interp(t_u, lap.t_fine, lap.v_fine)  # holds the final speed beyond T
+    v_u = safe_interp(t_u, lap.t_fine, lap.v_fine)  # holds the final speed beyond T
     s_u = jnp.concatenate([jnp.zeros(1, v_u.dtype),
                            jnp.cumsum(0.5 * (v_u[1:] + v_u[:-1]) * dt)])
     a_long = jnp.gradient(v_u, dt)
-    s_at = jnp.interp(t_u, lap.t_fine, lap.s_fine)
-    kappa = jnp.interp(s_at, mesh.midpoints, mesh.kappa)  # the final straight's beyond
+    s_at = safe_interp(t_u, lap.t_fine, lap.s_fine)
+    kappa = safe_interp(s_at, mesh.midpoints, mesh.kappa)  # the final straight's beyond
     return LapTrace(t=t_u, s=s_u, v=v_u, a_long=a_long, a_lat=v_u * v_u * kappa,
                     dt=float(dt), name="")
 
@@ -238,8 +238,8 @@ def ride_on_lap(setup: Setup, params: LapTimeParams, car: LapCar, hist, trace: L
                            jnp.moveaxis(road, 1, 0), a1, a2)
     heave, pitch = heave_pitch(h_f, h_r, a1, a2)
     c = aero_factor(params, heave, pitch)
-    s_save = jnp.interp(t_save, trace.t, trace.s)
-    v_save = jnp.interp(t_save, trace.t, trace.v)
+    s_save = safe_interp(t_save, trace.t, trace.s)
+    v_save = safe_interp(t_save, trace.t, trace.v)
     # The ride model carries the constant-C_L downforce at the static front share; move the
     # map's extra downforce (and its balance shift) onto the axles, half per wheel.
     d0 = (car.lift_rate(1.0) * v_save**2)[None, :]
@@ -263,7 +263,7 @@ def ride_on_lap(setup: Setup, params: LapTimeParams, car: LapCar, hist, trace: L
     def onto_mesh(q):  # (..., S) → (..., M-1)
         q = _box(q, n_avg)
         flat = q.reshape(-1, q.shape[-1])
-        out = jax.vmap(lambda row: jnp.interp(mid, s_save, row))(flat)
+        out = jax.vmap(lambda row: safe_interp(mid, s_save, row))(flat)
         return out.reshape((*q.shape[:-1], mid.shape[0]))
 
     return RideOnLap(

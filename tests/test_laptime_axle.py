@@ -1,0 +1,85 @@
+"""The axle-limited, power-limited lap (hics_jax/laptime/_axle.py): the load transfer it
+takes from the ride model, its calibration, live power and balance limits, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import hics_jax
+from hics_jax._errors import InputError
+from hics_jax.laptime import AxleCar, steady_transfer
+from hics_jax.laptime._axle import BS19_MU, build_mesh, lltd_curve, run_lap
+from hics_jax.laptime._implicit import check_axle_grip, check_car
+
+
+def _with(setup, **kw):
+    return dataclasses.replace(setup, suspension=dataclasses.replace(
+        setup.suspension, **{k: np.asarray(v) for k, v in kw.items()}))
+
+
+def _car(name="bs19-passive", mu=BS19_MU):
+    car = AxleCar.from_setup(hics_jax.load_setup(name))
+    return dataclasses.replace(car, mu=jnp.asarray(mu))
+
+
+def test_steady_transfer_moves_load_by_statics_and_follows_the_arbs():
+    hics_jax.enable_x64()
+    s = hics_jax.load_setup("bs19-passive")
+    veh = s.vehicle
+    lat, lon = (np.asarray(a) for a in steady_transfer(s))
+    assert abs(lat.sum()) < 1e-9 and abs(lon.sum()) < 1e-9  # transfer only moves load
+    # the roll moment the tyres carry is the whole car's m h a_y (statics), to 3%
+    b = np.array([veh.b1, veh.b1, veh.b2, veh.b2], float)
+    moment = float(np.sum(lat * b * np.array([-1, 1, -1, 1])))
+    m_h = float(veh.total_mass) * float(veh.h_cg)
+    assert moment == pytest.approx(m_h, rel=0.03)
+    # a stiffer front ARB moves lateral transfer to the front (Milliken's LLTD)
+    front = AxleCar.from_setup(s).lateral_transfer[0]
+    stiffer = AxleCar.from_setup(_with(s, arb_f=2 * float(s.suspension.arb_f)))
+    assert float(stiffer.lateral_transfer[0]) > float(front) * 1.02  # 4%: tyres in series cap it
+    assert float(stiffer.lateral_transfer[1]) < float(AxleCar.from_setup(s).lateral_transfer[1])
+
+
+def test_bad_power_and_mu_are_refused_naming_the_key():
+    car = _car()
+    for p in (0.0, -1.0, 2.0e6, float("nan")):
+        with pytest.raises(InputError, match="power"):
+            check_car(dataclasses.replace(car, power=jnp.asarray(p)))
+    with pytest.raises(InputError, match="mu"):
+        check_car(dataclasses.replace(car, mu=jnp.asarray(-1.0)))
+
+
+@pytest.mark.slow
+def test_base_lap_is_calibrated_power_is_live_and_grip_is_checked():
+    hics_jax.enable_x64()
+    car = _car()
+    mesh = build_mesh(car, "fs-paper")
+    lap = run_lap(car, mesh)
+    assert float(lap.lap_time) == pytest.approx(19.62, rel=5e-3)
+    # power moves the lap: d T / d P < 0 (the end of the straights is power-limited)
+    g = jax.grad(lambda p: run_lap(dataclasses.replace(car, power=p), mesh).lap_time)(car.power)
+    assert float(g) < -1e-8
+    slower = run_lap(dataclasses.replace(car, power=0.8 * car.power), mesh).lap_time
+    assert float(slower) > float(lap.lap_time) + 1e-3
+    # a tyre whose friction goes negative at the loads this lap reaches is refused
+    check_axle_grip(car, lap, mesh)
+    with pytest.raises(InputError, match="pdy2"):
+        check_axle_grip(dataclasses.replace(car, pdy2=jnp.asarray(-1.5)), lap, mesh)
+
+
+@pytest.mark.slow
+def test_the_arb_split_moves_the_lap_through_lltd_with_an_interior_optimum():
+    hics_jax.enable_x64()
+    s = hics_jax.load_setup("bs19-passive")
+    rows = lltd_curve(s, "arb_f", [0.35, 0.95, 1.4], mu=BS19_MU, keep_total="arb_r")
+    lltd = [r["lltd_front"] for r in rows]
+    t = [r["lap_time_s"] for r in rows]
+    assert lltd[0] < lltd[1] < lltd[2]
+    assert t[1] < t[0] - 0.05 and t[1] < t[2] - 0.05  # the balanced split is fastest
+    # rear-limited with a soft front ARB, front-limited with a stiff one
+    assert rows[0]["front_limited_share"] < 0.5 < rows[2]["front_limited_share"]
