@@ -19,21 +19,20 @@ from ._lapsim import SOFTMIN_WIDTH, LapCar, LapMesh, build_mesh, run_lap, soft_m
 from ._tyre import check_friction, friction, grip_change
 
 __all__ = [
+    "SOFTMIN_WIDTH",
+    "TERMS",
     "AxleCar",
     "AxleLapConfig",
     "AxleLapResult",
-    "axle_lap_time",
-    "calibrate_mu",
-    "steady_transfer",
-    "SOFTMIN_WIDTH",
-    "TERMS",
     "LapCar",
     "LapMesh",
     "LapTimeConfig",
     "LapTimeNotConverged",
     "LapTimeResult",
     "aero_factor",
+    "axle_lap_time",
     "build_mesh",
+    "calibrate_mu",
     "check_aero",
     "check_friction",
     "friction",
@@ -42,4 +41,5 @@ __all__ = [
     "lap_trace",
     "run_lap",
     "soft_min",
+    "steady_transfer",
 ]

@@ -46,3 +46,40 @@ def plot_time_loss(res: LapTimeResult, path: str | Path) -> Path:
     path = Path(path)
     atomic_write_bytes(path, buf.getvalue())
     return path
+
+
+def plot_lltd(curves: dict[str, list[dict]], path: str | Path) -> Path:
+    """Base lap time against the front share of the lateral load transfer (LLTD), one line
+    per curve of :func:`~hics_jax.laptime.lltd_curve`, with each curve's fastest point.
+
+    Returns:
+        The path written (PNG), atomically.
+    """
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .._io import atomic_write_bytes
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for label, rows in curves.items():
+        x = np.array([r["lltd_front"] for r in rows])
+        y = np.array([r["lap_time_s"] for r in rows])
+        ax.plot(x, y, "o-", label=label, lw=1.2, ms=4)
+        i = int(np.argmin(y))
+        ax.annotate(f"{y[i]:.3f} s", (x[i], y[i]), textcoords="offset points", xytext=(0, -14),
+                    ha="center", fontsize=8)
+    ax.set_xlabel("front share of the lateral load transfer (LLTD)")
+    ax.set_ylabel("axle-limited base lap, s")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    path = Path(path)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
