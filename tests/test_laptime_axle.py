@@ -83,3 +83,53 @@ def test_the_arb_split_moves_the_lap_through_lltd_with_an_interior_optimum():
     assert t[1] < t[0] - 0.05 and t[1] < t[2] - 0.05  # the balanced split is fastest
     # rear-limited with a soft front ARB, front-limited with a stiff one
     assert rows[0]["front_limited_share"] < 0.5 < rows[2]["front_limited_share"]
+
+
+def test_power_and_drive_share_out_of_range_are_refused_before_any_ride():
+    from hics_jax.laptime import lap_time
+
+    s = hics_jax.load_setup("bs19-passive")
+    for key, val in (("power", 2.0e6), ("driven_share", 0.0)):
+        lap = dataclasses.replace(s.vehicle.lapsim, **{key: np.asarray(val)})
+        bad = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap))
+        with pytest.raises(InputError, match=key):
+            lap_time(bad, "fs-paper", 2)
+
+
+SHORT = """
+name = "short-axle"
+start = "standing"
+
+[[segment]]
+type = "straight"
+length = "30 m"
+
+[[segment]]
+type = "arc"
+radius = "12 m"
+length = "25 m"
+direction = "left"
+
+[[segment]]
+type = "straight"
+length = "15 m"
+"""
+
+
+@pytest.mark.slow
+def test_cli_axle_lap_converges_at_1e6_and_reports_its_residual(tmp_path, capsys):
+    import json
+
+    from hics_jax.cli._app import main
+
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    rc = main(["laptime", "bs19-passive", "--model", "axle", "--mu", str(BS19_MU),
+               "--track", str(path), "--seeds", "2", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert out["residual_s"] < 1e-6 and 1 <= out["iterations"] <= 20
+    assert out["lap_time_s"]["mean"] > out["base_lap_time_s"]  # the ride costs time
+    rc = main(["laptime", "bs19-passive", "--mu", "1.3", "--track", str(path), "--json"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--mu" in err and len(err.splitlines()) == 1, err

@@ -38,6 +38,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=15)
     p.add_argument("--relaxation", type=positive_float("--relaxation"), default=0.6,
                    help="share of each iteration's change taken, in (0, 1] (0.6)")
+    p.add_argument("--model", choices=("point-mass", "axle"), default="point-mass",
+                   help="point-mass: the default coupled lap; axle: the axle-limited, "
+                        "power-limited lap with Anderson acceleration and the implicit "
+                        "derivative (docs/laptime.md, in progress)")
+    p.add_argument("--mu", type=positive_float("--mu"), default=None,
+                   help="with --model axle: mu0 of the axle-limited lap (bs19: 1.2733)")
     p.add_argument("--plot", default=None, metavar="FILE.png",
                    help="draw where the time goes, corner by corner")
     add_run_options(p, scenario=False)
@@ -66,7 +72,19 @@ def run(args: argparse.Namespace) -> dict:
                         max_iterations=args.max_iterations, relaxation=args.relaxation,
                         params=params)
     seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
-    res = lap_time(setup, args.track, seeds, config=cfg, dtype=dtype_from_args(args))
+    if args.model == "axle":
+        from ..laptime import AxleLapConfig, axle_lap_time
+
+        tol = 1e-6 if args.tol == 5e-3 else args.tol  # the axle coupling's own default
+        acfg = AxleLapConfig(road=cfg.road, solver=cfg.solver, master_seed=cfg.master_seed,
+                             tol=tol, max_iterations=max(args.max_iterations, 20),
+                             params=params, mu=args.mu)
+        res = axle_lap_time(setup, args.track, seeds, config=acfg,
+                            dtype=dtype_from_args(args))
+    else:
+        if args.mu is not None:
+            raise InputError("--mu: only with --model axle")
+        res = lap_time(setup, args.track, seeds, config=cfg, dtype=dtype_from_args(args))
     payload = res.as_json()
     payload["iso_class"] = args.iso_class.upper()
     payload["seed_offset"] = int(args.seed_offset)

@@ -358,6 +358,7 @@ class LapTimeResult:
             "expected_lap_time_s": self.expected_lap_time_s,
             "breakdown_s": self.breakdown_s,
             "iterations": self.iterations,
+            "residual_s": float(self.residuals_s[-1]) if self.residuals_s else 0.0,
             "history_s": self.history_s,
             "residuals_s": self.residuals_s,
             "segments": self.segments,
@@ -488,6 +489,12 @@ def lap_time(
     check_friction(float(params.pdy2), 1.0, 0.0)
     check_aero(params, np.zeros(1), np.zeros(1))
     car = LapCar.from_vehicle(fixed.vehicle, pdy2=float(params.pdy2))
+    power, share = float(car.power), float(car.driven_share)
+    if not (math.isfinite(power) and 0 < power <= 1e6):
+        raise InputError(f"vehicle [lapsim] power: must lie in (0, 1000 kW], got "
+                         f"{power / 1e3:g} kW")
+    if not (math.isfinite(share) and 0 < share <= 1):
+        raise InputError(f"vehicle [lapsim] driven_share: must lie in (0, 1], got {share:g}")
     trk = track if isinstance(track, Track) else load_track(track)
     mesh = build_mesh(car, trk, ds=cfg.ds, transition_length=cfg.transition_length,
                       jerk_time=cfg.jerk_time)

@@ -87,6 +87,8 @@ class AxleLapConfig:
         ds, transition_length, jerk_time: the lap's mesh step, clothoid length and pedal
             time, as for :func:`~hics_jax.inputs.simulate_lap`.
         params: the sensitivities; None takes the vehicle's ``[laptime]`` table.
+        mu: ``μ0`` of the axle-limited lap (None: the vehicle's ``[lapsim] mu``, which is the
+            point-mass lap's calibration; BS19's axle-limited one is ``BS19_MU``).
     """
 
     track: str = "fs-paper"
@@ -106,6 +108,7 @@ class AxleLapConfig:
     transition_length: float = 4.0
     jerk_time: float = 0.2
     params: LapTimeParams | None = None
+    mu: float | None = None
 
     def with_fixed_step(self, setup: Setup) -> AxleLapConfig:
         """This config with the ride's fixed step chosen once, from ``setup``'s values.
@@ -613,6 +616,10 @@ def axle_lap_time(
     if not traced:  # compiled programs under the kernel's mapping limit (engine/_mappings.py)
         release_if_crowded()
     setup_d = setup.astype(dtype).nameless()
+    if cfg.mu is not None:
+        lap_p = dataclasses.replace(setup_d.vehicle.lapsim, mu=jnp.asarray(float(cfg.mu), dtype))
+        setup_d = dataclasses.replace(setup_d, vehicle=dataclasses.replace(setup_d.vehicle,
+                                                                         lapsim=lap_p))
     fixed = _concrete_tree(setup_d) if traced else setup_d
     cfg = cfg.with_fixed_step(fixed)
     params = _concrete_tree(_params(fixed, cfg))
