@@ -103,6 +103,25 @@ class LapTimeConfig:
     jerk_time: float = 0.2
     params: LapTimeParams | None = None
 
+    def with_fixed_step(self, setup: Setup) -> LapTimeConfig:
+        """This config with the ride's fixed step chosen once, from ``setup``'s values.
+
+        The automatic step (``min(dt_max, safety × RK4's stability bound)``) depends on the
+        setup, and rounded to whole steps of the ride window it jumps as a parameter moves;
+        chosen once from a baseline and passed to every evaluation of a scan or an
+        optimisation, it is held (docs/laptime.md: on bs19-his it is not what makes the
+        lap bumpy, but it is a discrete per-setup choice all the same).
+        """
+        sol = self.solver
+        if sol.adaptive or sol.dt is not None:
+            return self
+        from ..engine._stability import setup_stability_bound
+
+        fixed = dataclasses.replace(sol, method="rk4" if sol.method == "auto" else sol.method)
+        bound = setup_stability_bound(_concrete_tree(setup), fixed)
+        dt = float(min(sol.dt_max, sol.safety * bound))
+        return dataclasses.replace(self, solver=dataclasses.replace(fixed, dt=dt))
+
 
 def _params(setup: Setup, cfg: LapTimeConfig) -> LapTimeParams:
     if cfg.params is not None:

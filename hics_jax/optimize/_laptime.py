@@ -72,7 +72,8 @@ class LapTimeEvaluator:
 
     def __init__(self, setup: Setup, free, config: LapTimeConfig, limits: Limits,
                  train_seeds: np.ndarray, val_seeds: np.ndarray):
-        self.setup, self.config, self.limits = setup, config, limits
+        # the ride's step chosen once, from the baseline, for every evaluation of the run
+        self.setup, self.config, self.limits = setup, config.with_fixed_step(setup), limits
         self.base = get_values(setup, free)
         check_startable(self.base)
         self.train_seeds, self.val_seeds = np.asarray(train_seeds), np.asarray(val_seeds)
