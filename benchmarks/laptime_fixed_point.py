@@ -3,14 +3,15 @@ lap time is smooth in the setup and its gradient points the right way.
 
     python benchmarks/laptime_fixed_point.py fixed-point [--setup bs19-his] [--seeds 4]
     python benchmarks/laptime_fixed_point.py scan [--setup bs19-his] [--param k_b]
+        [--model point-mass|axle] [--points 11]
     python benchmarks/laptime_fixed_point.py gradient [--setup bs19-passive] [--param k_f]
         [--track T]
 
 ``fixed-point``: the point-mass coupling (``hics_jax.lap_time``, damped iteration, 0.6) and
 the axle-limited coupling (``hics_jax.laptime.axle_lap_time``, Anderson acceleration) at a
 tolerance of 1e-6 s: iterations, lap times, converged or not. ``scan``: the point-mass
-coupling's converged lap at 11 points over ±5% of ``--param``, converged and with the trace
-held, against a cubic fit (the departures). ``gradient``: ``jax.grad`` of the axle-limited
+(or ``--model axle``) coupling's converged lap at 11 points over ±5% of ``--param``,
+converged and with the trace held, against a cubic fit (the departures). ``gradient``: ``jax.grad`` of the axle-limited
 coupled mean lap time (implicit function theorem) and with the trace held, against central
 differences of the converged lap at steps of 1% and 0.25%. Each prints one JSON object.
 docs/laptime.md ("The axle-limited lap") has what they found.
@@ -69,22 +70,34 @@ def fixed_point(args) -> dict:
 
 def scan(args) -> dict:
     setup = h.load_setup(args.setup)
-    cfg = LapTimeConfig(tol=1e-6, max_iterations=80).with_fixed_step(setup)
+    if args.model == "axle":
+        setup = _calibrated(setup)
+        cfg = AxleLapConfig(tol=1e-6, max_iterations=args.max_iterations).with_fixed_step(setup)
+        run = axle_lap_time
+    else:
+        cfg = LapTimeConfig(tol=1e-6, max_iterations=80).with_fixed_step(setup)
+        run = h.lap_time
     v0 = float(getattr(setup.suspension, args.param))
-    e = np.linspace(-0.05, 0.05, 11)
-    base = h.lap_time(setup, args.track, args.seeds, config=cfg)
+    e = np.linspace(-0.05, 0.05, args.points)
+    base = run(setup, args.track, args.seeds, config=cfg)
     conv, held, its = [], [], []
     for ei in e:
         s = _with(setup, args.param, np.asarray(v0 * (1 + ei)))
-        r = h.lap_time(s, args.track, args.seeds, config=cfg)
-        conv.append(float(np.mean(np.asarray(r.lap_time_s))))
-        its.append(r.iterations)
-        rh = h.lap_time(s, args.track, args.seeds, config=cfg, hold=base)
+        try:
+            r = run(s, args.track, args.seeds, config=cfg)
+            conv.append(float(np.mean(np.asarray(r.lap_time_s))))
+            its.append(r.iterations)
+        except LapTimeNotConverged:
+            conv.append(float("nan"))
+            its.append(None)
+        rh = run(s, args.track, args.seeds, config=cfg, hold=base)
         held.append(float(np.mean(np.asarray(rh.lap_time_s))))
 
     def departures(y):
-        fit = np.polyval(np.polyfit(e, y, 3), e)
-        return (np.asarray(y) - fit).tolist()
+        y = np.asarray(y)
+        ok = np.isfinite(y)
+        fit = np.polyval(np.polyfit(e[ok], y[ok], 3), e)
+        return (y - fit).tolist()
 
     return {"param": args.param, "e": e.tolist(), "converged_s": conv, "iterations": its,
             "held_s": held, "converged_departure_s": departures(conv),
@@ -125,6 +138,8 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=4)
     p.add_argument("--tol", type=float, default=1e-6)
     p.add_argument("--max-iterations", type=int, default=12)
+    p.add_argument("--model", choices=("point-mass", "axle"), default="point-mass")
+    p.add_argument("--points", type=int, default=11)
     args = p.parse_args()
     fn = {"fixed-point": fixed_point, "scan": scan, "gradient": gradient}[args.what]
     print(json.dumps(fn(args), indent=1))
