@@ -9,11 +9,12 @@ lap time is smooth in the setup and its gradient points the right way.
 
 ``fixed-point``: the point-mass coupling (``hics_jax.lap_time``, damped iteration, 0.6) and
 the axle-limited coupling (``hics_jax.laptime.axle_lap_time``, Anderson acceleration) at a
-tolerance of 1e-6 s: iterations, lap times, converged or not. ``scan``: the point-mass
-(or ``--model axle``) coupling's converged lap at 11 points over ±5% of ``--param``,
-converged and with the trace held, against a cubic fit (the departures). ``gradient``:
-``jax.grad`` of the axle-limited coupled mean lap time (implicit function theorem) and with the trace held, against central
-differences of the converged lap at steps of 1% and 0.25%. Each prints one JSON object.
+tolerance of 1e-6 s: iterations, lap times, converged or not. ``scan``: the point-mass (or
+``--model axle``) coupling's converged lap at 11 points over ±5% of ``--param``, converged
+and with the trace held, against a cubic fit (the departures). ``gradient``: ``jax.grad`` of
+the axle-limited coupled mean lap time (implicit function theorem) and with the trace held,
+against central differences of the converged lap at steps of 1% and 0.25%. Each prints one
+JSON object.
 docs/laptime.md ("The axle-limited lap") has what they found.
 """
 
