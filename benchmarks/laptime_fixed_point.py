@@ -108,6 +108,8 @@ def scan(args) -> dict:
 def gradient(args) -> dict:
     setup = _calibrated(h.load_setup(args.setup))
     cfg = AxleLapConfig(tol=args.tol, max_iterations=args.max_iterations)
+    if args.hold_grids:
+        cfg = cfg.with_held_grids(setup, args.track)
     v0 = float(getattr(setup.suspension, args.param))
     base = axle_lap_time(setup, args.track, args.seeds, config=cfg)
 
@@ -124,7 +126,8 @@ def gradient(args) -> dict:
     for step in (0.01, 0.0025):
         dv = step * v0
         fd[str(step)] = (float(mean_lap(v0 + dv)) - float(mean_lap(v0 - dv))) / (2 * dv)
-    return {"param": args.param, "value": v0, "grad_implicit": g, "grad_held": g_held,
+    return {"param": args.param, "value": v0, "hold_grids": bool(args.hold_grids),
+            "grad_implicit": g, "grad_held": g_held,
             "central_differences": fd, "grad_wall_s": t_grad,
             "iterations": base.iterations, "tol": args.tol}
 
@@ -141,6 +144,8 @@ def main() -> None:
     p.add_argument("--max-iterations", type=int, default=12)
     p.add_argument("--model", choices=("point-mass", "axle"), default="point-mass")
     p.add_argument("--points", type=int, default=11)
+    p.add_argument("--hold-grids", action="store_true",
+                   help="gradient: hold the lap's grids and the ride window from the baseline")
     args = p.parse_args()
     fn = {"fixed-point": fixed_point, "scan": scan, "gradient": gradient}[args.what]
     print(json.dumps(fn(args), indent=1))

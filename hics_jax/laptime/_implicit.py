@@ -109,6 +109,25 @@ class AxleLapConfig:
     jerk_time: float = 0.2
     params: LapTimeParams | None = None
     mu: float | None = None
+    grids: tuple | None = None
+
+    def with_held_grids(self, setup: Setup, track: str | None = None) -> AxleLapConfig:
+        """This config with every per-setup discrete size held from ``setup``: the ride's
+        step (:meth:`with_fixed_step`), the lap's jerk-limiting grid, and the ride window and
+        road length (sized from the base lap, which the setup's LLTD moves; a road of
+        another length is another realisation). Pass it to every evaluation of a scan or an
+        optimisation, so that the lap time is a smooth function of the setup."""
+        cfg = self.with_fixed_step(setup)
+        s = _concrete_tree(setup.astype(run_dtype(None)))
+        if cfg.mu is not None:
+            lap_p = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(float(cfg.mu)))
+            s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap_p))
+        car = LapCar.from_setup(s, _concrete_tree(_params(s, cfg)))
+        mesh = build_mesh(car, track or cfg.track, ds=cfg.ds,
+                          transition_length=cfg.transition_length, jerk_time=cfg.jerk_time)
+        base = _one_lap(car, mesh, jnp.ones(mesh.n_intervals), jnp.zeros((2, mesh.n_intervals)))
+        grids = (mesh.n_grid, mesh.n_window, float(base.lap_time), float(jnp.max(base.v_fine)))
+        return dataclasses.replace(cfg, grids=grids)
 
     def with_fixed_step(self, setup: Setup) -> AxleLapConfig:
         """This config with the ride's fixed step chosen once, from ``setup``'s values.
@@ -637,7 +656,13 @@ def axle_lap_time(
     check_axle_grip(car, base, mesh)
     base_time = float(base.lap_time)
     v_top = float(jnp.max(base.v_fine))
-    win = _window(cfg, base_time, float(mesh.s[-1]), max(v_top, 1.0) * 1.5)
+    t_win, v_win = base_time, v_top
+    if cfg.grids is not None:  # held from a baseline (with_held_grids)
+        mesh = dataclasses.replace(mesh, n_grid=int(cfg.grids[0]), n_window=int(cfg.grids[1]))
+        base = _one_lap(car, mesh, jnp.ones(n_int), zeros)
+        base_time = float(base.lap_time)
+        t_win, v_win = float(cfg.grids[2]), float(cfg.grids[3])
+    win = _window(cfg, t_win, float(mesh.s[-1]), max(v_win, 1.0) * 1.5)
     n_avg = max(round(cfg.average_time / cfg.save_dt), 1)
     ms = jnp.asarray(cfg.master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     # the seeds' roads: one generation for every iteration of the fixed point
