@@ -5,6 +5,7 @@ A load-sensitive tyre (:mod:`._tyre`), an aero map (:mod:`._aero`), the point-ma
 """
 
 from ._aero import aero_factor, check_aero
+from ._axle import AxleCar, calibrate_mu, steady_transfer
 from ._coupling import (
     TERMS,
     LapTimeConfig,
@@ -13,19 +14,25 @@ from ._coupling import (
     lap_time,
     lap_trace,
 )
+from ._implicit import AxleLapConfig, AxleLapResult, axle_lap_time
 from ._lapsim import SOFTMIN_WIDTH, LapCar, LapMesh, build_mesh, run_lap, soft_min
 from ._tyre import check_friction, friction, grip_change
 
 __all__ = [
     "SOFTMIN_WIDTH",
     "TERMS",
+    "AxleCar",
+    "AxleLapConfig",
+    "AxleLapResult",
     "LapCar",
     "LapMesh",
     "LapTimeConfig",
     "LapTimeNotConverged",
     "LapTimeResult",
     "aero_factor",
+    "axle_lap_time",
     "build_mesh",
+    "calibrate_mu",
     "check_aero",
     "check_friction",
     "friction",
@@ -34,4 +41,5 @@ __all__ = [
     "lap_trace",
     "run_lap",
     "soft_min",
+    "steady_transfer",
 ]

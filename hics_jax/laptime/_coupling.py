@@ -103,6 +103,25 @@ class LapTimeConfig:
     jerk_time: float = 0.2
     params: LapTimeParams | None = None
 
+    def with_fixed_step(self, setup: Setup) -> LapTimeConfig:
+        """This config with the ride's fixed step chosen once, from ``setup``'s values.
+
+        The automatic step (``min(dt_max, safety × RK4's stability bound)``) depends on the
+        setup, and rounded to whole steps of the ride window it jumps as a parameter moves;
+        chosen once from a baseline and passed to every evaluation of a scan or an
+        optimisation, it is held (docs/laptime.md: on bs19-his it is not what makes the
+        lap bumpy, but it is a discrete per-setup choice all the same).
+        """
+        sol = self.solver
+        if sol.adaptive or sol.dt is not None:
+            return self
+        from ..engine._stability import setup_stability_bound
+
+        fixed = dataclasses.replace(sol, method="rk4" if sol.method == "auto" else sol.method)
+        bound = setup_stability_bound(_concrete_tree(setup), fixed)
+        dt = float(min(sol.dt_max, sol.safety * bound))
+        return dataclasses.replace(self, solver=dataclasses.replace(fixed, dt=dt))
+
 
 def _params(setup: Setup, cfg: LapTimeConfig) -> LapTimeParams:
     if cfg.params is not None:
@@ -356,6 +375,7 @@ class LapTimeResult:
             "expected_lap_time_s": self.expected_lap_time_s,
             "breakdown_s": self.breakdown_s,
             "iterations": self.iterations,
+            "residual_s": float(self.residuals_s[-1]) if self.residuals_s else 0.0,
             "history_s": self.history_s,
             "residuals_s": self.residuals_s,
             "segments": self.segments,
@@ -481,6 +501,12 @@ def lap_time(
     check_friction(float(params.pdy2), 1.0, 0.0)
     check_aero(params, np.zeros(1), np.zeros(1))
     car = LapCar.from_vehicle(fixed.vehicle, pdy2=float(params.pdy2))
+    power, share = float(car.power), float(car.driven_share)
+    if not (math.isfinite(power) and 0 < power <= 1e6):
+        raise InputError(f"vehicle [lapsim] power: must lie in (0, 1000 kW], got "
+                         f"{power / 1e3:g} kW")
+    if not (math.isfinite(share) and 0 < share <= 1):
+        raise InputError(f"vehicle [lapsim] driven_share: must lie in (0, 1], got {share:g}")
     trk = track if isinstance(track, Track) else load_track(track)
     mesh = build_mesh(car, trk, ds=cfg.ds, transition_length=cfg.transition_length,
                       jerk_time=cfg.jerk_time)
