@@ -80,7 +80,7 @@ def _lap_time(args: argparse.Namespace, a, b, seeds) -> dict:
         raise InputError(f"--metric: lap_time is compared on its own, not with {others[0]!r}")
     import dataclasses
 
-    from ..laptime._coupling import ZERO
+    from ..laptime import ZERO
 
     params = a.vehicle.laptime or ZERO
     if args.pdy2 is not None:

@@ -56,8 +56,7 @@ def run(args: argparse.Namespace) -> dict:
 
     from .. import load_setup
     from .._errors import InputError
-    from ..laptime import LapTimeConfig, lap_time
-    from ..laptime._coupling import ZERO
+    from ..laptime import ZERO, LapTimeConfig, lap_time
 
     setup = load_setup(args.setup)
     params = setup.vehicle.laptime or ZERO
@@ -91,7 +90,7 @@ def run(args: argparse.Namespace) -> dict:
     payload["iso_class"] = args.iso_class.upper()
     payload["seed_offset"] = int(args.seed_offset)
     if args.plot:
-        from ..laptime._plots import plot_time_loss
+        from ..laptime import plot_time_loss
 
         payload["plot"] = str(plot_time_loss(res, args.plot))
     return payload

@@ -17,7 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> dict:
     from .. import load_setup
-    from ..study import _targets as T
+    from .. import study as T  # the design rules behind the derived built-ins
 
     payload: dict = {"zeta_target": T.ZETA_TARGET, "setups": {}}
     for name in ("bs19-passive", "bs19-his"):

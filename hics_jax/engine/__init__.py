@@ -48,7 +48,7 @@ from ._simulate import simulate, simulate_setups
 from ._solver import SolverConfig
 from ._spec import BatchConfig, RoadSpec
 from ._spectral import spectral_prediction
-from ._stability import stable_step
+from ._stability import setup_stability_bound, stable_step
 from ._step_cache import StepCache, StepChoice, default_step_cache
 
 __all__ = [
@@ -86,6 +86,7 @@ __all__ = [
     "prepare",
     "release_if_crowded",
     "seed_indices",
+    "setup_stability_bound",
     "simulate",
     "simulate_setups",
     "solve_batch",

@@ -26,7 +26,14 @@ from ._classify import (
     power_law_profile,
 )
 from ._events import EVENT_KINDS, RoadEvent, check_road_inputs, compose_road, event_heights
-from ._lapsim import LapSimResult, PointMass, simulate_lap
+from ._lapsim import (
+    POWER_SPEED_FLOOR,
+    SPEED_CAP,
+    LapSimResult,
+    PointMass,
+    clothoid_curvature,
+    simulate_lap,
+)
 from ._plots import (
     ggv_envelope,
     plot_ggv,
@@ -87,7 +94,9 @@ __all__ = [
     "ISO_BAND",
     "ISO_CLASSES",
     "N0",
+    "POWER_SPEED_FLOOR",
     "PROFILE_COLUMNS",
+    "SPEED_CAP",
     "STEP_JERK",
     "TRACE_COLUMNS",
     "Classification",
@@ -106,6 +115,7 @@ __all__ = [
     "TrackClass",
     "check_road_inputs",
     "classify_profile",
+    "clothoid_curvature",
     "compose_road",
     "eq32_class_of",
     "event_heights",

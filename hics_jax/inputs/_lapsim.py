@@ -58,6 +58,7 @@ from ._track import Track, load_track
 
 _V_CAP = 150.0  # m/s: "no cornering limit" (a corner that downforce alone can take)
 _V_EPS = 1e-3  # m/s: the power limit P/v is taken at v >= this
+SPEED_CAP, POWER_SPEED_FLOOR = _V_CAP, _V_EPS  # the same, for the lap-time tool's lap
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ from ._aero import aero_factor, check_aero
 from ._axle import AxleCar, calibrate_mu, steady_transfer
 from ._coupling import (
     TERMS,
+    ZERO,
     LapTimeConfig,
     LapTimeNotConverged,
     LapTimeResult,
@@ -16,11 +17,13 @@ from ._coupling import (
 )
 from ._implicit import AxleLapConfig, AxleLapResult, axle_lap_time
 from ._lapsim import SOFTMIN_WIDTH, LapCar, LapMesh, build_mesh, run_lap, soft_min
+from ._plots import plot_time_loss
 from ._tyre import check_friction, friction, grip_change
 
 __all__ = [
     "SOFTMIN_WIDTH",
     "TERMS",
+    "ZERO",
     "AxleCar",
     "AxleLapConfig",
     "AxleLapResult",
@@ -39,6 +42,7 @@ __all__ = [
     "grip_change",
     "lap_time",
     "lap_trace",
+    "plot_time_loss",
     "run_lap",
     "soft_min",
     "steady_transfer",

@@ -39,8 +39,9 @@ from .._constants import GRAVITY
 from .._errors import InputError
 from .._setup import Scalar, Setup
 from .._xla import filter_jit
-from ..inputs._lapsim import _V_CAP, _V_EPS, clothoid_curvature
-from ..inputs._track import Track, load_track
+from ..inputs import POWER_SPEED_FLOOR as _V_EPS
+from ..inputs import SPEED_CAP as _V_CAP
+from ..inputs import Track, clothoid_curvature, load_track
 
 SOFTMIN_WIDTH = 0.05  # m²/s²: width of the soft minimum of the two passes, in v²
 _SMALL = 1e-12

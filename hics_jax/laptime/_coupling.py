@@ -43,9 +43,16 @@ from .._errors import InputError
 from .._precision import run_dtype
 from .._setup import LapTimeParams, Setup
 from .._xla import filter_jit
-from ..engine import BatchConfig, Executor, RoadSpec, SolverConfig, seed_indices, solve_batch
-from ..inputs import LapTrace
-from ..inputs._track import Track, load_track
+from ..engine import (
+    BatchConfig,
+    Executor,
+    RoadSpec,
+    SolverConfig,
+    seed_indices,
+    setup_stability_bound,
+    solve_batch,
+)
+from ..inputs import LapTrace, Track, load_track
 from ..models import static_wheel_loads
 from ._aero import aero_factor, check_aero, heave_pitch, ride_heights
 from ._lapsim import LapCar, LapMesh, build_mesh, run_lap
@@ -115,8 +122,6 @@ class LapTimeConfig:
         sol = self.solver
         if sol.adaptive or sol.dt is not None:
             return self
-        from ..engine._stability import setup_stability_bound
-
         fixed = dataclasses.replace(sol, method="rk4" if sol.method == "auto" else sol.method)
         bound = setup_stability_bound(_concrete_tree(setup), fixed)
         dt = float(min(sol.dt_max, sol.safety * bound))

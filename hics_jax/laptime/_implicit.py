@@ -41,9 +41,17 @@ from .._concrete import concrete_float
 from .._errors import InputError
 from .._precision import run_dtype
 from .._setup import LapTimeParams, Setup
-from ..engine import BatchConfig, RoadSpec, SolverConfig, solve_batch
-from ..inputs import LapTrace
-from ..inputs._track import Track, load_track
+from ..engine import (
+    BatchConfig,
+    Executor,
+    RoadSpec,
+    SolverConfig,
+    seed_indices,
+    setup_stability_bound,
+    solve_batch,
+    whole_step,
+)
+from ..inputs import LapTrace, Track, load_track
 from ..models import static_wheel_loads
 from ._aero import aero_factor, check_aero, heave_pitch, ride_heights
 from ._axle import POWER_MAX, LapCar, LapMesh, build_mesh, run_lap, safe_interp
@@ -139,8 +147,6 @@ class AxleLapConfig:
         sol = self.solver
         if sol.adaptive or sol.dt is not None:
             return self
-        from ..engine._stability import setup_stability_bound
-
         name = "rk4" if sol.method == "auto" else sol.method
         fixed = dataclasses.replace(sol, method=name)
         bound = setup_stability_bound(_concrete_tree(setup), fixed)
@@ -184,14 +190,11 @@ def _window(cfg: AxleLapConfig, base_time: float, distance: float, v_top: float)
     n_save = math.ceil(duration / cfg.save_dt) + 1
     solver = cfg.solver
     if not solver.adaptive and solver.dt is not None:
-        from ..engine._accuracy import whole_step
-
         solver = dataclasses.replace(solver, dt=whole_step(solver.dt, duration))
-    from ..engine._simulate import _ANY_ROAD
 
     # keyed without the road spec: laps on every road class share one compile (the roads
     # are generated once per call, outside)
-    batch = BatchConfig(road=_ANY_ROAD, solver=solver, road_length=float(road_length),
+    batch = BatchConfig(road=RoadSpec(), solver=solver, road_length=float(road_length),
                         duration=float(duration), n_save=int(n_save))
     return _Window(n_points=n + 1, dt=dt, duration=duration, road_length=road_length,
                    n_save=int(n_save), batch=batch)
@@ -625,15 +628,10 @@ def axle_lap_time(
         >>> res.lap_time_s.shape  # doctest: +SKIP
         (2,)
     """
-    from ..engine._mappings import release_if_crowded
-    from ..engine._simulate import _compiled_roads, _road_key, _seed_array
-
     cfg = dataclasses.replace(config or AxleLapConfig(), track=track)
-    idx = _seed_array(seeds)
+    idx = seed_indices(seeds)
     dtype = run_dtype(dtype)
     traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(setup))
-    if not traced:  # compiled programs under the kernel's mapping limit (engine/_mappings.py)
-        release_if_crowded()
     setup_d = setup.astype(dtype).nameless()
     if cfg.mu is not None:
         lap_p = dataclasses.replace(setup_d.vehicle.lapsim, mu=jnp.asarray(float(cfg.mu), dtype))
@@ -664,10 +662,9 @@ def axle_lap_time(
         t_win, v_win = float(cfg.grids[2]), float(cfg.grids[3])
     win = _window(cfg, t_win, float(mesh.s[-1]), max(v_win, 1.0) * 1.5)
     n_avg = max(round(cfg.average_time / cfg.save_dt), 1)
-    ms = jnp.asarray(cfg.master_seed, jnp.int64 if jax.config.jax_enable_x64 else jnp.int32)
     # the seeds' roads: one generation for every iteration of the fixed point
     road_batch = dataclasses.replace(win.batch, road=cfg.road)
-    roads = _compiled_roads(_road_key(road_batch), 1, jnp.dtype(dtype))(jnp.asarray(idx), ms)
+    roads = Executor(road_batch, 1, dtype).roads(idx, cfg.master_seed)
     # and one smooth road, the reference of every seed's grip (ride_on_lap)
     roads = dataclasses.replace(roads, nodes=jnp.concatenate(
         [roads.nodes, jnp.zeros_like(roads.nodes[..., :1])], axis=-1))

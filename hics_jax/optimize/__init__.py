@@ -7,6 +7,7 @@ See docs/optimisation.md.
 """
 
 from ._constraints import (
+    RAD2DEG,
     Limits,
     aero_ride_height_change,
     constraint_report,
@@ -51,6 +52,7 @@ __all__ = [
     "HIS_PARAMS",
     "OBJECTIVES",
     "PASSIVE_PARAMS",
+    "RAD2DEG",
     "SCENARIOS",
     "Limits",
     "OptimizeResult",

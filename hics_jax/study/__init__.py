@@ -6,17 +6,31 @@ from ._compare import MetricComparison, SetupComparison, compare_lap_times, comp
 from ._paired import PairedComparison, paired
 from ._reproduce import reproduce
 from ._sensitivity import sensitivity
+from ._targets import (
+    DERIVED,
+    ZETA_TARGET,
+    design_summary,
+    like_for_like,
+    stiffness_reading_table,
+    write_builtins,
+)
 
 __all__ = [
     "CLAIMS",
+    "DERIVED",
+    "ZETA_TARGET",
     "MetricComparison",
     "PairedComparison",
     "SetupComparison",
     "compare",
     "compare_lap_times",
     "compare_setups",
+    "design_summary",
     "evaluate_claims",
+    "like_for_like",
     "paired",
     "reproduce",
     "sensitivity",
+    "stiffness_reading_table",
+    "write_builtins",
 ]

@@ -15,11 +15,17 @@ from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_text
 from .._stats import mean_interval, summarize
-from ..engine import METRICS, OUTPUTS, RoadSpec, simulate, simulate_setups
-from ..engine._metrics import UNITS
-from ..inputs import PointMass, iso8608_road, simulate_lap
-from ..inputs._plots import plot_ggv, plot_lap, plot_road
-from ..inputs._scenario import ConstantSpeed, Lap
+from ..engine import METRICS, OUTPUTS, UNITS, RoadSpec, simulate, simulate_setups
+from ..inputs import (
+    ConstantSpeed,
+    Lap,
+    PointMass,
+    iso8608_road,
+    plot_ggv,
+    plot_lap,
+    plot_road,
+    simulate_lap,
+)
 from ..models import corner_matrix, modes
 from ._claims import claims_markdown, evaluate_claims
 from ._figures import plot_dampers, plot_delay, plot_rms_over_seeds, plot_time_responses

@@ -68,9 +68,16 @@ from .. import _registry as registry
 from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_bytes, atomic_write_text, json_finite
-from ..engine import METRICS, RoadSpec, simulate, simulate_setups
-from ..inputs._scenario import ConstantSpeed, Lap
-from ..sweep._digest import digest_of, file_sha256, flat_fields
+from ..engine import (
+    METRICS,
+    STATUS_DIVERGED,
+    STATUS_OK,
+    RoadSpec,
+    simulate,
+    simulate_setups,
+)
+from ..inputs import ConstantSpeed, Lap
+from ..sweep import digest_of, file_sha256, flat_fields
 from ._claims import CLAIMS, EQUAL_BAND, evaluate_claim
 from ._targets import his_reading, warp_matched
 
@@ -195,7 +202,7 @@ def _lap_smoothing(out: Path, windows: tuple[float, ...] = (0.0, 0.2, 0.5)) -> F
     round trip unsmoothed, a control that must reproduce the baseline."""
 
     def apply(v: Variant, i: int) -> Variant:
-        from ..inputs._trace import smooth_trace, write_trace_csv
+        from ..inputs import smooth_trace, write_trace_csv
 
         base = v.scenarios["lap"]
         trace = smooth_trace(base.trace(v.setups["passive"].vehicle), windows[i])
@@ -549,16 +556,15 @@ def _run_group(units: list, scenario, road, seeds: int, master_seed: int) -> lis
 
 
 def _load_unit(path: Path) -> tuple[dict[str, np.ndarray], int]:
-    """A unit's metrics, NaN on failed seeds, and how many seeds went unstable unflagged.
+    """A unit's metrics, NaN on failed seeds, and how many seeds went unstable.
 
-    A seed whose bounce RMS exceeds :data:`IMPLAUSIBLE_BOUNCE` diverged although the solver
-    reported success; it is counted as failed (NaN), not as data, and reported. A unit whose
-    pilot failed has every seed failed.
+    A seed the engine flagged as diverged (its one rule: a body or wheel motion RMS over
+    1 m or 1 rad, finite or not) is counted as failed (NaN), not as data, and reported. A
+    unit whose pilot failed has every seed failed.
     """
     with np.load(path) as z:
-        bounce = z["metrics"][METRICS.index("bounce_rms")]
-        unstable = (z["status"] == 0) & ~(bounce <= IMPLAUSIBLE_BOUNCE)
-        ok = (z["status"] == 0) & ~unstable
+        unstable = z["status"] == STATUS_DIVERGED
+        ok = z["status"] == STATUS_OK
         if "rule" in z.files and str(z["rule"]) in ("pilot failed", "error"):
             ok = np.zeros_like(ok)
         return ({k: np.where(ok, z["metrics"][i], np.nan) for i, k in enumerate(METRICS)},
@@ -710,7 +716,7 @@ def _robustness_markdown(rob: dict, power: dict, space: dict, seeds: int) -> str
                      if len(fl) > 3 and set.intersection(*(set(x.split(", ")) for x in fl))
                      else "; ".join(fl[:6]) + (f"; and {len(fl) - 6} more" if len(fl) > 6
                                                else ""))
-            lines.append(f"| {cid} ({CLAIMS[cid][1]}) | {c['baseline']} | "
+            lines.append(f"| {cid} ({CLAIMS[cid].text}) | {c['baseline']} | "
                          f"{100 * c['holds']:.0f}% | {100 * c['fails']:.0f}% | "
                          f"{100 * c['undecided']:.0f}% | {shown or '—'} |")
         lines.append("")
@@ -765,7 +771,7 @@ def robustness_summary(result: dict) -> str:
             if cid in always or cid in never:
                 continue
             why = flip_readings(r["flipped_by"])
-            lines.append(f"  - {cid} ({CLAIMS[cid][1]}): holds {100 * r['holds']:.0f}%, "
+            lines.append(f"  - {cid} ({CLAIMS[cid].text}): holds {100 * r['holds']:.0f}%, "
                          f"fails {100 * r['fails']:.0f}%, undecided "
                          f"{100 * r['undecided']:.0f}%; shipped cars: {r['baseline']}"
                          + (f"; flipped by {', '.join(why)}" if why else ""))
@@ -948,9 +954,10 @@ def _level_notes(out: Path, fs, levels, claims: dict, implausible: dict) -> dict
     md = []
     if notes["implausible"]:
         md += ["", "## Runs that went unstable", "",
-               f"A seed with a bounce RMS above {IMPLAUSIBLE_BOUNCE} m went unstable without "
-               "the solver flagging it. Such seeds are counted as failed (left out of both "
-               "cars' pairs), so the verdicts at these levels rest on fewer seeds:", ""]
+               "A seed whose body or wheel motion RMS exceeds 1 m or 1 rad went unstable "
+               "(the engine flags it as diverged). Such seeds are counted as failed (left out "
+               "of both cars' pairs), so the verdicts at these levels rest on fewer seeds:",
+               ""]
         md += [f"- {k}: {', '.join(w)}" for k, w in notes["implausible"].items()]
     if notes["not_evaluable"]:
         md += ["", "## Claims not evaluable", "",
@@ -965,7 +972,6 @@ def _level_notes(out: Path, fs, levels, claims: dict, implausible: dict) -> dict
 
 
 AXIS_MAX = 300.0  # %, the tornado's right end
-IMPLAUSIBLE_BOUNCE = 0.5  # m: a bounce RMS beyond this is a run that went unstable
 
 
 def fs_level(fs: list[Factor], fname: str, i: int) -> str:
@@ -996,7 +1002,8 @@ def level_claims(per_seed: dict[tuple[str, str], dict[str, np.ndarray]]) -> dict
         'wheel_road_FL_rms: need at least 2 seeds that succeeded on both cars to compare, got 0'
     """
     out = {}
-    for cid, (scen, text, _) in CLAIMS.items():
+    for cid, claim in CLAIMS.items():
+        scen, text = claim.scenario, claim.text
         try:
             out[cid] = evaluate_claim(cid, per_seed)
         except InputError as err:
@@ -1070,11 +1077,11 @@ def _markdown(fs, base, verdicts, effects, flips, seeds: int) -> str:
              f"\"{NOT_EVALUABLE}\": fewer than 2 seeds succeeded on both cars at that level, "
              "so the claim could not be judged there (it flips nothing).", "",
              "| claim | baseline | flipped by |", "|---|---|---|"]
-    for cid in CLAIMS:
-        lines.append(f"| {cid} ({CLAIMS[cid][0]}: {CLAIMS[cid][1]}) | {_verdict(base[cid])} "
+    for cid, claim in CLAIMS.items():
+        lines.append(f"| {cid} ({claim.scenario}: {claim.text}) | {_verdict(base[cid])} "
                      f"({_percent(_effect(base[cid]))}) | {', '.join(flips[cid]) or '—'} |")
     for cid in CLAIMS:
-        lines += ["", f"## {cid}: {CLAIMS[cid][1]} ({CLAIMS[cid][0]})", "",
+        lines += ["", f"## {cid}: {CLAIMS[cid].text} ({CLAIMS[cid].scenario})", "",
                   "| factor | level | verdict | HIS/passive − 1 |", "|---|---|---|---|"]
         for f in fs:
             for i, lev in enumerate(f.levels):
@@ -1114,8 +1121,8 @@ def _tornados(folder: Path, fs, base, effects, flips) -> list[Path]:
         if math.isfinite(b):
             ax.axvline(b, color="k", lw=1)
         ax.set_yticks(range(len(spans)), [s[0] for s in spans])
-        ax.set_xlabel(f"{CLAIM_METRIC[cid]}, HIS / passive − 1 [%] ({CLAIMS[cid][0]})")
-        ax.set_title(f"{cid}: {CLAIMS[cid][1]}\nbaseline {_verdict(base[cid])}; red: a level "
+        ax.set_xlabel(f"{CLAIM_METRIC[cid]}, HIS / passive − 1 [%] ({CLAIMS[cid].scenario})")
+        ax.set_title(f"{cid}: {CLAIMS[cid].text}\nbaseline {_verdict(base[cid])}; red: a level "
                      "flips the verdict", fontsize=9)
         fig.tight_layout()
         path = folder / f"tornado_{cid}.png"

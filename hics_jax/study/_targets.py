@@ -42,7 +42,7 @@ from .._io import atomic_write_text
 from .._setup import Setup
 from .._xla import jit
 from ..models import build_model, generalized_loads, modes, static_equilibrium
-from ..optimize._constraints import RAD2DEG, roll_gradient
+from ..optimize import RAD2DEG, roll_gradient
 
 BODY_MODES = ("bounce", "pitch", "roll")
 ROLL_TARGET = 0.5  # deg/g, paper §3.1
