@@ -222,7 +222,7 @@ def test_numerical_warnings_name_the_study_run_they_came_from(monkeypatch, capsy
     """hics sensitivity let raw RuntimeWarnings through with source lines and no factor."""
     import sys as _sys
 
-    import hics_jax.study._sensitivity as sens
+    import hics_jax.study as sens  # the command calls the study's public name
 
     def fake(out, seeds, **kw):
         _sys.stderr.write("[sensitivity] run 3/40: bs19-his c_r x3 on constant, class A\n")

@@ -347,11 +347,10 @@ def stubbed_engine(monkeypatch, tmp_path):
     import hics_jax.optimize
     import hics_jax.response
     import hics_jax.study
-    import hics_jax.study._sensitivity
 
     for mod, name in ((hics_jax, "simulate"), (hics_jax.study, "compare_setups"),
                       (hics_jax.study, "compare_lap_times"), (hics_jax.study, "reproduce"),
-                      (hics_jax.study._sensitivity, "sensitivity"),
+                      (hics_jax.study, "sensitivity"), (hics_jax.laptime, "axle_lap_time"),
                       (hics_jax.response, "event_response"), (hics_jax.laptime, "lap_time"),
                       (hics_jax.optimize, "optimize"), (hics_jax.optimize, "random_search")):
         monkeypatch.setattr(mod, name, _engine_stub)
