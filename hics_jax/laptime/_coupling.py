@@ -119,22 +119,34 @@ class LapTimeConfig:
         optimisation, it is held (docs/laptime.md: on bs19-his it is not what makes the
         lap bumpy, but it is a discrete per-setup choice all the same).
         """
-        sol = self.solver
-        if sol.adaptive or sol.dt is not None:
-            return self
-        fixed = dataclasses.replace(sol, method="rk4" if sol.method == "auto" else sol.method)
-        bound = setup_stability_bound(_concrete_tree(setup), fixed)
-        dt = float(min(sol.dt_max, sol.safety * bound))
-        return dataclasses.replace(self, solver=dataclasses.replace(fixed, dt=dt))
+        return dataclasses.replace(self, solver=fixed_step_solver(self.solver, setup))
 
 
-def _params(setup: Setup, cfg: LapTimeConfig) -> LapTimeParams:
-    if cfg.params is not None:
-        return cfg.params
+def fixed_step_solver(solver: SolverConfig, setup: Setup) -> SolverConfig:
+    """``solver`` with its automatic step (``min(dt_max, safety × RK4's stability bound)``)
+    fixed from ``setup``'s values; an adaptive solver or a fixed ``dt`` as it is. Shared by
+    both lap-time couplings' ``with_fixed_step``."""
+    if solver.adaptive or solver.dt is not None:
+        return solver
+    fixed = dataclasses.replace(solver,
+                                method="rk4" if solver.method == "auto" else solver.method)
+    bound = setup_stability_bound(concrete_tree(setup), fixed)
+    return dataclasses.replace(fixed, dt=float(min(solver.dt_max, solver.safety * bound)))
+
+
+def lap_params(setup: Setup, params: LapTimeParams | None) -> LapTimeParams:
+    """The sensitivities a lap-time call uses: ``params`` if given, else the vehicle's
+    ``[laptime]`` table, else none (:data:`ZERO`, the rigid car)."""
+    if params is not None:
+        return params
     return ZERO if setup.vehicle.laptime is None else setup.vehicle.laptime
 
 
-def _concrete_tree(tree):
+def _params(setup: Setup, cfg: LapTimeConfig) -> LapTimeParams:
+    return lap_params(setup, cfg.params)
+
+
+def concrete_tree(tree):
     """The tree's values as numpy, held fixed (works under ``jax.grad``, not under ``jit``)."""
     return jax.tree_util.tree_map(
         lambda x: np.asarray(concrete_float(x, "lap-time setup")) if eqx.is_array(x) and
@@ -500,8 +512,8 @@ def lap_time(
     dtype = run_dtype(dtype)
     traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(setup))
     setup_d = setup.astype(dtype)
-    fixed = _concrete_tree(setup_d) if traced else setup_d
-    params = _concrete_tree(_params(fixed, cfg))
+    fixed = concrete_tree(setup_d) if traced else setup_d
+    params = concrete_tree(_params(fixed, cfg))
     # what needs no ride: μ at zero load, the pitch factor's range
     check_friction(float(params.pdy2), 1.0, 0.0)
     check_aero(params, np.zeros(1), np.zeros(1))

@@ -37,7 +37,6 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .. import _stats
-from .._concrete import concrete_float
 from .._errors import InputError
 from .._precision import run_dtype
 from .._setup import LapTimeParams, Setup
@@ -47,7 +46,6 @@ from ..engine import (
     RoadSpec,
     SolverConfig,
     seed_indices,
-    setup_stability_bound,
     solve_batch,
     whole_step,
 )
@@ -55,17 +53,18 @@ from ..inputs import LapTrace, Track, load_track
 from ..models import static_wheel_loads
 from ._aero import aero_factor, check_aero, heave_pitch, ride_heights
 from ._axle import POWER_MAX, LapCar, LapMesh, build_mesh, run_lap, safe_interp
-from ._coupling import LapTimeNotConverged
+from ._coupling import (
+    TERMS,
+    LapTimeNotConverged,
+    concrete_tree,
+    fixed_step_solver,
+    lap_params,
+)
 from ._tyre import check_friction
 
 # columns of the engine's saved outputs (engine OUTPUTS, then the four road heights)
 _BOUNCE, _PITCH, _LOADS, _ROAD = 0, 2, slice(11, 15), slice(15, 19)
 _LIFT_SHARE = 0.01  # a wheel below 1% of Fz0 counts as lifted (the smooth law never hits 0)
-# the rigid car; 0-d arrays like a loaded vehicle's, so both share one compiled map
-ZERO = LapTimeParams(**{k: np.asarray(v) for k, v in dict(
-    pdy2=0.0, aero_heave=0.0, aero_pitch=0.0, aero_pitch_loss=0.0,
-    aero_pitch_angle=float(np.deg2rad(1.3)), aero_balance_pitch=0.0).items()})
-TERMS = ("load_transfer", "load_variation", "contact_loss", "aero")
 
 
 
@@ -126,11 +125,11 @@ class AxleLapConfig:
         another length is another realisation). Pass it to every evaluation of a scan or an
         optimisation, so that the lap time is a smooth function of the setup."""
         cfg = self.with_fixed_step(setup)
-        s = _concrete_tree(setup.astype(run_dtype(None)))
+        s = concrete_tree(setup.astype(run_dtype(None)))
         if cfg.mu is not None:
             lap_p = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(float(cfg.mu)))
             s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap_p))
-        car = LapCar.from_setup(s, _concrete_tree(_params(s, cfg)))
+        car = LapCar.from_setup(s, concrete_tree(_params(s, cfg)))
         mesh = build_mesh(car, track or cfg.track, ds=cfg.ds,
                           transition_length=cfg.transition_length, jerk_time=cfg.jerk_time)
         base = _one_lap(car, mesh, jnp.ones(mesh.n_intervals), jnp.zeros((2, mesh.n_intervals)))
@@ -144,28 +143,11 @@ class AxleLapConfig:
         setup; rounded to whole steps of the ride window it jumps as a parameter moves.
         Chosen once from a baseline and passed to every evaluation, it is held.
         """
-        sol = self.solver
-        if sol.adaptive or sol.dt is not None:
-            return self
-        name = "rk4" if sol.method == "auto" else sol.method
-        fixed = dataclasses.replace(sol, method=name)
-        bound = setup_stability_bound(_concrete_tree(setup), fixed)
-        dt = min(sol.dt_max, sol.safety * bound)
-        return dataclasses.replace(self, solver=dataclasses.replace(fixed, dt=float(dt)))
+        return dataclasses.replace(self, solver=fixed_step_solver(self.solver, setup))
 
 
 def _params(setup: Setup, cfg: AxleLapConfig) -> LapTimeParams:
-    if cfg.params is not None:
-        return cfg.params
-    return ZERO if setup.vehicle.laptime is None else setup.vehicle.laptime
-
-
-def _concrete_tree(tree):
-    """The tree's values as numpy, held fixed (works under ``jax.grad``, not under ``jit``)."""
-    return jax.tree_util.tree_map(
-        lambda x: np.asarray(concrete_float(x, "lap-time setup")) if eqx.is_array(x) and
-        np.ndim(x) == 0 else (np.asarray(jax.lax.stop_gradient(x)) if eqx.is_array(x) else x),
-        tree)
+    return lap_params(setup, cfg.params)
 
 
 @dataclass(frozen=True)
@@ -637,9 +619,9 @@ def axle_lap_time(
         lap_p = dataclasses.replace(setup_d.vehicle.lapsim, mu=jnp.asarray(float(cfg.mu), dtype))
         setup_d = dataclasses.replace(setup_d, vehicle=dataclasses.replace(setup_d.vehicle,
                                                                          lapsim=lap_p))
-    fixed = _concrete_tree(setup_d) if traced else setup_d
+    fixed = concrete_tree(setup_d) if traced else setup_d
     cfg = cfg.with_fixed_step(fixed)
-    params = _concrete_tree(_params(fixed, cfg))
+    params = concrete_tree(_params(fixed, cfg))
     # what needs no ride: μ at zero load, the pitch factor's range, power
     check_friction(float(params.pdy2), 1.0, 0.0)
     check_aero(params, np.zeros(1), np.zeros(1))
