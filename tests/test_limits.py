@@ -154,3 +154,14 @@ def test_estimate_is_an_upper_bound_of_a_measured_run():
     slope = (measured[8000] - measured[4000]) / 2e6
     assert (est[8000] - est[4000]) / 2e6 > slope  # per node, so large runs stay bounded
     assert format_size(est[4000]) == "1.0 GiB"
+
+
+def test_a_slow_event_run_blames_the_speed(capsys, monkeypatch):
+    # found by the fuzz: a crawl past the event lasts for hours, so the estimate is over the
+    # budget because of --speed (raise it), not --at, whose value is the default
+    from hics_jax.cli import main
+
+    monkeypatch.setenv("HICS_MAX_MEMORY", "2GB")
+    assert main(["event", "bs19-his", "--event", "bump", "--speed=0.001", "--json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("hics: error: --speed: the run needs about") and "raise --speed" in err

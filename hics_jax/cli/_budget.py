@@ -75,6 +75,9 @@ def _compare(args, budget: Budget) -> None:
     _seed_run(args, budget, seeds=args.seeds, chunk_opt=None)
 
 
+EVENT_SPEED = 10.0  # m/s: hics event's default speed
+
+
 def _event(args, budget: Budget) -> None:
     from ._event import _DEFAULT_LENGTH, _metres
 
@@ -103,6 +106,8 @@ def _event(args, budget: Budget) -> None:
             "--dx": 0.01 / dx, "--seeds": float(seeds)}
     if args.duration is not None:
         grow["--duration"] = duration / (end / speed + 3.0)
+    else:  # the run lasts until the event is passed: a slow car drives it for long
+        grow["--speed"] = EVENT_SPEED / speed
     budget.check(need, _blame(grow), f"a {road_nodes(road_length, dx):.3g}-node road and "
                  f"{n_save:.3g} saved samples a seed")
 

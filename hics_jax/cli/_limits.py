@@ -98,6 +98,10 @@ def machine_memory() -> int:
     return int(total)
 
 
+# options whose smaller values make a run larger (a slower car drives longer)
+RAISED_TO_SHRINK = frozenset({"--speed", "--dx"})
+
+
 @dataclass(frozen=True)
 class Budget:
     """The bytes a run may take, and where that number came from (for the message)."""
@@ -135,7 +139,8 @@ budget with --max-memory or HICS_MAX_MEMORY
         if need > self.bytes:
             raise InputError(
                 f"{option}: the run needs about {format_size(need)} of memory ({what}), over "
-                f"the budget of {format_size(self.bytes)} ({self.source}); lower {option}, or "
+                f"the budget of {format_size(self.bytes)} ({self.source}); "
+                f"{'raise' if option in RAISED_TO_SHRINK else 'lower'} {option}, or "
                 f"raise the budget with --max-memory or {ENV}")
 
 
