@@ -507,13 +507,25 @@ def test_setups_batched_with_seeds_equal_their_separate_runs():
     his = base.suspension
     setups = [dataclasses.replace(base, suspension=dataclasses.replace(
         his, k_b=his.k_b * f, k_r=his.k_r * g)) for f, g in ((1.0, 1.0), (1.4, 0.5), (0.7, 2.0))]
-    sc = h.ConstantSpeed(duration=1.0)
-    batched = simulate_setups(setups, sc, 5, batch_setups=True, devices=1, progress=False)
+    # Seeds 5 and 6 lift wheels for longer than the pilot's (the test of the seed check
+    # above): their checks then go in lockstep too, each round one batch of setups.
+    sc, seeds = SHORT, np.array([0, 1, 5, 6])
+    batched = simulate_setups(setups, sc, seeds, batch_setups=True, devices=1, progress=False)
+    checked = 0
     for setup, got in zip(setups, batched, strict=True):
-        alone = h.simulate(setup, sc, 5, devices=1, progress=False)
-        assert got.step["step"] == alone.step["step"] and got.ok.all()
+        alone = h.simulate(setup, sc, seeds, devices=1, progress=False)
+        assert got.ok.all() and got.step.keys() == alone.step.keys()
+        for key, want in alone.step.items():  # the bounds and exposures to rounding
+            assert got.step[key] == (want if isinstance(want, str)
+                                     else pytest.approx(want, rel=1e-9)), key
+        np.testing.assert_array_equal(got.num_steps, alone.num_steps)
+        checked += got.step["seeds_refined"]
         for name, want in alone.metrics.items():
             rel = np.abs(got.metrics[name] - want) / np.maximum(np.abs(want), 1e-300)
-            assert rel.max() <= 1e-12, (name, rel.max())
+            # A time-at-a-kink metric (a wheel lifted, a load's minimum) moves with the
+            # rounding of the instant it crosses: 1.3e-11 seen; every RMS/std to 1e-12.
+            bar = 1e-12 if name in INTEGRALS else 1e-10
+            assert rel.max() <= bar, (name, rel.max())
+    assert checked >= 2  # the lockstep check refined seeds, and as the runs alone did
     # the setups differ, so the batch did not return one setup's numbers for all
     assert len({float(r.metrics["roll_rms"][0]) for r in batched}) == 3

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -20,18 +21,23 @@ from ._accuracy import (
     seed_ladder,
     seeds_to_check,
 )
+from ._batching import in_lockstep
 from ._core import BatchSolution
-from ._executor import Job, run_chunks
+from ._executor import Job, _setups_key, run_chunks
 from ._plan import RunLayout, RunPlan
 
 
-def checked_seeds(plan: RunPlan, out: BatchSolution, layout: RunLayout):
+def checked_seeds(plan: RunPlan, out: BatchSolution, layout: RunLayout, solve_seeds=None):
     """The run's solution with every seed the pilot does not speak for checked by itself
     (``engine/_accuracy.py``: seeds more exposed to the kinks than the pilot's, or every seed
     on a kink where the check is coarse, solved again at another step and refined where
     their own estimate misses), and the counts for the
     run's ``step`` record: ``seeds_checked``, ``seeds_refined`` (solved again at a finer
     step, which they keep) and ``seeds_unconverged`` (no step of :func:`seed_ladder` held).
+
+    ``solve_seeds(job, seeds, single)`` solves some of the run's seeds (default
+    :func:`_solve_seeds` on ``layout``; :func:`check_runs` passes one that batches the
+    requests of several setups).
     """
     cfg, choice, idx = plan.config, plan.choice, layout.seeds
     lifts, stops = plan.lifts, plan.stops
@@ -50,9 +56,12 @@ def checked_seeds(plan: RunPlan, out: BatchSolution, layout: RunLayout):
     solved = {}
     bar = _pilot_bar(layout.progress, plan.name, f"checking {len(rows)} seeds")
 
+    if solve_seeds is None:
+        def solve_seeds(job, seeds, single):
+            return _solve_seeds(job, seeds, layout, single)
+
     def solve(sub, step):
-        sol = _solve_seeds(plan.job._replace(step=step), idx[rows[sub]], layout,
-                           single=len(idx) <= layout.chunk)
+        sol = solve_seeds(plan.job._replace(step=step), idx[rows[sub]], len(idx) <= layout.chunk)
         solved[step] = (sub, sol)
         if bar is not None:
             bar.set_postfix_str(f"{len(sub)} at {step * 1e3:.4g} ms", refresh=False)
@@ -137,3 +146,59 @@ def _solve_seeds(job: Job, seeds: np.ndarray, layout: RunLayout,
     # groups of the pilot's batch on one device: the pilot's solve and road generator
     return run_chunks([job], seeds, master_seed, 1, len(pilot_seeds(1, layout.pilot_chunk)),
                       False, False, "", into=False)[0]
+
+
+def check_runs(plans, outs, layout: RunLayout) -> list:
+    """:func:`checked_seeds` for every piloted run of a call: ``(solution, counts)`` per plan
+    (counts ``None`` where the step was not piloted, so nothing is checked).
+
+    With ``layout.together``, the runs' checks go in lockstep (engine/_batching.py): each
+    round, the seeds that every setup of one structure asks for are solved as one batch of
+    setups over the union of those seeds (:func:`_solve_together`). A check's later rungs
+    solve one or two seeds over the whole run at an eighth of its step, where a loop's cost
+    is its per-step overhead, which the batch then pays once for all the setups.
+    """
+    todo = [i for i, p in enumerate(plans) if p.choice.rule == "pilot"]
+    found = [(out, None) for out in outs]
+    if not layout.together or len(todo) < 2:
+        for i in todo:
+            found[i] = checked_seeds(plans[i], outs[i], layout)
+        return found
+
+    quiet = dataclasses.replace(layout, progress=False)  # no bars from the threads
+
+    def task(i):
+        return lambda solve: checked_seeds(plans[i], outs[i], quiet,
+                                           solve_seeds=lambda *req: solve(req))
+
+    for i, res in zip(todo, in_lockstep([task(i) for i in todo],
+                                        lambda reqs: _solve_together(reqs, layout)),
+                      strict=True):
+        found[i] = res
+    return found
+
+
+def _solve_together(requests, layout: RunLayout) -> list:
+    """One round of lockstep checks: ``requests`` of ``(job, seeds, single)``. Jobs that can
+    share a batched program (:func:`~hics_jax.engine._executor.solve_jobs`' key) are solved
+    together on the union of their seeds, in chunks of the pilot's batch or the run's chunk
+    (shapes compiled already); a job alone, or a union larger than a chunk, as by itself."""
+    groups: dict = {}
+    for r, (job, _, _) in enumerate(requests):
+        key = _setups_key(job)
+        groups.setdefault(("alone", r) if key is None else key, []).append(r)
+    outs = [None] * len(requests)
+    small = len(pilot_seeds(1, layout.pilot_chunk))
+    for members in groups.values():
+        union = np.unique(np.concatenate([np.asarray(requests[r][1]) for r in members]))
+        chunk = small if len(union) <= small else layout.chunk
+        if len(members) == 1 or len(union) > chunk or layout.devices != 1:
+            for r in members:
+                outs[r] = _solve_seeds(*requests[r][:2], layout, single=requests[r][2])
+            continue
+        sols = run_chunks([requests[r][0] for r in members], union, layout.master_seed, 1,
+                          chunk, False, True, "", into=False)
+        for r, sol in zip(members, sols, strict=True):
+            at = np.searchsorted(union, np.asarray(requests[r][1]))
+            outs[r] = jax.tree_util.tree_map(lambda a, at=at: np.asarray(a)[at], sol)
+    return outs

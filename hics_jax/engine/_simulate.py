@@ -35,7 +35,7 @@ from ._plan import (
     seed_indices,
 )
 from ._results import Results
-from ._seed_check import checked_seeds
+from ._seed_check import check_runs
 from ._solver import SolverConfig
 from ._spec import BatchConfig, RoadSpec
 from ._step_cache import StepCache
@@ -175,11 +175,11 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
     outs = run_chunks([p.job for p in plans], idx, master_seed, n_dev, layout.chunk, progress,
                       layout.together, f"{label} {scenario.name}")
     results = []
-    for setup, plan, out in zip(setups, plans, outs, strict=True):
+    checked = check_runs(plans, outs, layout)
+    for setup, plan, (out, found) in zip(setups, plans, checked, strict=True):
         cfg, man = plan.config, plan.job.trace
         step_info = plan.choice.as_json()
-        if plan.choice.rule == "pilot":
-            out, found = checked_seeds(plan, out, layout)
+        if found is not None:
             step_info.update(found)
         res = Results(
             setup_name=setup.name,
