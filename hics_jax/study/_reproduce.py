@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import time
@@ -165,7 +166,7 @@ def reproduce(out: str | Path = "reproduce_out", n_seeds: int = 20, quiet: bool 
     files = [res.save(out / f"results_{scen}_{model}.nc")
              for (scen, model), res in runs.results.items()]
     claims, claims_md = _write_claims(out, runs.paired, n_seeds, files)
-    others = _like_for_like(n_seeds, quiet) if like_for_like else {}
+    others = _like_for_like(n_seeds, quiet, runs, setups) if like_for_like else {}
     flips = _read_flips(sensitivity)
     contact = {m: _contact_text(s) for m, s in setups.items()}
     md = ["# Reproduction of the paper's Section 3 study", "",
@@ -230,13 +231,19 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
         names = ", ".join(s.name for s in setups.values())
         _log(f"{names} on {scen_name}: {n_seeds} seeds", quiet)
         # Both models drive the same seeds: one road generation per chunk serves them.
-        both = simulate_setups(list(setups.values()), scen, n_seeds,
-                               progress=not quiet and n_seeds > 64)
         # Every seed's lap history (up to DECOMPOSITION_SEEDS) for the decomposition; seed 0
         # is the figures'.
         n_hist = min(n_seeds, DECOMPOSITION_SEEDS) if scen_name == "lap" else 1
-        hists = simulate_setups(list(setups.values()), scen, np.arange(n_hist),
-                                n_save=N_SAVE)
+        if n_hist == n_seeds:  # one run serves both: its seed check is not paid twice
+            hists = simulate_setups(list(setups.values()), scen, n_seeds, n_save=N_SAVE,
+                                    progress=not quiet and n_seeds > 64)
+            both = [dataclasses.replace(h, histories=None, history_times=None)
+                    for h in hists]
+        else:
+            both = simulate_setups(list(setups.values()), scen, n_seeds,
+                                   progress=not quiet and n_seeds > 64)
+            hists = simulate_setups(list(setups.values()), scen, np.arange(n_hist),
+                                    n_save=N_SAVE)
         for model, res, h in zip(setups, both, hists, strict=True):
             runs.results[(scen_name, model)] = res
             runs.per_seed[(scen_name, model)] = {k: np.asarray(v)[res.ok]
@@ -253,13 +260,21 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
     return runs
 
 
-def _like_for_like(n_seeds: int, quiet: bool) -> dict[str, dict]:
-    """The claims on each like-for-like pair, on the same seeds (paired rules)."""
+def _like_for_like(n_seeds: int, quiet: bool, done: _Runs | None = None,
+                   setups: dict | None = None) -> dict[str, dict]:
+    """The claims on each like-for-like pair, on the same seeds (paired rules). A car that
+    the main study ran already (``done``, on ``setups``: the matched pair's passive car is
+    the paper's) is taken from it, not run again."""
+    ran = {} if done is None else {(scen, setups[m].name): paired
+                                   for (scen, m), paired in done.paired.items()}
     out = {}
     for pair, names in LIKE_FOR_LIKE.items():
         data = {}
         for scen_name, scen in _scenarios().items():
             for model, name in names.items():
+                if (scen_name, name) in ran:
+                    data[(scen_name, model)] = ran[(scen_name, name)]
+                    continue
                 _log(f"{name} on {scen_name}: {n_seeds} seeds (like-for-like, {pair})", quiet)
                 res = simulate(load_setup(name), scen, n_seeds, progress=False)
                 data[(scen_name, model)] = {
