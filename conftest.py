@@ -66,6 +66,18 @@ def _release_compiled_programs():
     release_if_crowded(KEEP_BELOW)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _one_step_cache():
+    """One step cache for a worker's tests that pass none, as a study or the CLI keeps one
+    for its runs: a test that runs a case another test ran takes its step without a pilot.
+    (Outside such a block each run pilots for itself; the tests of that rule run in a fresh
+    ``contextvars`` context.)"""
+    from hics_jax.engine import StepCache
+
+    with StepCache():
+        yield
+
+
 # ``HICS_TEST_COMPILE_NAMES=<prefix>``: each worker appends the name of every program XLA
 # builds (a persistent-cache hit included) to ``<prefix>.<worker>.txt``, one a line, so that
 # the suite's distinct compiled solves can be counted (``grep -c solve_chunk``).

@@ -13,7 +13,6 @@ import hics_jax as h
 from hics_jax import _xla as hics_jax_xla
 from hics_jax.engine import BatchConfig, solve_batch
 from hics_jax.engine import _core as C
-from hics_jax.engine import _executor as E
 
 # 1 s, 2 seeds of the passive car: the fast tier's one compiled solve, shared with
 # tests/test_engine.py and the doctests (see conftest.py).
@@ -152,7 +151,7 @@ jax.monitoring.register_event_duration_secs_listener(_on_trace)
 
 
 def test_renamed_setup_does_not_recompile(passive):
-    E._compiled_solve.cache_clear()
+    jax.clear_caches()  # JAX keeps the engine's programs: start from none
     _TRACES.clear()
     first = h.simulate(passive, SHORT, 2, devices=1)
     # the run's 2 seeds are padded to the step pilot's batch of 4: one trace serves both
@@ -166,13 +165,13 @@ def test_renamed_setup_does_not_recompile(passive):
     np.testing.assert_array_equal(first.metrics["pitch_rms"], second.metrics["pitch_rms"])
     # Another road class is another road, not another solve: the roads are its input.
     rough = h.simulate(passive, SHORT, 2, devices=1, road=h.RoadSpec(iso_class="C"))
-    assert E._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
+    assert len(_TRACES) == 1
     assert np.all(rough.metrics["pitch_rms"] > first.metrics["pitch_rms"])
     # A step the user fixes is a run-time argument too: a convergence check over steps
     # compiles nothing more.
     fixed = [h.simulate(passive, SHORT, 2, devices=1, solver=h.SolverConfig(method="rk4", dt=dt))
              for dt in (4e-3, 2e-3)]
-    assert E._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
+    assert len(_TRACES) == 1
     assert [r.step["rule"] for r in fixed] == ["fixed", "fixed"]
     assert [r.step["step"] for r in fixed] == [4e-3, 2e-3]
     assert np.all(fixed[0].metrics["pitch_rms"] != fixed[1].metrics["pitch_rms"])
@@ -184,7 +183,7 @@ def test_renamed_setup_does_not_recompile(passive):
     others = [h.simulate(passive, h.ConstantSpeed(speed=20.0, duration=1.0), 2, devices=1),
               h.simulate(passive, h.ConstantSpeed(speed=25.0, duration=0.8), 2, devices=1),
               h.simulate(stiffer, SHORT, 2, devices=1)]
-    assert E._compiled_solve.cache_info().currsize == 1 and len(_TRACES) == 1
+    assert len(_TRACES) == 1
     for r in others:
         assert r.ok.all() and np.all(r.metrics["pitch_rms"] != first.metrics["pitch_rms"])
     assert others[1].step["step"] is not None and others[1].scenario["duration_s"] == 0.8

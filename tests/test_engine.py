@@ -179,13 +179,13 @@ def test_roads_written_into_the_last_table_are_make_roads(monkeypatch, passive):
     # The driver: every chunk after the first writes into the last one's table, and the
     # seeds' metrics are bitwise those of runs of one chunk each (the same batch shape).
     calls = []
-    into = E._compiled_roads_into
+    into = E.compiled_roads_into
 
     def counted(st, n_dev, dtype):
         calls.append(n_dev)
         return into(st, n_dev, dtype)
 
-    monkeypatch.setattr(E, "_compiled_roads_into", counted)
+    monkeypatch.setattr(E, "compiled_roads_into", counted)
     fixed = h.SolverConfig(method="rk4", dt=4e-3)
     chunked = h.simulate(passive, ONE_SECOND, 8, chunk_size=4, solver=fixed, devices=1)
     assert calls == [1]  # 2 chunks: the second into the first's table
@@ -230,8 +230,9 @@ def test_two_fake_devices_give_same_per_seed_results(passive, tmp_path):
         "E.compiled_chunk = P.compiled_chunk = (\n"
         "    lambda st, n: (used.append(n), compiled(st, n))[1])\n"
         "p, sc = h.load_setup('bs19-passive'), h.ConstantSpeed(duration=2.0)\n"
-        "r = h.simulate(p, sc, 5, chunk_size=4)\n"
-        "small = h.simulate(p, sc, 3)\n"
+        "with h.engine.StepCache():  # the second run takes the first's step: no pilot\n"
+        "    r = h.simulate(p, sc, 5, chunk_size=4)\n"
+        "    small = h.simulate(p, sc, 3)\n"
         "spread = sorted({len(v.sharding.device_set) for v in r.metrics.values()})\n"
         "print(json.dumps({'used': used, 'small': np.asarray(small.metrics['pitch_rms']).tolist(),"
         " 'spread': spread, **{k: np.asarray(v).tolist() for k, v in r.metrics.items()}}))\n"

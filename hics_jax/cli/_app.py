@@ -167,13 +167,18 @@ def _configure_runtime() -> None:
         # Every program, not only those that took a second: a run also compiles a hundred
         # small ones (its set-up's eager operations, the road generator), 3-4 s in all.
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    if path:  # the steps the pilot chose, by content, next to the compiled solves
-        from pathlib import Path
-
-        from ..engine import default_step_cache
-
-        default_step_cache.path = Path(os.path.dirname(path.rstrip(os.sep))) / "steps.json"
     enable_x64()
+
+
+def _step_cache():
+    """The command's step cache: the steps the pilot chose, by content, in a file next to
+    the compiled solves (in memory only where the cache is off)."""
+    from pathlib import Path
+
+    from ..engine import StepCache
+
+    path = cache_dir()
+    return StepCache(Path(os.path.dirname(path.rstrip(os.sep))) / "steps.json" if path else None)
 
 
 class _Warnings:
@@ -347,7 +352,8 @@ def _main(argv: list[str]) -> int:
     _budget.check(args)  # before any allocation: exit 2 naming the option
     _configure_runtime()
     mod = handlers[args.command]
-    payload = mod.run(args)
+    with _step_cache():  # every run of the command, a study's too, remembers its steps there
+        payload = mod.run(args)
     if args.json:
         from .._io import json_finite
 

@@ -49,7 +49,7 @@ from ._solver import SolverConfig
 from ._spec import BatchConfig, RoadSpec
 from ._spectral import spectral_prediction
 from ._stability import setup_stability_bound, stable_step
-from ._step_cache import StepCache, StepChoice, default_step_cache
+from ._step_cache import StepCache, StepChoice, enclosing_step_cache
 
 __all__ = [
     "CONTACT_METRICS",
@@ -72,8 +72,8 @@ __all__ = [
     "StepChoice",
     "compiler_options",
     "contact_observation",
-    "default_step_cache",
     "drive",
+    "enclosing_step_cache",
     "finalize",
     "finalize_tracking",
     "initial_batch",

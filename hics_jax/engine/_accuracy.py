@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._metrics import CONTACT_METRICS, METRICS
-from ._step_cache import PilotReference, StepChoice, default_step_cache
+from ._step_cache import PilotReference, StepChoice, enclosing_step_cache
 
 PILOT_START = 8e-3  # s: the largest step tried; beyond it the road's cells are undersampled
 PILOT_SEEDS = 4  # seeds in the pilot batch
@@ -390,7 +390,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     largest over the pilot's seeds at the chosen step is kept in the choice.
 
     ``cache``: the :class:`~hics_jax.engine.StepCache` the choice is remembered in (default:
-    :data:`~hics_jax.engine.default_step_cache`).
+    :func:`~hics_jax.engine.enclosing_step_cache`).
     """
     from ._stability import setup_stability_bound
 
@@ -413,7 +413,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     # Saving time histories does not change the dynamics: a run with histories takes the
     # step of the same run without them (so its histories belong to those metrics), and
     # does not pilot again.
-    cache = default_step_cache if cache is None else cache
+    cache = enclosing_step_cache() if cache is None else cache
     key = (_digest((setup, man)), dataclasses.replace(cfg, n_save=0), int(master_seed))
     reference = None
     if against is not None:

@@ -9,8 +9,8 @@ of two (engine/_shapes.py), and every seed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-from functools import lru_cache
 from typing import NamedTuple
 
 import equinox as eqx
@@ -60,12 +60,13 @@ def compiled_chunk(st: BatchConfig, n_devices: int):
     as the roads are (:func:`make_roads`), so another speed, duration, road class or profile
     within a factor of two of the length compiles no solve.
     """
-    fn = _compiled_solve(solve_key(st), n_devices)
+    key = solve_key(st)
     duration = float(st.duration)
 
     def run(setup, man, roads, step):
         man = pad_trace(man, bucket(man.n_points))
-        return fn(setup, man, roads, step, jnp.asarray(duration, man.v.dtype))
+        return solve_chunk(key, n_devices, setup, man, roads, step,
+                           jnp.asarray(duration, man.v.dtype))
 
     return run
 
@@ -89,42 +90,47 @@ def solve_key(st: BatchConfig) -> BatchConfig:
                                duration=duration_bucket(st.duration))
 
 
-@lru_cache(maxsize=32)
-def _compiled_solve(st: BatchConfig, n_devices: int):
-
-    def solve_chunk(setup, man, roads, step, duration):
+def _chunk_core(st: BatchConfig):
+    def core(setup, man, roads, step, duration):
         return solve_batch(setup, man, None, None, st, roads=roads, step=step,
                            duration=duration)
-
-    if n_devices <= 1:
-        return filter_jit(solve_chunk)
-    from jax.sharding import PartitionSpec
-
-    rep, shard = PartitionSpec(), PartitionSpec("seeds")
-    return filter_jit(
-        _sharded(solve_chunk, n_devices, (rep, rep, _road_specs(st), rep, rep), shard))
+    return core
 
 
-@lru_cache(maxsize=32)
-def _compiled_setups(st: BatchConfig, n_devices: int):
-    """:func:`_compiled_solve` over a leading axis of setups: ``S`` setups of one model
+# The compiled programs are JAX's to keep: each is a jit of a module-level function whose
+# configuration and device count are static arguments, so JAX's own cache holds one program
+# per key for the process (and the persistent compilation cache, where the caller turned it
+# on, across processes). The engine keeps no cache of its own.
+
+
+@filter_jit
+def solve_chunk(st: BatchConfig, n_devices: int, setup, man, roads, step, duration):
+    """The compiled chunk solve of :func:`compiled_chunk` for the program key ``st``
+    (:func:`solve_key`) on ``n_devices`` devices, seeds split over them (shard_map)."""
+    core = _chunk_core(st)
+    if n_devices > 1:
+        from jax.sharding import PartitionSpec
+
+        rep, shard = PartitionSpec(), PartitionSpec("seeds")
+        core = _sharded(core, n_devices, (rep, rep, _road_specs(st), rep, rep), shard)
+    return core(setup, man, roads, step, duration)
+
+
+@filter_jit
+def solve_setups(st: BatchConfig, n_devices: int, setup, man, roads, step, duration):
+    """:func:`solve_chunk` over a leading axis of setups: ``S`` setups of one model
     structure, their traces, steps and durations stacked, on one chunk of roads: ``S x B``
     lanes in one program. Each lane's numbers are those of its setup's own run (the same
     operations, batched); lanes whose run ends earlier (a shorter lap, a larger step) idle
     in the batched loop until the last one ends."""
+    many = eqx.filter_vmap(_chunk_core(st), in_axes=(0, 0, None, 0, 0))
+    if n_devices > 1:
+        from jax.sharding import PartitionSpec
 
-    def solve_chunk(setup, man, roads, step, duration):
-        return solve_batch(setup, man, None, None, st, roads=roads, step=step,
-                           duration=duration)
-
-    many = eqx.filter_vmap(solve_chunk, in_axes=(0, 0, None, 0, 0))
-    if n_devices <= 1:
-        return filter_jit(many)
-    from jax.sharding import PartitionSpec
-
-    rep = PartitionSpec()
-    return filter_jit(_sharded(many, n_devices, (rep, rep, _road_specs(st), rep, rep),
-                               PartitionSpec(None, "seeds")))
+        rep = PartitionSpec()
+        many = _sharded(many, n_devices, (rep, rep, _road_specs(st), rep, rep),
+                        PartitionSpec(None, "seeds"))
+    return many(setup, man, roads, step, duration)
 
 
 MAX_SETUP_LANES = 32  # setups in one batched call: beyond, the per-step overhead is paid
@@ -157,7 +163,7 @@ class Job(NamedTuple):
 
 
 def _setups_key(job: Job):
-    """Jobs with equal keys run as one batch of setups (:func:`_compiled_setups`): one model
+    """Jobs with equal keys run as one batch of setups (:func:`solve_setups`): one model
     structure and solve program, the same roads, traces of one padded shape; a fixed-step
     method (an adaptive one solves each seed on its own steps already)."""
     setup, man, cfg, step = job.setup, job.trace, job.config, job.step
@@ -197,8 +203,8 @@ def solve_jobs(jobs, roads, n_dev: int, lanes: int) -> list:
             steps = (None if batch[0].step is None
                      else jnp.asarray([b.step for b in batch], dtype))
             durations = jnp.asarray([b.config.duration for b in batch], dtype)
-            out = _compiled_setups(solve_key(cfg), n_dev)(setups, traces, roads[part[0]], steps,
-                                                          durations)
+            out = solve_setups(solve_key(cfg), n_dev, setups, traces, roads[part[0]], steps,
+                               durations)
             if n_dev > 1:  # split on the host: slicing sharded arrays is a collective program
                 out = jax.device_get(out)
             for i, j in enumerate(part):
@@ -206,40 +212,47 @@ def solve_jobs(jobs, roads, n_dev: int, lanes: int) -> list:
     return outs
 
 
-def _jit_roads(generate, st: BatchConfig, n_devices: int, in_specs, **jit_kwargs):
-    """``jax.jit`` of a road generator, its seeds split over ``n_devices`` (shard_map).
-
-    Plain jax.jit, XLA's default emitters: unlike the solves, the road generator (FFTs and
-    a memory-bound layout change) runs faster with them than with the classic ones.
-    """
-    if n_devices <= 1:
-        return jax.jit(generate, **jit_kwargs)
-    return jax.jit(_sharded(generate, n_devices, in_specs, _road_specs(st)), **jit_kwargs)
-
-
-@lru_cache(maxsize=32)
-def compiled_roads(st: BatchConfig, n_devices: int, dtype):
-    """One jitted road generator per road spec, road length and layout; keyed on nothing
-    else, so that every setup and solver of one layout share it."""
+def _generate_roads(st: BatchConfig, n_devices: int, dtype, idx, ms):
     from jax.sharding import PartitionSpec
 
-    def generate_roads(idx, ms):
+    def generate(idx, ms):
         return make_roads(idx, ms, st, dtype)
 
-    return _jit_roads(generate_roads, st, n_devices, (PartitionSpec("seeds"), PartitionSpec()))
+    if n_devices > 1:
+        generate = _sharded(generate, n_devices, (PartitionSpec("seeds"), PartitionSpec()),
+                            _road_specs(st))
+    return generate(idx, ms)
 
 
-@lru_cache(maxsize=32)
-def _compiled_roads_into(st: BatchConfig, n_devices: int, dtype):
-    """:func:`compiled_roads` for the next chunk of a fixed-step run, written into the
-    last chunk's table, which it takes over (donated): see :func:`make_roads_into`."""
+def _generate_roads_into(st: BatchConfig, n_devices: int, dtype, table, idx, ms):
     from jax.sharding import PartitionSpec
 
-    def generate_into(table, idx, ms):
+    def generate(table, idx, ms):
         return make_roads_into(table, idx, ms, st, dtype)
 
-    specs = (_road_specs(st), PartitionSpec("seeds"), PartitionSpec())
-    return _jit_roads(generate_into, st, n_devices, specs, donate_argnums=0)
+    if n_devices > 1:
+        specs = (_road_specs(st), PartitionSpec("seeds"), PartitionSpec())
+        generate = _sharded(generate, n_devices, specs, _road_specs(st))
+    return generate(table, idx, ms)
+
+
+# Plain jax.jit, XLA's default emitters: unlike the solves, the road generator (FFTs and a
+# memory-bound layout change) runs faster with them than with the classic ones.
+_roads_program = jax.jit(_generate_roads, static_argnums=(0, 1, 2))
+_roads_into_program = jax.jit(_generate_roads_into, static_argnums=(0, 1, 2), donate_argnums=3)
+
+
+def compiled_roads(st: BatchConfig, n_devices: int, dtype):
+    """The road generator ``(seeds, master_seed) -> roads`` of one road spec, road length
+    and layout; keyed on nothing else, so that every setup and solver of one layout share
+    its program."""
+    return functools.partial(_roads_program, st, n_devices, jnp.dtype(dtype))
+
+
+def compiled_roads_into(st: BatchConfig, n_devices: int, dtype):
+    """:func:`compiled_roads` for the next chunk of a fixed-step run, written into the
+    last chunk's table, which it takes over (donated): see :func:`make_roads_into`."""
+    return functools.partial(_roads_into_program, st, n_devices, jnp.dtype(dtype))
 
 
 def road_key(st: BatchConfig) -> BatchConfig:
@@ -280,7 +293,7 @@ def run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together, label, 
                 if old is None or key[0].solver.adaptive or not into:
                     roads[key] = compiled_roads(key[0], n_dev, key[1])(padded, ms)
                 else:  # into the last chunk's table: no new memory to fault in
-                    roads[key] = _compiled_roads_into(key[0], n_dev, key[1])(old, padded, ms)
+                    roads[key] = compiled_roads_into(key[0], n_dev, key[1])(old, padded, ms)
             job_roads.append(roads[key])
         lanes = setup_lanes(len(jobs)) if together else 1
         for j, out in enumerate(solve_jobs(jobs, job_roads, n_dev, lanes)):

@@ -38,7 +38,7 @@ from ._results import Results
 from ._seed_check import checked_seeds
 from ._solver import SolverConfig
 from ._spec import BatchConfig, RoadSpec
-from ._step_cache import StepCache
+from ._step_cache import StepCache, enclosing_step_cache
 
 
 def simulate(
@@ -75,7 +75,7 @@ def simulate(
         progress: show a tqdm bar on stderr (default: when there are more than 3 chunks).
         step_cache: where the step pilot's choice is remembered, so that another run of
             the same case takes the same step without one (a :class:`StepCache`; default:
-            :data:`default_step_cache`, in memory).
+            the enclosing ``with StepCache(...):`` block's, else a fresh one in memory).
 
     Returns:
         :class:`Results` with ``.metrics[name]`` of shape ``(n_seeds,)`` and ``.status``.
@@ -164,6 +164,8 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
     layout = RunLayout(idx, int(master_seed), n_dev, chunk,
                        chunk if n_dev == 1 else None,  # the shape of the pilot's batch
                        progress, batches_setups(batch_setups) and len(runs) > 1)
+    # one cache for the run's pilots (a stiff setup's RK4 pilot reads Lawson RK4's reference)
+    step_cache = enclosing_step_cache() if step_cache is None else step_cache
     plans = plan_runs(runs, layout, scenario.name, traced, step_cache)
     if any(p.job.step is not None for p in plans):
         # A run of fewer seeds than the pilot's batch (so on one device, as the pilot), at a

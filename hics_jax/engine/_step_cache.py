@@ -3,16 +3,18 @@
 A pilot (engine/_accuracy.py) costs a few small solves, seconds on the HIS's lap. Its choice
 depends only on the setup's and trace's values, the run's configuration and the master
 seed, so a second run of the same case can take the same step without it. Where that
-memory lives is the caller's choice: :func:`simulate` takes a :class:`StepCache`, the
-library's :data:`default_step_cache` (in memory, this process) where none is given; the
-``hics`` command passes one backed by a JSON file in the user cache, so that another process
-running the same case skips the pilot too.
+memory lives is the caller's choice: :func:`simulate` takes a :class:`StepCache`; a run
+given none takes that of the enclosing ``with StepCache(...):`` block, and outside any a
+fresh one in memory, its own. The ``hics`` command runs each command inside one backed by a
+JSON file in the user cache, so that another process running the same case skips the pilot
+too. The library keeps none of its own.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+from contextvars import ContextVar
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -82,6 +84,12 @@ def source_fingerprint(root: Path | None = None) -> str:
     return h.hexdigest()
 
 
+# The cache of the innermost ``with StepCache(...):`` block of this thread or task (None
+# outside any). Never assigned: only ``StepCache.__enter__``/``__exit__`` set and reset its
+# value, within their block, so a run outside every block sees no one else's cache.
+_ENCLOSING: ContextVar[StepCache | None] = ContextVar("hics_jax_step_cache", default=None)
+
+
 class StepCache:
     """Step choices (and the pilot references beside them) by case.
 
@@ -89,6 +97,9 @@ class StepCache:
         path: a JSON file that keeps them across processes too (``None``: memory only).
             Runs on a road profile read from a file are never stored there (the file may
             change under the same name).
+
+    A ``with`` block makes it the cache of every run inside that is given none (a study's
+    runs, say), and of no run outside it (:func:`enclosing_step_cache`).
 
     Example:
         >>> from hics_jax.engine import StepChoice, StepCache
@@ -98,6 +109,11 @@ class StepCache:
         >>> cache.put(("digest", "config", 0), StepChoice(2e-3, 1e-4, "pilot", 1e-3))
         >>> cache.get(("digest", "config", 0)).step
         0.002
+        >>> with cache:
+        ...     enclosing_step_cache() is cache
+        True
+        >>> enclosing_step_cache() is cache  # outside the block: a fresh one
+        False
     """
 
     def __init__(self, path: str | Path | None = None):
@@ -105,6 +121,14 @@ class StepCache:
         self._choices: dict = {}
         self._references: dict = {}
         self._fingerprint: str | None = None
+        self._tokens: list = []
+
+    def __enter__(self) -> StepCache:
+        self._tokens.append(_ENCLOSING.set(self))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        _ENCLOSING.reset(self._tokens.pop())
 
     def __repr__(self) -> str:
         return f"StepCache(path={self.path!r}, entries={len(self._choices)})"
@@ -191,4 +215,8 @@ class StepCache:
         return None if name is None else self._table().get(name + suffix)
 
 
-default_step_cache = StepCache()  # the library's, where a run is given none (module doc)
+def enclosing_step_cache() -> StepCache:
+    """The cache of the innermost enclosing ``with StepCache(...):`` block, else a fresh
+    in-memory one (a run given no cache then remembers its choices for itself alone)."""
+    cache = _ENCLOSING.get()
+    return StepCache() if cache is None else cache
