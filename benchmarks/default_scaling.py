@@ -86,11 +86,11 @@ def _linear_step_flops(setup, h_step: float, B: int = 256) -> float:
     import jax.numpy as jnp
 
     import hics_jax as h
-    from hics_jax.engine import vector_field
+    from hics_jax.engine import solver_for, vector_field
 
     args, y0 = _batch_state(setup, B, drive=True)
     term = diffrax.ODETerm(vector_field)
-    solver = h.SolverConfig(method="linear-rk4").solver().with_maps(args, jnp.asarray(h_step))
+    solver = solver_for(h.SolverConfig(method="linear-rk4"), args[0], jnp.asarray(h_step))
     t0, t1 = jnp.asarray(0.0), jnp.asarray(h_step)
     state = solver.init(term, t0, t1, y0, args)
     f = jax.jit(lambda y, s: solver.step(term, t0, t1, y, args, s, False)[0])

@@ -118,7 +118,7 @@ def test_driver_checks_compile_one_program_per_model_not_a_hundred():
         "n = []\n"
         "jax.monitoring.register_event_duration_secs_listener(\n"
         "    lambda e, s, **k: n.append(e) if e.endswith('backend_compile_duration') else None)\n"
-        "m = [resolve_method(h.load_setup(x), h.SolverConfig()).method\n"
+        "m = [resolve_method(h.load_setup(x), h.SolverConfig()).name\n"
         "     for x in ('bs19-passive', 'bs19-his', 'bs19-passive-linear')]\n"
         "print(m, len(n))\n"
     )

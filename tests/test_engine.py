@@ -328,7 +328,7 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
     calls = {"lawson4": [], "rk4": []}
 
     def compiled(cfg, n_dev, c=1.0):
-        name = cfg.solver.method
+        name = cfg.solver.name
 
         def fn(setup, man, roads, h):
             h = float(h)

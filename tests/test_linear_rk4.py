@@ -9,9 +9,8 @@ import pytest
 
 import hics_jax as h
 from hics_jax._errors import InputError
-from hics_jax.engine import CONTACT_METRICS, METRICS
+from hics_jax.engine import CONTACT_METRICS, METRICS, RK4
 from hics_jax.engine._linear_rk4 import is_exactly_linear, rk4_maps
-from hics_jax.engine._solver import _RK4
 from hics_jax.models import build_model
 
 INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
@@ -29,7 +28,7 @@ def test_maps_are_one_rk4_step_of_a_forced_linear_system():
         return jnp.stack([jnp.sin(7.0 * t), jnp.cos(3.0 * t) + t * t])
 
     term = h.engine._core.diffrax.ODETerm(lambda t, x, _: a @ x + b @ v(t))
-    want, *_ = _RK4().step(term, t0, t0 + h_step, x0, None, None, False)
+    want, *_ = RK4().step(term, t0, t0 + h_step, x0, None, None, False)
     px, pv = rk4_maps(a, b, h_step)
     got = px @ x0 + pv @ jnp.concatenate([v(t0), v(t0 + h_step / 2), v(t0 + h_step)])
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)
@@ -134,12 +133,11 @@ def test_auto_under_a_trace_takes_linear_rk4_for_the_linear_car(linear):
 @pytest.mark.slow
 def test_precomputed_maps_fail_a_step_of_another_length_and_a_bare_solver_recomputes(linear):
     """The engine's maps are for its whole steps: a step of another length must fail, never
-    apply the wrong matrices; a bare ``LinearRK4()`` recomputes them for that step instead."""
+    apply the wrong matrices; one without maps recomputes them for that step instead."""
     import diffrax
 
-    from hics_jax.engine import BatchConfig, make_roads, prepare, track_start
+    from hics_jax.engine import BatchConfig, make_roads, prepare, solver_for, track_start
     from hics_jax.engine import _core as S
-    from hics_jax.engine._linear_rk4 import LinearRK4
 
     setup, trace = prepare(linear, h.ConstantSpeed(duration=1.0))
     cfg = BatchConfig.for_trace(trace, solver=h.SolverConfig(method="linear-rk4"))
@@ -155,10 +153,11 @@ def test_precomputed_maps_fail_a_step_of_another_length_and_a_bare_solver_recomp
         state = solver.init(term, jnp.asarray(0.0), h, y0, args)
         return solver.step(term, jnp.asarray(0.0), h, y0, args, state, False)
 
-    fixed = LinearRK4().with_maps(args, h4)
+    cfg = cfg.solver
+    fixed = solver_for(cfg, model, h4)
     assert step(fixed, h4)[-1] == diffrax.RESULTS.successful
     assert step(fixed, h5)[-1] != diffrax.RESULTS.successful
-    bare, pinned = step(LinearRK4(), h5), step(LinearRK4().with_maps(args, h5), h5)
+    bare, pinned = step(solver_for(cfg, model), h5), step(solver_for(cfg, model, h5), h5)
     assert bare[-1] == diffrax.RESULTS.successful
     np.testing.assert_array_equal(bare[0][0], pinned[0][0])
     assert not np.allclose(bare[0][0], step(fixed, h5)[0][0])  # the h4 maps would be wrong

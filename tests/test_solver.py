@@ -53,33 +53,22 @@ def test_lawson_is_exact_for_the_linear_part():
 
     a = jnp.array([[0.0, 1.0], [-4e6, -3.5e3]])  # stiff: a root near -3500 1/s
 
-    class M(eqx.Module):
-        pass
-
-    # the solver takes its linear part from args[0]; give it a stub whose state_space is a
-    import hics_jax.engine._lawson as L
-
-    orig = L._linear_part
-    L._linear_part = lambda args: a
-    try:
-        term = diffrax.ODETerm(lambda t, y, args: (a @ y[0], jnp.zeros(1), jnp.zeros(1)))
-        y0 = (jnp.array([1e-3, 0.0]), jnp.zeros(1), jnp.zeros(1))
-        sol = diffrax.diffeqsolve(term, Lawson4(), 0.0, 0.05, 0.01, y0, args=(M(),),
-                                  saveat=diffrax.SaveAt(t1=True))
-    finally:
-        L._linear_part = orig
+    # the solver carries its linear part and never opens args (None here)
+    term = diffrax.ODETerm(lambda t, y, args: (a @ y[0], jnp.zeros(1), jnp.zeros(1)))
+    y0 = (jnp.array([1e-3, 0.0]), jnp.zeros(1), jnp.zeros(1))
+    sol = diffrax.diffeqsolve(term, Lawson4(linear_part=a), 0.0, 0.05, 0.01, y0, args=None,
+                              saveat=diffrax.SaveAt(t1=True))
     exact = jax.scipy.linalg.expm(a * 0.05) @ y0[0]
     np.testing.assert_allclose(sol.ys[0][0], exact, rtol=1e-9, atol=1e-15)
 
 
-def test_lawson_step_is_the_textbook_formula(monkeypatch):
+def test_lawson_step_is_the_textbook_formula():
     # The step applies E as E2 E2 and carries g by its second half (q' = q̇ makes the first
     # vanish): on a nonlinear oscillator it must be Lawson RK4 as written in the module doc,
     # x+ = E x + h/6 (E G1 + 2 E2 (G2 + G3) + G4), with E = expm(A h).
     import diffrax
 
-    import hics_jax.engine._lawson as L
-    from hics_jax.engine._lawson import Lawson4
+    from hics_jax.engine import Lawson4
 
     a = jnp.array([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0],
                    [-4e4, 1e4, -3.5e3, 50.0], [2e4, -3e4, 80.0, -900.0]])
@@ -88,14 +77,10 @@ def test_lawson_step_is_the_textbook_formula(monkeypatch):
         return a @ x + jnp.concatenate([jnp.zeros(2), jnp.array([-3e6, 1e6]) * x[:2] ** 3
                                         + jnp.array([jnp.sin(40.0 * t), 0.0])])
 
-    class M(eqx.Module):
-        pass
-
     hstep, x0 = 0.004, jnp.array([1e-2, -5e-3, 0.3, -0.2])
-    monkeypatch.setattr(L, "_linear_part", lambda args: a)
     term = diffrax.ODETerm(lambda t, y, args: (f(t, y[0]), jnp.zeros(1), jnp.zeros(1)))
     y0 = (x0, jnp.zeros(1), jnp.zeros(1))
-    sol = diffrax.diffeqsolve(term, Lawson4(), 0.0, hstep, hstep, y0, args=(M(),),
+    sol = diffrax.diffeqsolve(term, Lawson4(linear_part=a), 0.0, hstep, hstep, y0, args=None,
                               saveat=diffrax.SaveAt(t1=True))
     e, e2 = jax.scipy.linalg.expm(a * hstep), jax.scipy.linalg.expm(a * hstep / 2)
 
@@ -149,22 +134,23 @@ def test_lawson_with_precomputed_propagators_fails_a_step_of_another_length(his)
     # other length would apply the wrong exponentials, so it must fail, never pass silently.
     import diffrax
 
-    from hics_jax.engine._lawson import Lawson4
-    from hics_jax.models import build_model
+    from hics_jax.engine import Lawson4
+    from hics_jax.models import build_model, state_space
 
     model = build_model(his)
     term = diffrax.ODETerm(lambda t, y, args: jax.tree_util.tree_map(jnp.zeros_like, y))
     y0 = (jnp.ones(14), jnp.zeros(2), jnp.zeros(1))
     h0 = jnp.asarray(0.004)
-    fixed = Lawson4().with_propagators((model,), h0)
+    bare = Lawson4(linear_part=state_space(model)[0])
+    fixed = bare.with_step(h0)
 
     def result(solver, h):
-        state = solver.init(term, 0.0, h, y0, (model,))
-        return solver.step(term, jnp.asarray(0.0), h, y0, (model,), state, False)[-1]
+        state = solver.init(term, 0.0, h, y0, None)
+        return solver.step(term, jnp.asarray(0.0), h, y0, None, state, False)[-1]
 
     assert result(fixed, h0) == diffrax.RESULTS.successful
     assert result(fixed, jnp.asarray(0.005)) != diffrax.RESULTS.successful
-    assert result(Lawson4(), jnp.asarray(0.005)) == diffrax.RESULTS.successful
+    assert result(bare, jnp.asarray(0.005)) == diffrax.RESULTS.successful
 
 
 @pytest.mark.slow

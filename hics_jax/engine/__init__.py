@@ -22,11 +22,15 @@ from ._core import (
     observe_contact,
     prepare,
     solve_batch,
+    solver_for,
     vector_field,
 )
 from ._excitation import Drive, drive
 from ._executor import Executor
+from ._lawson import Lawson4
+from ._linear_rk4 import LinearRK4
 from ._mappings import release_if_crowded
+from ._methods import RK4, FixedStepMethod, FixedTsit5, Heun, Midpoint, Ralston
 from ._metrics import (
     CONTACT_METRICS,
     METRICS,
@@ -45,7 +49,7 @@ from ._plan import seed_indices
 from ._results import STATUS_MEANING, Results, summarize
 from ._roads import make_roads, make_roads_into
 from ._simulate import simulate, simulate_setups
-from ._solver import SolverConfig
+from ._solver import STIFF_STEP, SolverConfig, choose_solver
 from ._spec import BatchConfig, RoadSpec
 from ._spectral import spectral_prediction
 from ._stability import setup_stability_bound, stable_step
@@ -55,21 +59,31 @@ __all__ = [
     "CONTACT_METRICS",
     "METRICS",
     "OUTPUTS",
+    "RK4",
     "STATUS_DIVERGED",
     "STATUS_MEANING",
     "STATUS_NONFINITE",
     "STATUS_OK",
     "STATUS_SOLVER_FAILED",
+    "STIFF_STEP",
     "UNITS",
     "BatchConfig",
     "BatchSolution",
     "Drive",
     "Executor",
+    "FixedStepMethod",
+    "FixedTsit5",
+    "Heun",
+    "Lawson4",
+    "LinearRK4",
+    "Midpoint",
+    "Ralston",
     "Results",
     "RoadSpec",
     "SolverConfig",
     "StepCache",
     "StepChoice",
+    "choose_solver",
     "compiler_options",
     "contact_observation",
     "drive",
@@ -90,6 +104,7 @@ __all__ = [
     "simulate",
     "simulate_setups",
     "solve_batch",
+    "solver_for",
     "spectral_prediction",
     "stable_step",
     "summarize",

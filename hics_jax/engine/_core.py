@@ -34,7 +34,7 @@ from ._accuracy import (
 from ._excitation import drive as _drive
 from ._excitation import excitation as _excitation
 from ._lawson import Lawson4
-from ._linear_rk4 import LinearRK4
+from ._linear_rk4 import LinearRK4, linear_system
 from ._metrics import (
     OUTPUTS,
     contact_observation,
@@ -216,9 +216,55 @@ def _adjoint(cfg: SolverConfig, y0, max_steps: int):
     return diffrax.RecursiveCheckpointAdjoint()
 
 
-def _solve(term, y0, args, st: BatchConfig, duration, record=None, dt0=None):
-    """One diffrax solve to ``duration`` (data); ``st.duration`` is its static horizon, at
-    or above it, which sizes the step budget."""
+def _road_inputs(t, args):
+    """The road heights, their rates and the loads at ``t`` (for :class:`LinearRK4`)."""
+    _, vehicle, man, road, _ = args
+    return _excitation(vehicle, man, road, t)
+
+
+def _step_outputs(x, y, y_rate, args):
+    """The metric outputs less their reference (for :class:`LinearRK4`)."""
+    model, *_, ref = args
+    return outputs(model, x[:7], x[7:], y, y_rate) - ref
+
+
+def _step_contact(x, y, y_rate, args):
+    """The contact observation (for :class:`LinearRK4`)."""
+    return contact_observation(args[0], x[:7], x[7:], y, y_rate)
+
+
+def solver_for(cfg: SolverConfig, model, h=None):
+    """The configuration's solver made for this solve: Lawson RK4 with the setup's linear
+    part, RK4 in propagator form with its linear system and the problem's input and output
+    functions; with their per-step constants for fixed steps of ``h`` (None: not fixed).
+    The engine builds it inside the compiled solve, from the setup's model, so every matrix
+    is data to the program; any other solver as it is. ``args`` of its functions are the
+    engine's ``(model, drive(vehicle), trace, roads, o_ref)``.
+
+    Example:
+        >>> import hics_jax
+        >>> from hics_jax.models import build_model
+        >>> model = build_model(hics_jax.load_setup("bs19-his"))
+        >>> lawson = solver_for(hics_jax.SolverConfig(method="lawson4"), model, 4e-3)
+        >>> lawson.linear_part.shape, lawson.propagators[0].shape
+        ((14, 14), (14, 14))
+    """
+    from ..models import state_space
+
+    solver = cfg.solver
+    if isinstance(solver, Lawson4):
+        solver = Lawson4(linear_part=state_space(model)[0])
+        return solver if h is None else solver.with_step(h)
+    if isinstance(solver, LinearRK4):
+        solver = LinearRK4(system=linear_system(model), inputs=_road_inputs,
+                           outputs=_step_outputs, contact=_step_contact)
+        return solver if h is None else solver.with_step(h)
+    return solver
+
+
+def _solve(term, y0, args, st: BatchConfig, duration, model, record=None, dt0=None):
+    """One diffrax solve of ``model`` to ``duration`` (data); ``st.duration`` is its static
+    horizon, at or above it, which sizes the step budget."""
     cfg = st.solver
     dtype = y0[0].dtype
     if dt0 is not None and not cfg.adaptive and cfg.dt is None:
@@ -234,13 +280,9 @@ def _solve(term, y0, args, st: BatchConfig, duration, record=None, dt0=None):
     if st.n_save:
         ts = jnp.linspace(0.0, duration, st.n_save, dtype=dtype)
         subs.append(diffrax.SubSaveAt(ts=ts, fn=record))
-    solver = cfg.solver()
-    if isinstance(solver, Lawson4) and dt0 is not None and not cfg.adaptive:
-        solver = solver.with_propagators(args, jnp.asarray(dt0, dtype))
-    if isinstance(solver, LinearRK4):  # it tracks the contact itself
-        if dt0 is not None and not cfg.adaptive:
-            solver = solver.with_maps(args, jnp.asarray(dt0, dtype))
-    else:
+    solver = solver_for(cfg, model, None if dt0 is None or cfg.adaptive
+                        else jnp.asarray(dt0, dtype))
+    if not isinstance(solver, LinearRK4):  # it tracks the contact itself
         solver = _Tracked(solver)
     return diffrax.diffeqsolve(
         term,
@@ -251,7 +293,7 @@ def _solve(term, y0, args, st: BatchConfig, duration, record=None, dt0=None):
         y0=y0,
         args=args,
         saveat=diffrax.SaveAt(subs=subs),
-        stepsize_controller=cfg.step_controller(),
+        stepsize_controller=cfg.stepsize_controller,
         adjoint=_adjoint(cfg, y0, max_steps),
         max_steps=max_steps,
         throw=False,
@@ -271,7 +313,7 @@ def _solve_one(setup: Setup, man: LapTrace, road: Road, st: BatchConfig, duratio
         model, vehicle, man, road, _ = args
         return _record(t, state[0], model, vehicle, man, road)
 
-    sol = _solve(diffrax.ODETerm(vector_field), state0, args, st, duration, record)
+    sol = _solve(diffrax.ODETerm(vector_field), state0, args, st, duration, model, record)
     metrics, status = _finish(sol.ys[0][1][-1], ref, sol.ys[0][2][-1], duration,
                               sol.result == diffrax.RESULTS.successful)
     hist = sol.ys[1] if st.n_save else None
@@ -328,7 +370,8 @@ def _solve_fixed_batch(setup: Setup, man: LapTrace, table: RoadBatch, st: BatchC
             too_stiff = jnp.zeros((), bool)
         else:
             too_stiff = dt > stability_bound(model, cfg)
-    sol = _solve(diffrax.ODETerm(vector_field), state0, args, st, duration, record, dt0=dt)
+    sol = _solve(diffrax.ODETerm(vector_field), state0, args, st, duration, model, record,
+                 dt0=dt)
     ok = (sol.result == diffrax.RESULTS.successful) & ~too_stiff
     solved = jnp.broadcast_to(ok, (n_seeds,))
     acc = jnp.transpose(sol.ys[0][1][-1], (2, 0, 1))  # (B, 2, 15)

@@ -30,9 +30,11 @@ last seven rows, and ``A x`` and ``E₂ G1`` are ``(7, 14)`` and ``(14, 7)`` pro
 solver relies on that structure: its state must be ``[q, q̇]``). And ``E``
 is applied as ``E₂ E₂``, so that ``E₂ x`` and ``E₂ G1`` serve three stages each: four
 propagator products a step instead of six, and about 55% of the multiply-adds.
-The engine computes them before the loop for its whole steps
-(:meth:`Lawson4.with_propagators`), and a step of another length then fails the solve; a
-bare ``Lawson4()`` computes them in ``init`` and recomputes them for a step of another
+The solver carries its linear part ``A`` (``Lawson4(linear_part=A)``; the engine builds it
+from the setup's model inside the compiled solve, so ``A`` is data there, and never reads it
+from the problem's ``args``), and with :meth:`Lawson4.with_step` its propagators for whole
+steps of one length, computed before the loop; a step of another length then fails the
+solve. Without them it computes them in ``init`` and recomputes them for a step of another
 length (a clipped last step). The method is fourth order for smooth ``g``, exact for a
 linear model without forcing, and differentiable (``expm`` has a JVP), so it plugs into
 ``diffeqsolve`` with its adjoints like any diffrax solver.
@@ -45,15 +47,10 @@ from typing import ClassVar
 import diffrax
 import jax
 import jax.numpy as jnp
+from jaxtyping import Array
 
+from ._methods import FixedStepMethod
 from ._step_constants import same_step, step_constants
-
-
-def _linear_part(args):
-    from ..models import state_space
-
-    model = args[0]
-    return state_space(model)[0]
 
 
 def _half_step_propagator(a, h):
@@ -61,11 +58,14 @@ def _half_step_propagator(a, h):
     return jax.scipy.linalg.expm(0.5 * a * h)
 
 
-class Lawson4(diffrax.AbstractSolver):
+class Lawson4(diffrax.AbstractSolver, FixedStepMethod):
     """Lawson RK4 for the engine's state ``(x (14, …), integrals, tracking)`` (module doc).
 
-    ``args[0]`` must be the :class:`~hics_jax.models.CarModel`; the linear part is built
-    from it. The dense output is linear between step ends (``SaveAt(ts=...)`` is for plots).
+    ``linear_part`` is the ``(14, 14)`` matrix ``A`` the method propagates exactly (the
+    setup's :func:`~hics_jax.models.state_space`; a ``SolverConfig`` holds ``Lawson4()``
+    without it, and the engine gives each solve its setup's). It never reads the problem's
+    ``args``. The dense output is linear between step ends (``SaveAt(ts=...)`` is for
+    plots).
 
     Example:
         >>> import hics_jax
@@ -76,18 +76,27 @@ class Lawson4(diffrax.AbstractSolver):
         (True, 'lawson4')
     """
 
-    # ``(A, E₂, h)`` computed before the solve (:meth:`with_propagators`), so that they are
-    # constants of the step loop rather than part of its state: a reverse pass then stores
-    # the state alone at each checkpoint, not two 14×14 matrices beside it.
+    name: ClassVar[str] = "lawson4"
+    stability_limit: ClassVar[None] = None  # the stiff part is exact: the pilot finds the step
+
+    linear_part: Array | None = None
+    # ``(E₂, h)`` computed before the solve (:meth:`with_step`), so that they are constants
+    # of the step loop rather than part of its state: a reverse pass then stores the state
+    # alone at each checkpoint, not a 14×14 matrix beside it.
     propagators: tuple | None = None
 
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
 
-    def with_propagators(self, args, h) -> Lawson4:
+    def with_step(self, h) -> Lawson4:
         """This solver with its propagators for steps of length ``h`` computed now."""
-        a = _linear_part(args)
-        return Lawson4(propagators=(a, _half_step_propagator(a, h), h))
+        a = self._a()
+        return Lawson4(linear_part=a, propagators=(_half_step_propagator(a, h), h))
+
+    def _a(self):
+        if self.linear_part is None:
+            raise ValueError("Lawson4: no linear_part; build it as Lawson4(linear_part=A)")
+        return self.linear_part
 
     def order(self, terms):
         return 4
@@ -96,12 +105,12 @@ class Lawson4(diffrax.AbstractSolver):
         if self.propagators is not None:
             return None
         h = t1 - t0
-        a = _linear_part(args)
-        return a, _half_step_propagator(a, h), h
+        return _half_step_propagator(self._a(), h), h
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del made_jump
-        a, e2_ref, h_ref = solver_state if self.propagators is None else self.propagators
+        a = self._a()
+        e2_ref, h_ref = solver_state if self.propagators is None else self.propagators
         h = t1 - t0
         # Precomputed for the engine's whole steps: no second exponential in the loop (expm
         # is a large program to compile).

@@ -23,22 +23,30 @@ car it is as accurate as RK4's own quadrature at the steps that matter (docs/sol
 so the engine's step pilot picks the same or a larger step. The contact tracking is folded
 into the step from its end state, as the engine does for every method.
 
-The solver is a diffrax ``AbstractSolver``; :meth:`LinearRK4.with_maps` precomputes the maps
-for whole steps of one length (what the engine takes), and a bare ``LinearRK4()`` computes
-them in ``init``. Everything is differentiable in the setup.
+The solver is a diffrax ``AbstractSolver`` that carries what it needs and never opens the
+problem's ``args``: the linear system ``(A, B)`` (:func:`linear_system`), the maps for whole
+steps of one length (:meth:`LinearRK4.with_step`, what the engine takes; without them it
+computes them in ``init``), and the problem's own functions for the inputs, the outputs and
+the contact observation, which it calls with ``args`` as a diffrax solver calls its vector
+field. A ``SolverConfig`` holds a bare ``LinearRK4()``; the engine builds each solve's from
+its setup's model inside the compiled program, so the matrices are data there. Everything
+is differentiable in the setup.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from typing import ClassVar
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 from ..models import CarModel, state_space
-from ._excitation import excitation
-from ._metrics import contact_observation, outputs, track_step
+from ._methods import FixedStepMethod
+from ._metrics import track_step
 from ._step_constants import same_step, step_constants
 
 N_INPUTS = 8  # u = [y (4), y' (4)]
@@ -90,12 +98,17 @@ def rk4_maps(a, b, h):
     return eye + (h / 6.0) * sum_x, (h / 6.0) * sum_v
 
 
-def step_maps(model: CarModel, h):
-    """The setup's ``(W_x, W_L)`` for steps of length ``h``: ``x⁺ = W_x [x, u0, uh, u1] +
-    W_L [L0, Lh, L1]`` (14 × 38 and 14 × 21)."""
+def linear_system(model: CarModel):
+    """``(A, B)`` of ``x' = A x + B [u, L]`` for an exactly linear ``model`` (14 × 14 and
+    14 × 15: the road heights and rates, then the loads)."""
     a, b_y, b_v = state_space(model)
     to_rate = jnp.concatenate([jnp.zeros((7, N_LOADS), a.dtype), jnp.diag(1.0 / model.mass)])
-    b = jnp.concatenate([b_y, b_v, to_rate], axis=1)
+    return a, jnp.concatenate([b_y, b_v, to_rate], axis=1)
+
+
+def system_maps(a, b, h):
+    """The ``(W_x, W_L)`` of :func:`linear_system`'s ``(A, B)`` for steps of length ``h``:
+    ``x⁺ = W_x [x, u0, uh, u1] + W_L [L0, Lh, L1]`` (14 × 38 and 14 × 21)."""
     px, pv = rk4_maps(a, b, h)
     per = N_INPUTS + N_LOADS
     road = [j for k in range(3) for j in range(k * per, k * per + N_INPUTS)]
@@ -103,27 +116,26 @@ def step_maps(model: CarModel, h):
     return jnp.concatenate([px, pv[:, jnp.array(road)]], axis=1), pv[:, jnp.array(loads)]
 
 
+def step_maps(model: CarModel, h):
+    """The setup's ``(W_x, W_L)`` for steps of length ``h`` (:func:`system_maps`)."""
+    return system_maps(*linear_system(model), h)
+
+
 def _times(w, z):
     return jnp.tensordot(w, z, axes=1)
 
 
-def _step_start(t, x, args):
-    """What a step reads at its start ``t``: the road, its rate, the loads and the outputs.
-
-    A step ends where the next begins, so each step hands its end values on in the solver
-    state (as a first-same-as-last method does) instead of the next step computing them
-    again: one of the three road and load evaluations a step, and one of its two output
-    evaluations, fewer, for the same metrics, bitwise (CHANGELOG.md has the measurement).
-    """
-    model, vehicle, trace, road, ref = args
-    r, v, loads = excitation(vehicle, trace, road, t)
-    return r, v, loads, outputs(model, x[:7], x[7:], r, v) - ref
-
-
-class LinearRK4(diffrax.AbstractSolver):
+class LinearRK4(diffrax.AbstractSolver, FixedStepMethod):
     """RK4 in propagator form for an exactly linear setup, on the engine's state
-    ``(x, integrals, tracking)`` (module doc). ``args`` are the engine's
-    ``(model, vehicle, trace, road, o_ref)``.
+    ``(x, integrals, tracking)`` (module doc).
+
+    Attributes:
+        system: ``(A, B)`` of :func:`linear_system`.
+        maps: ``(W_x, W_L, h)`` for whole steps of ``h`` (:meth:`with_step`), or None.
+        inputs: ``(t, args) -> (road, rate, loads)``, the excitation at ``t``.
+        outputs: ``(x, road, rate, args) -> (15, …)``, the metric outputs less their
+            reference.
+        contact: ``(x, road, rate, args) -> …``, the contact observation the tracking takes.
 
     Example:
         >>> import hics_jax
@@ -134,47 +146,66 @@ class LinearRK4(diffrax.AbstractSolver):
         (True, 'linear-rk4')
     """
 
-    # ``(W_x, W_L, h)`` computed before the solve, so that the step loop holds them as
-    # constants and a reverse pass checkpoints the state alone.
+    name: ClassVar[str] = "linear-rk4"
+    stability_limit: ClassVar[float] = 2.785  # RK4's, to rounding
+
+    system: tuple | None = None
+    # computed before the solve, so that the step loop holds them as constants and a
+    # reverse pass checkpoints the state alone
     maps: tuple | None = None
+    inputs: Callable | None = eqx.field(default=None, static=True)
+    outputs: Callable | None = eqx.field(default=None, static=True)
+    contact: Callable | None = eqx.field(default=None, static=True)
 
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = diffrax.LocalLinearInterpolation
 
-    def with_maps(self, args, h) -> LinearRK4:
+    def with_step(self, h) -> LinearRK4:
         """This solver with its maps for steps of length ``h`` computed now."""
-        return LinearRK4(maps=(*step_maps(args[0], h), h))
+        return dataclasses.replace(self, maps=(*system_maps(*self.system, h), h))
+
+    def _start(self, t, x, args):
+        """What a step reads at its start ``t``: the road, its rate, the loads and the
+        outputs.
+
+        A step ends where the next begins, so each step hands its end values on in the
+        solver state (as a first-same-as-last method does) instead of the next step
+        computing them again: one of the three road and load evaluations a step, and one of
+        its two output evaluations, fewer, for the same metrics, bitwise (CHANGELOG.md has
+        the measurement).
+        """
+        r, v, loads = self.inputs(t, args)
+        return r, v, loads, self.outputs(x, r, v, args)
 
     def order(self, terms):
         return 4
 
     def init(self, terms, t0, t1, y0, args):
         h = t1 - t0
-        maps = None if self.maps is not None else (*step_maps(args[0], h), h)
-        return maps, _step_start(t0, y0[0], args)
+        maps = None if self.maps is not None else (*system_maps(*self.system, h), h)
+        return maps, self._start(t0, y0[0], args)
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         maps, start = solver_state
         w_x, w_l, h_ref = maps if self.maps is None else self.maps
-        model, vehicle, trace, road, ref = args
         h = t1 - t0
         (w_x, w_l), result = step_constants(
-            (w_x, w_l), same_step(h, h_ref, t1), lambda: step_maps(model, h),
+            (w_x, w_l), same_step(h, h_ref, t1), lambda: system_maps(*self.system, h),
             precomputed=self.maps is not None)
         x0, acc0, tr0 = y0
         if made_jump is not False:  # after a jump in the state, read its start afresh
-            start = jax.lax.cond(made_jump, lambda: _step_start(t0, x0, args), lambda: start)
+            start = jax.lax.cond(made_jump, lambda: self._start(t0, x0, args), lambda: start)
         # the road under the wheels, its rate and the loads at t0 (the last step's end),
         # the midpoint and t1
         road0, rate0, load0, o0 = start
-        road_h, rate_h, load_h = excitation(vehicle, trace, road, t0 + 0.5 * h)
-        road1, rate1, load1 = excitation(vehicle, trace, road, t1)
+        road_h, rate_h, load_h = self.inputs(t0 + 0.5 * h, args)
+        road1, rate1, load1 = self.inputs(t1, args)
         z = jnp.concatenate([x0, road0, rate0, road_h, rate_h, road1, rate1])
         forced = _times(w_l, jnp.concatenate([load0, load_h, load1]))  # shared by the batch
         x1 = _times(w_x, z) + forced.reshape(forced.shape + (1,) * (z.ndim - 1))
-        o1 = outputs(model, x1[:7], x1[7:], road1, rate1) - ref
+        o1 = self.outputs(x1, road1, rate1, args)
         acc1 = acc0 + (0.5 * h) * jnp.stack([o0 + o1, o0 * o0 + o1 * o1])
-        tr1 = track_step(tr0, contact_observation(model, x1[:7], x1[7:], road1, rate1), h)
+        tr1 = track_step(tr0, self.contact(x1, road1, rate1, args), h)
         y1 = (x1, acc1, tr1)
         return y1, None, dict(y0=y0, y1=y1), (maps, (road1, rate1, load1, o1)), result
 

@@ -24,8 +24,10 @@ from ._accuracy import (
 )
 from ._batching import in_lockstep
 from ._executor import Job, compiled_chunk, compiled_roads, road_key, setup_lanes, solve_jobs
-from ._linear_rk4 import is_exactly_linear
-from ._solver import SolverConfig
+from ._lawson import Lawson4
+from ._linear_rk4 import LinearRK4, is_exactly_linear
+from ._methods import RK4
+from ._solver import SolverConfig, choose_solver
 from ._spec import BatchConfig
 from ._stability import setup_stability_bound
 
@@ -71,32 +73,26 @@ def model_structure(setup: Setup):
 
 
 def resolve_method(setup: Setup, cfg: SolverConfig) -> SolverConfig:
-    """``method="auto"`` made concrete for a setup: RK4; Lawson RK4 where RK4's stable step
-    (``safety`` times the bound) falls below ``STIFF_STEP`` (the HIS); and RK4 in propagator
-    form (``"linear-rk4"``) for an exactly linear setup that is not stiff.
+    """``cfg`` with ``method="auto"`` resolved for a setup: :func:`choose_solver` of its model
+    structure and RK4's stable step on it (``safety`` times the bound).
 
     Example:
         >>> import hics_jax
         >>> from hics_jax.engine._plan import resolve_method
-        >>> [resolve_method(hics_jax.load_setup(n), hics_jax.SolverConfig()).method
+        >>> [resolve_method(hics_jax.load_setup(n), hics_jax.SolverConfig()).solver
         ...  for n in ("bs19-passive", "bs19-passive-linear", "bs19-his")]
-        ['rk4', 'linear-rk4', 'lawson4']
+        [RK4(), LinearRK4(), Lawson4()]
     """
-    if cfg.method != "auto":
+    if not cfg.auto:
         return cfg
-    from ._solver import STIFF_STEP
-
-    rk4 = dataclasses.replace(cfg, method="rk4")
-    if cfg.safety * float(setup_stability_bound(setup, rk4)) < STIFF_STEP:
-        return dataclasses.replace(cfg, method="lawson4")
-    linear = is_exactly_linear(model_structure(setup))
-    return dataclasses.replace(cfg, method="linear-rk4") if linear else rk4
+    stable = cfg.safety * float(setup_stability_bound(setup, cfg.using(RK4())))
+    return cfg.using(choose_solver(model_structure(setup), stable))
 
 
 def check_linear(setup: Setup, cfg: SolverConfig) -> None:
-    """Refuse ``linear-rk4`` for a setup that is not exactly linear (a static property, so
-    this holds for a traced setup too)."""
-    if cfg.method == "linear-rk4" and not is_exactly_linear(model_structure(setup)):
+    """Refuse :class:`LinearRK4` for a setup that is not exactly linear (a static property,
+    so this holds for a traced setup too)."""
+    if isinstance(cfg.solver, LinearRK4) and not is_exactly_linear(model_structure(setup)):
         raise InputError(
             f"solver: linear-rk4 takes exactly linear setups only (linear dampers, linear "
             f"tyres, no travel stops); {setup.name} is not (use rk4 or auto)")
@@ -134,7 +130,7 @@ def job_step(cfg: BatchConfig, choice: StepChoice) -> tuple[BatchConfig, float |
     solver = cfg.solver
     if choice.rule == "pilot":
         return cfg, choice.step
-    if (choice.rule == "fixed" and choice.step is not None and isinstance(solver.method, str)
+    if (choice.rule == "fixed" and choice.step is not None and solver.chooses_step
             and not solver.adaptive and choice.step >= solver.dt_min):
         return dataclasses.replace(cfg, solver=dataclasses.replace(solver, dt=None)), choice.step
     return cfg, None
@@ -164,13 +160,13 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
     choice = choose_step(*anon, cfg, master_seed, 1, solve_fn, roads_fn,
                          road_key(cfg), chunk, progress, label, exposure=exposure,
                          cache=cache)
-    if requested.method != "auto" or cfg.solver.method != "lawson4":
+    if not requested.auto or not isinstance(cfg.solver.solver, Lawson4):
         return cfg, choice
     if choice.rule == "pilot failed" and not math.isfinite(choice.error):
         # its finest rungs diverged, not just missed the tolerance: the car does, and RK4's
         # ladder (from a step far smaller) would only spend minutes showing it again
         return cfg, choice
-    rk4 = dataclasses.replace(cfg, solver=dataclasses.replace(cfg.solver, method="rk4"))
+    rk4 = dataclasses.replace(cfg, solver=cfg.solver.using(RK4()))
     if choice.rule == "pilot" and choice.step > cfg.solver.safety * setup_stability_bound(
             setup_c, rk4.solver):
         return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
@@ -332,11 +328,11 @@ def plan_runs(runs, layout: RunLayout, scenario_name: str, traced: bool,
     plans = []
     for i, (setup, setup_c, man, cfg) in enumerate(runs):
         if traced:
-            if cfg.solver.method == "auto" and is_exactly_linear(model_structure(setup_c)):
+            if cfg.solver.auto:
                 # linearity is structural, so it is known under a trace too (stiffness is
                 # not; the a-priori rule keeps either method stable, with RK4's region)
-                cfg = dataclasses.replace(
-                    cfg, solver=dataclasses.replace(cfg.solver, method="linear-rk4"))
+                cfg = dataclasses.replace(cfg, solver=cfg.solver.using(
+                    choose_solver(model_structure(setup_c), None)))
             choice = StepChoice(None, None, "fixed" if cfg.solver.dt else (
                 "adaptive" if cfg.solver.adaptive else "a-priori"), cfg.solver.metric_tol)
             lifts = stops = False

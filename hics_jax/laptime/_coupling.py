@@ -128,8 +128,7 @@ def fixed_step_solver(solver: SolverConfig, setup: Setup) -> SolverConfig:
     both lap-time couplings' ``with_fixed_step``."""
     if solver.adaptive or solver.dt is not None:
         return solver
-    fixed = dataclasses.replace(solver,
-                                method="rk4" if solver.method == "auto" else solver.method)
+    fixed = dataclasses.replace(solver, method="rk4") if solver.auto else solver
     bound = setup_stability_bound(concrete_tree(setup), fixed)
     return dataclasses.replace(fixed, dt=float(min(solver.dt_max, solver.safety * bound)))
 
