@@ -70,7 +70,7 @@ def _physical_rms(err):
     return jnp.sqrt(jnp.mean(err[0] ** 2))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class SolverConfig:
     """How each seed is integrated: a diffrax solver and step-size controller.
 
@@ -130,6 +130,8 @@ class SolverConfig:
         Lawson4()
         >>> from hics_jax.engine import RK4
         >>> hics_jax.SolverConfig(method="rk4") == hics_jax.SolverConfig(method=RK4())
+        True
+        >>> repr(hics_jax.SolverConfig(method=RK4())) == repr(hics_jax.SolverConfig(method="rk4"))
         True
         >>> own = hics_jax.SolverConfig(method=diffrax.Tsit5(),
         ...                             controller=diffrax.PIDController(rtol=1e-7, atol=1e-9))
@@ -206,6 +208,15 @@ class SolverConfig:
                 and not isinstance(solver, FixedStepMethod)):
             raise InputError(
                 "solver dt: a fixed-step diffrax solver object needs an explicit step dt")
+
+    def __repr__(self) -> str:
+        # a method by its name where it has one of the engine's, so that the name and its
+        # object read alike (and key the step cache's file alike)
+        shown = dict((f.name, getattr(self, f.name)) for f in dataclasses.fields(self)
+                     if f.init)
+        if isinstance(self.method, str) or isinstance(self.solver, FixedStepMethod):
+            shown["method"] = self.name
+        return f"SolverConfig({', '.join(f'{k}={v!r}' for k, v in shown.items())})"
 
     def using(self, solver: diffrax.AbstractSolver) -> SolverConfig:
         """This configuration with ``solver`` as its method (how a plan resolves

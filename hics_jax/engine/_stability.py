@@ -38,10 +38,10 @@ def _steepest_slopes(model) -> Array:
 
 
 def stability_bound(model, cfg: SolverConfig) -> Array:
-    """The largest stable fixed step of ``cfg.method``: ``limit / ρ`` (not differentiated).
+    """The largest stable fixed step of ``cfg.solver``: ``limit / ρ`` (not differentiated).
 
     ``ρ`` is :func:`spectral_radius`, and ``limit`` where the method's stability region
-    meets the negative real axis.
+    meets the negative real axis (its ``stability_limit``).
     """
     rho = spectral_radius(model)
     return (cfg.stability_limit / rho).astype(rho.dtype)
