@@ -30,6 +30,7 @@ last seven rows, and ``A x`` and ``E₂ G1`` are ``(7, 14)`` and ``(14, 7)`` pro
 solver relies on that structure: its state must be ``[q, q̇]``). And ``E``
 is applied as ``E₂ E₂``, so that ``E₂ x`` and ``E₂ G1`` serve three stages each: four
 propagator products a step instead of six, and about 55% of the multiply-adds.
+
 The solver carries its linear part ``A`` (``Lawson4(linear_part=A)``; the engine builds it
 from the setup's model inside the compiled solve, so ``A`` is data there, and never reads it
 from the problem's ``args``), and with :meth:`Lawson4.with_step` its propagators for whole
