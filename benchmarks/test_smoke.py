@@ -28,7 +28,7 @@ sys.path.insert(0, str(HERE))
 
 MAINTAINED = ("_problem.py", "_machine.py", "default_race.py", "peers_equal_accuracy.py",
               "default_scaling.py", "grad_adjoints.py", "compile_cost.py", "cli_second_call.py",
-              "gpu.py", "test_smoke.py")
+              "gpu.py", "setups_batched.py", "test_smoke.py")
 # The public surface a benchmark may use: these packages' ``__init__`` names.
 PUBLIC = {"hics_jax", "hics_jax.engine", "hics_jax.models", "hics_jax.inputs"}
 
