@@ -153,8 +153,8 @@ def check_runs(plans, outs, layout: RunLayout) -> list:
     (counts ``None`` where the step was not piloted, so nothing is checked).
 
     With ``layout.together``, the runs' checks go in lockstep (engine/_batching.py): each
-    round, the seeds that every setup of one structure asks for are solved as one batch of
-    setups over the union of those seeds (:func:`_solve_together`). A check's later rungs
+    round, the seeds that the setups of one structure ask for at one step are solved as one
+    batch of setups over the union of those seeds (:func:`_solve_together`). A check's later rungs
     solve one or two seeds over the whole run at an eighth of its step, where a loop's cost
     is its per-step overhead, which the batch then pays once for all the setups.
     """
@@ -180,13 +180,16 @@ def check_runs(plans, outs, layout: RunLayout) -> list:
 
 def _solve_together(requests, layout: RunLayout) -> list:
     """One round of lockstep checks: ``requests`` of ``(job, seeds, single)``. Jobs that can
-    share a batched program (:func:`~hics_jax.engine._executor.solve_jobs`' key) are solved
-    together on the union of their seeds, in chunks of the pilot's batch or the run's chunk
-    (shapes compiled already); a job alone, or a union larger than a chunk, as by itself."""
+    share a batched program (:func:`~hics_jax.engine._executor.solve_jobs`' key) at the same
+    step are solved together on the union of their seeds, in chunks of the pilot's batch or
+    the run's chunk; a job alone, or a union larger than a chunk, as by itself."""
     groups: dict = {}
     for r, (job, _, _) in enumerate(requests):
+        # at one step only: a batch runs to its finest member's step count, and the rungs of
+        # setups whose steps differ would all pay the finest one's (a study's 100 setups, a
+        # third of a million steps a round over every lane)
         key = _setups_key(job)
-        groups.setdefault(("alone", r) if key is None else key, []).append(r)
+        groups.setdefault(("alone", r) if key is None else (*key, job.step), []).append(r)
     outs = [None] * len(requests)
     small = len(pilot_seeds(1, layout.pilot_chunk))
     for members in groups.values():

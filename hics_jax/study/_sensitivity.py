@@ -542,10 +542,8 @@ def _run_group(units: list, scenario, road, seeds: int, master_seed: int) -> lis
     A call that fails falls back to one run per setup, and a setup whose run fails is kept
     as a unit of failed seeds (so not evaluable), never as a verdict."""
     try:
-        # batched even on a CPU: a study's setups differ little, so their pilots' and seed
-        # checks' small solves, mostly per-step overhead, share one loop (docs/solver.md)
         runs = simulate_setups(list(units), scenario, seeds, master_seed=master_seed,
-                               road=road, progress=False, batch_setups=True)
+                               road=road, progress=False)
         return [_unit_bytes(r, seeds) for r in runs]
     except Exception:  # one bad setup must not stop the others
         out = []
