@@ -1,7 +1,7 @@
 """Issue 40: S setups x N seeds as one batch against S separate runs.
 
-Builds ``--setups`` variants of one car (its HIS roll damping ``c_r``, or a passive car's
-front damping ``c_f``, spread over × 0.8 … 1.2) and runs them on one scenario twice over:
+Builds ``--setups`` variants of one car (its ``k_r``, the HIS's roll stiffness or a
+passive car's rear springs, spread over × 0.8 … 1.2) and runs them on one scenario twice over:
 ``simulate`` one setup after another, then ``simulate_setups(..., batch_setups=True)``,
 alternating, ``--reps`` times, in one process. The first round pays the compiles; the later
 ones are run time only (each run pilots its own step: a library call outside a
@@ -31,7 +31,7 @@ HERE = Path(__file__).resolve().parent
 def variants(model: str, n: int) -> list:
     base = h.load_setup(model)
     sus = base.suspension
-    field = "c_r" if hasattr(sus, "c_r") else "c_f"
+    field = "k_r"  # the HIS's roll unit, a passive car's rear springs
     scales = np.linspace(0.8, 1.2, n)
     return [dataclasses.replace(
         base, name=f"{base.name} {field}x{s:.3f}",
