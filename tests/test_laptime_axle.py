@@ -133,3 +133,37 @@ def test_cli_axle_lap_converges_at_1e6_and_reports_its_residual(tmp_path, capsys
     rc = main(["laptime", "bs19-passive", "--mu", "1.3", "--track", str(path), "--json"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--mu" in err and len(err.splitlines()) == 1, err
+
+
+def test_base_lap_gradient_matches_central_differences_in_arb_f_and_k_f(tmp_path):
+    """jax.grad of the axle lap (no ride) against central differences at two steps.
+
+    With the friction circle taken at the transferred load, the implicit longitudinal
+    transfer had a fold at the cornering limit; its fixed substitutions landed on either
+    branch, and this lap's gradient was 19% (``arb_f``) and 14% (``k_f``, ±1%) off."""
+    from hics_jax.inputs import load_track
+
+    hics_jax.enable_x64()
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    s = hics_jax.load_setup("bs19-passive")
+    track = load_track(str(path))
+    for name in ("arb_f", "k_f"):
+        v0 = float(getattr(s.suspension, name))
+
+        def car(v, name=name):
+            return dataclasses.replace(AxleCar.from_setup(_with_traced(s, name, v)),
+                                       mu=jnp.asarray(BS19_MU))
+
+        mesh = build_mesh(car(jnp.asarray(v0)), track)
+        lap = jax.jit(lambda v, car=car, mesh=mesh: run_lap(car(v), mesh).lap_time)
+        g = float(jax.grad(lap)(jnp.asarray(v0)))
+        for step in (0.01, 0.0025):
+            dv = step * v0
+            cd = (float(lap(jnp.asarray(v0 + dv))) - float(lap(jnp.asarray(v0 - dv)))) / (2 * dv)
+            assert g == pytest.approx(cd, rel=0.05), (name, step, g, cd)
+
+
+def _with_traced(setup, name, value):
+    return dataclasses.replace(setup, suspension=dataclasses.replace(
+        setup.suspension, **{name: value}))

@@ -45,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "power-limited lap with Anderson acceleration and the implicit "
                         "derivative (docs/laptime.md, in progress)")
     p.add_argument("--mu", type=positive_float("--mu"), default=None,
-                   help="with --model axle: mu0 of the axle-limited lap (bs19: 1.2733)")
+                   help="with --model axle: mu0 of the axle-limited lap (bs19: 1.2727)")
     p.add_argument("--plot", default=None, metavar="FILE.png",
                    help="draw where the time goes, corner by corner")
     add_run_options(p, scenario=False)

@@ -11,7 +11,9 @@ so that ``jax.grad`` goes through it:
 - each axle's cornering limit is solved in closed form (its grip less its lateral force is
   a quadratic in ``v²``); the car's is a soft minimum of the two;
 - the traction and braking limits carry the longitudinal load transfer implicitly, solved
-  by a fixed number of substitutions (:data:`TRACTION_ITERATIONS`);
+  by a fixed number of substitutions (:data:`TRACTION_ITERATIONS`) of a contraction
+  (:func:`_transferred`: the transferred grip added to the friction circle at zero
+  longitudinal acceleration);
 - the forward and backward Heun passes are ``lax.scan`` s;
 - the speed is a *soft* minimum of the two passes, ``½(a + b) - ½ sqrt((a - b)² + w²)`` in
   ``v²`` with ``w`` = :data:`SOFTMIN_WIDTH`: at most ``w / 2`` below the hard minimum, where
@@ -53,7 +55,7 @@ LIFT_SOFTMIN = 20.0  # N: width of the soft clip of an axle's lateral transfer a
 POWER_MAX = 1.0e6  # W: the most power at the wheels a lap-time car is allowed
 # μ0 at which bs19-passive's axle-limited base lap on fs-paper is the paper's 19.62 s
 # (calibrate_mu, tol 1e-5; pdy2 = -0.2, 60 kW; docs/laptime.md, "The axle-limited lap")
-BS19_MU = 1.2733
+BS19_MU = 1.2727
 
 
 def steady_transfer(setup: Setup) -> tuple[Array, Array]:
@@ -210,25 +212,35 @@ class LapCar(eqx.Module):
 
     def accel(self, u, kappa, aero, dgrip):
         """Largest net forward acceleration at ``u = v²`` on curvature ``kappa``, m/s²:
-        power or the rear axle's grip left by its lateral force, whichever is less."""
+        power or the rear axle's grip left by its lateral force, whichever is less.
+
+        The rear's longitudinal force is its friction circle at the loads of zero
+        longitudinal acceleration plus the grip the longitudinal transfer adds
+        (:func:`_transferred`): a contraction, so the fixed substitutions converge."""
         v = jnp.sqrt(jnp.maximum(u, _V_EPS**2))
         drag = self.resistance(u, aero)
+        _, g0, _, y_r = self._grips(u, kappa, aero, dgrip, 0.0)
+        e0 = _ellipse(g0, y_r)
 
         def step(_, a):
-            _, g_r, _, y_r = self._grips(u, kappa, aero, dgrip, a)
-            drive = jnp.minimum(self.power / v, _ellipse(g_r, y_r))
+            _, g_r, _, _ = self._grips(u, kappa, aero, dgrip, a)
+            drive = jnp.minimum(self.power / v, _transferred(e0, g_r, g0))
             return (drive - drag) / self.mass
 
         return jax.lax.fori_loop(0, TRACTION_ITERATIONS, step, jnp.zeros_like(u))
 
     def brake(self, u, kappa, aero, dgrip):
         """Largest net deceleration (positive) at ``u = v²`` on curvature ``kappa``, m/s²:
-        both axles' grip left by their lateral forces, with the load moving forward."""
+        both axles' grip left by their lateral forces, with the load moving forward (each
+        axle's friction circle at zero longitudinal acceleration plus the grip the transfer
+        adds or takes, :func:`_transferred`)."""
         drag = self.resistance(u, aero)
+        gf0, gr0, y_f, y_r = self._grips(u, kappa, aero, dgrip, 0.0)
+        ef0, er0 = _ellipse(gf0, y_f), _ellipse(gr0, y_r)
 
         def step(_, b):
-            g_f, g_r, y_f, y_r = self._grips(u, kappa, aero, dgrip, -b)
-            return (_ellipse(g_f, y_f) + _ellipse(g_r, y_r) + drag) / self.mass
+            g_f, g_r, _, _ = self._grips(u, kappa, aero, dgrip, -b)
+            return (_transferred(ef0, g_f, gf0) + _transferred(er0, g_r, gr0) + drag) / self.mass
 
         return jax.lax.fori_loop(0, TRACTION_ITERATIONS, step, jnp.zeros_like(u))
 
@@ -299,6 +311,28 @@ def _ellipse(g, f_lat):
     pos = x > _SMALL
     # a safe sqrt: its derivative at the cornering limit (x = 0) would be infinite
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
+
+
+def _transferred(e0, g, g0):
+    """An axle's longitudinal force with the longitudinal load transfer: ``e0`` (its
+    friction circle's longitudinal force at the loads of zero longitudinal acceleration,
+    grip ``g0``) plus the grip ``g - g0`` the transfer adds (or takes), at least 0, N.
+
+    Why not the friction circle at the transferred load, ``sqrt(g² - f_lat²)``: its slope
+    in ``g``, ``g / sqrt(g² - f_lat²)``, is infinite at the cornering limit, so there the
+    implicit transfer ``a = F(a)`` has a fold (two solutions, a slow car and one that
+    accelerates because its own acceleration loads the rear), and fixed substitutions land
+    on either: a lap that jumps by microseconds as the setup moves, with a ``jax.grad``
+    that is 4× the central differences (bs19-passive, ``arb_f``). With this form
+    ``dF/da = (dg/dN) (h/L)`` (about 0.3): one solution, reached by the substitutions, and
+    smooth in the setup. On a straight (``f_lat = 0``) it is the circle exactly. In a
+    corner it gives the transferred grip wholly to the longitudinal force: for an axle that
+    gains load (the rear under power, the front under braking) that is the conservative
+    side, ``sqrt(g² - f_lat²) ≥ e0 + (g - g0)`` for ``g ≥ g0 ≥ f_lat`` (the cornering cap
+    keeps ``g0 ≥ f_lat``); for the axle that loses load under braking (the rear) it is the
+    optimistic side, by the same inequality.
+    """
+    return jnp.maximum(e0 + g - g0, 0.0)
 
 
 class LapMesh(eqx.Module):
