@@ -6,6 +6,8 @@ lap time is smooth in the setup and its gradient points the right way.
         [--model point-mass|axle] [--points 11]
     python benchmarks/laptime_fixed_point.py gradient [--setup bs19-passive] [--param k_f]
         [--track T]
+    python benchmarks/laptime_fixed_point.py jacobian [--setup bs19-his] [--track T]
+        [--seeds 2] [--krylov 10]
 
 ``fixed-point``: the point-mass coupling (``hics_jax.lap_time``, damped iteration, 0.6) and
 the axle-limited coupling (``hics_jax.laptime.axle_lap_time``, Anderson acceleration) at a
@@ -14,7 +16,10 @@ tolerance of 1e-6 s: iterations, lap times, converged or not. ``scan``: the poin
 and with the trace held, against a cubic fit (the departures). ``gradient``: ``jax.grad`` of
 the axle-limited coupled mean lap time (implicit function theorem) and with the trace held,
 against central differences of the converged lap at steps of 1% and 0.25%. Each prints one
-JSON object.
+JSON object. ``jacobian``: the axle coupling's map ``F`` after two plain iterations: its
+Jacobian-vector product (forward mode) against central differences of ``F`` at three steps
+(how far ``F`` is linear), and Ritz values of ``∂F/∂x`` from a Krylov sequence (a spectral
+radius above 1 is why a damped iteration cannot converge).
 docs/laptime.md ("The axle-limited lap") has what they found.
 """
 
@@ -49,15 +54,17 @@ def fixed_point(args) -> dict:
     out = {}
     t0 = time.perf_counter()
     cfg = LapTimeConfig(tol=1e-6, max_iterations=60)
-    try:
-        r = h.lap_time(setup, args.track, args.seeds, config=cfg)
-        out["point_mass"] = {"converged": True, "iterations": r.iterations,
-                             "history_s": r.history_s}
-    except LapTimeNotConverged as err:
-        out["point_mass"] = {"converged": False, "message": str(err)}
-    out["point_mass"]["wall_s"] = time.perf_counter() - t0
+    if not args.axle_only:
+        try:
+            r = h.lap_time(setup, args.track, args.seeds, config=cfg)
+            out["point_mass"] = {"converged": True, "iterations": r.iterations,
+                                 "history_s": r.history_s}
+        except LapTimeNotConverged as err:
+            out["point_mass"] = {"converged": False, "message": str(err)}
+        out["point_mass"]["wall_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    acfg = AxleLapConfig(tol=1e-6, max_iterations=args.max_iterations)
+    acfg = AxleLapConfig(tol=1e-6, max_iterations=args.max_iterations, memory=args.memory,
+                         relaxation=args.relaxation)
     try:
         r = axle_lap_time(_calibrated(setup), args.track, args.seeds, config=acfg)
         out["axle"] = {"converged": True, "iterations": r.iterations, "history_s": r.history_s,
@@ -132,10 +139,60 @@ def gradient(args) -> dict:
             "iterations": base.iterations, "tol": args.tol}
 
 
+def jacobian(args) -> dict:
+    import diffrax
+    import equinox as eqx
+
+    from hics_jax.laptime._implicit import fixed_point_map
+
+    setup = _calibrated(h.load_setup(args.setup))
+    cfg = AxleLapConfig(tol=args.tol, solver=h.SolverConfig(adjoint=diffrax.ForwardMode()))
+    step, x0 = fixed_point_map(setup, args.track, args.seeds, config=cfg)
+
+    def f(x):
+        return step(x)[0]
+
+    jvp = eqx.filter_jit(lambda x, v: jax.jvp(f, (x,), (v,))[1])
+    x = jnp.asarray(x0)
+    for _ in range(2):
+        x = f(x)
+    fx = np.asarray(f(x))
+    d = fx - np.asarray(x)
+    rng = np.random.default_rng(0)
+    dirs = {"residual": d, "smooth_random": np.cumsum(rng.normal(size=d.shape), axis=1)}
+    lin = {}
+    for name, v in dirs.items():
+        v = v / np.abs(v).max()
+        jv = np.asarray(jvp(x, jnp.asarray(v)))
+        rows = {"jv_max": float(np.abs(jv).max())}
+        for eps in (1e-3, 1e-4, 1e-5):
+            cd = (np.asarray(f(x + eps * v)) - np.asarray(f(x - eps * v))) / (2 * eps)
+            rows[f"rel_err_{eps:g}"] = float(np.linalg.norm(cd - jv) / np.linalg.norm(jv))
+        lin[name] = rows
+    v = rng.normal(size=d.shape)
+    v /= np.linalg.norm(v)
+    basis, norms = [], []
+    for _ in range(args.krylov):
+        w = np.asarray(jvp(x, jnp.asarray(v)))
+        basis.append(v.ravel())
+        norms.append(float(np.linalg.norm(w)))
+        v = w / norms[-1]
+    basis.append(v.ravel())
+    a = np.stack(basis[:-1], axis=1)
+    b = np.stack(basis[1:], axis=1) * np.asarray(norms)
+    q, r = np.linalg.qr(a)
+    ritz = np.linalg.eigvals(q.T @ b @ np.linalg.inv(r))
+    ritz = ritz[np.argsort(-np.abs(ritz))]
+    return {"setup": args.setup, "track": args.track, "seeds": args.seeds,
+            "linearity": lin, "krylov_norm_ratios": norms,
+            "ritz_values": [[float(z.real), float(z.imag)] for z in ritz],
+            "ritz_abs": [float(abs(z)) for z in ritz]}
+
+
 def main() -> None:
     h.enable_x64()
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("what", choices=("fixed-point", "scan", "gradient"))
+    p.add_argument("what", choices=("fixed-point", "scan", "gradient", "jacobian"))
     p.add_argument("--setup", default="bs19-his")
     p.add_argument("--param", default="k_b")
     p.add_argument("--track", default="fs-paper")
@@ -144,10 +201,15 @@ def main() -> None:
     p.add_argument("--max-iterations", type=int, default=12)
     p.add_argument("--model", choices=("point-mass", "axle"), default="point-mass")
     p.add_argument("--points", type=int, default=11)
+    p.add_argument("--axle-only", action="store_true", help="fixed-point: skip the point mass")
+    p.add_argument("--memory", type=int, default=6, help="fixed-point: Anderson's memory")
+    p.add_argument("--relaxation", type=float, default=0.5, help="fixed-point: its mixing")
+    p.add_argument("--krylov", type=int, default=10, help="jacobian: Krylov vectors")
     p.add_argument("--hold-grids", action="store_true",
                    help="gradient: hold the lap's grids and the ride window from the baseline")
     args = p.parse_args()
-    fn = {"fixed-point": fixed_point, "scan": scan, "gradient": gradient}[args.what]
+    fn = {"fixed-point": fixed_point, "scan": scan, "gradient": gradient,
+          "jacobian": jacobian}[args.what]
     print(json.dumps(fn(args), indent=1))
 
 

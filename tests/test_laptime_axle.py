@@ -135,6 +135,7 @@ def test_cli_axle_lap_converges_at_1e6_and_reports_its_residual(tmp_path, capsys
     assert rc == 2 and "--mu" in err and len(err.splitlines()) == 1, err
 
 
+@pytest.mark.slow
 def test_base_lap_gradient_matches_central_differences_in_arb_f_and_k_f(tmp_path):
     """jax.grad of the axle lap (no ride) against central differences at two steps.
 
@@ -167,3 +168,26 @@ def test_base_lap_gradient_matches_central_differences_in_arb_f_and_k_f(tmp_path
 def _with_traced(setup, name, value):
     return dataclasses.replace(setup, suspension=dataclasses.replace(
         setup.suspension, **{name: value}))
+
+
+@pytest.mark.slow
+def test_converged_axle_lap_is_smooth_in_k_f_on_the_short_track(tmp_path):
+    """Five points over ±5% of ``k_f`` (bs19-passive, 2 seeds, 1e-6 s, the ride's step and
+    the lap's grids held from the baseline): the converged lap departs from a cubic fit by
+    under 0.3 ms, and moves by more than the departures (the scan is not flat)."""
+    from hics_jax.laptime import AxleLapConfig, axle_lap_time
+
+    hics_jax.enable_x64()
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    s = hics_jax.load_setup("bs19-passive")
+    lap = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(BS19_MU))
+    s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap))
+    cfg = AxleLapConfig(tol=1e-6, max_iterations=25).with_held_grids(s, str(path))
+    v0 = float(s.suspension.k_f)
+    e = np.linspace(-0.05, 0.05, 5)
+    laps = [float(np.mean(np.asarray(axle_lap_time(_with(s, k_f=v0 * (1 + ei)), str(path), 2,
+                                                   config=cfg).lap_time_s))) for ei in e]
+    dev = np.asarray(laps) - np.polyval(np.polyfit(e, laps, 3), e)
+    assert np.max(np.abs(dev)) < 3e-4, (laps, dev)
+    assert np.ptp(laps) > 10 * np.max(np.abs(dev)), (laps, dev)

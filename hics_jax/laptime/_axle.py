@@ -49,7 +49,7 @@ SOFTMIN_WIDTH = 0.05  # m²/s²: width of the soft minimum of the two passes, in
 _SMALL = 1e-12
 
 
-TRACTION_ITERATIONS = 8  # fixed count: the limits' implicit longitudinal load transfer
+TRACTION_ITERATIONS = 12  # fixed count: the implicit longitudinal transfer (a contraction)
 AXLE_SOFTMIN = 0.01  # relative width of the soft minimum of the two axles' cornering limits
 LIFT_SOFTMIN = 20.0  # N: width of the soft clip of an axle's lateral transfer at half its load
 POWER_MAX = 1.0e6  # W: the most power at the wheels a lap-time car is allowed

@@ -579,6 +579,7 @@ def axle_lap_time(
     config: AxleLapConfig | None = None,
     dtype=None,
     hold: AxleLapResult | None = None,
+    _solve=None,
 ) -> AxleLapResult:
     """The lap time of ``setup`` on ``track`` over road seeds, ride and lap at a fixed point.
 
@@ -664,7 +665,7 @@ def axle_lap_time(
                                               .lap_time)], []
     else:
         x0 = _pack(jnp.ones(n_int), zeros, weight)
-        x_star, fx, aux, history, residuals = _anderson(
+        x_star, fx, aux, history, residuals = (_solve or _anderson)(
             lambda x: _fmap_jit(x, fixed, params, prob), x0, cfg, win.duration)
         history = [base_time, *history]
     r = aux[0]
@@ -719,6 +720,30 @@ def axle_lap_time(
                  "aero_balance_pitch")} | {"mu": float(car.mu)},
         solver_dt=cfg.solver.dt, lltd_front=lltd, trace=trace, x=np.asarray(x_star),
     )
+
+
+class _Stop(Exception):
+    pass
+
+
+def fixed_point_map(setup: Setup, track: str = "fs-paper", seeds: int | np.ndarray = 8, *,
+                    config: AxleLapConfig | None = None, dtype=None):
+    """The map ``x ↦ (F(x), aux)`` whose fixed point :func:`axle_lap_time` seeks, and its
+    start ``x0`` (the base lap's inputs): for studying the fixed point (its Jacobian's
+    spectrum, its smoothness; ``benchmarks/laptime_fixed_point.py jacobian``). ``aux`` is
+    ``(ride, status, lap(x), lap(F(x)))``. Forward-mode derivatives of ``F`` need the
+    ride's solver with ``adjoint=diffrax.ForwardMode()``."""
+    got = {}
+
+    def grab(step, x0, cfg, t_window):
+        got.update(step=step, x0=x0)
+        raise _Stop
+
+    try:
+        axle_lap_time(setup, track, seeds, config=config, dtype=dtype, _solve=grab)
+    except _Stop:
+        pass
+    return got["step"], got["x0"]
 
 
 def _ride_held(prob: _Problem, setup, params, car, trace: LapTrace) -> RideOnLap:
