@@ -64,7 +64,7 @@ def fixed_point(args) -> dict:
         out["point_mass"]["wall_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     acfg = AxleLapConfig(tol=1e-6, max_iterations=args.max_iterations, memory=args.memory,
-                         relaxation=args.relaxation)
+                         relaxation=args.relaxation, segment_mean=args.segment_mean)
     try:
         r = axle_lap_time(_calibrated(setup), args.track, args.seeds, config=acfg)
         out["axle"] = {"converged": True, "iterations": r.iterations, "history_s": r.history_s,
@@ -80,7 +80,8 @@ def scan(args) -> dict:
     setup = h.load_setup(args.setup)
     if args.model == "axle":
         setup = _calibrated(setup)
-        cfg = AxleLapConfig(tol=1e-6, max_iterations=args.max_iterations).with_fixed_step(setup)
+        cfg = AxleLapConfig(tol=1e-6, max_iterations=args.max_iterations,
+                            segment_mean=args.segment_mean).with_fixed_step(setup)
         run = axle_lap_time
     else:
         cfg = LapTimeConfig(tol=1e-6, max_iterations=80).with_fixed_step(setup)
@@ -109,12 +110,14 @@ def scan(args) -> dict:
 
     return {"param": args.param, "e": e.tolist(), "converged_s": conv, "iterations": its,
             "held_s": held, "converged_departure_s": departures(conv),
-            "held_departure_s": departures(held), "solver_dt": cfg.solver.dt}
+            "held_departure_s": departures(held), "solver_dt": cfg.solver.dt,
+            "segment_mean": bool(args.segment_mean)}
 
 
 def gradient(args) -> dict:
     setup = _calibrated(h.load_setup(args.setup))
-    cfg = AxleLapConfig(tol=args.tol, max_iterations=args.max_iterations)
+    cfg = AxleLapConfig(tol=args.tol, max_iterations=args.max_iterations,
+                        segment_mean=args.segment_mean)
     if args.hold_grids:
         cfg = cfg.with_held_grids(setup, args.track)
     v0 = float(getattr(setup.suspension, args.param))
@@ -136,7 +139,8 @@ def gradient(args) -> dict:
     return {"param": args.param, "value": v0, "hold_grids": bool(args.hold_grids),
             "grad_implicit": g, "grad_held": g_held,
             "central_differences": fd, "grad_wall_s": t_grad,
-            "iterations": base.iterations, "tol": args.tol}
+            "iterations": base.iterations, "tol": args.tol,
+            "segment_mean": bool(args.segment_mean)}
 
 
 def jacobian(args) -> dict:
@@ -204,6 +208,8 @@ def main() -> None:
     p.add_argument("--axle-only", action="store_true", help="fixed-point: skip the point mass")
     p.add_argument("--memory", type=int, default=6, help="fixed-point: Anderson's memory")
     p.add_argument("--relaxation", type=float, default=0.5, help="fixed-point: its mixing")
+    p.add_argument("--segment-mean", action="store_true",
+                   help="the axle coupling's grip change per track segment (its mean)")
     p.add_argument("--krylov", type=int, default=10, help="jacobian: Krylov vectors")
     p.add_argument("--hold-grids", action="store_true",
                    help="gradient: hold the lap's grids and the ride window from the baseline")

@@ -191,3 +191,24 @@ def test_converged_axle_lap_is_smooth_in_k_f_on_the_short_track(tmp_path):
     dev = np.asarray(laps) - np.polyval(np.polyfit(e, laps, 3), e)
     assert np.max(np.abs(dev)) < 3e-4, (laps, dev)
     assert np.ptp(laps) > 10 * np.max(np.abs(dev)), (laps, dev)
+
+
+def test_wheel_grip_is_pacejkas_and_sums_to_the_axle_grip():
+    """``wheel_grip`` (the ride's grip, per tyre) is ``μ(F) F`` with the tyre module's
+    ``μ(F)`` (friction falling with load for ``pdy2 < 0``), and an axle's two tyres at
+    ``N/2 ± ΔF`` sum to ``axle_grip(N, ΔF)``, the lap's. The ride once used the opposite
+    sign (a friction rising with load), so that load variation looked like a gain."""
+    from hics_jax.laptime import friction
+
+    hics_jax.enable_x64()
+    car = _car()
+    fz0 = float(car.fz0)
+    for f in (0.3 * fz0, fz0, 2.0 * fz0):
+        mu = float(friction(car.mu, car.pdy2, fz0, f))
+        assert float(car.wheel_grip(jnp.asarray(f))) == pytest.approx(mu * f, rel=1e-12)
+    assert float(friction(car.mu, car.pdy2, fz0, 2 * fz0)) < float(car.mu)  # pdy2 = -0.2
+    n, d = 1.6 * fz0, 0.3 * fz0
+    two = car.wheel_grip(jnp.asarray(0.5 * n + d)) + car.wheel_grip(jnp.asarray(0.5 * n - d))
+    # to the soft clip of the transfer at N/2 (20 N wide: 0.3 N of ΔF here)
+    assert float(two) == pytest.approx(float(car.axle_grip(jnp.asarray(n), jnp.asarray(d))),
+                                       rel=1e-4)

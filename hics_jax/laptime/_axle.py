@@ -181,7 +181,7 @@ class LapCar(eqx.Module):
 
     def wheel_grip(self, f):
         """``μ(F) F`` of one tyre at load ``f``, N."""
-        return self.mu * (1.0 - self.pdy2 * (f / self.fz0 - 1.0)) * f
+        return self.mu * (1.0 + self.pdy2 * (f / self.fz0 - 1.0)) * f
 
     def axle_grip(self, n, d):
         """``Σ μ(F) F`` of an axle of load ``n`` with lateral transfer ``d`` (the inner tyre

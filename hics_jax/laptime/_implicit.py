@@ -88,6 +88,9 @@ class AxleLapConfig:
         adjoint_tol: relative tolerance of the adjoint (GMRES) solve.
         adjoint_max_steps: GMRES iterations allowed (each one reverse pass of the ride).
         average_time: window of the moving average of grip and aero factor, s.
+        segment_mean: feed the lap each track segment's mean grip change per axle and mean
+            aero factor instead of their values per mesh interval (a fixed point of a few
+            dozen effective unknowns; docs/laptime.md, "Why: the map, not the solver").
         save_dt: step of the saved ride outputs, s.
         tail: seconds of ride window beyond the base lap (a lap longer than the base lap
             by more than this is refused).
@@ -109,6 +112,7 @@ class AxleLapConfig:
     adjoint_tol: float = 1e-6
     adjoint_max_steps: int = 40
     average_time: float = 0.1
+    segment_mean: bool = False
     save_dt: float = 0.005
     tail: float = 2.0
     ds: float = 0.25
@@ -280,6 +284,20 @@ def ride_on_lap(setup: Setup, params: LapTimeParams, car: LapCar, hist, trace: L
     )
 
 
+def _segment_mean(r: RideOnLap, mesh: LapMesh) -> RideOnLap:
+    """``r`` with its per-interval inputs replaced by each track segment's mean."""
+    mid = mesh.midpoints
+    seg = jnp.searchsorted(mesh.segment_end, mid, side="left")
+    onehot = (seg[:, None] == jnp.arange(mesh.segment_end.shape[0])[None, :]).astype(mid.dtype)
+    count = jnp.maximum(onehot.sum(0), 1.0)
+
+    def mean(q):
+        return ((q @ onehot) / count) @ onehot.T
+
+    return dataclasses.replace(r, dgrip=mean(r.dgrip), dgrip_lifted=mean(r.dgrip_lifted),
+                               aero=mean(r.aero))
+
+
 def _lap_inputs(ride: RideOnLap, off: tuple[str, ...] = ()):
     """Per-seed ``(aero, dgrip)`` with the named ride terms of :data:`TERMS` off."""
     dgrip = ride.dgrip
@@ -311,6 +329,7 @@ class _Problem(eqx.Module):
     n_points: int = eqx.field(static=True)
     dt: float = eqx.field(static=True)
     n_avg: int = eqx.field(static=True)
+    segment_mean: bool = eqx.field(static=True, default=False)
 
 
 def _ride(prob: _Problem, setup: Setup, params: LapTimeParams, x, car: LapCar):
@@ -320,6 +339,8 @@ def _ride(prob: _Problem, setup: Setup, params: LapTimeParams, x, car: LapCar):
     out = solve_batch(setup, trace, None, None, prob.batch, roads=prob.roads)
     r = ride_on_lap(setup, params, car, out.histories, trace, prob.t_save, prob.mesh,
                     prob.n_avg)
+    if prob.segment_mean:
+        r = _segment_mean(r, prob.mesh)
     return r, out.status, lap.lap_time
 
 
@@ -653,7 +674,8 @@ def axle_lap_time(
         [roads.nodes, jnp.zeros_like(roads.nodes[..., :1])], axis=-1))
     t_save = jnp.linspace(0.0, win.duration, win.n_save, dtype=jnp.dtype(dtype))
     prob = _Problem(mesh=mesh, roads=roads, t_save=t_save, batch=win.batch,
-                    n_points=win.n_points, dt=win.dt, n_avg=n_avg)
+                    n_points=win.n_points, dt=win.dt, n_avg=n_avg,
+                    segment_mean=bool(cfg.segment_mean))
     weight = float(car.weight)
 
     if hold is not None:
@@ -750,8 +772,9 @@ def _ride_held(prob: _Problem, setup, params, car, trace: LapTrace) -> RideOnLap
     """The ride on a held trace (the held-trace derivative: no path through the lap)."""
     trace = jax.lax.stop_gradient(trace)
     out = solve_batch(setup, trace, None, None, prob.batch, roads=prob.roads)
-    return ride_on_lap(setup, params, car, out.histories, trace, prob.t_save, prob.mesh,
-                       prob.n_avg)
+    r = ride_on_lap(setup, params, car, out.histories, trace, prob.t_save, prob.mesh,
+                    prob.n_avg)
+    return _segment_mean(r, prob.mesh) if prob.segment_mean else r
 
 
 _ride_held_jit = eqx.filter_jit(_ride_held)
