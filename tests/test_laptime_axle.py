@@ -212,3 +212,26 @@ def test_wheel_grip_is_pacejkas_and_sums_to_the_axle_grip():
     # to the soft clip of the transfer at N/2 (20 N wide: 0.3 N of ΔF here)
     assert float(two) == pytest.approx(float(car.axle_grip(jnp.asarray(n), jnp.asarray(d))),
                                        rel=1e-4)
+
+
+@pytest.mark.slow
+def test_segment_mean_coupling_finds_the_his_fixed_point_on_the_short_track(tmp_path):
+    """With the ride's grip change fed back per track segment, bs19-his's fixed point is
+    found at 1e-6 s on the 70 m track (per mesh interval its laps wander over 6.93-7.00 s),
+    and the ride costs time; each per-seed input is constant over a segment."""
+    from hics_jax.laptime import AxleLapConfig, axle_lap_time
+
+    hics_jax.enable_x64()
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    s = hics_jax.load_setup("bs19-his")
+    lap = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(BS19_MU))
+    s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap))
+    cfg = AxleLapConfig(tol=1e-6, max_iterations=14, segment_mean=True)
+    r = axle_lap_time(s, str(path), 2, config=cfg)
+    assert r.residual_s < 1e-6 and r.iterations <= 14
+    assert float(np.mean(np.asarray(r.lap_time_s))) > r.base_lap_time_s + 0.01
+    x = np.asarray(r.x)
+    mid = 0.5 * (r.s_m[1:] + r.s_m[:-1])
+    first = mid < 30.0  # the first segment, a 30 m straight
+    assert np.ptp(x[:, first], axis=1).max() < 1e-12

@@ -288,11 +288,12 @@ def _segment_mean(r: RideOnLap, mesh: LapMesh) -> RideOnLap:
     """``r`` with its per-interval inputs replaced by each track segment's mean."""
     mid = mesh.midpoints
     seg = jnp.searchsorted(mesh.segment_end, mid, side="left")
-    onehot = (seg[:, None] == jnp.arange(mesh.segment_end.shape[0])[None, :]).astype(mid.dtype)
+    segs = jnp.arange(mesh.segment_end.shape[0], dtype=seg.dtype)
+    onehot = (seg[:, None] == segs[None, :]).astype(mid.dtype)
     count = jnp.maximum(onehot.sum(0), 1.0)
 
     def mean(q):
-        return ((q @ onehot) / count) @ onehot.T
+        return ((q @ onehot) / count.reshape((1,) * (q.ndim - 1) + (-1,))) @ onehot.T
 
     return dataclasses.replace(r, dgrip=mean(r.dgrip), dgrip_lifted=mean(r.dgrip_lifted),
                                aero=mean(r.aero))
