@@ -133,3 +133,105 @@ def test_cli_axle_lap_converges_at_1e6_and_reports_its_residual(tmp_path, capsys
     rc = main(["laptime", "bs19-passive", "--mu", "1.3", "--track", str(path), "--json"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--mu" in err and len(err.splitlines()) == 1, err
+
+
+@pytest.mark.slow
+def test_base_lap_gradient_matches_central_differences_in_arb_f_and_k_f(tmp_path):
+    """jax.grad of the axle lap (no ride) against central differences at two steps.
+
+    With the friction circle taken at the transferred load, the implicit longitudinal
+    transfer had a fold at the cornering limit; its fixed substitutions landed on either
+    branch, and this lap's gradient was 19% (``arb_f``) and 14% (``k_f``, ±1%) off."""
+    from hics_jax.inputs import load_track
+
+    hics_jax.enable_x64()
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    s = hics_jax.load_setup("bs19-passive")
+    track = load_track(str(path))
+    for name in ("arb_f", "k_f"):
+        v0 = float(getattr(s.suspension, name))
+
+        def car(v, name=name):
+            return dataclasses.replace(AxleCar.from_setup(_with_traced(s, name, v)),
+                                       mu=jnp.asarray(BS19_MU))
+
+        mesh = build_mesh(car(jnp.asarray(v0)), track)
+        lap = jax.jit(lambda v, car=car, mesh=mesh: run_lap(car(v), mesh).lap_time)
+        g = float(jax.grad(lap)(jnp.asarray(v0)))
+        for step in (0.01, 0.0025):
+            dv = step * v0
+            cd = (float(lap(jnp.asarray(v0 + dv))) - float(lap(jnp.asarray(v0 - dv)))) / (2 * dv)
+            assert g == pytest.approx(cd, rel=0.05), (name, step, g, cd)
+
+
+def _with_traced(setup, name, value):
+    return dataclasses.replace(setup, suspension=dataclasses.replace(
+        setup.suspension, **{name: value}))
+
+
+@pytest.mark.slow
+def test_converged_axle_lap_is_smooth_in_k_f_on_the_short_track(tmp_path):
+    """Five points over ±5% of ``k_f`` (bs19-passive, 2 seeds, 1e-6 s, the ride's step and
+    the lap's grids held from the baseline): the converged lap departs from a cubic fit by
+    under 0.3 ms, and moves by more than the departures (the scan is not flat)."""
+    from hics_jax.laptime import AxleLapConfig, axle_lap_time
+
+    hics_jax.enable_x64()
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    s = hics_jax.load_setup("bs19-passive")
+    lap = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(BS19_MU))
+    s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap))
+    cfg = AxleLapConfig(tol=1e-6, max_iterations=25).with_held_grids(s, str(path))
+    v0 = float(s.suspension.k_f)
+    e = np.linspace(-0.05, 0.05, 5)
+    laps = [float(np.mean(np.asarray(axle_lap_time(_with(s, k_f=v0 * (1 + ei)), str(path), 2,
+                                                   config=cfg).lap_time_s))) for ei in e]
+    dev = np.asarray(laps) - np.polyval(np.polyfit(e, laps, 3), e)
+    assert np.max(np.abs(dev)) < 3e-4, (laps, dev)
+    assert np.ptp(laps) > 10 * np.max(np.abs(dev)), (laps, dev)
+
+
+def test_wheel_grip_is_pacejkas_and_sums_to_the_axle_grip():
+    """``wheel_grip`` (the ride's grip, per tyre) is ``μ(F) F`` with the tyre module's
+    ``μ(F)`` (friction falling with load for ``pdy2 < 0``), and an axle's two tyres at
+    ``N/2 ± ΔF`` sum to ``axle_grip(N, ΔF)``, the lap's. The ride once used the opposite
+    sign (a friction rising with load), so that load variation looked like a gain."""
+    from hics_jax.laptime import friction
+
+    hics_jax.enable_x64()
+    car = _car()
+    fz0 = float(car.fz0)
+    for f in (0.3 * fz0, fz0, 2.0 * fz0):
+        mu = float(friction(car.mu, car.pdy2, fz0, f))
+        assert float(car.wheel_grip(jnp.asarray(f))) == pytest.approx(mu * f, rel=1e-12)
+    assert float(friction(car.mu, car.pdy2, fz0, 2 * fz0)) < float(car.mu)  # pdy2 = -0.2
+    n, d = 1.6 * fz0, 0.3 * fz0
+    two = car.wheel_grip(jnp.asarray(0.5 * n + d)) + car.wheel_grip(jnp.asarray(0.5 * n - d))
+    # to the soft clip of the transfer at N/2 (20 N wide: 0.3 N of ΔF here)
+    assert float(two) == pytest.approx(float(car.axle_grip(jnp.asarray(n), jnp.asarray(d))),
+                                       rel=1e-4)
+
+
+@pytest.mark.slow
+def test_segment_mean_coupling_finds_the_his_fixed_point_on_the_short_track(tmp_path):
+    """With the ride's grip change fed back per track segment, bs19-his's fixed point is
+    found at 1e-6 s on the 70 m track (per mesh interval its laps wander over 6.93-7.00 s),
+    and the ride costs time; each per-seed input is constant over a segment."""
+    from hics_jax.laptime import AxleLapConfig, axle_lap_time
+
+    hics_jax.enable_x64()
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    s = hics_jax.load_setup("bs19-his")
+    lap = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(BS19_MU))
+    s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap))
+    cfg = AxleLapConfig(tol=1e-6, max_iterations=14, segment_mean=True)
+    r = axle_lap_time(s, str(path), 2, config=cfg)
+    assert r.residual_s < 1e-6 and r.iterations <= 14
+    assert float(np.mean(np.asarray(r.lap_time_s))) > r.base_lap_time_s + 0.01
+    x = np.asarray(r.x)
+    mid = 0.5 * (r.s_m[1:] + r.s_m[:-1])
+    first = mid < 30.0  # the first segment, a 30 m straight
+    assert np.ptp(x[:, first], axis=1).max() < 1e-12
