@@ -152,3 +152,43 @@ def _show_in_notebook(out, tmp_path, monkeypatch):
     monkeypatch.setenv("HICS_REPRODUCE_OUT", str(out))
     (tmp_path / "nb").mkdir()
     execute_notebook(NOTEBOOK_DIR / "01_reproduce_paper.ipynb", tmp_path / "nb")
+
+
+def test_like_for_like_takes_a_car_the_main_study_ran_from_it(monkeypatch):
+    # The matched pair's passive car is the paper's: its runs come from the main study, so
+    # it is not simulated again, and its pair's claims are judged on exactly those numbers.
+    from types import SimpleNamespace
+
+    from hics_jax.engine import METRICS
+    from hics_jax.study import _reproduce
+
+    rng = np.random.default_rng(0)
+
+    def metrics(n):
+        return {k: rng.uniform(0.5, 1.5, n) for k in METRICS}
+
+    ran = []
+
+    def fake_simulate(setup, scenario, seeds, **_):
+        ran.append(setup.name)
+        return SimpleNamespace(ok=np.ones(seeds, bool), metrics=metrics(seeds))
+
+    monkeypatch.setattr(_reproduce, "simulate", fake_simulate)
+    done = _reproduce._Runs()
+    for scen in _reproduce._scenarios():
+        for model in ("passive", "his"):
+            done.paired[(scen, model)] = metrics(4)
+    setups = {m: _reproduce.load_setup(n) for m, n in _reproduce.SETUPS.items()}
+    seen = {}
+    real = _reproduce.evaluate_claims
+
+    def spy(data):
+        seen.setdefault("matched", data)
+        return real(data)
+
+    monkeypatch.setattr(_reproduce, "evaluate_claims", spy)
+    _reproduce._like_for_like(4, True, done, setups)
+    assert setups["passive"].name == "bs19-passive" and "bs19-passive" not in ran
+    assert "bs19-his-matched" in ran and "bs19-passive-targets" in ran
+    for scen in _reproduce._scenarios():
+        assert seen["matched"][(scen, "passive")] is done.paired[(scen, "passive")]
