@@ -14,6 +14,7 @@ import contextlib
 import errno
 import math
 import os
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -23,9 +24,10 @@ __all__ = ["atomic_path", "atomic_write", "atomic_write_bytes", "atomic_write_te
 
 
 def _tmp_name(path: Path) -> Path:
-    # The pid keeps two processes writing the same file (several sweep processes on one
-    # shared folder) from sharing a temporary file; the leading dot hides it from globs.
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    # The pid and the thread keep two processes (several sweep processes on one shared
+    # folder), or two threads of one (setups solved side by side), writing the same file
+    # from sharing a temporary file; the leading dot hides it from globs.
+    return path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
 
 
 def _fsync(path: Path) -> None:

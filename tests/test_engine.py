@@ -396,6 +396,102 @@ def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, 
     assert choose(rk4, against=lawson, c=1e12) == checked and calls["rk4"] == []
 
 
+def test_auto_stops_lawsons_ladder_where_rk4_wins_and_chooses_as_the_whole_ladder_would(his):
+    # "auto" on a stiff setup pilots Lawson RK4 first; where its ladder shows it cannot pass
+    # RK4's largest step (a rung h failed and 0.95 h is below it) it stops and RK4's own
+    # ladder runs. The choice is the one the whole Lawson ladder and RK4's check against it
+    # give (the old way, recomputed here), and no rung is solved twice. Fake solves with
+    # known errors (Lawson: a h^2, RK4: c h^4), so nothing compiles.
+    from types import SimpleNamespace
+
+    from hics_jax.engine import BatchConfig
+    from hics_jax.engine import _accuracy as A
+    from hics_jax.engine import _plan as P
+    from hics_jax.engine import Lawson4
+    from hics_jax.engine._stability import setup_stability_bound
+
+    trace = SHORT.trace()
+    auto = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig())
+    lawson = dataclasses.replace(auto, solver=auto.solver.using(Lawson4()))
+    rk4 = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig(method="rk4"))
+    h_rk4 = A.pilot_start(rk4.solver.safety * float(setup_stability_bound(his, rk4.solver)),
+                          SHORT.duration)
+
+    def fakes(a, c, calls):
+        def compiled(cfg, n_dev):
+            name = cfg.solver.name
+
+            def fn(setup, man, roads, step):
+                step = float(step)
+                calls.append((name, step))
+                err = a * step**2 if name == "lawson4" else c * step**4
+                ones = np.ones(len(roads))
+                return SimpleNamespace(status=0 * ones, metrics={k: ones * (1 + err)
+                                                                 for k in INTEGRALS})
+            return fn
+        return compiled, lambda key, n_dev, dtype: (lambda seeds, ms: np.asarray(seeds))
+
+    def new_way(a, c):
+        calls = []
+        compiled, roads = fakes(a, c, calls)
+        cfg, choice = P._confirmed_choice(his, (his, trace), lawson, auto.solver, 0, None,
+                                          False, "", compiled, roads, h.engine.StepCache())
+        # (the old way below measures no exposure: the seeds' time off the ground)
+        return cfg.solver.name, dataclasses.replace(choice, exposure=None), calls
+
+    def old_way(a, c):  # Lawson RK4's whole ladder, then RK4 checked against its reference
+        calls = []
+        compiled, roads = fakes(a, c, calls)
+        cache = h.engine.StepCache()
+        own = A.choose_step(his, trace, lawson, 0, 1, compiled, roads, None, cache=cache)
+        if own.rule == "pilot" and own.step > rk4.solver.safety * setup_stability_bound(
+                his, rk4.solver):
+            return "lawson4", own
+        alt = A.choose_step(his, trace, dataclasses.replace(lawson, solver=rk4.solver), 0, 1,
+                            compiled, roads, None, cache=cache,
+                            against=lawson if own.rule == "pilot" else None)
+        if alt.rule == "pilot" and (own.rule != "pilot" or alt.step >= own.step):
+            return "rk4", alt
+        return "lawson4", own
+
+    # Lawson RK4 holds 0.1% near 0.3 ms (a = 1e4), below RK4's largest step:
+    # an accurate RK4 (c = 1) wins there, after a short Lawson ladder
+    name, choice, calls = new_way(1e4, 1.0)
+    assert (name, choice.step) == ("rk4", h_rk4) == (old_way(1e4, 1.0)[0],
+                                                      old_way(1e4, 1.0)[1].step)
+    lawson_rungs = [s for n, s in calls if n == "lawson4"]
+    assert min(lawson_rungs) > 0.25 * h_rk4  # stopped: no rung near Lawson RK4's own step
+    # a poorer RK4 (c = 1e11: it holds only below 0.3 ms) loses to Lawson RK4: the whole
+    # ladder then runs, as before, reusing the rungs it solved
+    name, choice, calls = new_way(1e4, 1e11)
+    old_name, old_choice = old_way(1e4, 1e11)
+    assert (name, choice) == (old_name, old_choice) and name == "lawson4"
+    assert len(calls) == len(set(calls))  # no (method, step) solved twice
+    # a Lawson RK4 that holds beyond RK4's stable step never stops (the paper's HIS)
+    name, choice, calls = new_way(1.0, 1.0)
+    assert name == "lawson4" and choice == old_way(1.0, 1.0)[1] and choice.step > h_rk4
+
+
+def test_setups_side_by_side_equal_their_runs_one_after_another(his, passive):
+    # Threads solving setups at once run the same programs on the same data: bitwise the
+    # numbers of one setup after another, the step choices and seed checks included.
+    from hics_jax.engine import simulate_setups
+
+    sus = his.suspension
+    setups = [his, dataclasses.replace(his, suspension=dataclasses.replace(sus, k_r=2 * sus.k_r)),
+              passive]
+    kw = dict(seeds=np.array([0, 1, 5]), devices=1, progress=False)
+    alone = simulate_setups(setups, ONE_SECOND, workers=1, step_cache=h.engine.StepCache(), **kw)
+    together = simulate_setups(setups, ONE_SECOND, workers=3, step_cache=h.engine.StepCache(),
+                               **kw)
+    for a, b in zip(alone, together, strict=True):
+        assert a.setup_name == b.setup_name and a.step == b.step
+        for k in a.metrics:
+            np.testing.assert_array_equal(a.metrics[k], b.metrics[k], err_msg=k)
+    with pytest.raises(h.InputError, match="workers"):
+        simulate_setups(setups, ONE_SECOND, workers=0, **kw)
+
+
 def test_results_dataset_roundtrip(passive, tmp_path):
     res = h.simulate(passive, ONE_SECOND, 2)
     ds = res.to_dataset()

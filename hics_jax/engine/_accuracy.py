@@ -50,6 +50,7 @@ PILOT_SEEDS = 4  # seeds in the pilot batch
 # device: the engine's driver asks it so.)
 PILOT_SHARED_CHUNK = 8
 SAFETY = 0.7  # the pilot's bound must be within this fraction of the tolerance
+GUESS_CAP = 0.95  # the step guessed between rungs h and 2h is at most 2 GUESS_CAP h
 MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by tsit5
 # A checked seed tries at most this many finer steps (the HIS lap's worst seeds hold 0.1%
 # from an eighth of the pilot's step)
@@ -89,12 +90,19 @@ def _worst(a: dict, b: dict) -> float:
     return float(np.max(_worst_per_seed(a, b)))
 
 
-def pilot_step(solve, h0: float, tol: float, keep: dict | None = None) -> StepChoice:
+def pilot_step(solve, h0: float, tol: float, keep: dict | None = None,
+               stop_below: float | None = None) -> StepChoice:
     """Choose the step from pilot solves: ``solve(h) -> metrics dict`` (see module doc).
 
     A rung whose metrics are not finite (a failed or unstable solve) counts as failing.
     Where a rung held and ``keep`` is a dict, ``keep["reference"]`` is set to the
     :class:`PilotReference` the choice was measured against (its finest solve).
+
+    ``stop_below``: a step another method can take (s). Once a rung ``h`` fails, no step
+    above ``0.95 h`` can be chosen (the guess between the next two rungs stays below
+    ``1.9 h/2``); where that is at most ``stop_below`` the ladder stops there, with a
+    ``"pilot stopped"`` choice (no step), instead of paying its finest rungs to find a step
+    the other method beats.
 
     Example:
         >>> # a fake second-order method: M(h) = 1 + 20 h^2 (relative error 20 h^2)
@@ -119,6 +127,8 @@ def pilot_step(solve, h0: float, tol: float, keep: dict | None = None) -> StepCh
         bound = d + tail
         if np.isfinite(bound) and bound <= target:
             break
+        if stop_below is not None and np.isfinite(bound) and GUESS_CAP * h <= stop_below:
+            return StepChoice(None, float(bound), "pilot stopped", tol)
         h, coarse, d_prev = 0.5 * h, fine, d
     else:
         # No rung held (a diverging setup): no measured step to offer; the run falls back
@@ -131,7 +141,7 @@ def pilot_step(solve, h0: float, tol: float, keep: dict | None = None) -> StepCh
         return choice
     # One step between h and 2h from the observed order, checked against the same
     # reference M(h/2): err(h') <= |M(h') - M(h/2)| + err(h/2).
-    guess = min(1.9 * h, 0.95 * h * (target / bound) ** (1.0 / order))
+    guess = min(2.0 * GUESS_CAP * h, 0.95 * h * (target / bound) ** (1.0 / order))
     if guess <= 1.05 * h:
         return choice
     b2 = _worst(solve(guess), fine) + tail
@@ -368,7 +378,8 @@ def _pilot_bar(progress: bool | None, label: str, what: str = "choosing the step
 
 
 def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, road_key,
-                chunk=None, progress=None, label="", against=None, exposure=None, cache=None):
+                chunk=None, progress=None, label="", against=None, exposure=None, cache=None,
+                stop_below=None, solved=None):
     """The :class:`StepChoice` for one concrete setup (the driver's hook; see module doc).
 
     Remembered per setup content, trace, configuration and master seed, so a second run of
@@ -391,6 +402,13 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
 
     ``cache``: the :class:`~hics_jax.engine.StepCache` the choice is remembered in (default:
     :func:`~hics_jax.engine.enclosing_step_cache`).
+
+    ``stop_below``: another method's largest step; the ladder stops once this method cannot
+    beat it (:func:`pilot_step`). Remembered apart from the whole ladder's choice.
+
+    ``solved``: a dict of this case's pilot solves by step, filled and read here, so that a
+    ladder run again after a stopped one (or a check after a ladder) does not solve a rung
+    twice. The caller keeps one per method and case.
     """
     from ._stability import setup_stability_bound
 
@@ -415,6 +433,8 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
     # does not pilot again.
     cache = enclosing_step_cache() if cache is None else cache
     key = (_digest((setup, man)), dataclasses.replace(cfg, n_save=0), int(master_seed))
+    if stop_below is not None and against is None:
+        key = (*key, "stop below", float(stop_below))
     reference = None
     if against is not None:
         ref_key = (key[0], dataclasses.replace(against, n_save=0), key[2])
@@ -436,8 +456,17 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
 
     bar = _pilot_bar(progress, label)
     exposures = {}  # step -> the pilot seeds' largest exposure there
+    solved = {} if solved is None else solved
 
     def solve(h):
+        if h in solved:
+            metrics, exposures[h] = solved[h]
+            return metrics
+        metrics = solve_once(h)
+        solved[h] = (metrics, exposures.get(h))
+        return metrics
+
+    def solve_once(h):
         out = fn(setup, man, roads, jnp.asarray(whole_step(h, float(cfg.duration)), dtype))
         ok = np.asarray(out.status) == 0
         if exposure is not None:
@@ -460,7 +489,7 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
                     break
                 c = check_step(solve, h, reference, solver.metric_tol)
         else:
-            c = pilot_step(solve, h0, solver.metric_tol, keep)
+            c = pilot_step(solve, h0, solver.metric_tol, keep, stop_below)
     finally:
         if bar is not None:
             bar.close()

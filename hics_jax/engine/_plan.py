@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -20,6 +21,7 @@ from ._accuracy import (
     PILOT_SEEDS,
     StepChoice,
     choose_step,
+    pilot_start,
     seed_exposure,
 )
 from ._batching import in_lockstep
@@ -157,27 +159,48 @@ def _confirmed_choice(setup_c, anon, cfg: BatchConfig, requested: SolverConfig, 
 
     solve_fn = compiled_chunk if solve_fn is None else solve_fn
     roads_fn = compiled_roads if roads_fn is None else roads_fn
-    choice = choose_step(*anon, cfg, master_seed, 1, solve_fn, roads_fn,
-                         road_key(cfg), chunk, progress, label, exposure=exposure,
-                         cache=cache)
-    if not requested.auto or not isinstance(cfg.solver.solver, Lawson4):
+
+    solves: dict = {}  # per method, its pilot's solves by step (a ladder run again reuses)
+
+    def pilot(c, against=None, stop_below=None):
+        return choose_step(*anon, c, master_seed, 1, solve_fn, roads_fn, road_key(c), chunk,
+                           progress, label, against=against, exposure=exposure, cache=cache,
+                           stop_below=stop_below,
+                           solved=solves.setdefault(type(c.solver.solver), {}))
+
+    lawson_vs_rk4 = requested.auto and isinstance(cfg.solver.solver, Lawson4)
+    rk4 = dataclasses.replace(cfg, solver=cfg.solver.using(RK4())) if lawson_vs_rk4 else None
+    if lawson_vs_rk4 and cfg.solver.metric_tol is not None:
+        # RK4's largest step: its first rung. Lawson RK4's ladder stops once its step can no
+        # longer pass it (on a lap its finest rungs are most of the pilot's cost), and RK4's
+        # own ladder runs; only if RK4 then needs a smaller step does Lawson RK4's go on.
+        h_rk4 = pilot_start(rk4.solver.safety * float(setup_stability_bound(setup_c,
+                                                                            rk4.solver)),
+                            float(cfg.duration))
+        # (Where RK4 does not hold there, the choice is made as if the ladder had not
+        # stopped: Lawson RK4's whole ladder, RK4 checked against it.)
+        choice = pilot(cfg, stop_below=h_rk4)
+        if choice.rule == "pilot stopped":
+            alt = pilot(rk4)
+            if alt.rule == "pilot" and alt.step >= h_rk4 * (1 - 1e-9):
+                return rk4, alt
+            choice = pilot(cfg)
+    else:
+        choice = pilot(cfg)
+    if not lawson_vs_rk4:
         return cfg, choice
     if choice.rule == "pilot failed" and not math.isfinite(choice.error):
         # its finest rungs diverged, not just missed the tolerance: the car does, and RK4's
         # ladder (from a step far smaller) would only spend minutes showing it again
         return cfg, choice
-    rk4 = dataclasses.replace(cfg, solver=cfg.solver.using(RK4()))
     if choice.rule == "pilot" and choice.step > cfg.solver.safety * setup_stability_bound(
             setup_c, rk4.solver):
         return cfg, choice  # beyond RK4's stable step: Lawson RK4's case (the paper's HIS)
     # Where Lawson RK4 held a step, RK4 must hold a larger one to win: its rungs down to
     # Lawson RK4's step are each checked against Lawson RK4's finest pilot solve, with no
-    # finer rung of their own (the HIS's lap: one solve instead of four).
+    # finer rung of their own (one solve instead of four).
     # Where Lawson RK4 held none, RK4's own ladder.
-    alt = choose_step(*anon, rk4, master_seed, 1, solve_fn, roads_fn,
-                      road_key(rk4), chunk, progress, label,
-                      against=cfg if choice.rule == "pilot" else None, exposure=exposure,
-                      cache=cache)
+    alt = pilot(rk4, against=cfg if choice.rule == "pilot" else None)
     if alt.rule == "pilot" and (choice.rule != "pilot" or alt.step >= choice.step):
         return rk4, alt
     return cfg, choice
@@ -249,6 +272,50 @@ def pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
         return outs
 
     return dict(enumerate(in_lockstep([task(i) for i in range(len(runs))], solve_all)))
+
+
+# Setups solved side by side on a CPU: at most this many threads (a run's loop is one
+# core's work, XLA's CPU loops being per element, so a second setup fills a second core;
+# past a handful of cores a study's own shape, not the pool, limits it)
+MAX_SIDE_BY_SIDE = 8
+# ... and only while every thread's roads (a chunk's, in float64) stay under this many
+# bytes, so that solving side by side never multiplies a run that was sized to fit memory
+SIDE_BY_SIDE_ROAD_BYTES = 256 * 2**20
+ROAD_NODE_BYTES = 4 * 8 * 6  # left and right heights and slopes, and the generator's tables
+
+
+def side_by_side(workers: int | None, n_setups: int, traced: bool, together: bool,
+                 chunk: int, cfgs) -> int:
+    """How many setups of one call are solved at once, each in a thread of its own.
+
+    ``workers=None``: on a CPU, as many as it has cores (at most :data:`MAX_SIDE_BY_SIDE`,
+    and one where a thread's roads, ``chunk`` seeds of the longest road in ``cfgs``, would
+    pass :data:`SIDE_BY_SIDE_ROAD_BYTES`); on an accelerator one (its setups batch instead,
+    :func:`batches_setups`). Always one for a single setup, a setup being differentiated,
+    or setups batched together. Each setup's numbers are those of its run alone, bitwise:
+    the threads run the same programs on the same data.
+
+    Example:
+        >>> from types import SimpleNamespace as NS
+        >>> short = [NS(road_length=610.0, road=NS(dx=0.05))]
+        >>> side_by_side(2, 5, False, False, 12, short), side_by_side(2, 1, False, False, 12, short)
+        (2, 1)
+        >>> side_by_side(None, 5, False, False, 12, short) >= 1
+        True
+    """
+    if n_setups < 2 or traced or together:
+        return 1
+    if workers is not None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise InputError(f"workers: must be a positive integer, got {workers!r}")
+        return min(workers, n_setups)
+    if jax.default_backend() != "cpu":
+        return 1
+    roads = max(c.road_length / c.road.dx for c in cfgs) * ROAD_NODE_BYTES * chunk
+    if roads > SIDE_BY_SIDE_ROAD_BYTES:
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(cores or 1, MAX_SIDE_BY_SIDE, n_setups))
 
 
 def device_count(devices: int | None, traced: bool, n_seeds: int) -> int:

@@ -13,6 +13,7 @@ import dataclasses
 import math
 import warnings
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Int
@@ -33,6 +34,7 @@ from ._plan import (
     is_traced,
     plan_runs,
     seed_indices,
+    side_by_side,
 )
 from ._results import Results
 from ._seed_check import check_runs
@@ -98,6 +100,7 @@ def simulate_setups(
     seeds: int | Int[Array, " S"] | np.ndarray = 20,
     *,
     batch_setups: bool | None = None,
+    workers: int | None = None,
     **kwargs,
 ) -> list[Results]:
     """:func:`simulate` for several setups on the same seeds, generating each road once.
@@ -115,10 +118,17 @@ def simulate_setups(
     bitwise. The default batches on an accelerator, where a step's cost is its launches,
     and not on a CPU, where a lane costs about as much batched as not (docs/solver.md).
 
+    Not batched, setups are solved side by side, ``workers`` at a time, each in a thread of
+    its own: a run's loop keeps one core busy, so on a CPU a second setup fills a second
+    core. Each setup's numbers are those of its own run, bitwise, and the seed checks and
+    pilots are its own.
+
     Args:
         setups: the setups (any mix of models).
         scenario, seeds: as for :func:`simulate`.
         batch_setups: run setups of one structure as one batch (``None``: on a GPU or TPU).
+        workers: setups solved at once, not batched (``None``: on a CPU one per core, up to
+            8, unless a chunk's roads are large; on an accelerator one).
         **kwargs: the keyword arguments of :func:`simulate`.
 
     Returns:
@@ -134,12 +144,13 @@ def simulate_setups(
         >>> bool(np.all(rh.metrics["roll_rms"] == alone.metrics["roll_rms"]))
         True
     """
-    return _simulate_many(list(setups), scenario, seeds, batch_setups=batch_setups, **kwargs)
+    return _simulate_many(list(setups), scenario, seeds, batch_setups=batch_setups,
+                          workers=workers, **kwargs)
 
 
 def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=None,
                    chunk_size=256, dtype=None, n_save=0, devices=None, progress=None,
-                   batch_setups=False, step_cache=None):
+                   batch_setups=False, step_cache=None, workers=1):
     scenario = ConstantSpeed() if scenario is None else scenario
     road = RoadSpec() if road is None else road
     solver = SolverConfig() if solver is None else solver
@@ -166,6 +177,17 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
                        progress, batches_setups(batch_setups) and len(runs) > 1)
     # one cache for the run's pilots (a stiff setup's RK4 pilot reads Lawson RK4's reference)
     step_cache = enclosing_step_cache() if step_cache is None else step_cache
+    n_threads = side_by_side(workers, len(runs), traced, layout.together, chunk,
+                             [r[3] for r in runs])
+    if n_threads > 1:
+        # each setup its own run, in a thread of its own (the cache passed down: a thread
+        # does not inherit the enclosing block's)
+        def alone(setup):
+            return _simulate_many([setup], scenario, idx, master_seed=master_seed, road=road,
+                                  solver=solver, chunk_size=chunk_size, dtype=dtype,
+                                  n_save=n_save, devices=devices, progress=progress,
+                                  step_cache=step_cache)[0]
+        return solved_side_by_side(setups, alone, n_threads)
     plans = plan_runs(runs, layout, scenario.name, traced, step_cache)
     if any(p.job.step is not None for p in plans):
         # A run of fewer seeds than the pilot's batch (so on one device, as the pilot), at a
@@ -204,6 +226,35 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
             _warn_unconverged_seeds(res)
         results.append(res)
     return results
+
+
+def solved_side_by_side(setups, solve_one, n_threads: int) -> list:
+    """``[solve_one(s) for s in setups]`` on ``n_threads`` threads, in order.
+
+    The first setup of each structure (its model and its static fields) runs before the
+    others of that structure, so that its programs are compiled once, not by two threads
+    at once; setups of different structures start together.
+
+    Example:
+        >>> import hics_jax
+        >>> p, h = hics_jax.load_setup("bs19-passive"), hics_jax.load_setup("bs19-his")
+        >>> solved_side_by_side([p, h, p], lambda s: s.model, 2)
+        ['passive', 'his', 'passive']
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    first, rest, seen = [], [], set()
+    for i, s in enumerate(setups):
+        key = (s.model, jax.tree_util.tree_structure(s))
+        (rest if key in seen else first).append(i)
+        seen.add(key)
+    out = [None] * len(setups)
+    with ThreadPoolExecutor(n_threads, thread_name_prefix="hics-setup") as pool:
+        for part in (first, rest):
+            for i, res in zip(part, pool.map(lambda i: solve_one(setups[i]), part),
+                              strict=True):
+                out[i] = res
+    return out
 
 
 def _warn_failures(res: Results) -> None:

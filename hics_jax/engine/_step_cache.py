@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 from contextvars import ContextVar
 from dataclasses import dataclass
 from pathlib import Path
@@ -122,6 +123,9 @@ class StepCache:
         self._references: dict = {}
         self._fingerprint: str | None = None
         self._tokens: list = []
+        # setups solved side by side (engine/_simulate.py) share one cache: a write of the
+        # file is a read, a change and a replace, which two threads must not interleave
+        self._lock = threading.Lock()
 
     def __enter__(self) -> StepCache:
         self._tokens.append(_ENCLOSING.set(self))
@@ -163,6 +167,10 @@ class StepCache:
     def put(self, key, choice, reference=None) -> None:
         """Keep ``choice`` (and the pilot's ``reference``, in the same write, so that a
         process that reads the one reads the other) under ``key``."""
+        with self._lock:
+            self._put(key, choice, reference)
+
+    def _put(self, key, choice, reference) -> None:
         if len(self._choices) >= MEMORY_ENTRIES:  # together, so a choice keeps its reference
             self._choices.clear()
             self._references.clear()
