@@ -404,10 +404,9 @@ def test_auto_stops_lawsons_ladder_where_rk4_wins_and_chooses_as_the_whole_ladde
     # known errors (Lawson: a h^2, RK4: c h^4), so nothing compiles.
     from types import SimpleNamespace
 
-    from hics_jax.engine import BatchConfig
+    from hics_jax.engine import BatchConfig, Lawson4
     from hics_jax.engine import _accuracy as A
     from hics_jax.engine import _plan as P
-    from hics_jax.engine import Lawson4
     from hics_jax.engine._stability import setup_stability_bound
 
     trace = SHORT.trace()
