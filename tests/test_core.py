@@ -279,6 +279,41 @@ def test_cli_cache_dir_follows_the_environment(monkeypatch, tmp_path):
     assert cache_dir() == str(tmp_path / "xdg" / "hics_jax" / "xla")
 
 
+def test_the_cli_keeps_its_steps_with_its_compiled_solves(monkeypatch, tmp_path):
+    # HICS_CACHE_DIR holds all of a run's caches (two benchmark runs with folders of their
+    # own never share a step); the default keeps steps.json beside ~/.cache/hics_jax/xla
+    from hics_jax.cli._app import _step_cache
+
+    monkeypatch.setenv("HICS_CACHE_DIR", str(tmp_path / "run"))
+    assert _step_cache().path == tmp_path / "run" / "steps.json"
+    monkeypatch.setenv("HICS_CACHE_DIR", "off")
+    assert _step_cache().path is None
+    monkeypatch.delenv("HICS_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert _step_cache().path == tmp_path / "xdg" / "hics_jax" / "steps.json"
+
+
+def test_the_step_store_holds_a_study_and_drops_its_oldest_half(tmp_path, monkeypatch):
+    from hics_jax.engine import StepCache, StepChoice
+    from hics_jax.engine import _step_cache as SC
+
+    monkeypatch.setattr(SC, "FILE_ENTRIES", 8)
+    store = tmp_path / "steps.json"
+    writer = StepCache(store)
+    for i in range(8):
+        writer.put((f"setup{i}", "config", 0), StepChoice(1e-3 * (i + 1), 1e-4, "pilot", 1e-3))
+    reader = StepCache(store)  # another process
+    assert [reader.get((f"setup{i}", "config", 0)).step for i in (0, 7)] == [1e-3, 8e-3]
+    writer.put(("setup8", "config", 0), StepChoice(9e-3, 1e-4, "pilot", 1e-3))
+    fresh = StepCache(store)
+    kept = [i for i in range(9) if fresh.get((f"setup{i}", "config", 0)) is not None]
+    assert kept == [4, 5, 6, 7, 8]  # the newest, not nothing (a study's first half)
+    # a write by another process is seen by a cache that read the file before
+    other = StepCache(store)
+    other.put(("late", "config", 0), StepChoice(5e-4, 1e-4, "pilot", 1e-3))
+    assert fresh.get(("late", "config", 0)).step == 5e-4
+
+
 @pytest.mark.slow
 def test_a_stored_step_spares_another_process_the_pilot(passive, tmp_path, monkeypatch):
     """The CLI keeps the pilot's choices on disk: a second process (here: a fresh cache on

@@ -171,14 +171,20 @@ def _configure_runtime() -> None:
 
 
 def _step_cache():
-    """The command's step cache: the steps the pilot chose, by content, in a file next to
-    the compiled solves (in memory only where the cache is off)."""
+    """The command's step cache: the steps the pilot chose, by content, in a file beside the
+    compiled solves (``~/.cache/hics_jax/steps.json``), or in ``HICS_CACHE_DIR`` itself
+    where that is set, so that a folder given for one run is all of its caches (in memory
+    only where the cache is off)."""
     from pathlib import Path
 
     from ..engine import StepCache
 
     path = cache_dir()
-    return StepCache(Path(os.path.dirname(path.rstrip(os.sep))) / "steps.json" if path else None)
+    if path is None:
+        return StepCache(None)
+    if os.environ.get("HICS_CACHE_DIR"):
+        return StepCache(Path(path) / "steps.json")
+    return StepCache(Path(os.path.dirname(path.rstrip(os.sep))) / "steps.json")
 
 
 class _Warnings:

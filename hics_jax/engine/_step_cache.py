@@ -63,8 +63,11 @@ class PilotReference:
     step: float | None = None
 
 
-MEMORY_ENTRIES = 256  # choices kept in memory; past it the memory starts again
-FILE_ENTRIES = 1024  # choices kept in a file; a cache, not a record
+MEMORY_ENTRIES = 4096  # choices kept in memory; past it the memory starts again
+# Choices kept in a file (a cache, not a record); past it the older half is dropped. A
+# study of 288 runs stores about 700 (a choice, and a reference beside some): the file
+# must hold a whole study, or a second run of it pilots again from where the file reset.
+FILE_ENTRIES = 4096
 
 
 def source_fingerprint(root: Path | None = None) -> str:
@@ -122,6 +125,10 @@ class StepCache:
         self._choices: dict = {}
         self._references: dict = {}
         self._fingerprint: str | None = None
+        # the file's table as last read or written, and the file's (mtime, size) then: a
+        # lookup parses the file again only where another process has written it since
+        self._mirror: dict | None = None
+        self._mirror_stamp = None
         self._tokens: list = []
         # setups solved side by side (engine/_simulate.py) share one cache: a write of the
         # file is a read, a change and a replace, which two threads must not interleave
@@ -181,9 +188,9 @@ class StepCache:
         if name is None:
             return
         try:
-            table = self._table()
-            if len(table) > FILE_ENTRIES:
-                table = {}
+            table = dict(self._table())
+            if len(table) >= FILE_ENTRIES:  # the older half goes (a dict keeps its order)
+                table = dict(list(table.items())[len(table) // 2:])
             table[name] = choice.as_json()
             if reference is not None:
                 table[name + "/reference"] = dict(
@@ -192,6 +199,7 @@ class StepCache:
                     bound=reference.bound, step=reference.step)
             self.path.parent.mkdir(parents=True, exist_ok=True)
             atomic_write_text(self.path, json.dumps(table))
+            self._mirror, self._mirror_stamp = table, self._stamp()
         except OSError:  # a read-only or full cache directory costs the next run a pilot only
             pass
 
@@ -211,12 +219,24 @@ class StepCache:
         text = f"{self._fingerprint}|{jax.__version__}|{digest}|{cfg!r}|{master_seed}|{tag!r}"
         return hashlib.sha256(text.encode()).hexdigest()
 
+    def _stamp(self):
+        try:
+            st = self.path.stat()
+        except OSError:
+            return None
+        return (st.st_mtime_ns, st.st_size)
+
     def _table(self) -> dict:
+        stamp = self._stamp()
+        if self._mirror is not None and stamp is not None and stamp == self._mirror_stamp:
+            return self._mirror
         try:
             table = json.loads(self.path.read_text())
         except (OSError, ValueError):  # no file yet, or a damaged one
             return {}
-        return table if isinstance(table, dict) else {}
+        table = table if isinstance(table, dict) else {}
+        self._mirror, self._mirror_stamp = table, stamp
+        return table
 
     def _read(self, key, suffix: str = ""):
         name = self._file_key(key)
