@@ -2,8 +2,9 @@
 
 Builds ``--setups`` variants of one car (its ``k_r``, the HIS's roll stiffness or a
 passive car's rear springs, spread over × 0.8 … 1.2) and runs them on one scenario twice over:
-``simulate`` one setup after another, then ``simulate_setups(..., batch_setups=True)``,
-alternating, ``--reps`` times, in one process. The first round pays the compiles; the later
+``simulate`` one setup after another, then ``simulate_setups(..., batch_setups=True)``, then
+``simulate_setups`` as it runs by default (on a CPU: the setups side by side, one thread a
+core), in turn, ``--reps`` times, in one process. The first round pays the compiles; the later
 ones are run time only (each run pilots its own step: a library call outside a
 ``StepCache`` block remembers none). Every setup's numbers are compared between the two.
 
@@ -64,12 +65,21 @@ def main(argv=None) -> None:
         batched = simulate_setups(setups, sc, args.seeds, batch_setups=True, progress=False)
         np.asarray(batched[-1].metrics["bounce_rms"])
         t_bat = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        default = simulate_setups(setups, sc, args.seeds, progress=False)
+        np.asarray(default[-1].metrics["bounce_rms"])
+        t_def = time.perf_counter() - t0
         worst = max(
             float(np.max(np.abs(np.asarray(b.metrics[k]) / np.asarray(a.metrics[k]) - 1)))
             for a, b in zip(alone, batched, strict=True)
             for k in ("bounce_rms", "roll_rms", "pitch_rms"))
+        same = all(np.array_equal(np.asarray(a.metrics[k]), np.asarray(b.metrics[k]),
+                                  equal_nan=True)
+                   for a, b in zip(alone, default, strict=True) for k in a.metrics)
         row = {"round": rep, "separate_s": t_sep, "batched_s": t_bat,
                "speedup": t_sep / t_bat, "worst_rel_diff_rms": worst,
+               "default_s": t_def, "default_speedup": t_sep / t_def,
+               "default_bitwise_separate": same,
                "steps_ms": [round(r.step["step"] * 1e3, 4) for r in batched],
                "seeds_refined": [r.step.get("seeds_refined", 0) for r in batched],
                "load_avg": os.getloadavg()}
