@@ -128,6 +128,7 @@ class StepCache:
         # the file's table as last read or written, and the file's (mtime, size) then: a
         # lookup parses the file again only where another process has written it since
         self._mirror: dict | None = None
+        self._mirror_texts: dict = {}  # the mirror's entries as JSON text, by name
         self._mirror_stamp = None
         self._tokens: list = []
         # setups solved side by side (engine/_simulate.py) share one cache: a write of the
@@ -189,17 +190,24 @@ class StepCache:
             return
         try:
             table = dict(self._table())
+            texts = dict(self._mirror_texts) if self._mirror is not None else {}
             if len(table) >= FILE_ENTRIES:  # the older half goes (a dict keeps its order)
                 table = dict(list(table.items())[len(table) // 2:])
-            table[name] = choice.as_json()
+            new = {name: choice.as_json()}
             if reference is not None:
-                table[name + "/reference"] = dict(
+                new[name + "/reference"] = dict(
                     metrics={k: np.asarray(v, float).tolist()
                              for k, v in reference.metrics.items()},
                     bound=reference.bound, step=reference.step)
+            table.update(new)
+            # each entry serialised once, the file joined from them: a study's table is a
+            # megabyte, and dumping it whole at every choice cost 30 ms a choice
+            texts.update({k: json.dumps(v) for k, v in new.items()})
+            texts = {k: texts[k] if k in texts else json.dumps(table[k]) for k in table}
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write_text(self.path, json.dumps(table))
-            self._mirror, self._mirror_stamp = table, self._stamp()
+            atomic_write_text(self.path, "{" + ", ".join(
+                f"{json.dumps(k)}: {v}" for k, v in texts.items()) + "}")
+            self._mirror, self._mirror_texts, self._mirror_stamp = table, texts, self._stamp()
         except OSError:  # a read-only or full cache directory costs the next run a pilot only
             pass
 
@@ -235,7 +243,7 @@ class StepCache:
         except (OSError, ValueError):  # no file yet, or a damaged one
             return {}
         table = table if isinstance(table, dict) else {}
-        self._mirror, self._mirror_stamp = table, stamp
+        self._mirror, self._mirror_texts, self._mirror_stamp = table, {}, stamp
         return table
 
     def _read(self, key, suffix: str = ""):
