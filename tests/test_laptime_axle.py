@@ -27,6 +27,15 @@ def _car(name="bs19-passive", mu=BS19_MU):
     return dataclasses.replace(car, mu=jnp.asarray(mu))
 
 
+
+def _short_track_and_calibrated(tmp_path, name: str):
+    """The 70 m test track written to ``tmp_path``, and the setup at the calibrated mu."""
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    s = hics_jax.load_setup(name)
+    lap = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(BS19_MU))
+    return path, dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap))
+
 def test_steady_transfer_moves_load_by_statics_and_follows_the_arbs():
     hics_jax.enable_x64()
     s = hics_jax.load_setup("bs19-passive")
@@ -178,11 +187,7 @@ def test_converged_axle_lap_is_smooth_in_k_f_on_the_short_track(tmp_path):
     from hics_jax.laptime import AxleLapConfig, axle_lap_time
 
     hics_jax.enable_x64()
-    path = tmp_path / "short.toml"
-    path.write_text(SHORT)
-    s = hics_jax.load_setup("bs19-passive")
-    lap = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(BS19_MU))
-    s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap))
+    path, s = _short_track_and_calibrated(tmp_path, "bs19-passive")
     cfg = AxleLapConfig(tol=1e-6, max_iterations=25).with_held_grids(s, str(path))
     v0 = float(s.suspension.k_f)
     e = np.linspace(-0.05, 0.05, 5)
@@ -222,11 +227,7 @@ def test_segment_mean_coupling_finds_the_his_fixed_point_on_the_short_track(tmp_
     from hics_jax.laptime import AxleLapConfig, axle_lap_time
 
     hics_jax.enable_x64()
-    path = tmp_path / "short.toml"
-    path.write_text(SHORT)
-    s = hics_jax.load_setup("bs19-his")
-    lap = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(BS19_MU))
-    s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap))
+    path, s = _short_track_and_calibrated(tmp_path, "bs19-his")
     cfg = AxleLapConfig(tol=1e-6, max_iterations=14, segment_mean=True)
     r = axle_lap_time(s, str(path), 2, config=cfg)
     assert r.residual_s < 1e-6 and r.iterations <= 14

@@ -20,16 +20,13 @@ import os
 import re
 from dataclasses import dataclass
 
+from .._constants import ROAD_NODE_BYTES
 from .._errors import InputError
 
 DEFAULT_SHARE = 0.5  # of the machine's memory, when neither the option nor the variable is set
 ENV = "HICS_MAX_MEMORY"
 BASE_BYTES = 600 * 2**20  # the interpreter, JAX, XLA and a compiled solve: not scaled
 
-# Bytes per road node and seed while a road is built and driven: left and right heights and
-# slopes (4 float64 values), and the generator's FFT coefficients and temporaries, about five
-# tables more. Measured: 196 B per node between 4000 s and 8000 s runs at 25 m/s.
-ROAD_NODE_BYTES = 4 * 8 * 6
 # Bytes per node of a road written by ``hics road``: heights and slopes, the complex
 # spectrum, the (N, 3) table and savetxt's text, at float64.
 ROAD_FILE_NODE_BYTES = 200

@@ -11,6 +11,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
+from .._constants import ROAD_NODE_BYTES
 from .._errors import InputError
 from .._setup import Setup
 from ..inputs import (
@@ -281,7 +282,6 @@ MAX_SIDE_BY_SIDE = 8
 # ... and only while every thread's roads (a chunk's, in float64) stay under this many
 # bytes, so that solving side by side never multiplies a run that was sized to fit memory
 SIDE_BY_SIDE_ROAD_BYTES = 256 * 2**20
-ROAD_NODE_BYTES = 4 * 8 * 6  # left and right heights and slopes, and the generator's tables
 
 
 def side_by_side(workers: int | None, n_setups: int, traced: bool, together: bool,
