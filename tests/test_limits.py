@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from hics_jax import InputError
+from hics_jax._constants import SIDE_BY_SIDE_ROAD_BYTES
 from hics_jax.cli import _budget, main
 from hics_jax.cli._app import build_parser
 from hics_jax.cli._limits import (
@@ -136,6 +137,29 @@ def test_a_smaller_chunk_is_chosen_where_it_fits(capsys):
     args = build_parser()[0].parse_args(["simulate", "bs19-his", "--seeds", "1000"])
     _budget.check(args)
     assert args.chunk_size == 256 and capsys.readouterr().err == ""
+
+
+def test_a_pair_counts_both_cars_roads_where_they_run_side_by_side(monkeypatch, capsys):
+    """``hics compare`` solves its two cars in two threads on a CPU of two cores or more,
+    each with a chunk of roads of its own: the estimate counts both, and refuses a pair whose
+    one car alone would fit."""
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    length = 25.0 * 400 + 10  # 400 s at 25 m/s, 2 seeds: 2 x 87.5 MiB of roads
+    roads = road_bytes(length, 0.05, 2)
+    assert roads < SIDE_BY_SIDE_ROAD_BYTES
+    fixed = 600 * 2**20 + 2 * 2 * 2048
+    budget = str(int(fixed + 1.5 * roads))  # room for one car's roads, not for two
+    argv = ["compare", "bs19-his", "bs19-passive", "--duration", "400", "--seeds", "2",
+            "--max-memory", budget]
+    with pytest.raises(InputError, match=r"--duration: .*2 cars side by side"):
+        _budget.check(build_parser()[0].parse_args(argv))
+    argv[-1] = str(int(fixed + 2.01 * roads))
+    _budget.check(build_parser()[0].parse_args(argv))  # both fit
+    # one core: one car at a time, and one car's roads are the estimate
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    argv[-1] = budget
+    _budget.check(build_parser()[0].parse_args(argv))
+    assert capsys.readouterr().err == ""
 
 
 def test_estimate_is_an_upper_bound_of_a_measured_run():

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 
+from .._constants import SIDE_BY_SIDE_ROAD_BYTES
 from ._limits import (
     BASE_BYTES,
     Budget,
@@ -41,17 +43,36 @@ def _lowest_fitting_chunk(room: float, length: float, dx: float, chunk: int) -> 
     return max(1, min(chunk, int(room // one)))
 
 
+def side_by_side_roads(chunk_roads: float, setups: int) -> int:
+    """How many chunks of roads (each ``chunk_roads`` bytes) ``setups`` setups of one call
+    hold at once: the engine solves them side by side, one thread a core, while a thread's
+    roads stay under :data:`~hics_jax._constants.SIDE_BY_SIDE_ROAD_BYTES` (an upper bound:
+    an accelerator runs them one after another).
+
+    Example:
+        >>> side_by_side_roads(2**30, 2), side_by_side_roads(2**20, 1)  # a GiB a thread; alone
+        (1, 1)
+    """
+    if setups < 2 or chunk_roads > SIDE_BY_SIDE_ROAD_BYTES:
+        return 1
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return max(1, min(setups, cores or 1))
+
+
 def _seed_run(args, budget: Budget, *, seeds: int, chunk_opt: str | None,
-              duration_default: float = 24.0, speed_default: float = 25.0) -> None:
-    """A Monte Carlo run over ``seeds`` random roads at constant speed (or a lap)."""
-    fixed = BASE_BYTES + seed_bytes(seeds)
+              duration_default: float = 24.0, speed_default: float = 25.0,
+              setups: int = 1) -> None:
+    """A Monte Carlo run of ``setups`` setups over ``seeds`` random roads at constant speed
+    (or a lap)."""
+    fixed = BASE_BYTES + seed_bytes(seeds) * setups
     budget.check(fixed, "--seeds", "per-seed results")
     if getattr(args, "scenario", "constant") != "constant" or getattr(args, "road_file", None):
         return  # the road is the track's or the file's: bounded by what the user wrote
     speed, duration = float(args.speed), float(args.duration)
     length = speed * duration + ROAD_MARGIN
     chunk = min(int(getattr(args, "chunk_size", None) or 256), seeds)
-    need = fixed + road_bytes(length, ENGINE_DX, chunk)
+    at_once = side_by_side_roads(road_bytes(length, ENGINE_DX, chunk), setups)
+    need = fixed + at_once * road_bytes(length, ENGINE_DX, chunk)
     if need <= budget.bytes:
         return
     if chunk_opt and chunk > 1:  # the seeds can run in smaller chunks instead
@@ -63,7 +84,8 @@ def _seed_run(args, budget: Budget, *, seeds: int, chunk_opt: str | None,
             return
         need = fixed + road_bytes(length, ENGINE_DX, 1)  # one seed at a time is the least
     opt = _blame({"--duration": duration / duration_default, "--speed": speed / speed_default})
-    budget.check(need, opt, f"{road_nodes(length, ENGINE_DX):.3g} road nodes a seed")
+    both = f", {at_once} cars side by side" if at_once > 1 else ""
+    budget.check(need, opt, f"{road_nodes(length, ENGINE_DX):.3g} road nodes a seed{both}")
 
 
 def _simulate(args, budget: Budget) -> None:
@@ -72,7 +94,8 @@ def _simulate(args, budget: Budget) -> None:
 
 
 def _compare(args, budget: Budget) -> None:
-    _seed_run(args, budget, seeds=args.seeds, chunk_opt=None)
+    # the two cars, each with its own chunk of roads where they run side by side
+    _seed_run(args, budget, seeds=args.seeds, chunk_opt=None, setups=2)
 
 
 EVENT_SPEED = 10.0  # m/s: hics event's default speed

@@ -11,7 +11,7 @@ import equinox as eqx
 import jax
 import numpy as np
 
-from .._constants import ROAD_NODE_BYTES
+from .._constants import ROAD_NODE_BYTES, SIDE_BY_SIDE_ROAD_BYTES
 from .._errors import InputError
 from .._setup import Setup
 from ..inputs import (
@@ -279,9 +279,8 @@ def pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
 # core's work, XLA's CPU loops being per element, so a second setup fills a second core;
 # past a handful of cores a study's own shape, not the pool, limits it)
 MAX_SIDE_BY_SIDE = 8
-# ... and only while every thread's roads (a chunk's, in float64) stay under this many
-# bytes, so that solving side by side never multiplies a run that was sized to fit memory
-SIDE_BY_SIDE_ROAD_BYTES = 256 * 2**20
+# ... and only while every thread's roads (a chunk's, in float64) stay under
+# SIDE_BY_SIDE_ROAD_BYTES (hics_jax/_constants.py)
 
 
 def side_by_side(workers: int | None, n_setups: int, traced: bool, together: bool,

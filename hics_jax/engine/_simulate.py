@@ -103,12 +103,13 @@ def simulate_setups(
     workers: int | None = None,
     **kwargs,
 ) -> list[Results]:
-    """:func:`simulate` for several setups on the same seeds, generating each road once.
+    """:func:`simulate` for several setups on the same seeds.
 
     The roads depend on the seeds, the road spec and the distance driven, never on the
-    setup: every chunk's roads are generated once and solved by every setup that drives them
-    (the setups of one distance share them; a :class:`Lap` that drives another distance for
-    another vehicle gets its own).
+    setup. Setups solved one after another or batched share each chunk's roads (generated
+    once for the setups of one distance; a :class:`Lap` that drives another distance for
+    another vehicle gets its own); setups solved side by side (below) each generate their
+    own, a few milliseconds against a solve's seconds, so that no thread waits on another.
 
     With ``batch_setups``, setups of one model structure also run as one batch: their step
     pilots in lockstep, each round of their ladders one solve over setups x 4 seeds, and
@@ -159,34 +160,45 @@ def _simulate_many(setups, scenario, seeds, *, master_seed=0, road=None, solver=
         raise InputError(f"chunk_size: must be a positive integer, got {chunk_size!r}")
     if not setups:
         raise InputError("setups: expected at least one setup")
-    runs = []
-    for setup in setups:
-        setup_c, man = prepare(setup, scenario, dtype)
-        wheelbase = concrete_float(setup_c.vehicle.wheelbase, "road margin (vehicle wheelbase)")
-        if not wheelbase < road.margin:
-            raise InputError(
-                f"road margin: {road.margin} m must exceed the wheelbase {wheelbase} m")
-        check_road_inputs(road, float(man.distance), wheelbase)
-        cfg = BatchConfig.for_trace(man, road, solver, n_save)
-        runs.append((setup, setup_c, man, cfg))
+    runs = [_prepared(setup, scenario, road, solver, dtype, n_save) for setup in setups]
+    # one cache for the run's pilots (a stiff setup's RK4 pilot reads Lawson RK4's reference)
+    step_cache = enclosing_step_cache() if step_cache is None else step_cache
+    return _solved(runs, scenario, idx, int(master_seed), chunk_size, n_save, devices,
+                   progress, batch_setups, step_cache, workers)
+
+
+def _prepared(setup, scenario, road, solver, dtype, n_save):
+    """One setup's run before any solve: ``(setup, cast setup, trace, configuration)``, its
+    inputs checked (every setup of a call is, before the first solve)."""
+    setup_c, man = prepare(setup, scenario, dtype)
+    wheelbase = concrete_float(setup_c.vehicle.wheelbase, "road margin (vehicle wheelbase)")
+    if not wheelbase < road.margin:
+        raise InputError(f"road margin: {road.margin} m must exceed the wheelbase {wheelbase} m")
+    check_road_inputs(road, float(man.distance), wheelbase)
+    return setup, setup_c, man, BatchConfig.for_trace(man, road, solver, n_save)
+
+
+def _solved(runs, scenario, idx, master_seed, chunk_size, n_save, devices, progress,
+            batch_setups, step_cache, workers):
+    """The prepared ``runs`` (:func:`_prepared`) solved: planned, run in chunks and checked,
+    side by side in threads where :func:`side_by_side` says so."""
+    setups = [r[0] for r in runs]
     traced = any(is_traced(r[1]) for r in runs)
     n_dev = device_count(devices, traced, len(idx))
     chunk = max(n_dev, (min(chunk_size, len(idx)) + n_dev - 1) // n_dev * n_dev)
-    layout = RunLayout(idx, int(master_seed), n_dev, chunk,
+    layout = RunLayout(idx, master_seed, n_dev, chunk,
                        chunk if n_dev == 1 else None,  # the shape of the pilot's batch
                        progress, batches_setups(batch_setups) and len(runs) > 1)
-    # one cache for the run's pilots (a stiff setup's RK4 pilot reads Lawson RK4's reference)
-    step_cache = enclosing_step_cache() if step_cache is None else step_cache
     n_threads = side_by_side(workers, len(runs), traced, layout.together, chunk,
                              [r[3] for r in runs])
     if n_threads > 1:
-        # each setup its own run, in a thread of its own (the cache passed down: a thread
-        # does not inherit the enclosing block's)
+        # each setup its own run, in a thread of its own, prepared once (the cache passed
+        # down: a thread does not inherit the enclosing block's)
+        by_setup = {id(r[0]): r for r in runs}
+
         def alone(setup):
-            return _simulate_many([setup], scenario, idx, master_seed=master_seed, road=road,
-                                  solver=solver, chunk_size=chunk_size, dtype=dtype,
-                                  n_save=n_save, devices=devices, progress=progress,
-                                  step_cache=step_cache)[0]
+            return _solved([by_setup[id(setup)]], scenario, idx, master_seed, chunk_size,
+                           n_save, devices, progress, False, step_cache, 1)[0]
         return solved_side_by_side(setups, alone, n_threads)
     plans = plan_runs(runs, layout, scenario.name, traced, step_cache)
     if any(p.job.step is not None for p in plans):
