@@ -35,8 +35,13 @@ import jax.numpy as jnp
 import numpy as np
 
 import hics_jax as h
-from hics_jax.laptime import AxleLapConfig, LapTimeConfig, LapTimeNotConverged, axle_lap_time
-from hics_jax.laptime._axle import BS19_MU
+from hics_jax.laptime import (
+    BS19_MU,
+    AxleLapConfig,
+    LapTimeConfig,
+    LapTimeNotConverged,
+    axle_lap_time,
+)
 
 
 def _calibrated(setup):
@@ -147,7 +152,7 @@ def jacobian(args) -> dict:
     import diffrax
     import equinox as eqx
 
-    from hics_jax.laptime._implicit import fixed_point_map
+    from hics_jax.laptime import fixed_point_map
 
     setup = _calibrated(h.load_setup(args.setup))
     cfg = AxleLapConfig(tol=args.tol, solver=h.SolverConfig(adjoint=diffrax.ForwardMode()))

@@ -6,8 +6,9 @@ against power: docs/laptime.md's LLTD table and figure.
 
 bs19-passive with its ARBs split at their total (``arb_f`` × 0.05 … 1.55, ``arb_r`` the
 rest) and bs19-his with its roll unit ``k_r`` × 0.25 … 8, at ``BS19_MU`` on ``fs-paper``;
-then bs19-passive's ``d T / d P`` (``jax.grad``) and its lap at 0.8 and 1.2 × the power.
-Prints and writes one JSON object.
+the same for the car that could be built, fs-realistic-passive and fs-realistic-his (BS19's
+tyres, so the same ``μ0``); then bs19-passive's ``d T / d P`` (``jax.grad``) and its lap at
+0.8 and 1.2 × the power. Prints and writes one JSON object.
 """
 
 from __future__ import annotations
@@ -21,7 +22,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import hics_jax as h
-from hics_jax.laptime._axle import BS19_MU, LapCar, build_mesh, lltd_curve, run_lap
+from hics_jax.laptime import BS19_MU, AxleCar, build_axle_mesh, lltd_curve, run_axle_lap
+
+# the paper's pair (its keys unprefixed, as before) and the car that could be built
+CARS = {"": ("bs19-passive", "bs19-his"),
+        "realistic_": ("fs-realistic-passive", "fs-realistic-his")}
 
 
 def main() -> None:
@@ -30,16 +35,17 @@ def main() -> None:
     p.add_argument("--out", default="benchmarks/results/laptime_lltd_bs19.json")
     p.add_argument("--figure", default="docs/figures/laptime_lltd.png")
     args = p.parse_args()
-    passive, his = h.load_setup("bs19-passive"), h.load_setup("bs19-his")
-    out = {
-        "mu": BS19_MU,
-        "passive_arb_f_split": lltd_curve(passive, "arb_f", np.linspace(0.05, 1.55, 11),
-                                          mu=BS19_MU, keep_total="arb_r"),
-        "his_k_r": lltd_curve(his, "k_r", [0.25, 0.5, 1.0, 2.0, 4.0, 8.0], mu=BS19_MU),
-    }
-    car = dataclasses.replace(LapCar.from_setup(passive), mu=jnp.asarray(BS19_MU))
-    mesh = build_mesh(car, "fs-paper")
-    lap = jax.jit(lambda p: run_lap(dataclasses.replace(car, power=p), mesh).lap_time)
+    splits, roll_units = np.linspace(0.05, 1.55, 11), [0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
+    out = {"mu": BS19_MU}
+    for prefix, (p_name, h_name) in CARS.items():
+        passive, his = h.load_setup(p_name), h.load_setup(h_name)
+        out[f"{prefix}passive_arb_f_split"] = lltd_curve(passive, "arb_f", splits, mu=BS19_MU,
+                                                         keep_total="arb_r")
+        out[f"{prefix}his_k_r"] = lltd_curve(his, "k_r", roll_units, mu=BS19_MU)
+    passive = h.load_setup("bs19-passive")
+    car = dataclasses.replace(AxleCar.from_setup(passive), mu=jnp.asarray(BS19_MU))
+    mesh = build_axle_mesh(car, "fs-paper")
+    lap = jax.jit(lambda p: run_axle_lap(dataclasses.replace(car, power=p), mesh).lap_time)
     out["dT_dpower_s_per_kW"] = float(jax.grad(lap)(car.power)) * 1e3
     for f in (0.8, 1.0, 1.2):
         out[f"power_x{f:g}"] = float(lap(f * car.power))
@@ -52,12 +58,16 @@ def main() -> None:
         import matplotlib.pyplot as plt
 
         fig, ax = plt.subplots(figsize=(7.7, 4.5))
-        for key, label in (("passive_arb_f_split", "bs19-passive: arb_f/arb_r split at their "
-                            "total"), ("his_k_r", "bs19-his: roll unit k_r x0.25 ... x8")):
+        curves = []
+        for prefix, (p_name, h_name) in CARS.items():
+            curves += [(f"{prefix}passive_arb_f_split",
+                        f"{p_name}: arb_f/arb_r split at their total"),
+                       (f"{prefix}his_k_r", f"{h_name}: roll unit k_r x0.25 ... x8")]
+        for (key, label), style in zip(curves, ("o-", "s-", "o--", "s--"), strict=True):
             rows = out[key]
             x = [r["lltd_front"] for r in rows]
             y = [r["lap_time_s"] for r in rows]
-            ax.plot(x, y, "o-", ms=4, label=label)
+            ax.plot(x, y, style, ms=4, label=label)
             i = int(np.argmin(y))
             ax.annotate(f"{y[i]:.3f} s", (x[i], y[i]), textcoords="offset points",
                         xytext=(0, -14), ha="center", fontsize=8)

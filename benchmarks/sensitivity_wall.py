@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--tag", default=time.strftime("%d%b_%H%M").lower())
     args = ap.parse_args()
     sys.path.insert(0, str(HERE.parent))
-    from hics_jax.study._sensitivity import READING_FACTORS
+    from hics_jax.study import READING_FACTORS
 
     def run(cache: str) -> tuple[float, dict, list]:
         with tempfile.TemporaryDirectory() as out:

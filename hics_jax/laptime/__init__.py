@@ -5,7 +5,9 @@ A load-sensitive tyre (:mod:`._tyre`), an aero map (:mod:`._aero`), the point-ma
 """
 
 from ._aero import aero_factor, check_aero
-from ._axle import AxleCar, calibrate_mu, steady_transfer
+from ._axle import BS19_MU, AxleCar, calibrate_mu, lltd_curve, steady_transfer
+from ._axle import build_mesh as build_axle_mesh
+from ._axle import run_lap as run_axle_lap
 from ._coupling import (
     TERMS,
     ZERO,
@@ -15,12 +17,13 @@ from ._coupling import (
     lap_time,
     lap_trace,
 )
-from ._implicit import AxleLapConfig, AxleLapResult, axle_lap_time
+from ._implicit import AxleLapConfig, AxleLapResult, axle_lap_time, fixed_point_map
 from ._lapsim import SOFTMIN_WIDTH, LapCar, LapMesh, build_mesh, run_lap, soft_min
 from ._plots import plot_time_loss
 from ._tyre import check_friction, friction, grip_change
 
 __all__ = [
+    "BS19_MU",
     "SOFTMIN_WIDTH",
     "TERMS",
     "ZERO",
@@ -34,15 +37,19 @@ __all__ = [
     "LapTimeResult",
     "aero_factor",
     "axle_lap_time",
+    "build_axle_mesh",
     "build_mesh",
     "calibrate_mu",
     "check_aero",
     "check_friction",
+    "fixed_point_map",
     "friction",
     "grip_change",
     "lap_time",
     "lap_trace",
+    "lltd_curve",
     "plot_time_loss",
+    "run_axle_lap",
     "run_lap",
     "soft_min",
     "steady_transfer",

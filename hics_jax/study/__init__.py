@@ -5,7 +5,7 @@ from ._claims import CLAIMS, compare, evaluate_claims
 from ._compare import MetricComparison, SetupComparison, compare_lap_times, compare_setups
 from ._paired import PairedComparison, paired
 from ._reproduce import reproduce
-from ._sensitivity import sensitivity
+from ._sensitivity import BUILTIN_FACTORS, READING_FACTORS, sensitivity
 from ._targets import (
     DERIVED,
     ZETA_TARGET,
@@ -16,8 +16,10 @@ from ._targets import (
 )
 
 __all__ = [
+    "BUILTIN_FACTORS",
     "CLAIMS",
     "DERIVED",
+    "READING_FACTORS",
     "ZETA_TARGET",
     "MetricComparison",
     "PairedComparison",
