@@ -35,7 +35,9 @@ def main() -> None:
     p.add_argument("--out", default="benchmarks/results/laptime_lltd_bs19.json")
     p.add_argument("--figure", default="docs/figures/laptime_lltd.png")
     args = p.parse_args()
-    splits, roll_units = np.linspace(0.05, 1.55, 11), [0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
+    # the baseline (scale 1) among the splits, so that the curve shows where the car is
+    splits = np.union1d(np.linspace(0.05, 1.55, 11), [1.0])
+    roll_units = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
     out = {"mu": BS19_MU}
     for prefix, (p_name, h_name) in CARS.items():
         passive, his = h.load_setup(p_name), h.load_setup(h_name)
@@ -63,14 +65,20 @@ def main() -> None:
             curves += [(f"{prefix}passive_arb_f_split",
                         f"{p_name}: arb_f/arb_r split at their total"),
                        (f"{prefix}his_k_r", f"{h_name}: roll unit k_r x0.25 ... x8")]
-        for (key, label), style in zip(curves, ("o-", "s-", "o--", "s--"), strict=True):
+        for j, ((key, label), style) in enumerate(zip(curves, ("o-", "s-", "o--", "s--"),
+                                                          strict=True)):
             rows = out[key]
             x = [r["lltd_front"] for r in rows]
             y = [r["lap_time_s"] for r in rows]
             ax.plot(x, y, style, ms=4, label=label)
-            i = int(np.argmin(y))
-            ax.annotate(f"{y[i]:.3f} s", (x[i], y[i]), textcoords="offset points",
-                        xytext=(0, -14), ha="center", fontsize=8)
+            base = next(r for r in rows if r["scale"] == 1.0)
+            ax.plot(base["lltd_front"], base["lap_time_s"], "k*", ms=9,
+                    label="the car as built (scale 1)" if j == 0 else None)
+            if key.endswith("split"):  # the optimum of each ARB split
+                i = int(np.argmin(y))
+                ax.annotate(f"{y[i]:.3f} s at {x[i]:.3f}", (x[i], y[i]),
+                            textcoords="offset points", xytext=(45, -10 if j == 0 else 25),
+                            ha="left", fontsize=8, arrowprops={"arrowstyle": "-", "lw": 0.5})
         ax.set_xlabel("front share of the lateral load transfer (LLTD)")
         ax.set_ylabel("axle-limited base lap, s")
         ax.grid(alpha=0.3)

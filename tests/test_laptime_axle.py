@@ -92,6 +92,11 @@ def test_the_arb_split_moves_the_lap_through_lltd_with_an_interior_optimum():
     assert t[1] < t[0] - 0.05 and t[1] < t[2] - 0.05  # the balanced split is fastest
     # rear-limited with a soft front ARB, front-limited with a stiff one
     assert rows[0]["front_limited_share"] < 0.5 < rows[2]["front_limited_share"]
+    # a scale's lap is the same whatever scales come before it (one mesh, the baseline's),
+    # and the baseline's is its own mesh's: the calibrated lap
+    again = lltd_curve(s, "arb_f", [1.0, 0.95], mu=BS19_MU, keep_total="arb_r")
+    assert again[1]["lap_time_s"] == rows[1]["lap_time_s"]
+    assert abs(again[0]["lap_time_s"] - 19.62) < 1e-3
 
 
 def test_power_and_drive_share_out_of_range_are_refused_before_any_ride():

@@ -17,7 +17,9 @@ block. ``tests/test_doc_tables.py`` fails when a block differs from what the cod
 
 It uses only the package's public API (``hics_jax.BUILTIN_SETUPS``, ``load_setup``,
 ``hics_jax.models.modes``, ``hics_jax.engine.METRICS``), so the modes table lists whatever
-built-in setups exist: after a built-in is added, ``--write`` adds its rows.
+built-in setups exist: after a built-in is added, ``--write`` adds its rows. The LLTD tables
+of docs/laptime.md come from the results file of ``python benchmarks/laptime_lltd.py``
+(its laps take a minute): rerun that, then ``--write``.
 """
 
 from __future__ import annotations
@@ -125,10 +127,49 @@ def metric_list() -> str:
     return "\n".join(textwrap.wrap(text, 96, break_on_hyphens=False))
 
 
+LLTD_RESULTS = ROOT / "benchmarks" / "results" / "laptime_lltd_bs19.json"
+
+
+def _lltd_table(key: str, car: str, scales: tuple[float, ...], best: float) -> str:
+    """One ARB split's LLTD table (docs/laptime.md), from the results file that
+    ``python benchmarks/laptime_lltd.py`` writes (its laps take a minute: not rerun here)."""
+    import json
+
+    rows = {round(r["scale"], 6): r for r in json.loads(LLTD_RESULTS.read_text())[key]}
+    cols = [rows[round(x, 6)] for x in scales]
+
+    def cell(r, text):
+        return f"**{text}**" if abs(r["scale"] - best) < 1e-9 else text
+
+    lines = ["| " + " | ".join([f"{car} `arb_f` scale",
+                                *(cell(r, f"{r['scale']:.2f}") for r in cols)]) + " |",
+             "|" + "---|" * (len(cols) + 1)]
+    for label, fmt in (("LLTD front", lambda r: f"{r['lltd_front']:.3f}"),
+                       ("base lap, s", lambda r: f"{r['lap_time_s']:.3f}"),
+                       ("corners front-limited",
+                        lambda r: f"{100 * r['front_limited_share']:.0f}%")):
+        lines.append("| " + " | ".join([label, *(cell(r, fmt(r)) for r in cols)]) + " |")
+    return "\n".join(lines)
+
+
+def lltd_paper() -> str:
+    """bs19-passive's ARB split against its base lap (the car as built is the optimum)."""
+    return _lltd_table("passive_arb_f_split", "bs19-passive",
+                       (0.05, 0.35, 0.65, 0.8, 0.95, 1.0, 1.1, 1.25, 1.55), best=1.0)
+
+
+def lltd_realistic() -> str:
+    """fs-realistic-passive's ARB split against its base lap (the optimum at x 1.25)."""
+    return _lltd_table("realistic_passive_arb_f_split", "fs-realistic-passive",
+                       (0.05, 0.35, 0.65, 0.95, 1.0, 1.1, 1.25, 1.4, 1.55), best=1.25)
+
+
 RENDERERS: dict[str, Callable[[], str]] = {
     "modes": modes_table,
     "metric-count": metric_count,
     "metrics": metric_list,
+    "lltd-paper": lltd_paper,
+    "lltd-realistic": lltd_realistic,
 }
 
 

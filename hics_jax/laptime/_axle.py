@@ -584,7 +584,7 @@ def lltd_curve(setup: Setup, param: str, scales, track: Track | str = "fs-paper"
     the lateral load transfer distribution (LLTD) curve.
 
     Args:
-        setup: any setup (passive or HIS; e.g. ``fs-realistic-passive`` once built).
+        setup: any setup (passive or HIS; e.g. ``fs-realistic-passive``).
         param: a suspension field, e.g. ``"arb_f"`` (passive) or ``"k_r"`` (the HIS roll
             unit).
         scales: factors applied to ``param``.
@@ -596,12 +596,23 @@ def lltd_curve(setup: Setup, param: str, scales, track: Track | str = "fs-paper"
     Returns:
         Per scale ``{"scale", "lltd_front", "lap_time_s", "front_limited_share"}``, the last
         the share of mesh intervals in corners where the front axle saturates first.
+
+    Every scale runs on one mesh, ``setup``'s own (:func:`build_mesh` sizes its
+    jerk-limiting grid from the base lap, and a lap on it keeps that grid's size, so its
+    jerk window is ``jerk_time`` times its lap over the base lap): the baseline's lap is the
+    one its own mesh gives, the calibrated 19.620 s for bs19-passive.
     """
     out = []
     base_val = float(getattr(setup.suspension, param))
     total = None if keep_total is None else base_val + float(getattr(setup.suspension,
                                                                      keep_total))
-    mesh = None
+
+    def with_mu(car):
+        return car if mu is None else dataclasses.replace(car, mu=jnp.asarray(mu,
+                                                                            car.mass.dtype))
+    # the baseline's mesh, not the first scale's: a held grid sized for a lap 0.7 s slower
+    # shortened every other lap's jerk window by 3.5% (30 ms on bs19-passive's baseline)
+    mesh = build_mesh(with_mu(LapCar.from_setup(setup)), track)
     for sc in scales:
         vals = {param: np.asarray(base_val * float(sc))}
         if total is not None:
@@ -610,11 +621,7 @@ def lltd_curve(setup: Setup, param: str, scales, track: Track | str = "fs-paper"
                 raise InputError(f"lltd_curve {keep_total}: the split leaves it at {other:g}")
             vals[keep_total] = np.asarray(other)
         s = dataclasses.replace(setup, suspension=dataclasses.replace(setup.suspension, **vals))
-        car = LapCar.from_setup(s)
-        if mu is not None:
-            car = dataclasses.replace(car, mu=jnp.asarray(mu, car.mass.dtype))
-        if mesh is None:
-            mesh = build_mesh(car, track)
+        car = with_mu(LapCar.from_setup(s))
         t = float(run_lap(car, mesh).lap_time)
         chi = np.asarray(car.lateral_transfer)
         b1, b2 = float(s.vehicle.b1), float(s.vehicle.b2)
