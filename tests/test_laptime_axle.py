@@ -97,6 +97,17 @@ def test_the_arb_split_moves_the_lap_through_lltd_with_an_interior_optimum():
     again = lltd_curve(s, "arb_f", [1.0, 0.95], mu=BS19_MU, keep_total="arb_r")
     assert again[1]["lap_time_s"] == rows[1]["lap_time_s"]
     assert abs(again[0]["lap_time_s"] - 19.62) < 1e-3
+    # a change given as a function is the same curve as the field's name gives
+    total = float(s.suspension.arb_f + s.suspension.arb_r)
+
+    def split(setup, sc):
+        f = float(setup.suspension.arb_f) * sc
+        return dataclasses.replace(setup, suspension=dataclasses.replace(
+            setup.suspension, arb_f=np.asarray(f), arb_r=np.asarray(total - f)))
+
+    assert lltd_curve(s, split, [0.95], mu=BS19_MU) == [rows[1]]
+    with pytest.raises(InputError, match="keep_total"):
+        lltd_curve(s, split, [0.95], mu=BS19_MU, keep_total="arb_r")
 
 
 def test_power_and_drive_share_out_of_range_are_refused_before_any_ride():

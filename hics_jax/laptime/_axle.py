@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
@@ -578,16 +579,18 @@ def calibrate_mu(setup: Setup, track: Track | str = "fs-paper", target: float = 
     return 0.5 * (lo + hi)
 
 
-def lltd_curve(setup: Setup, param: str, scales, track: Track | str = "fs-paper", *,
-               mu: float | None = None, keep_total: str | None = None) -> list[dict]:
+def lltd_curve(setup: Setup, param: str | Callable[[Setup, float], Setup], scales,
+               track: Track | str = "fs-paper", *, mu: float | None = None,
+               keep_total: str | None = None) -> list[dict]:
     """The axle-limited base lap of ``setup`` as one roll-stiffness parameter is scaled:
     the lateral load transfer distribution (LLTD) curve.
 
     Args:
         setup: any setup (passive or HIS; e.g. ``fs-realistic-passive``).
         param: a suspension field, e.g. ``"arb_f"`` (passive) or ``"k_r"`` (the HIS roll
-            unit).
-        scales: factors applied to ``param``.
+            unit); or ``vary(setup, scale) -> setup`` for a change that is not one field's
+            scale (the HIS roll unit's front/rear area split).
+        scales: factors applied to ``param`` (passed to ``vary``).
         track: the track.
         mu: ``μ0`` to use (default the vehicle's ``[lapsim] mu``).
         keep_total: another field (e.g. ``"arb_r"``) moved so that ``param + keep_total``
@@ -603,9 +606,25 @@ def lltd_curve(setup: Setup, param: str, scales, track: Track | str = "fs-paper"
     one its own mesh gives, the calibrated 19.620 s for bs19-passive.
     """
     out = []
-    base_val = float(getattr(setup.suspension, param))
-    total = None if keep_total is None else base_val + float(getattr(setup.suspension,
-                                                                     keep_total))
+    if callable(param):
+        if keep_total is not None:
+            raise InputError("lltd_curve keep_total: only with a field's name as param")
+        vary = param
+    else:
+        base_val = float(getattr(setup.suspension, param))
+        total = None if keep_total is None else base_val + float(getattr(setup.suspension,
+                                                                         keep_total))
+
+        def vary(setup, sc):
+            vals = {param: np.asarray(base_val * float(sc))}
+            if total is not None:
+                other = total - base_val * float(sc)
+                if not other > 0:
+                    raise InputError(f"lltd_curve {keep_total}: the split leaves it at "
+                                     f"{other:g}")
+                vals[keep_total] = np.asarray(other)
+            return dataclasses.replace(setup, suspension=dataclasses.replace(setup.suspension,
+                                                                             **vals))
 
     def with_mu(car):
         return car if mu is None else dataclasses.replace(car, mu=jnp.asarray(mu,
@@ -614,13 +633,7 @@ def lltd_curve(setup: Setup, param: str, scales, track: Track | str = "fs-paper"
     # shortened every other lap's jerk window by 3.5% (30 ms on bs19-passive's baseline)
     mesh = build_mesh(with_mu(LapCar.from_setup(setup)), track)
     for sc in scales:
-        vals = {param: np.asarray(base_val * float(sc))}
-        if total is not None:
-            other = total - base_val * float(sc)
-            if not other > 0:
-                raise InputError(f"lltd_curve {keep_total}: the split leaves it at {other:g}")
-            vals[keep_total] = np.asarray(other)
-        s = dataclasses.replace(setup, suspension=dataclasses.replace(setup.suspension, **vals))
+        s = vary(setup, float(sc))
         car = with_mu(LapCar.from_setup(s))
         t = float(run_lap(car, mesh).lap_time)
         chi = np.asarray(car.lateral_transfer)
