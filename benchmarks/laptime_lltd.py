@@ -1,14 +1,16 @@
 """The axle-limited base lap against the lateral load transfer distribution (LLTD), and
-against power: docs/laptime.md's LLTD table and figure.
+against power: docs/laptime.md's LLTD tables and figure.
 
     python benchmarks/laptime_lltd.py [--out benchmarks/results/laptime_lltd_bs19.json]
         [--figure docs/figures/laptime_lltd.png]
 
 bs19-passive with its ARBs split at their total (``arb_f`` × 0.05 … 1.55, ``arb_r`` the
 rest) and bs19-his with its roll unit ``k_r`` × 0.25 … 8, at ``BS19_MU`` on ``fs-paper``;
-the same for the car that could be built, fs-realistic-passive and fs-realistic-his (BS19's
-tyres, so the same ``μ0``); then bs19-passive's ``d T / d P`` (``jax.grad``) and its lap at
-0.8 and 1.2 × the power. Prints and writes one JSON object.
+each HIS with a warp unit of 0 … 1 × ``k_r`` and its roll unit's chambers split between the
+axles (front × s, rear × (2 − s)); the same for the car that could be built,
+fs-realistic-passive and fs-realistic-his (BS19's tyres, so the same ``μ0``); then
+bs19-passive's ``d T / d P`` (``jax.grad``) and its lap at 0.8 and 1.2 × the power. Prints
+and writes one JSON object.
 """
 
 from __future__ import annotations
@@ -29,6 +31,27 @@ CARS = {"": ("bs19-passive", "bs19-his"),
         "realistic_": ("fs-realistic-passive", "fs-realistic-his")}
 
 
+def roll_split(setup, s: float):
+    """The HIS with its roll unit's chambers at the front wheels × ``s`` and at the rear
+    × ``2 − s`` (``area_ratios`` column 3, rows FL FR | RL RR)."""
+    a = np.asarray(setup.suspension.area_ratios, float).copy()
+    a[:2, 2] *= s
+    a[2:, 2] *= 2.0 - s
+    return dataclasses.replace(setup, suspension=dataclasses.replace(
+        setup.suspension, area_ratios=jnp.asarray(a)))
+
+
+def with_warp(setup, share: float):
+    """The HIS with a warp unit of ``share`` times its roll unit's stiffness (the built-ins
+    have none: ``k_w = 0``)."""
+    k_w = jnp.asarray(share * float(setup.suspension.k_r))
+    return dataclasses.replace(setup, suspension=dataclasses.replace(setup.suspension, k_w=k_w))
+
+
+# warp stiffness (times k_r) and the roll unit's front/rear area split scanned on each HIS
+WARP_SHARES, ROLL_SPLITS = (0.0, 0.1, 0.3, 1.0), (0.6, 1.0, 1.4)
+
+
 def main() -> None:
     h.enable_x64()
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -44,6 +67,10 @@ def main() -> None:
         out[f"{prefix}passive_arb_f_split"] = lltd_curve(passive, "arb_f", splits, mu=BS19_MU,
                                                          keep_total="arb_r")
         out[f"{prefix}his_k_r"] = lltd_curve(his, "k_r", roll_units, mu=BS19_MU)
+        # with the warp unit free (k_w = 0) the roll unit's split cannot move the LLTD
+        out[f"{prefix}his_warp_roll_split"] = {
+            f"{w:g}": lltd_curve(with_warp(his, w), roll_split, ROLL_SPLITS, mu=BS19_MU)
+            for w in WARP_SHARES}
     passive = h.load_setup("bs19-passive")
     car = dataclasses.replace(AxleCar.from_setup(passive), mu=jnp.asarray(BS19_MU))
     mesh = build_axle_mesh(car, "fs-paper")

@@ -164,12 +164,32 @@ def lltd_realistic() -> str:
                        (0.05, 0.35, 0.65, 0.95, 1.0, 1.1, 1.25, 1.4, 1.55), best=1.25)
 
 
+def lltd_warp() -> str:
+    """Each HIS's LLTD and base lap against its warp stiffness and its roll unit's
+    front/rear area split."""
+    import json
+
+    data = json.loads(LLTD_RESULTS.read_text())
+    lines = None
+    for key, car in (("his_warp_roll_split", "bs19-his"),
+                     ("realistic_his_warp_roll_split", "fs-realistic-his")):
+        for share, rows in data[key].items():
+            if lines is None:
+                lines = ["| HIS | `k_w` / `k_r` | " + " | ".join(
+                    f"roll areas front × {r['scale']:g}, rear × {2 - r['scale']:g}"
+                    for r in rows) + " |", "|---|---|" + "---|" * len(rows)]
+            lines.append(f"| {car} | {float(share):g} | " + " | ".join(
+                f"{r['lltd_front']:.3f}, {r['lap_time_s']:.3f} s" for r in rows) + " |")
+    return "\n".join(lines)
+
+
 RENDERERS: dict[str, Callable[[], str]] = {
     "modes": modes_table,
     "metric-count": metric_count,
     "metrics": metric_list,
     "lltd-paper": lltd_paper,
     "lltd-realistic": lltd_realistic,
+    "lltd-warp": lltd_warp,
 }
 
 
