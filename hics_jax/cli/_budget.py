@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 
 from .._constants import SIDE_BY_SIDE_ROAD_BYTES
+from .._host import usable_cores
 from ._limits import (
     BASE_BYTES,
     Budget,
@@ -55,8 +55,7 @@ def side_by_side_roads(chunk_roads: float, setups: int) -> int:
     """
     if setups < 2 or chunk_roads > SIDE_BY_SIDE_ROAD_BYTES:
         return 1
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, min(setups, cores or 1))
+    return max(1, min(setups, usable_cores()))
 
 
 def _seed_run(args, budget: Budget, *, seeds: int, chunk_opt: str | None,

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -13,6 +12,7 @@ import numpy as np
 
 from .._constants import ROAD_NODE_BYTES, SIDE_BY_SIDE_ROAD_BYTES
 from .._errors import InputError
+from .._host import usable_cores
 from .._setup import Setup
 from ..inputs import (
     LapTrace,
@@ -313,8 +313,7 @@ def side_by_side(workers: int | None, n_setups: int, traced: bool, together: boo
     roads = max(c.road_length / c.road.dx for c in cfgs) * ROAD_NODE_BYTES * chunk
     if roads > SIDE_BY_SIDE_ROAD_BYTES:
         return 1
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return max(1, min(cores or 1, MAX_SIDE_BY_SIDE, n_setups))
+    return max(1, min(usable_cores(), MAX_SIDE_BY_SIDE, n_setups))
 
 
 def device_count(devices: int | None, traced: bool, n_seeds: int) -> int:
