@@ -3,7 +3,8 @@ lap time is smooth in the setup and its gradient points the right way.
 
     python benchmarks/laptime_fixed_point.py fixed-point [--setup bs19-his] [--seeds 4]
     python benchmarks/laptime_fixed_point.py scan [--setup bs19-his] [--param k_b]
-        [--model point-mass|axle] [--points 11]
+        [--model point-mass|axle] [--points 11] [--warp-matched] [--held-only]
+        [--save-dt S] [--step-divisor N] [--tyre-width W]
     python benchmarks/laptime_fixed_point.py gradient [--setup bs19-passive] [--param k_f]
         [--track T]
     python benchmarks/laptime_fixed_point.py jacobian [--setup bs19-his] [--track T]
@@ -13,7 +14,9 @@ lap time is smooth in the setup and its gradient points the right way.
 the axle-limited coupling (``hics_jax.laptime.axle_lap_time``, Anderson acceleration) at a
 tolerance of 1e-6 s: iterations, lap times, converged or not. ``scan``: the point-mass (or
 ``--model axle``) coupling's converged lap at 11 points over ±5% of ``--param``, converged
-and with the trace held, against a cubic fit (the departures). ``gradient``: ``jax.grad`` of
+and with the trace held, against a cubic fit (the departures); its options isolate where
+held-trace bumps come from (the ride's step, its saved-output rate, the contact law's width,
+the seed count, a HIS's warp damper). ``gradient``: ``jax.grad`` of
 the axle-limited coupled mean lap time (implicit function theorem) and with the trace held,
 against central differences of the converged lap at steps of 1% and 0.25%. Each prints one
 JSON object. ``jacobian``: the axle coupling's map ``F`` after two plain iterations: its
@@ -49,13 +52,45 @@ def _calibrated(setup):
     return dataclasses.replace(setup, vehicle=dataclasses.replace(setup.vehicle, lapsim=lap))
 
 
+def _load(args):
+    """The setup named by ``--setup``; with ``--warp-matched``, its warp damper matched to
+    bs19-passive's wheel modes (``hics_jax.study.warp_matched``), every other rate kept."""
+    setup = h.load_setup(args.setup)
+    if args.warp_matched:
+        from hics_jax.study import warp_matched
+
+        setup = warp_matched(h.load_setup("bs19-passive"), setup)
+    return setup
+
+
+# a HIS unit's damping, named as its damper's rate (the suspension has no such field)
+_HIS_DAMPERS = {"c_b": "damper_b", "c_p": "damper_p", "c_r": "damper_r", "c_w": "damper_w"}
+
+
+def _his_damper(setup, name):
+    return _HIS_DAMPERS.get(name) if setup.model == "his" else None
+
+
+def _value(setup, name):
+    """The suspension parameter ``name`` (a HIS unit's ``c_*``: its damper's rate)."""
+    damper = _his_damper(setup, name)
+    if damper is not None:
+        return float(getattr(setup.suspension, damper).rate)
+    return float(getattr(setup.suspension, name))
+
+
 def _with(setup, name, value):
+    damper = _his_damper(setup, name)
+    if damper is not None:
+        d = dataclasses.replace(getattr(setup.suspension, damper), rate=value)
+        return dataclasses.replace(setup, suspension=dataclasses.replace(
+            setup.suspension, **{damper: d}))
     return dataclasses.replace(setup, suspension=dataclasses.replace(
         setup.suspension, **{name: value}))
 
 
 def fixed_point(args) -> dict:
-    setup = h.load_setup(args.setup)
+    setup = _load(args)
     out = {}
     t0 = time.perf_counter()
     cfg = LapTimeConfig(tol=1e-6, max_iterations=60)
@@ -82,22 +117,31 @@ def fixed_point(args) -> dict:
 
 
 def scan(args) -> dict:
-    setup = h.load_setup(args.setup)
+    setup = _load(args)
+    if args.tyre_width is not None:
+        setup = dataclasses.replace(setup, tyre=dataclasses.replace(
+            setup.tyre, width=np.asarray(args.tyre_width)))
     if args.model == "axle":
         setup = _calibrated(setup)
         cfg = AxleLapConfig(tol=1e-6, max_iterations=args.max_iterations,
-                            segment_mean=args.segment_mean).with_fixed_step(setup)
+                            segment_mean=args.segment_mean,
+                            save_dt=args.save_dt).with_fixed_step(setup)
+        # a finer ride step than the setup's own, held as that one is
+        cfg = dataclasses.replace(cfg, solver=dataclasses.replace(
+            cfg.solver, dt=cfg.solver.dt / args.step_divisor))
         run = axle_lap_time
     else:
         cfg = LapTimeConfig(tol=1e-6, max_iterations=80).with_fixed_step(setup)
         run = h.lap_time
-    v0 = float(getattr(setup.suspension, args.param))
+    v0 = _value(setup, args.param)
     e = np.linspace(-0.05, 0.05, args.points)
     base = run(setup, args.track, args.seeds, config=cfg)
     conv, held, its = [], [], []
     for ei in e:
         s = _with(setup, args.param, np.asarray(v0 * (1 + ei)))
         try:
+            if args.held_only:
+                raise LapTimeNotConverged("not sought (--held-only)")
             r = run(s, args.track, args.seeds, config=cfg)
             conv.append(float(np.mean(np.asarray(r.lap_time_s))))
             its.append(r.iterations)
@@ -110,22 +154,26 @@ def scan(args) -> dict:
     def departures(y):
         y = np.asarray(y)
         ok = np.isfinite(y)
+        if not ok.any():
+            return [float("nan")] * len(y)
         fit = np.polyval(np.polyfit(e[ok], y[ok], 3), e)
         return (y - fit).tolist()
 
     return {"param": args.param, "e": e.tolist(), "converged_s": conv, "iterations": its,
             "held_s": held, "converged_departure_s": departures(conv),
             "held_departure_s": departures(held), "solver_dt": cfg.solver.dt,
+            "seeds": args.seeds, "warp_matched": bool(args.warp_matched),
+            "save_dt": getattr(cfg, "save_dt", None), "tyre_width": float(setup.tyre.width),
             "segment_mean": bool(args.segment_mean)}
 
 
 def gradient(args) -> dict:
-    setup = _calibrated(h.load_setup(args.setup))
+    setup = _calibrated(_load(args))
     cfg = AxleLapConfig(tol=args.tol, max_iterations=args.max_iterations,
                         segment_mean=args.segment_mean)
     if args.hold_grids:
         cfg = cfg.with_held_grids(setup, args.track)
-    v0 = float(getattr(setup.suspension, args.param))
+    v0 = _value(setup, args.param)
     base = axle_lap_time(setup, args.track, args.seeds, config=cfg)
 
     def mean_lap(v, hold=None):
@@ -154,7 +202,7 @@ def jacobian(args) -> dict:
 
     from hics_jax.laptime import fixed_point_map
 
-    setup = _calibrated(h.load_setup(args.setup))
+    setup = _calibrated(_load(args))
     cfg = AxleLapConfig(tol=args.tol, solver=h.SolverConfig(adjoint=diffrax.ForwardMode()))
     step, x0 = fixed_point_map(setup, args.track, args.seeds, config=cfg)
 
@@ -215,6 +263,16 @@ def main() -> None:
     p.add_argument("--relaxation", type=float, default=0.5, help="fixed-point: its mixing")
     p.add_argument("--segment-mean", action="store_true",
                    help="the axle coupling's grip change per track segment (its mean)")
+    p.add_argument("--warp-matched", action="store_true",
+                   help="a HIS with its warp damper matched to bs19-passive's wheel modes")
+    p.add_argument("--held-only", action="store_true",
+                   help="scan: the trace held only (no fixed point at each point)")
+    p.add_argument("--save-dt", type=float, default=0.005,
+                   help="scan, axle: the ride's saved-output step, s")
+    p.add_argument("--step-divisor", type=float, default=1.0,
+                   help="scan, axle: the ride's held step divided by this")
+    p.add_argument("--tyre-width", type=float, default=None,
+                   help="scan: the smooth contact law's width w, N (default: the setup's)")
     p.add_argument("--krylov", type=int, default=10, help="jacobian: Krylov vectors")
     p.add_argument("--hold-grids", action="store_true",
                    help="gradient: hold the lap's grids and the ride window from the baseline")

@@ -252,3 +252,32 @@ def test_segment_mean_coupling_finds_the_his_fixed_point_on_the_short_track(tmp_
     mid = 0.5 * (r.s_m[1:] + r.s_m[:-1])
     first = mid < 30.0  # the first segment, a 30 m straight
     assert np.ptp(x[:, first], axis=1).max() < 1e-12
+
+
+@pytest.mark.slow
+def test_held_lap_roughness_in_k_b_is_the_undamped_warp_mode(tmp_path):
+    """bs19-his's lap on a held trace is rough in ``k_b``: its warp wheel mode has
+    ζ = 0.016 and hops the wheels. With the warp damper matched to the passive car's wheel
+    modes (``warp_matched``, ζ 0.28), the same scan (5 points over ±5%, 2 seeds, the 70 m
+    track, grids held) is over ten times closer to a cubic and within 1 µs of it."""
+    from hics_jax.laptime import AxleLapConfig, axle_lap_time
+    from hics_jax.study import warp_matched
+
+    hics_jax.enable_x64()
+    path, built = _short_track_and_calibrated(tmp_path, "bs19-his")
+    damped = warp_matched(hics_jax.load_setup("bs19-passive"), built)
+    e = np.linspace(-0.05, 0.05, 5)
+
+    def departures(s):
+        cfg = AxleLapConfig(tol=1e-3, max_iterations=14, segment_mean=True).with_held_grids(
+            s, str(path))
+        held = axle_lap_time(s, str(path), 2, config=cfg)  # any trace will do: it is held
+        v0 = float(s.suspension.k_b)
+        laps = [float(np.mean(np.asarray(axle_lap_time(
+            _with(s, k_b=v0 * (1 + ei)), str(path), 2, config=cfg, hold=held).lap_time_s)))
+            for ei in e]
+        return np.abs(np.asarray(laps) - np.polyval(np.polyfit(e, laps, 3), e)).max()
+
+    rough, smooth = departures(built), departures(damped)
+    assert smooth < 1e-6, smooth
+    assert rough > 10 * smooth, (rough, smooth)

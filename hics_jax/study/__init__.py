@@ -12,6 +12,7 @@ from ._targets import (
     design_summary,
     like_for_like,
     stiffness_reading_table,
+    warp_matched,
     write_builtins,
 )
 
@@ -34,5 +35,6 @@ __all__ = [
     "reproduce",
     "sensitivity",
     "stiffness_reading_table",
+    "warp_matched",
     "write_builtins",
 ]
