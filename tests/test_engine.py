@@ -305,6 +305,43 @@ def test_a_pilot_shows_its_solves_when_it_runs_long(passive, monkeypatch, capsys
     assert pilot(False, 0.0) == ""
 
 
+def test_pilot_rungs_below_dt_min_fail_without_a_solve(his):
+    # The compiled solve flags every seed at a run-time step below dt_min (its loop is sized
+    # for dt_min, so it would spend its whole step budget first): the pilot fails such a
+    # rung as that solve would, without solving it. A fake solve that never holds the
+    # tolerance, flagging below dt_min as the compiled one does, so nothing compiles.
+    from types import SimpleNamespace
+
+    from hics_jax.engine import BatchConfig
+    from hics_jax.engine import _accuracy as A
+
+    trace = SHORT.trace()
+    cfg = BatchConfig.for_trace(trace, h.RoadSpec(), h.SolverConfig(method="lawson4",
+                                                                     dt_min=1e-3))
+    calls = []
+
+    def compiled(c, n_dev):
+        def fn(setup, man, roads, step):
+            step = float(step)
+            calls.append(step)
+            ones = np.ones(len(roads))
+            flagged = step < c.solver.dt_min  # the compiled solve's too_stiff
+            return SimpleNamespace(status=ones * flagged, metrics={
+                k: ones * (1.0 + 0.1 * (1 + np.sin(1e3 * step))) for k in A.INTEGRALS})
+        return fn
+
+    def roads(key, n_dev, dtype):
+        return lambda seeds, ms: np.asarray(seeds)
+
+    got = A.choose_step(his, trace, cfg, 0, 1, compiled, roads, None,
+                        cache=h.engine.StepCache())
+    assert got.rule == "pilot failed" and got.step is None
+    assert not np.isfinite(got.error)  # as the flagged solves' NaN metrics give
+    assert calls and min(calls) >= 1e-3  # no solve below dt_min
+    # the ladder went past dt_min all the same: 8 ms halved down to 1 ms, then 0.5 ms skipped
+    assert sorted(calls) == pytest.approx([1e-3, 2e-3, 4e-3, 8e-3], rel=1e-3)
+
+
 def test_a_method_that_must_beat_another_step_is_checked_against_its_pilot(his, monkeypatch,
                                                                          tmp_path):
     # "auto" checks RK4 against Lawson RK4 only where RK4 could take the larger step: each

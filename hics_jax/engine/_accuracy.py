@@ -56,6 +56,9 @@ MAX_HALVINGS = 6  # 8 ms / 2^6 = 0.125 ms: below, a setup is better served by ts
 # from an eighth of the pilot's step)
 MAX_SEED_HALVINGS = 4
 INTEGRALS = tuple(k for k in METRICS if k not in CONTACT_METRICS)
+# A rung this much below dt_min (relative) is known to fail without its solve; nearer, it is
+# solved (the compiled solve compares in the run's dtype).
+BELOW_DT_MIN_SLACK = 1e-6
 # A pilot's bar shows only once it has run this long, unless progress was asked for: most
 # pilots take well under a second, the HIS's lap several seconds.
 PILOT_BAR_DELAY = 2.0  # s
@@ -467,6 +470,12 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
         return metrics
 
     def solve_once(h):
+        if whole_step(h, float(cfg.duration)) < solver.dt_min * (1.0 - BELOW_DT_MIN_SLACK):
+            # The compiled solve flags every seed at a step below dt_min (its loop is sized
+            # for dt_min, so it would run out of steps after spending the whole budget):
+            # the rung fails as that solve would, without the solve.
+            exposures[h] = 0.0
+            return {k: np.full(len(seeds), np.nan) for k in INTEGRALS}
         out = fn(setup, man, roads, jnp.asarray(whole_step(h, float(cfg.duration)), dtype))
         ok = np.asarray(out.status) == 0
         if exposure is not None:
