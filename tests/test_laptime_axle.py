@@ -281,3 +281,22 @@ def test_held_lap_roughness_in_k_b_is_the_undamped_warp_mode(tmp_path):
     rough, smooth = departures(built), departures(damped)
     assert smooth < 1e-6, smooth
     assert rough > 10 * smooth, (rough, smooth)
+
+
+def test_a_setup_without_static_equilibrium_is_refused_naming_the_mode():
+    """A HIS roll unit at 1% of bs19-his's ``k_r`` is softer than the sprung weight's moment
+    in roll: its stiffness matrix is not positive definite, and the steady transfer would
+    put the lateral load on the inside tyres. The LLTD curve and the coupled lap refuse it
+    (before any ride), naming roll; the car as built and without gravity pass."""
+    from hics_jax.laptime import axle_lap_time
+    from hics_jax.laptime._axle import check_static_stability
+
+    hics_jax.enable_x64()
+    s = hics_jax.load_setup("bs19-his")
+    soft = _with(s, k_r=0.01 * float(s.suspension.k_r))
+    check_static_stability(s)
+    check_static_stability(dataclasses.replace(soft, body_gravity=False))
+    with pytest.raises(InputError, match="bs19-his: no static equilibrium in roll"):
+        lltd_curve(s, "k_r", [1.0, 0.01])
+    with pytest.raises(InputError, match="no static equilibrium in roll"):
+        axle_lap_time(soft, "fs-paper", 2)

@@ -93,6 +93,41 @@ def steady_transfer(setup: Setup) -> tuple[Array, Array]:
     return response(one, zero), response(zero, one)
 
 
+def check_static_stability(setup: Setup, name: str | None = None) -> None:
+    """Refuse a setup with no static equilibrium: its stiffness matrix (springs, ARBs or HIS
+    units, tyres, and the sprung weight's destabilising moment in roll and pitch) must be
+    positive definite, or the steady transfer :func:`steady_transfer` solves for is a
+    saddle's, with any sign (a HIS roll unit at 1% of bs19-his's ``k_r`` puts the lateral
+    transfer on the inside tyres). Names the body mode that has lost its stiffness, and the
+    setup (``name``, default its own).
+
+    Example:
+        >>> import dataclasses, numpy as np, hics_jax
+        >>> s = hics_jax.load_setup("bs19-his")
+        >>> check_static_stability(s)  # as built: stable
+        >>> soft = dataclasses.replace(s, suspension=dataclasses.replace(
+        ...     s.suspension, k_r=np.asarray(0.01 * float(s.suspension.k_r))))
+        >>> check_static_stability(soft)  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        ...
+        hics_jax._errors.InputError: bs19-his: no static equilibrium in roll: ...
+    """
+    from ..models import COORDINATES, build_model
+
+    k = np.asarray(build_model(setup).K, float)
+    w, v = np.linalg.eigh(0.5 * (k + k.T))
+    if w[0] > 0:
+        return
+    mode = COORDINATES[int(np.argmax(np.abs(v[:, 0])))]
+    keys = {"roll": "the roll stiffness (ARBs, springs; a HIS's k_r)",
+            "pitch": "the pitch stiffness (springs; a HIS's k_p)"}
+    what = keys.get(mode, f"the {mode} stiffness")
+    raise InputError(
+        f"{name or setup.name}: no static equilibrium in {mode}: its stiffness is {w[0]:.3g} "
+        f"(negative; the sprung weight's moment exceeds {what}); stiffen it or set "
+        "body_gravity = false")
+
+
 class LapCar(eqx.Module):
     """The one-track car of the lap: two axles, each with its own grip limit.
 
@@ -631,9 +666,11 @@ def lltd_curve(setup: Setup, param: str | Callable[[Setup, float], Setup], scale
                                                                             car.mass.dtype))
     # the baseline's mesh, not the first scale's: a held grid sized for a lap 0.7 s slower
     # shortened every other lap's jerk window by 3.5% (30 ms on bs19-passive's baseline)
+    check_static_stability(setup)
     mesh = build_mesh(with_mu(LapCar.from_setup(setup)), track)
     for sc in scales:
         s = vary(setup, float(sc))
+        check_static_stability(s)
         car = with_mu(LapCar.from_setup(s))
         t = float(run_lap(car, mesh).lap_time)
         chi = np.asarray(car.lateral_transfer)

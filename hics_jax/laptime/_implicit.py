@@ -52,7 +52,15 @@ from ..engine import (
 from ..inputs import LapTrace, Track, load_track
 from ..models import static_wheel_loads
 from ._aero import aero_factor, check_aero, heave_pitch, ride_heights
-from ._axle import POWER_MAX, LapCar, LapMesh, build_mesh, run_lap, safe_interp
+from ._axle import (
+    POWER_MAX,
+    LapCar,
+    LapMesh,
+    build_mesh,
+    check_static_stability,
+    run_lap,
+    safe_interp,
+)
 from ._coupling import (
     TERMS,
     LapTimeNotConverged,
@@ -648,6 +656,7 @@ def axle_lap_time(
     # what needs no ride: μ at zero load, the pitch factor's range, power
     check_friction(float(params.pdy2), 1.0, 0.0)
     check_aero(params, np.zeros(1), np.zeros(1))
+    check_static_stability(fixed, setup.name)
     car = LapCar.from_setup(fixed, params)
     check_car(car)
     trk = track if isinstance(track, Track) else load_track(track)
