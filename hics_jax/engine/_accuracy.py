@@ -470,13 +470,14 @@ def choose_step(setup, man, cfg, master_seed, n_dev, compiled, compiled_roads, r
         return metrics
 
     def solve_once(h):
-        if whole_step(h, float(cfg.duration)) < solver.dt_min * (1.0 - BELOW_DT_MIN_SLACK):
+        h_run = whole_step(h, float(cfg.duration))
+        if h_run < solver.dt_min * (1.0 - BELOW_DT_MIN_SLACK):
             # The compiled solve flags every seed at a step below dt_min (its loop is sized
             # for dt_min, so it would run out of steps after spending the whole budget):
             # the rung fails as that solve would, without the solve.
             exposures[h] = 0.0
             return {k: np.full(len(seeds), np.nan) for k in INTEGRALS}
-        out = fn(setup, man, roads, jnp.asarray(whole_step(h, float(cfg.duration)), dtype))
+        out = fn(setup, man, roads, jnp.asarray(h_run, dtype))
         ok = np.asarray(out.status) == 0
         if exposure is not None:
             seen = np.asarray(exposure({k: np.asarray(v) for k, v in out.metrics.items()}))
