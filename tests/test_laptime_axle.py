@@ -300,3 +300,40 @@ def test_a_setup_without_static_equilibrium_is_refused_naming_the_mode():
         lltd_curve(s, "k_r", [1.0, 0.01])
     with pytest.raises(InputError, match="no static equilibrium in roll"):
         axle_lap_time(soft, "fs-paper", 2)
+
+
+@pytest.mark.slow
+def test_cli_compare_lap_time_on_the_axle_lap_is_paired(tmp_path, capsys):
+    """``hics compare A B --metric lap_time --model axle --segment-mean`` gives each car its
+    own base lap (their LLTDs differ) and the paired difference of their converged laps,
+    equal to the mean of the per-seed differences it reports."""
+    import json
+
+    from hics_jax.cli._app import main
+
+    path = tmp_path / "short.toml"
+    path.write_text(SHORT)
+    rc = main(["compare", "bs19-passive", "bs19-his", "--metric", "lap_time", "--model",
+               "axle", "--mu", str(BS19_MU), "--segment-mean", "--track", str(path),
+               "--seeds", "2", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["model"] == "axle"
+    m = out["metrics"]["lap_time"]
+    a, b = (np.asarray(out["per_seed"]["lap_time"][k]) for k in ("a", "b"))
+    assert m["diff_mean"] == pytest.approx(float(np.mean(b - a)), abs=1e-12)
+    base = out["base_lap_time_s"]
+    assert base["b"] > base["a"] + 1e-3  # the HIS's pinned LLTD of 0.484 costs base lap
+    assert np.all(a > base["a"]) and np.all(b > base["b"])  # the ride costs both time
+    assert 1 <= out["iterations"]["a"] <= 20 and 1 <= out["iterations"]["b"] <= 20
+
+
+def test_axle_only_options_are_refused_elsewhere(capsys):
+    from hics_jax.cli._app import main
+
+    for argv, key in ((["compare", "bs19-passive", "bs19-his", "--model", "axle"], "--model"),
+                      (["compare", "bs19-passive", "bs19-his", "--metric", "lap_time",
+                        "--segment-mean"], "--segment-mean"),
+                      (["laptime", "bs19-passive", "--segment-mean"], "--segment-mean")):
+        rc = main(argv)
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and key in err and len(err.splitlines()) == 1, (argv, err)

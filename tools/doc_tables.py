@@ -183,7 +183,58 @@ def lltd_warp() -> str:
     return "\n".join(lines)
 
 
+COMPARE_RESULTS = ROOT / "benchmarks" / "results" / "laptime_compare_axle.json"
+COMPARE_PAIRS = {"paper": "the paper's cars", "matched": "like-for-like body modes",
+                 "targets": "both at the paper's targets", "realistic": "the buildable car"}
+
+
+def _compare_rows():
+    import json
+
+    pairs = json.loads(COMPARE_RESULTS.read_text())["pairs"]
+    return [(key, note, pairs[key]["payload"]) for key, note in COMPARE_PAIRS.items()
+            if key in pairs]
+
+
+def _signed(x: float) -> str:
+    return f"{x:+.3f}".replace("-", "−")
+
+
+def _ci(lo: float, hi: float) -> str:
+    return f"[{_signed(lo)}, {_signed(hi)}]"
+
+
+def lap_compare_axle() -> str:
+    """``hics compare A B --metric lap_time --model axle --segment-mean`` for the four pairs,
+    from the results file of ``python benchmarks/laptime_compare.py`` (not rerun here)."""
+    lines = ["| pair (A → B) | base lap A / B, s | lap A, s | lap B, s | B − A, s | 95% CI, s "
+             "| the ride costs A / B, s | Monte Carlos A / B |",
+             "|---|---|---|---|---|---|---|---|"]
+    for _, note, p in _compare_rows():
+        m, base, it = p["metrics"]["lap_time"], p["base_lap_time_s"], p["iterations"]
+        cost = (m["a_mean"] - base["a"], m["b_mean"] - base["b"])
+        lines.append(
+            f"| {p['a']} → {p['b']} ({note}) | {base['a']:.3f} / {base['b']:.3f} "
+            f"| {m['a_mean']:.3f} | {m['b_mean']:.3f} | {_signed(m['diff_mean'])} "
+            f"| {_ci(*m['diff_ci95'])} | {cost[0]:.3f} / {cost[1]:.3f} | {it['a']} / {it['b']} |")
+    return "\n".join(lines)
+
+
+def lap_compare_axle_losses() -> str:
+    """Where each pair's time goes on the axle-limited lap (the same results file)."""
+    terms = ("load_transfer", "load_variation", "contact_loss", "aero")
+    lines = ["| pair (A / B) | " + " | ".join(t.replace("_", " ") for t in terms) + " |",
+             "|---|" + "---|" * len(terms)]
+    for _, _, p in _compare_rows():
+        b = p["breakdown_s"]
+        lines.append(f"| {p['a']} / {p['b']} | " + " | ".join(
+            f"{b['a'][t]:.3f} / {b['b'][t]:.3f}" for t in terms) + " |")
+    return "\n".join(lines)
+
+
 RENDERERS: dict[str, Callable[[], str]] = {
+    "lap-compare-axle": lap_compare_axle,
+    "lap-compare-axle-losses": lap_compare_axle_losses,
     "modes": modes_table,
     "metric-count": metric_count,
     "metrics": metric_list,

@@ -46,6 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "derivative (docs/laptime.md, in progress)")
     p.add_argument("--mu", type=positive_float("--mu"), default=None,
                    help="with --model axle: mu0 of the axle-limited lap (bs19: 1.2727)")
+    p.add_argument("--segment-mean", action="store_true",
+                   help="with --model axle: feed the lap each track segment's mean grip "
+                        "change (the coupling whose fixed point every built-in reaches)")
     p.add_argument("--plot", default=None, metavar="FILE.png",
                    help="draw where the time goes, corner by corner")
     add_run_options(p, scenario=False)
@@ -79,12 +82,12 @@ def run(args: argparse.Namespace) -> dict:
         tol = 1e-6 if args.tol == 5e-3 else args.tol  # the axle coupling's own default
         acfg = AxleLapConfig(road=cfg.road, solver=cfg.solver, master_seed=cfg.master_seed,
                              tol=tol, max_iterations=max(args.max_iterations, 20),
-                             params=params, mu=args.mu)
+                             params=params, mu=args.mu, segment_mean=args.segment_mean)
         res = axle_lap_time(setup, args.track, seeds, config=acfg,
                             dtype=dtype_from_args(args))
     else:
-        if args.mu is not None:
-            raise InputError("--mu: only with --model axle")
+        if args.mu is not None or args.segment_mean:
+            raise InputError("--mu, --segment-mean: only with --model axle")
         res = lap_time(setup, args.track, seeds, config=cfg, dtype=dtype_from_args(args))
     payload = res.as_json()
     payload["iso_class"] = args.iso_class.upper()

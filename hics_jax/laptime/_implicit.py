@@ -375,6 +375,26 @@ def _fmap_vjp_fwd(x, diff, static, params, prob):
     return jax.vjp(lambda xx, dd: _fmap_only(xx, dd, static, params, prob), x, diff)
 
 
+def _adjoint(x_star, diff, static, params, prob: _Problem, g, rtol: float, max_steps: int,
+             throw: bool):
+    """``(∂F/∂θ)ᵀ λ`` with ``(I − ∂F/∂x)ᵀ λ = g`` at the fixed point (lineax GMRES, one
+    reverse pass of the ride per iteration), and GMRES's result code."""
+    _, vjp = jax.vjp(lambda xx, dd: _fmap_only(xx, dd, static, params, prob), x_star, diff)
+
+    def matvec(lam):  # (I - ∂F/∂x)ᵀ λ
+        return lam - vjp(lam)[0]
+
+    op = lx.FunctionLinearOperator(matvec, jax.eval_shape(lambda: g))
+    solver = lx.GMRES(rtol=rtol, atol=rtol * 1e-3, max_steps=max_steps, restart=max_steps)
+    sol = lx.linear_solve(op, g, solver=solver, throw=throw)
+    return vjp(sol.value)[1], sol.result
+
+
+# Compiled once per structure and shape: the numbers (setup, fixed point, cotangent) are
+# arguments, so every gradient of a scan or an optimisation reuses one program.
+_adjoint_jit = eqx.filter_jit(_adjoint)
+
+
 def _implicit(diff, static, params, prob: _Problem, x_star, cfg: AxleLapConfig):
     """``x*`` as a function of the setup's array leaves ``diff``: its value the converged
     fixed point, its derivative the implicit function theorem's (an adjoint GMRES solve)."""
@@ -387,28 +407,32 @@ def _implicit(diff, static, params, prob: _Problem, x_star, cfg: AxleLapConfig):
         return x_star, d
 
     def bwd(d, g):
-        _, vjp = jax.vjp(lambda xx, dd: _fmap_only(xx, dd, static, params, prob), x_star, d)
-
-        def matvec(lam):  # (I - ∂F/∂x)ᵀ λ
-            return lam - vjp(lam)[0]
-
-        op = lx.FunctionLinearOperator(matvec, jax.eval_shape(lambda: g))
-        solver = lx.GMRES(rtol=cfg.adjoint_tol, atol=cfg.adjoint_tol * 1e-3,
-                          max_steps=cfg.adjoint_max_steps, restart=cfg.adjoint_max_steps)
-        sol = lx.linear_solve(op, g, solver=solver, throw=False)
+        tol, steps = float(cfg.adjoint_tol), int(cfg.adjoint_max_steps)
+        grad_d, result = _adjoint_jit(x_star, d, static, params, prob, g, tol, steps, False)
         try:
-            ok = bool(sol.result == lx.RESULTS.successful)
+            ok = bool(result == lx.RESULTS.successful)
         except jax.errors.ConcretizationTypeError:  # traced: let lineax raise at run time
-            sol = lx.linear_solve(op, g, solver=solver, throw=True)
+            grad_d, _ = _adjoint_jit(x_star, d, static, params, prob, g, tol, steps, True)
             ok = True
         if not ok:
             raise LapTimeNotConverged(
                 f"lap time: the adjoint solve of the fixed point did not converge within "
                 f"{cfg.adjoint_max_steps} GMRES iterations (tolerance {cfg.adjoint_tol:g})")
-        return (vjp(sol.value)[1],)
+        return (grad_d,)
 
     fixed_point.defvjp(fwd, bwd)
     return fixed_point(diff)
+
+
+def _laps_on(prob: _Problem, setup: Setup, params: LapTimeParams, x, car: LapCar):
+    """Each seed's lap on the inputs that the ride on the trace of ``lap(x)`` gives."""
+    r, _, _ = _ride(prob, setup, params, x, car)
+    return _per_seed_laps(car, prob.mesh, *_lap_inputs(r))
+
+
+# Compiled once: under jax.grad the ride's linearisation and transpose are then one cached
+# program per structure instead of a fresh trace of the solve on every gradient.
+_laps_on_jit = eqx.filter_jit(_laps_on)
 
 
 def _anderson(step, x0, cfg: AxleLapConfig, t_window: float):
@@ -728,8 +752,9 @@ def axle_lap_time(
         else:
             diff, static = eqx.partition(setup_d, eqx.is_inexact_array)
             x_use = _implicit(diff, static, params_t, prob, x_star, cfg)
-            r_t, _, _ = _ride(prob, setup_d, params_t, x_use, car_t)
-        per_seed = _per_seed_laps(car_t, mesh, *_lap_inputs(r_t))
+            r_t = None
+        per_seed = (_laps_on_jit(prob, setup_d, params_t, x_use, car_t) if r_t is None
+                    else _per_seed_laps(car_t, mesh, *_lap_inputs(r_t)))
     else:
         per_seed = _per_seed_laps(car, mesh, *_lap_inputs(r))
     trace = (hold.trace if hold is not None else

@@ -5,13 +5,19 @@ as it does for the grip-and-pitch objective, and ``1 - J`` is the share of the l
 ``T`` is :func:`hics_jax.lap_time`: the ride Monte Carlo on the lap trace and the
 quasi-steady lap at their fixed point (docs/laptime.md).
 
-The gradient is taken with the converged trace held (``lap_time(..., hold=...)``): at each
-step the fixed point is found at the current parameters (forward only), then ``jax.grad``
-differentiates the lap that the ride on that trace gives. What it leaves out is how the
-trace itself would move with the parameters; that is a second-order effect on the lap time
-(a trace changes by the lap-time change, a few hundredths of a second, and the ride's
-loads move with it by less again), and a step that the held gradient gets wrong is caught by
-the held-out validation like any other.
+With a :class:`~hics_jax.laptime.LapTimeConfig` (the point-mass lap), the gradient is taken
+with the converged trace held (``lap_time(..., hold=...)``): at each step the fixed point is
+found at the current parameters (forward only), then ``jax.grad`` differentiates the lap
+that the ride on that trace gives. What it leaves out is how the trace itself would move
+with the parameters, which can be the larger part (docs/laptime.md); a step that the held
+gradient gets wrong is caught by the held-out validation like any other.
+
+With an :class:`~hics_jax.laptime.AxleLapConfig` (the axle-limited lap), ``T`` is
+:func:`~hics_jax.laptime.axle_lap_time` and the gradient is the total derivative through the
+converged fixed point (implicit function theorem, one adjoint solve per step). Every
+discrete size the lap picks per setup (the ride's step, the lap's jerk grid, the ride
+window and road length) is held from the baseline (``with_held_grids``), so that ``T`` is a
+smooth function of the parameters for the whole run.
 
 A parameter set whose fixed point does not converge, whose ride fails, or whose lap leaves
 the ride window scores NaN: never the best, and counted as failed.
@@ -28,7 +34,7 @@ import numpy as np
 from .. import _stats
 from .._errors import InputError
 from .._setup import Setup
-from ..laptime import LapTimeConfig, LapTimeNotConverged, lap_time
+from ..laptime import AxleLapConfig, LapTimeConfig, LapTimeNotConverged, axle_lap_time, lap_time
 from ._constraints import Limits, penalty
 from ._objective import cost_timing
 from ._params import Params, apply_params, check_startable, get_values
@@ -58,7 +64,10 @@ class LapTimeEvaluator:
     Args:
         setup: the baseline (start point and normaliser).
         free: the free parameter names.
-        config: the lap-time settings (track, road, fixed point).
+        config: the lap-time settings (track, road, fixed point): a
+            :class:`~hics_jax.laptime.LapTimeConfig` (point-mass lap, held-trace gradient)
+            or an :class:`~hics_jax.laptime.AxleLapConfig` (axle-limited lap, total
+            derivative).
         limits: the constraints, as a penalty added to the loss.
         train_seeds, val_seeds: road seed indices.
 
@@ -70,10 +79,12 @@ class LapTimeEvaluator:
         1.0
     """
 
-    def __init__(self, setup: Setup, free, config: LapTimeConfig, limits: Limits,
-                 train_seeds: np.ndarray, val_seeds: np.ndarray):
-        # the ride's step chosen once, from the baseline, for every evaluation of the run
-        self.setup, self.config, self.limits = setup, config.with_fixed_step(setup), limits
+    def __init__(self, setup: Setup, free, config: LapTimeConfig | AxleLapConfig,
+                 limits: Limits, train_seeds: np.ndarray, val_seeds: np.ndarray):
+        # what is chosen discretely per setup is chosen once, from the baseline, for the run
+        self.axle = isinstance(config, AxleLapConfig)
+        held = (config.with_held_grids(setup) if self.axle else config.with_fixed_step(setup))
+        self.setup, self.config, self.limits = setup, held, limits
         self.base = get_values(setup, free)
         check_startable(self.base)
         self.train_seeds, self.val_seeds = np.asarray(train_seeds), np.asarray(val_seeds)
@@ -94,7 +105,8 @@ class LapTimeEvaluator:
         return t
 
     def _lap(self, setup: Setup, seeds, hold=None):
-        return lap_time(setup, self.config.track, seeds, config=self.config, hold=hold)
+        run = axle_lap_time if self.axle else lap_time
+        return run(setup, self.config.track, seeds, config=self.config, hold=hold)
 
     def setup_at(self, theta: Params) -> Setup:
         return apply_params(self.setup, theta, self.base)
@@ -103,13 +115,19 @@ class LapTimeEvaluator:
         """Loss, objective, penalty, terms, failed seeds and the gradient at ``theta``."""
         t0 = time.perf_counter()
         seeds = self.train_seeds
-        try:
-            held = self._lap(self.setup_at(theta), seeds)  # the fixed point at θ
-        except (LapTimeNotConverged, InputError):
+
+        def failed():
             nan = float("nan")
             g = {n: jnp.full_like(jnp.asarray(v, float), jnp.nan) for n, v in theta.items()}
             self.t_vg.append(time.perf_counter() - t0)
             return nan, nan, nan, {}, int(seeds.size), g
+
+        held = None
+        if not self.axle:  # the point-mass lap: its fixed point at θ, held under the gradient
+            try:
+                held = self._lap(self.setup_at(theta), seeds)
+            except (LapTimeNotConverged, InputError):
+                return failed()
 
         def loss(th):
             s = self.setup_at(th)
@@ -118,7 +136,10 @@ class LapTimeEvaluator:
             pen = penalty(s, self.limits)
             return j + pen, (j, pen)
 
-        (loss_v, (j, pen)), g = jax.value_and_grad(loss, has_aux=True)(theta)
+        try:
+            (loss_v, (j, pen)), g = jax.value_and_grad(loss, has_aux=True)(theta)
+        except (LapTimeNotConverged, InputError):  # the fixed point or its adjoint solve
+            return failed()
         jax.block_until_ready(g)
         self.t_vg.append(time.perf_counter() - t0)
         return float(loss_v), float(j), float(pen), {}, 0, g

@@ -35,7 +35,7 @@ from .._errors import InputError
 from .._io import atomic_write_text
 from .._setup import Setup
 from .._xla import jit
-from ..laptime import LapTimeConfig
+from ..laptime import AxleLapConfig, LapTimeConfig
 from ._constraints import Limits, constraint_report, penalty
 from ._laptime import OBJECTIVES, LapTimeEvaluator
 from ._objective import (
@@ -414,7 +414,7 @@ def optimize(
     resume: bool = False,
     progress: bool | None = None,
     objective: str = "grip-pitch",
-    laptime: LapTimeConfig | None = None,
+    laptime: LapTimeConfig | AxleLapConfig | None = None,
 ) -> OptimizeResult:
     """Tune the free parameters of ``setup`` for grip and pitch (or for lap time), subject to
     the constraints.
@@ -436,7 +436,8 @@ def optimize(
             :mod:`hics_jax.optimize._laptime`; ``problem`` and ``weights`` are then unused).
         laptime: the lap-time settings for ``objective="laptime"`` (track, road, fixed
             point; default :class:`~hics_jax.laptime.LapTimeConfig` at ``problem``'s master
-            seed).
+            seed). An :class:`~hics_jax.laptime.AxleLapConfig` takes the axle-limited lap,
+            differentiated through its fixed point.
 
     Returns:
         An :class:`OptimizeResult`.
@@ -594,7 +595,7 @@ def random_search(
     config: TrainConfig | None = None,
     progress: bool | None = None,
     objective: str = "grip-pitch",
-    laptime: LapTimeConfig | None = None,
+    laptime: LapTimeConfig | AxleLapConfig | None = None,
 ) -> OptimizeResult:
     """Gradient-free baseline: ``samples`` log-uniform draws inside the bounds.
 

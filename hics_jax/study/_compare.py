@@ -141,19 +141,22 @@ def compare_lap_times(
     """The paired lap-time difference ``b - a`` on the same road seeds (docs/laptime.md).
 
     Each setup's lap time comes from :func:`hics_jax.lap_time` (ride and lap at a fixed
-    point); seed ``i`` of both drives over the same road, so the difference is paired.
+    point), or from :func:`~hics_jax.laptime.axle_lap_time` (the axle-limited lap) when
+    ``config`` is an :class:`~hics_jax.laptime.AxleLapConfig`; seed ``i`` of both drives
+    over the same road, so the difference is paired.
 
     Returns:
         ``(comparison, result_a, result_b)``: the :class:`MetricComparison` of the per-seed
         lap times and the two :class:`~hics_jax.laptime.LapTimeResult` s.
     """
-    from ..laptime import lap_time
+    from ..laptime import AxleLapConfig, axle_lap_time, lap_time
 
     if not (isinstance(threshold, int | float) and 0 < threshold < 1):
         raise InputError(f"threshold: must lie in (0, 1), got {threshold!r}")
     _same_vehicle(a, b)
-    ra = lap_time(a, track, seeds, config=config)
-    rb = lap_time(b, track, seeds, config=config)
+    run = axle_lap_time if isinstance(config, AxleLapConfig) else lap_time
+    ra = run(a, track, seeds, config=config)
+    rb = run(b, track, seeds, config=config)
     xa = np.asarray(ra.lap_time_s, float)
     xb = np.asarray(rb.lap_time_s, float)
     if xa.size < 2:
