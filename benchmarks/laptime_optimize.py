@@ -21,13 +21,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _machine import machine
 
 import hics_jax as h
 from hics_jax import _stats
 from hics_jax.laptime import BS19_MU, AxleLapConfig, axle_lap_time
 from hics_jax.optimize import TrainConfig, optimize, random_search
-
-from _machine import machine
 
 HERE = Path(__file__).resolve().parent
 

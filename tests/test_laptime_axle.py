@@ -337,3 +337,15 @@ def test_axle_only_options_are_refused_elsewhere(capsys):
         rc = main(argv)
         err = capsys.readouterr().err.strip()
         assert rc == 2 and key in err and len(err.splitlines()) == 1, (argv, err)
+
+
+def test_optimize_lap_model_options_need_the_lap_time_objective(capsys):
+    from hics_jax.cli._app import main
+
+    for argv, key in ((["optimize", "bs19-passive", "--free", "k_f", "--lap-model", "axle"],
+                       "--lap-model"),
+                      (["optimize", "bs19-passive", "--free", "k_f", "--objective", "laptime",
+                        "--mu", "1.3"], "--mu")):
+        rc = main(argv)
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and key in err and len(err.splitlines()) == 1, (argv, err)

@@ -85,6 +85,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--objective", choices=("grip-pitch", "laptime"), default=None,
                    help="grip-pitch (default), or laptime: the mean ride-coupled lap time "
                         "on --track (hics laptime's), under the same limits")
+    p.add_argument("--lap-model", choices=("point-mass", "axle"), default="point-mass",
+                   help="with --objective laptime: the lap (point-mass, held-trace gradient; "
+                        "or axle: the axle-limited lap per track segment, total derivative)")
+    p.add_argument("--mu", type=positive_float("--mu"), default=None,
+                   help="with --lap-model axle: mu0 of the axle-limited lap (bs19: 1.2727)")
     p.add_argument("--method", choices=("adam", "random"), default=None,
                    help="adam (default) or the gradient-free random-search baseline")
     p.add_argument("--samples", type=positive_int("--samples"), default=None,
@@ -153,7 +158,16 @@ def run(args: argparse.Namespace) -> dict:
         from ..laptime import LapTimeConfig
 
         laptime = LapTimeConfig(track=cfg["track"], master_seed=problem.master_seed)
+        if args.lap_model == "axle":
+            from ..laptime import AxleLapConfig
+
+            laptime = AxleLapConfig(track=cfg["track"], master_seed=problem.master_seed,
+                                    mu=args.mu, segment_mean=True, max_iterations=20)
+        elif args.mu is not None:
+            raise InputError("--mu: only with --lap-model axle")
         scenarios = ()
+    elif args.lap_model != "point-mass" or args.mu is not None:
+        raise InputError("--lap-model, --mu: only with --objective laptime")
     common = dict(problem=problem, weights=weights, limits=limits,
                   bounds=cfg["bounds"], config=train, progress=progress,
                   objective=objective, laptime=laptime)
@@ -165,7 +179,7 @@ def run(args: argparse.Namespace) -> dict:
                                 seed=int(cfg["search_seed"]), **common)
     except InputError as err:
         raise as_flags(err, "resume", "checkpoint", "samples", "free") from None
-    payload = _payload(setup, cfg, res, problem, train, weights, scenarios, t0)
+    payload = _payload(args, setup, cfg, res, problem, train, weights, scenarios, t0)
     _write_outputs(args, cfg, setup, res, payload)
     sys.stderr.flush()
     return payload
@@ -198,7 +212,8 @@ def _checked(args: argparse.Namespace, cfg: dict, model: str):
     return free
 
 
-def _payload(setup, cfg: dict, res, problem, train, weights, scenarios, t0: float) -> dict:
+def _payload(args, setup, cfg: dict, res, problem, train, weights, scenarios,
+             t0: float) -> dict:
     """The command's JSON object: the run's settings, then the result's own record."""
     import time
 
@@ -209,6 +224,7 @@ def _payload(setup, cfg: dict, res, problem, train, weights, scenarios, t0: floa
         "model": setup.model,
         "method": cfg["method"],
         "objective_kind": objective,
+        **({"lap_model": args.lap_model} if objective == "laptime" else {}),
         "scenario": "lap time" if objective == "laptime" else cfg["scenario"],
         "scenario_detail": ([{"track": cfg["track"]}] if objective == "laptime"
                             else [s.describe() for s in scenarios]),
