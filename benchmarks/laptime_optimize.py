@@ -24,16 +24,18 @@ import numpy as np
 from _machine import machine
 
 import hics_jax as h
-from hics_jax import _stats
 from hics_jax.laptime import BS19_MU, AxleLapConfig, axle_lap_time
 from hics_jax.optimize import TrainConfig, optimize, random_search
+from hics_jax.study import paired as paired_comparison
 
 HERE = Path(__file__).resolve().parent
 
 
 def paired(base: np.ndarray, cand: np.ndarray) -> dict:
-    d = _stats.summarize(cand - base)
-    return {"mean_s": d["mean"], "ci95_s": d["ci95"], "per_seed_s": (cand - base).tolist()}
+    """``cand - base`` seed by seed, its mean and Student-t 95% interval."""
+    d = paired_comparison("lap_time_s", base, cand).as_json()
+    return {"mean_s": d["diff_mean"], "ci95_s": d["diff_ci95"],
+            "per_seed_s": (cand - base).tolist()}
 
 
 def main() -> None:
