@@ -260,7 +260,7 @@ def main() -> None:
     p.add_argument("--points", type=int, default=11)
     p.add_argument("--axle-only", action="store_true", help="fixed-point: skip the point mass")
     p.add_argument("--memory", type=int, default=6, help="fixed-point: Anderson's memory")
-    p.add_argument("--relaxation", type=float, default=0.5, help="fixed-point: its mixing")
+    p.add_argument("--relaxation", type=float, default=1.0, help="fixed-point: its mixing")
     p.add_argument("--segment-mean", action="store_true",
                    help="the axle coupling's grip change per track segment (its mean)")
     p.add_argument("--warp-matched", action="store_true",

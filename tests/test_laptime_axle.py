@@ -236,22 +236,66 @@ def test_wheel_grip_is_pacejkas_and_sums_to_the_axle_grip():
 
 
 @pytest.mark.slow
-def test_segment_mean_coupling_finds_the_his_fixed_point_on_the_short_track(tmp_path):
+def test_segment_mean_coupling_finds_the_his_fixed_point_and_pairs_the_cars(tmp_path):
     """With the ride's grip change fed back per track segment, bs19-his's fixed point is
     found at 1e-6 s on the 70 m track (per mesh interval its laps wander over 6.93-7.00 s),
-    and the ride costs time; each per-seed input is constant over a segment."""
-    from hics_jax.laptime import AxleLapConfig, axle_lap_time
+    and the ride costs time; each per-seed input is constant over a segment. Paired with
+    bs19-passive (``compare_lap_times`` on the axle lap), each car keeps its own base lap
+    (the HIS's pinned LLTD costs it time) and the difference is the mean of the per-seed
+    differences."""
+    from hics_jax.laptime import AxleLapConfig
+    from hics_jax.study import compare_lap_times
 
     hics_jax.enable_x64()
     path, s = _short_track_and_calibrated(tmp_path, "bs19-his")
+    _, passive = _short_track_and_calibrated(tmp_path, "bs19-passive")
     cfg = AxleLapConfig(tol=1e-6, max_iterations=14, segment_mean=True)
-    r = axle_lap_time(s, str(path), 2, config=cfg)
+    comp, rp, r = compare_lap_times(passive, s, 2, track=str(path), config=cfg)
     assert r.residual_s < 1e-6 and r.iterations <= 14
     assert float(np.mean(np.asarray(r.lap_time_s))) > r.base_lap_time_s + 0.01
     x = np.asarray(r.x)
     mid = 0.5 * (r.s_m[1:] + r.s_m[:-1])
     first = mid < 30.0  # the first segment, a 30 m straight
     assert np.ptp(x[:, first], axis=1).max() < 1e-12
+    a, b = np.asarray(rp.lap_time_s), np.asarray(r.lap_time_s)
+    assert comp.diff.estimate == pytest.approx(float(np.mean(b - a)), abs=1e-12)
+    assert r.base_lap_time_s > rp.base_lap_time_s + 1e-3
+    assert np.all(a > rp.base_lap_time_s) and rp.residual_s < 1e-6
+
+
+def test_cli_compare_lap_time_passes_the_axle_lap_config(monkeypatch, capsys):
+    """``hics compare --metric lap_time --model axle --mu M --segment-mean`` hands
+    ``compare_lap_times`` an ``AxleLapConfig`` with those settings and reports the model
+    (the laps themselves are the slow test above)."""
+    import json
+
+    import hics_jax.study as study
+    from hics_jax.cli._app import main
+    from hics_jax.laptime import AxleLapConfig
+
+    seen = {}
+
+    class Lap:
+        def __init__(self, x):
+            self.lap_time_s, self.base_lap_time_s = np.asarray(x), 19.6
+            self.breakdown_s, self.params, self.iterations = {}, {}, 5
+
+    def fake(a, b, seeds, *, track, threshold, config):
+        seen["config"] = config
+        from hics_jax.study import paired
+
+        la, lb = Lap([20.0, 20.1]), Lap([20.2, 20.25])
+        return paired("lap_time_s", la.lap_time_s, lb.lap_time_s, threshold), la, lb
+
+    monkeypatch.setattr(study, "compare_lap_times", fake)
+    rc = main(["compare", "bs19-passive", "bs19-his", "--metric", "lap_time", "--model",
+               "axle", "--mu", "1.2727", "--segment-mean", "--seeds", "2", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    cfg = seen["config"]
+    assert rc == 0 and out["model"] == "axle"
+    assert isinstance(cfg, AxleLapConfig) and cfg.mu == 1.2727 and cfg.segment_mean
+    assert cfg.tol == 1e-6 and cfg.max_iterations == 20
+    assert out["metrics"]["lap_time"]["diff_mean"] == pytest.approx(0.175)
 
 
 @pytest.mark.slow
@@ -300,31 +344,6 @@ def test_a_setup_without_static_equilibrium_is_refused_naming_the_mode():
         lltd_curve(s, "k_r", [1.0, 0.01])
     with pytest.raises(InputError, match="no static equilibrium in roll"):
         axle_lap_time(soft, "fs-paper", 2)
-
-
-@pytest.mark.slow
-def test_cli_compare_lap_time_on_the_axle_lap_is_paired(tmp_path, capsys):
-    """``hics compare A B --metric lap_time --model axle --segment-mean`` gives each car its
-    own base lap (their LLTDs differ) and the paired difference of their converged laps,
-    equal to the mean of the per-seed differences it reports."""
-    import json
-
-    from hics_jax.cli._app import main
-
-    path = tmp_path / "short.toml"
-    path.write_text(SHORT)
-    rc = main(["compare", "bs19-passive", "bs19-his", "--metric", "lap_time", "--model",
-               "axle", "--mu", str(BS19_MU), "--segment-mean", "--track", str(path),
-               "--seeds", "2", "--json"])
-    out = json.loads(capsys.readouterr().out)
-    assert rc == 0 and out["model"] == "axle"
-    m = out["metrics"]["lap_time"]
-    a, b = (np.asarray(out["per_seed"]["lap_time"][k]) for k in ("a", "b"))
-    assert m["diff_mean"] == pytest.approx(float(np.mean(b - a)), abs=1e-12)
-    base = out["base_lap_time_s"]
-    assert base["b"] > base["a"] + 1e-3  # the HIS's pinned LLTD of 0.484 costs base lap
-    assert np.all(a > base["a"]) and np.all(b > base["b"])  # the ride costs both time
-    assert 1 <= out["iterations"]["a"] <= 20 and 1 <= out["iterations"]["b"] <= 20
 
 
 def test_axle_only_options_are_refused_elsewhere(capsys):

@@ -232,7 +232,38 @@ def lap_compare_axle_losses() -> str:
     return "\n".join(lines)
 
 
+ANDERSON_RESULTS = ROOT / "benchmarks" / "results" / "laptime_axle_anderson_mixing.json"
+
+
+def lap_anderson() -> str:
+    """Ride Monte Carlos to the axle lap's fixed point per car, coupling and Anderson
+    setting, from the results file of ``python benchmarks/laptime_anderson.py``."""
+    import json
+
+    rows = json.loads(ANDERSON_RESULTS.read_text())["rows"]
+    settings = sorted({(r["memory"], r["relaxation"]) for r in rows},
+                      key=lambda mb: (mb[1], -mb[0]))
+    cars = list(dict.fromkeys(r["car"] for r in rows))
+    by = {(r["car"], r["coupling"], r["memory"], r["relaxation"]): r for r in rows}
+
+    def cell(r):
+        if r is None:
+            return "–"
+        return f"{r['iterations']}" if r["converged"] else "not in 20"
+
+    head = [f"{c}, m {m}, β {b:g}" for c in ("segment", "interval") for m, b in settings]
+    lines = ["| car | " + " | ".join(head).replace("segment,", "per segment,")
+             .replace("interval,", "per interval,") + " |",
+             "|---|" + "---|" * len(head)]
+    for car in cars:
+        lines.append(f"| {car} | " + " | ".join(
+            cell(by.get((car, c, m, b))) for c in ("segment", "interval")
+            for m, b in settings) + " |")
+    return "\n".join(lines)
+
+
 RENDERERS: dict[str, Callable[[], str]] = {
+    "lap-anderson": lap_anderson,
     "lap-compare-axle": lap_compare_axle,
     "lap-compare-axle-losses": lap_compare_axle_losses,
     "modes": modes_table,

@@ -116,7 +116,7 @@ class AxleLapConfig:
     tol: float = 1e-6
     max_iterations: int = 12
     memory: int = 6
-    relaxation: float = 0.5
+    relaxation: float = 1.0
     adjoint_tol: float = 1e-6
     adjoint_max_steps: int = 40
     average_time: float = 0.1
