@@ -29,10 +29,11 @@ sys.path.insert(0, str(HERE))
 MAINTAINED = ("_problem.py", "_machine.py", "default_race.py", "peers_equal_accuracy.py",
               "default_scaling.py", "grad_adjoints.py", "compile_cost.py", "cli_second_call.py",
               "gpu.py", "setups_batched.py", "sensitivity_wall.py", "laptime_lltd.py",
-              "laptime_fixed_point.py", "test_smoke.py")
+              "laptime_fixed_point.py", "laptime_compare.py", "laptime_anderson.py",
+              "laptime_optimize.py", "test_smoke.py")
 # The public surface a benchmark may use: these packages' ``__init__`` names.
 PUBLIC = {"hics_jax", "hics_jax.engine", "hics_jax.models", "hics_jax.inputs", "hics_jax.laptime",
-          "hics_jax.study"}
+          "hics_jax.study", "hics_jax.optimize"}
 
 
 def _is_private(name: str) -> bool:
@@ -98,12 +99,12 @@ def private_uses(source: str, strings: bool = True) -> list[str]:
 def test_the_check_finds_private_names():
     bad = ("from hics_jax.engine import _simulate as S\n"
            "from hics_jax.engine._accuracy import whole_step\n"
-           "import hics_jax as h\nfrom hics_jax import engine as E, optimize\n"
+           "import hics_jax as h\nfrom hics_jax import engine as E, cli\n"
            "h.engine._core\nE._road_key\n"
            "ONE = 'from hics_jax.models._damper import damper_force'\n")
     assert private_uses(bad) == [
         "from hics_jax.engine import _simulate", "from hics_jax.engine._accuracy",
-        "from hics_jax import optimize", "h.engine._core", "E._road_key",
+        "from hics_jax import cli", "h.engine._core", "E._road_key",
         "from hics_jax.models._damper"]
     ok = "import hics_jax as h\nfrom hics_jax.engine import Executor, whole_step\nh.__version__\n"
     assert private_uses(ok) == []

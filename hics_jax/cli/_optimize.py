@@ -161,8 +161,10 @@ def run(args: argparse.Namespace) -> dict:
         if args.lap_model == "axle":
             from ..laptime import AxleLapConfig
 
+            # an adjoint to 1e-3 is ample for a descent direction, and a third of the cost
             laptime = AxleLapConfig(track=cfg["track"], master_seed=problem.master_seed,
-                                    mu=args.mu, segment_mean=True, max_iterations=20)
+                                    mu=args.mu, segment_mean=True, max_iterations=20,
+                                    adjoint_tol=1e-3)
         elif args.mu is not None:
             raise InputError("--mu: only with --lap-model axle")
         scenarios = ()
