@@ -43,7 +43,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", choices=("point-mass", "axle"), default="point-mass",
                    help="point-mass: the default coupled lap; axle: the axle-limited, "
                         "power-limited lap with Anderson acceleration and the implicit "
-                        "derivative (docs/laptime.md, in progress)")
+                        "derivative (docs/laptime.md)")
     p.add_argument("--mu", type=positive_float("--mu"), default=None,
                    help="with --model axle: mu0 of the axle-limited lap (bs19: 1.2727)")
     p.add_argument("--segment-mean", action="store_true",
