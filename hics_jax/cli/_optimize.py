@@ -155,18 +155,17 @@ def run(args: argparse.Namespace) -> dict:
     objective = cfg["objective"]
     laptime = None
     if objective == "laptime":
-        from ..laptime import LapTimeConfig
+        from ..laptime import AxleLapConfig, LapTimeConfig
 
-        laptime = LapTimeConfig(track=cfg["track"], master_seed=problem.master_seed)
         if args.lap_model == "axle":
-            from ..laptime import AxleLapConfig
-
             # an adjoint to 1e-3 is ample for a descent direction, and a third of the cost
             laptime = AxleLapConfig(track=cfg["track"], master_seed=problem.master_seed,
                                     mu=args.mu, segment_mean=True, max_iterations=20,
                                     adjoint_tol=1e-3)
         elif args.mu is not None:
             raise InputError("--mu: only with --lap-model axle")
+        else:
+            laptime = LapTimeConfig(track=cfg["track"], master_seed=problem.master_seed)
         scenarios = ()
     elif args.lap_model != "point-mass" or args.mu is not None:
         raise InputError("--lap-model, --mu: only with --objective laptime")

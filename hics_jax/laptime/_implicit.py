@@ -370,11 +370,6 @@ def _fmap_only(x, diff, static, params, prob):
     return _fmap(x, eqx.combine(diff, static), params, prob)[0]
 
 
-@eqx.filter_jit
-def _fmap_vjp_fwd(x, diff, static, params, prob):
-    return jax.vjp(lambda xx, dd: _fmap_only(xx, dd, static, params, prob), x, diff)
-
-
 def _adjoint(x_star, diff, static, params, prob: _Problem, g, rtol: float, max_steps: int,
              throw: bool):
     """``(∂F/∂θ)ᵀ λ`` with ``(I − ∂F/∂x)ᵀ λ = g`` at the fixed point (lineax GMRES, one
@@ -747,14 +742,14 @@ def axle_lap_time(
         # or with the trace held
         params_t = _params(setup_d, cfg) if cfg.params is None else params
         car_t = LapCar.from_setup(setup_d, params_t)
+        # jitted, so that under jax.grad each is one cached program, not a fresh trace
         if hold is not None:
-            r_t = _ride_held(prob, setup_d, params_t, car_t, hold.trace)
+            r_t = _ride_held_jit(prob, setup_d, params_t, car_t, hold.trace)
+            per_seed = _per_seed_laps(car_t, mesh, *_lap_inputs(r_t))
         else:
             diff, static = eqx.partition(setup_d, eqx.is_inexact_array)
             x_use = _implicit(diff, static, params_t, prob, x_star, cfg)
-            r_t = None
-        per_seed = (_laps_on_jit(prob, setup_d, params_t, x_use, car_t) if r_t is None
-                    else _per_seed_laps(car_t, mesh, *_lap_inputs(r_t)))
+            per_seed = _laps_on_jit(prob, setup_d, params_t, x_use, car_t)
     else:
         per_seed = _per_seed_laps(car, mesh, *_lap_inputs(r))
     trace = (hold.trace if hold is not None else
