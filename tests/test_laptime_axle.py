@@ -4,6 +4,7 @@ takes from the ride model, its calibration, live power and balance limits, bad i
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -121,24 +122,8 @@ def test_power_and_drive_share_out_of_range_are_refused_before_any_ride():
             lap_time(bad, "fs-paper", 2)
 
 
-SHORT = """
-name = "short-axle"
-start = "standing"
-
-[[segment]]
-type = "straight"
-length = "30 m"
-
-[[segment]]
-type = "arc"
-radius = "12 m"
-length = "25 m"
-direction = "left"
-
-[[segment]]
-type = "straight"
-length = "15 m"
-"""
+# The 70 m test track: a standing start, a straight, one left-hand arc and a straight.
+SHORT = (Path(__file__).parent / "data" / "short-axle.toml").read_text()
 
 
 @pytest.mark.slow
@@ -212,6 +197,38 @@ def test_converged_axle_lap_is_smooth_in_k_f_on_the_short_track(tmp_path):
     dev = np.asarray(laps) - np.polyval(np.polyfit(e, laps, 3), e)
     assert np.max(np.abs(dev)) < 3e-4, (laps, dev)
     assert np.ptp(laps) > 10 * np.max(np.abs(dev)), (laps, dev)
+
+
+# Its own xdist group: the adjoint's compile is the suite's longest single build, so it runs
+# beside this module's other tests rather than after them on one worker.
+@pytest.mark.slow
+@pytest.mark.xdist_group("laptime-axle-gradient")
+def test_total_derivative_matches_central_differences_in_k_f_on_the_short_track(tmp_path):
+    """``jax.grad`` of the converged mean lap through the fixed point (the implicit function
+    theorem's adjoint; bs19-passive, ``k_f``, 2 seeds, 1e-6 s, coupled per mesh interval,
+    the step and grids held from the baseline) against central differences of the converged
+    lap at ±1% and ±0.25%: within 5% at both, and closer at the finer step (the lap is
+    curved in ``k_f``: the ±1% difference carries its truncation error)."""
+    from hics_jax.laptime import AxleLapConfig, axle_lap_time
+
+    hics_jax.enable_x64()
+    path, s = _short_track_and_calibrated(tmp_path, "bs19-passive")
+    cfg = AxleLapConfig(tol=1e-6, max_iterations=25).with_held_grids(s, str(path))
+    v0 = float(s.suspension.k_f)
+
+    def mean_lap(v):
+        return jnp.mean(axle_lap_time(_with_traced(s, "k_f", v), str(path), 2,
+                                      config=cfg).lap_time_s)
+
+    g = float(jax.grad(mean_lap)(jnp.asarray(v0)))
+    errors = []
+    for step in (0.01, 0.0025):
+        dv = step * v0
+        cd = (float(mean_lap(jnp.asarray(v0 + dv))) - float(mean_lap(jnp.asarray(v0 - dv)))) \
+            / (2 * dv)
+        errors.append(abs(g / cd - 1.0))
+        assert g == pytest.approx(cd, rel=0.05), (step, g, cd)
+    assert errors[1] < min(errors[0], 0.01), errors
 
 
 def test_wheel_grip_is_pacejkas_and_sums_to_the_axle_grip():
