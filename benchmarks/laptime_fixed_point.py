@@ -6,7 +6,7 @@ lap time is smooth in the setup and its gradient points the right way.
         [--model point-mass|axle] [--points 11] [--warp-matched] [--held-only]
         [--save-dt S] [--step-divisor N] [--tyre-width W]
     python benchmarks/laptime_fixed_point.py gradient [--setup bs19-passive] [--param k_f]
-        [--track T]
+        [--track T] [--steps 0.01,0.0025]
     python benchmarks/laptime_fixed_point.py jacobian [--setup bs19-his] [--track T]
         [--seeds 2] [--krylov 10]
 
@@ -16,9 +16,9 @@ tolerance of 1e-6 s: iterations, lap times, converged or not. ``scan``: the poin
 ``--model axle``) coupling's converged lap at 11 points over ±5% of ``--param``, converged
 and with the trace held, against a cubic fit (the departures); its options isolate where
 held-trace bumps come from (the ride's step, its saved-output rate, the contact law's width,
-the seed count, a HIS's warp damper). ``gradient``: ``jax.grad`` of
-the axle-limited coupled mean lap time (implicit function theorem) and with the trace held,
-against central differences of the converged lap at steps of 1% and 0.25%. Each prints one
+the seed count, a HIS's warp damper). ``gradient``: ``jax.grad`` of the axle-limited coupled
+mean lap time (implicit function theorem) and with the trace held, against central
+differences of the converged lap at steps of 1% and 0.25% (``--steps``). Each prints one
 JSON object. ``jacobian``: the axle coupling's map ``F`` after two plain iterations: its
 Jacobian-vector product (forward mode) against central differences of ``F`` at three steps
 (how far ``F`` is linear), and Ritz values of ``∂F/∂x`` from a Krylov sequence (a spectral
@@ -186,7 +186,7 @@ def gradient(args) -> dict:
     t_grad = time.perf_counter() - t0
     g_held = float(jax.grad(lambda v: mean_lap(v, base))(jnp.asarray(v0)))
     fd = {}
-    for step in (0.01, 0.0025):
+    for step in args.steps:
         dv = step * v0
         fd[str(step)] = (float(mean_lap(v0 + dv)) - float(mean_lap(v0 - dv))) / (2 * dv)
     return {"param": args.param, "value": v0, "hold_grids": bool(args.hold_grids),
@@ -274,6 +274,9 @@ def main() -> None:
     p.add_argument("--tyre-width", type=float, default=None,
                    help="scan: the smooth contact law's width w, N (default: the setup's)")
     p.add_argument("--krylov", type=int, default=10, help="jacobian: Krylov vectors")
+    p.add_argument("--steps", type=lambda s: tuple(float(x) for x in s.split(",")),
+                   default=(0.01, 0.0025),
+                   help="gradient: the central differences' relative steps (0.01,0.0025)")
     p.add_argument("--hold-grids", action="store_true",
                    help="gradient: hold the lap's grids and the ride window from the baseline")
     args = p.parse_args()
