@@ -166,8 +166,11 @@ def test_random_search_counts_and_never_picks_a_diverging_draw(passive):
     # k_f up to 1e16 N/m: with search seed 0 one of the three draws fails on every training
     # seed. It must be counted, and it must not win with the 0 that an all-failed mean used
     # to give.
-    r = random_search(passive, ("k_f",), samples=3, problem=PROBLEM, config=TrainConfig(**SMALL),
-                      bounds={"k_f": (7000.0, 1e16)}, seed=0, progress=False)
+    # The failed draw warns, naming the setup and how many seeds failed.
+    with pytest.warns(RuntimeWarning, match=r"bs19-passive: 2 of 2 seeds failed"):
+        r = random_search(passive, ("k_f",), samples=3, problem=PROBLEM,
+                          config=TrainConfig(**SMALL), bounds={"k_f": (7000.0, 1e16)}, seed=0,
+                          progress=False)
     failed = [e["step"] for e in r.history if not np.isfinite(e["objective"])]
     assert len(failed) == 1
     assert r.n_failed_seeds == SMALL["n_train"]
