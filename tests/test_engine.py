@@ -630,10 +630,38 @@ def test_large_chunk_on_two_devices_does_not_deadlock():
     assert run_python(code, env=env, timeout=240).split() == ["2", "True"]
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batched_calls_cover_every_setup_once_and_cost_no_more_than_either_extreme(threads):
+    # The cut of a batched group into calls (engine/_executor.py): every member once, in
+    # calls of an allowed width, each call its members' longest first, and (one thread) no
+    # dearer by its own cost model than one call of all or every setup alone.
+    from hics_jax.engine._executor import CALL_OVERHEAD_LANES, batched_calls, call_widths
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n, lanes, seeds = int(rng.integers(1, 40)), int(rng.choice([2, 8, 32])), 12
+        steps = list(rng.choice([31_000, 31_000, 62_000, 25_000, 124_000], n).astype(float))
+        calls = batched_calls(steps, seeds, lanes, threads)
+        assert sorted(j for c in calls for j in c) == list(range(n))
+        widths = call_widths(lanes)
+        assert all(len(c) <= lanes for c in calls)
+
+        def cost(c):
+            return max(steps[j] for j in c) * (
+                CALL_OVERHEAD_LANES + next(w for w in widths if w >= len(c)) * seeds)
+        assert all(steps[c[0]] == max(steps[j] for j in c) for c in calls)
+        if threads == 1:
+            total = sum(map(cost, calls))
+            assert total <= sum(cost([j]) for j in range(n)) + 1e-6
+            if n <= lanes:
+                assert total <= cost(list(range(n))) + 1e-6
+
+
 @pytest.mark.slow
 def test_setups_batched_with_seeds_equal_their_separate_runs():
-    # S setups x N seeds as one batch (the pilots in lockstep, each chunk one call over S x N
-    # lanes, a padded lane among them: 3 setups in a call of 4) against each run alone.
+    # S setups x N seeds as one batch (the pilots in lockstep, each chunk cut into calls over
+    # setups x N lanes, a padded lane among them: 3 setups in a call of 4 on one thread;
+    # on two, calls side by side) against each run alone.
     from hics_jax.engine import simulate_setups
 
     base = h.load_setup("bs19-his")
@@ -643,22 +671,24 @@ def test_setups_batched_with_seeds_equal_their_separate_runs():
     # Seeds 5 and 6 lift wheels for longer than the pilot's (the test of the seed check
     # above): their checks then go in lockstep too, each round one batch of setups.
     sc, seeds = SHORT, np.array([0, 1, 5, 6])
-    batched = simulate_setups(setups, sc, seeds, batch_setups=True, devices=1, progress=False)
-    checked = 0
-    for setup, got in zip(setups, batched, strict=True):
-        alone = h.simulate(setup, sc, seeds, devices=1, progress=False)
-        assert got.ok.all() and got.step.keys() == alone.step.keys()
-        for key, want in alone.step.items():  # the bounds and exposures to rounding
-            assert got.step[key] == (want if isinstance(want, str)
-                                     else pytest.approx(want, rel=1e-9)), key
-        np.testing.assert_array_equal(got.num_steps, alone.num_steps)
-        checked += got.step["seeds_refined"]
-        for name, want in alone.metrics.items():
-            rel = np.abs(got.metrics[name] - want) / np.maximum(np.abs(want), 1e-300)
-            # A time-at-a-kink metric (a wheel lifted, a load's minimum) moves with the
-            # rounding of the instant it crosses: 1.3e-11 seen; every RMS/std to 1e-12.
-            bar = 1e-12 if name in INTEGRALS else 1e-10
-            assert rel.max() <= bar, (name, rel.max())
-    assert checked >= 2  # the lockstep check refined seeds, and as the runs alone did
+    alone = [h.simulate(setup, sc, seeds, devices=1, progress=False) for setup in setups]
+    for workers in (1, 2):
+        batched = simulate_setups(setups, sc, seeds, batch_setups=True, devices=1,
+                                  workers=workers, progress=False)
+        checked = 0
+        for got, want_run in zip(batched, alone, strict=True):
+            assert got.ok.all() and got.step.keys() == want_run.step.keys()
+            for key, want in want_run.step.items():  # the bounds and exposures to rounding
+                assert got.step[key] == (want if isinstance(want, str)
+                                         else pytest.approx(want, rel=1e-9)), key
+            np.testing.assert_array_equal(got.num_steps, want_run.num_steps)
+            checked += got.step["seeds_refined"]
+            for name, want in want_run.metrics.items():
+                rel = np.abs(got.metrics[name] - want) / np.maximum(np.abs(want), 1e-300)
+                # A time-at-a-kink metric (a wheel lifted, a load's minimum) moves with the
+                # rounding of the instant it crosses: 1.3e-11 seen; every RMS/std to 1e-12.
+                bar = 1e-12 if name in INTEGRALS else 1e-10
+                assert rel.max() <= bar, (workers, name, rel.max())
+        assert checked >= 2  # the lockstep check refined seeds, and as the runs alone did
     # the setups differ, so the batch did not return one setup's numbers for all
     assert len({float(r.metrics["roll_rms"][0]) for r in batched}) == 3

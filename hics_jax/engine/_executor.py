@@ -175,40 +175,154 @@ def _setups_key(job: Job):
     return (solve_key(cfg), road_key(cfg), step is None, tree, shapes)
 
 
-def solve_jobs(jobs, roads, n_dev: int, lanes: int) -> list:
+# A batched call's cost per step, in lanes: its own, plus about this many of work that does not
+# grow with them (the loop's control and the step's launches). Measured on the HIS's lap with
+# RK4: 1.6 us a lane-step at 4 lanes, 0.8 at 128, so about 4 lanes' worth.
+CALL_OVERHEAD_LANES = 4
+
+
+def call_widths(lanes: int) -> tuple[int, ...]:
+    """The setup lanes a batched call may have, in a group that may take up to ``lanes``:
+    powers of four and ``lanes`` itself, so that a study compiles a few programs per seed
+    shape, not one per power of two.
+
+    Example:
+        >>> call_widths(32), call_widths(8), call_widths(2)
+        ((1, 4, 16, 32), (1, 4, 8), (1, 2))
+    """
+    widths, w = set(), 1
+    while w < lanes:
+        widths.add(w)
+        w *= 4
+    return tuple(sorted(widths | {lanes}))
+
+
+def _width(size: int, widths) -> int:
+    return next(w for w in widths if w >= size)
+
+
+def batched_calls(n_steps, seeds: int, lanes: int, threads: int = 1) -> list[list[int]]:
+    """The members of one batched group, by their step counts ``n_steps``, split into calls.
+
+    A batched call runs to its longest member's step count, over :func:`call_widths` setup
+    lanes (its last ones repeats), each of ``seeds`` seeds, at a cost per step of its lanes
+    plus :data:`CALL_OVERHEAD_LANES`. Sorted by step count and cut where that costs least, a
+    group whose steps differ does not pay its finest member's steps on every lane, nor a
+    round of a few setups the lanes of many. With ``threads`` > 1, a call is split further
+    while that shortens the longest thread's share (the calls run side by side, the longest
+    first). Each call is a list of member positions.
+
+    Example:
+        >>> [len(c) for c in batched_calls([100] * 20, 4, 32)]  # one step: 4 + 16, not 32
+        [4, 16]
+        >>> batched_calls([300, 100, 100, 300], 12, 2)  # the finest apart
+        [[0, 3], [1, 2]]
+        >>> [len(c) for c in batched_calls([100] * 16, 12, 32, threads=2)]
+        [4, 4, 4, 4]
+    """
+    widths = call_widths(lanes)
+    order = sorted(range(len(n_steps)), key=lambda j: (-n_steps[j], j))
+
+    def cost(call):  # its longest member first
+        return n_steps[call[0]] * (CALL_OVERHEAD_LANES + _width(len(call), widths) * seeds)
+
+    n = len(order)
+    best, cut = [0.0] + [math.inf] * n, [0] * (n + 1)
+    for end in range(1, n + 1):
+        for start in range(max(0, end - lanes), end):
+            c = best[start] + cost(order[start:end])
+            if c < best[end]:
+                best[end], cut[end] = c, start
+    calls, end = [], n
+    while end > 0:
+        calls.append(order[cut[end]:end])
+        end = cut[end]
+    calls.reverse()
+
+    def longest_share(calls):  # the calls dealt out longest first, each to the idlest thread
+        load = [0.0] * threads
+        for c in sorted(map(cost, calls), reverse=True):
+            load[load.index(min(load))] += c
+        return max(load)
+
+    while threads > 1:
+        big = max(calls, key=lambda c: (len(c) > 1, cost(c)))
+        if len(big) < 2:
+            break
+        w = max(x for x in widths if x < _width(len(big), widths))
+        split = [c for c in calls if c is not big] + [big[i:i + w] for i in range(0, len(big), w)]
+        if longest_share(split) >= longest_share(calls):
+            break
+        calls = sorted(split, key=lambda c: order.index(c[0]))
+    return calls
+
+
+def _step_count(job: Job) -> float:
+    """The steps a job's run takes (its duration over its step; the configuration's own
+    fixed step where the job has none)."""
+    step = job.step if job.step is not None else job.config.solver.dt
+    return math.inf if step is None else float(job.config.duration) / float(step)
+
+
+def solve_jobs(jobs, roads, n_dev: int, lanes: int, threads: int = 1) -> list:
     """Every job on one chunk's roads: jobs of one :func:`_setups_key` in batched calls of
-    ``lanes`` setups each, the last padded with repeats (one compiled shape however many
-    setups a round or a group has), a job alone in its own run's program."""
+    up to ``lanes`` setups each (:func:`batched_calls`; a call's lanes padded to one of
+    :func:`call_widths` with repeats, so that a few more or fewer setups share its compiled
+    program), a job
+    alone in its own run's program. With ``threads`` > 1 (one device), the calls run side by
+    side, one a thread: a CPU loop keeps one core busy. Each job's numbers are its own run's
+    (to rounding where batched), however its calls are cut or scheduled."""
     groups: dict = {}
     for j, job in enumerate(jobs):
         key = _setups_key(job)
         key = ("alone", j) if key is None else (*key, id(roads[j]))
         groups.setdefault(key, []).append(j)
-    outs = [None] * len(jobs)
+    calls = []
     for key, members in groups.items():
         if key[0] == "alone" or len(members) == 1 or lanes == 1:
-            for j in members:
-                setup, man, cfg, step = jobs[j]
-                outs[j] = compiled_chunk(cfg, n_dev)(
-                    setup, man, roads[j], None if step is None else jnp.asarray(step, man.v.dtype))
+            calls += [[j] for j in members]
             continue
-        for start in range(0, len(members), lanes):
-            part = members[start:start + lanes]
-            batch = [jobs[j] for j in part]
-            batch += [batch[-1]] * (lanes - len(batch))
-            cfg = batch[0].config
-            dtype = batch[0].trace.v.dtype
-            setups = _stack([b.setup for b in batch])
-            traces = _stack([pad_trace(b.trace, bucket(b.trace.n_points)) for b in batch])
-            steps = (None if batch[0].step is None
-                     else jnp.asarray([b.step for b in batch], dtype))
-            durations = jnp.asarray([b.config.duration for b in batch], dtype)
-            out = solve_setups(solve_key(cfg), n_dev, setups, traces, roads[part[0]], steps,
-                               durations)
-            if n_dev > 1:  # split on the host: slicing sharded arrays is a collective program
-                out = jax.device_get(out)
-            for i, j in enumerate(part):
-                outs[j] = jax.tree_util.tree_map(lambda a, i=i: a[i], out)
+        seeds = jax.tree_util.tree_leaves(roads[members[0]])[0].shape[-1]
+        cut = batched_calls([_step_count(jobs[j]) for j in members], seeds, lanes,
+                            threads if n_dev == 1 else 1)
+        calls += [[members[m] for m in call] for call in cut]
+    outs = [None] * len(jobs)
+
+    def run(part):
+        if len(part) == 1:
+            setup, man, cfg, step = jobs[part[0]]
+            out = compiled_chunk(cfg, n_dev)(
+                setup, man, roads[part[0]], None if step is None else jnp.asarray(step, man.v.dtype))
+            outs[part[0]] = jax.block_until_ready(out) if threads > 1 else out
+            return
+        batch = [jobs[j] for j in part]
+        batch += [batch[-1]] * (_width(len(batch), call_widths(lanes)) - len(batch))
+        cfg = batch[0].config
+        dtype = batch[0].trace.v.dtype
+        setups = _stack([b.setup for b in batch])
+        traces = _stack([pad_trace(b.trace, bucket(b.trace.n_points)) for b in batch])
+        steps = (None if batch[0].step is None
+                 else jnp.asarray([b.step for b in batch], dtype))
+        durations = jnp.asarray([b.config.duration for b in batch], dtype)
+        out = solve_setups(solve_key(cfg), n_dev, setups, traces, roads[part[0]], steps,
+                           durations)
+        if n_dev > 1:  # split on the host: slicing sharded arrays is a collective program
+            out = jax.device_get(out)
+        elif threads > 1:
+            out = jax.block_until_ready(out)
+        for i, j in enumerate(part):
+            outs[j] = jax.tree_util.tree_map(lambda a, i=i: a[i], out)
+
+    if threads > 1 and n_dev == 1 and len(calls) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        # the longest calls first, so that the threads finish together
+        calls.sort(key=lambda c: -_step_count(jobs[c[0]]) * len(c))
+        with ThreadPoolExecutor(min(threads, len(calls)), thread_name_prefix="hics-call") as pool:
+            list(pool.map(run, calls))
+    else:
+        for part in calls:
+            run(part)
     return outs
 
 
@@ -261,14 +375,15 @@ def road_key(st: BatchConfig) -> BatchConfig:
     return BatchConfig(road=st.road, solver=layout, road_length=st.road_length, duration=0.0)
 
 
-def run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together, label, into=True):
+def run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together, label, into=True,
+               threads=1):
     """Solve the seeds in equal chunks of ``chunk`` seeds (the last one padded) and join
     them, with a bar.
 
     ``jobs`` are :class:`Job` s; each chunk's roads are generated once per road
     configuration and solved by every job that drives them. ``into=False`` generates every
     chunk's roads in new memory, with the generator the pilot compiled, not the one that
-    writes into the last chunk's table.
+    writes into the last chunk's table. ``threads``: as for :func:`solve_jobs`.
     """
     n_chunks = math.ceil(len(idx) / chunk)
     show = n_chunks > 3 if progress is None else progress
@@ -296,7 +411,7 @@ def run_chunks(jobs, idx, master_seed, n_dev, chunk, progress, together, label, 
                     roads[key] = compiled_roads_into(key[0], n_dev, key[1])(old, padded, ms)
             job_roads.append(roads[key])
         lanes = setup_lanes(len(jobs)) if together else 1
-        for j, out in enumerate(solve_jobs(jobs, job_roads, n_dev, lanes)):
+        for j, out in enumerate(solve_jobs(jobs, job_roads, n_dev, lanes, threads)):
             if n_dev > 1:
                 # To the host, chunk by chunk. Trimming or joining arrays sharded over devices
                 # is an SPMD program with an all-gather, whose rendezvous, on a 2-core CPU,

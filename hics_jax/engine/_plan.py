@@ -221,7 +221,7 @@ def batches_setups(batch_setups: bool | None) -> bool:
 
 
 def pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
-                    together: bool, step_cache) -> dict:
+                    together: bool, step_cache, threads: int = 1) -> dict:
     """Every run's resolved configuration and step choice: one after another, or (with
     ``together``) the pilots of all setups in lockstep (engine/_batching.py), each round of
     their ladders one batched solve."""
@@ -267,7 +267,7 @@ def pilot_together(runs, master_seed, pilot_chunk, progress, scenario_name,
         for n_dev in {r[2] for r in reqs}:
             mine = [i for i, r in enumerate(reqs) if r[2] == n_dev]
             solved = solve_jobs([reqs[i][0] for i in mine], [reqs[i][1] for i in mine],
-                                n_dev, setup_lanes(len(runs)))
+                                n_dev, setup_lanes(len(runs)), threads)
             for i, out in zip(mine, solved, strict=True):
                 outs[i] = out
         return outs
@@ -340,6 +340,8 @@ class RunLayout:
         pilot_chunk: the shape of the pilot's batch (None: the pilot's own, on one device).
         progress: the run's ``progress`` (tqdm bars on stderr).
         together: several setups run as one batch (:func:`batches_setups`).
+        threads: how many of a batched run's calls run side by side, one a thread (on a
+            CPU its cores, by the rule of :func:`side_by_side`; otherwise one).
     """
 
     seeds: np.ndarray
@@ -349,6 +351,7 @@ class RunLayout:
     pilot_chunk: int | None
     progress: bool | None
     together: bool
+    threads: int = 1
 
 
 @dataclass(frozen=True)
@@ -389,7 +392,7 @@ def plan_runs(runs, layout: RunLayout, scenario_name: str, traced: bool,
         check_linear(setup_c, cfg.solver)
     piloted = {} if traced else pilot_together(
         runs, layout.master_seed, layout.pilot_chunk, layout.progress, scenario_name,
-        layout.together, step_cache)
+        layout.together, step_cache, layout.threads)
     plans = []
     for i, (setup, setup_c, man, cfg) in enumerate(runs):
         if traced:

@@ -192,16 +192,38 @@ def _solve_together(requests, layout: RunLayout) -> list:
         groups.setdefault(("alone", r) if key is None else (*key, job.step), []).append(r)
     outs = [None] * len(requests)
     small = len(pilot_seeds(1, layout.pilot_chunk))
+    work = []  # (members, union or None): a batched group, or one request by itself
     for members in groups.values():
         union = np.unique(np.concatenate([np.asarray(requests[r][1]) for r in members]))
         chunk = small if len(union) <= small else layout.chunk
         if len(members) == 1 or len(union) > chunk or layout.devices != 1:
-            for r in members:
-                outs[r] = _solve_seeds(*requests[r][:2], layout, single=requests[r][2])
-            continue
+            work += [([r], None) for r in members]
+        else:
+            work.append((members, (union, chunk)))
+    # the groups side by side where the run's calls are (a round's checks are mostly of one
+    # setup each, at steps of their own), one thread each, their own calls then one a thread
+    threads = min(layout.threads, len(work)) if layout.devices == 1 else 1
+
+    def run(item):
+        members, batched = item
+        if batched is None:
+            r = members[0]
+            outs[r] = _solve_seeds(*requests[r][:2], layout, single=requests[r][2])
+            return
+        union, chunk = batched
         sols = run_chunks([requests[r][0] for r in members], union, layout.master_seed, 1,
-                          chunk, False, True, "", into=False)
+                          chunk, False, True, "", into=False,
+                          threads=1 if threads > 1 else layout.threads)
         for r, sol in zip(members, sols, strict=True):
             at = np.searchsorted(union, np.asarray(requests[r][1]))
             outs[r] = jax.tree_util.tree_map(lambda a, at=at: np.asarray(a)[at], sol)
+
+    if threads > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(threads, thread_name_prefix="hics-check") as pool:
+            list(pool.map(run, work))
+    else:
+        for item in work:
+            run(item)
     return outs

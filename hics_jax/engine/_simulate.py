@@ -191,6 +191,9 @@ def _solved(runs, scenario, idx, master_seed, chunk_size, n_save, devices, progr
                        progress, batches_setups(batch_setups) and len(runs) > 1)
     n_threads = side_by_side(workers, len(runs), traced, layout.together, chunk,
                              [r[3] for r in runs])
+    if layout.together and n_dev == 1:  # a batched run's calls side by side instead
+        layout = dataclasses.replace(layout, threads=side_by_side(
+            workers, len(runs), traced, False, chunk, [r[3] for r in runs]))
     if n_threads > 1:
         # each setup its own run, in a thread of its own, prepared once (the cache passed
         # down: a thread does not inherit the enclosing block's)
@@ -209,7 +212,7 @@ def _solved(runs, scenario, idx, master_seed, chunk_size, n_save, devices, progr
         layout = dataclasses.replace(layout, chunk=max(chunk, PILOT_SEEDS))
     label = setups[0].name if len(setups) == 1 else f"{len(setups)} setups"
     outs = run_chunks([p.job for p in plans], idx, master_seed, n_dev, layout.chunk, progress,
-                      layout.together, f"{label} {scenario.name}")
+                      layout.together, f"{label} {scenario.name}", threads=layout.threads)
     results = []
     checked = check_runs(plans, outs, layout)
     for setup, plan, (out, found) in zip(setups, plans, checked, strict=True):
