@@ -646,7 +646,7 @@ def test_batched_calls_cover_every_setup_once_and_cost_no_more_than_either_extre
         widths = call_widths(lanes)
         assert all(len(c) <= lanes for c in calls)
 
-        def cost(c):
+        def cost(c, steps=steps, widths=widths, seeds=seeds):
             return max(steps[j] for j in c) * (
                 CALL_OVERHEAD_LANES + next(w for w in widths if w >= len(c)) * seeds)
         assert all(steps[c[0]] == max(steps[j] for j in c) for c in calls)

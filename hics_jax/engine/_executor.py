@@ -291,8 +291,8 @@ def solve_jobs(jobs, roads, n_dev: int, lanes: int, threads: int = 1) -> list:
     def run(part):
         if len(part) == 1:
             setup, man, cfg, step = jobs[part[0]]
-            out = compiled_chunk(cfg, n_dev)(
-                setup, man, roads[part[0]], None if step is None else jnp.asarray(step, man.v.dtype))
+            step = None if step is None else jnp.asarray(step, man.v.dtype)
+            out = compiled_chunk(cfg, n_dev)(setup, man, roads[part[0]], step)
             outs[part[0]] = jax.block_until_ready(out) if threads > 1 else out
             return
         batch = [jobs[j] for j in part]
