@@ -157,6 +157,11 @@ def check_runs(plans, outs, layout: RunLayout) -> list:
     batch of setups over the union of those seeds (:func:`_solve_together`). A check's later rungs
     solve one or two seeds over the whole run at an eighth of its step, where a loop's cost
     is its per-step overhead, which the batch then pays once for all the setups.
+
+    Where the run's calls go side by side (``layout.threads`` > 1, a CPU), so do its checks,
+    each setup's in a thread of its own, without a lockstep: the setups' checks are mostly
+    at steps of their own, which no batch shares, and a round would wait for the setup
+    whose ladder goes finest (20 HIS lap setups: 74 s against 86 s, warm).
     """
     todo = [i for i, p in enumerate(plans) if p.choice.rule == "pilot"]
     found = [(out, None) for out in outs]
@@ -166,6 +171,15 @@ def check_runs(plans, outs, layout: RunLayout) -> list:
         return found
 
     quiet = dataclasses.replace(layout, progress=False)  # no bars from the threads
+    if layout.threads > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(min(layout.threads, len(todo)),
+                                thread_name_prefix="hics-check") as pool:
+            for i, res in zip(todo, pool.map(lambda i: checked_seeds(plans[i], outs[i], quiet),
+                                             todo), strict=True):
+                found[i] = res
+        return found
 
     def task(i):
         return lambda solve: checked_seeds(plans[i], outs[i], quiet,
@@ -192,38 +206,16 @@ def _solve_together(requests, layout: RunLayout) -> list:
         groups.setdefault(("alone", r) if key is None else (*key, job.step), []).append(r)
     outs = [None] * len(requests)
     small = len(pilot_seeds(1, layout.pilot_chunk))
-    work = []  # (members, union or None): a batched group, or one request by itself
     for members in groups.values():
         union = np.unique(np.concatenate([np.asarray(requests[r][1]) for r in members]))
         chunk = small if len(union) <= small else layout.chunk
         if len(members) == 1 or len(union) > chunk or layout.devices != 1:
-            work += [([r], None) for r in members]
-        else:
-            work.append((members, (union, chunk)))
-    # the groups side by side where the run's calls are (a round's checks are mostly of one
-    # setup each, at steps of their own), one thread each, their own calls then one a thread
-    threads = min(layout.threads, len(work)) if layout.devices == 1 else 1
-
-    def run(item):
-        members, batched = item
-        if batched is None:
-            r = members[0]
-            outs[r] = _solve_seeds(*requests[r][:2], layout, single=requests[r][2])
-            return
-        union, chunk = batched
+            for r in members:
+                outs[r] = _solve_seeds(*requests[r][:2], layout, single=requests[r][2])
+            continue
         sols = run_chunks([requests[r][0] for r in members], union, layout.master_seed, 1,
-                          chunk, False, True, "", into=False,
-                          threads=1 if threads > 1 else layout.threads)
+                          chunk, False, True, "", into=False)
         for r, sol in zip(members, sols, strict=True):
             at = np.searchsorted(union, np.asarray(requests[r][1]))
             outs[r] = jax.tree_util.tree_map(lambda a, at=at: np.asarray(a)[at], sol)
-
-    if threads > 1:
-        from concurrent.futures import ThreadPoolExecutor
-
-        with ThreadPoolExecutor(threads, thread_name_prefix="hics-check") as pool:
-            list(pool.map(run, work))
-    else:
-        for item in work:
-            run(item)
     return outs
