@@ -112,12 +112,13 @@ def simulate_setups(
     own, a few milliseconds against a solve's seconds, so that no thread waits on another.
 
     With ``batch_setups``, setups of one model structure also run as one batch: their step
-    pilots in lockstep, each round of their ladders one solve over setups x 4 seeds, and
-    each chunk one solve over setups x seeds (up to 32 setups a call). Each setup's numbers
-    are then those of its own run to rounding (1e-15 relative on the RMS metrics; a kink
-    can carry a rounding further, 1e-11 seen in a lap's ``tyre_load_*_min``); without it,
-    bitwise. The default batches on an accelerator, where a step's cost is its launches,
-    and not on a CPU, where a lane costs about as much batched as not (docs/solver.md).
+    pilots in lockstep, each round of their ladders and each chunk solved in calls over
+    setups x seeds, the setups cut into calls by step count (up to 32 a call), and on a CPU
+    the calls, and the per-seed checks, side by side. Each setup's numbers are then those of
+    its own run to rounding (within 1e-12 relative on the RMS metrics; a kink can carry a
+    rounding further, 1e-11 seen in a lap's ``tyre_load_*_min``); without it, bitwise. The
+    default batches on an accelerator, where a step's cost is its launches, and not on a
+    CPU, where a lane costs about as much batched as not (docs/solver.md).
 
     Not batched, setups are solved side by side, ``workers`` at a time, each in a thread of
     its own: a run's loop keeps one core busy, so on a CPU a second setup fills a second
@@ -128,8 +129,9 @@ def simulate_setups(
         setups: the setups (any mix of models).
         scenario, seeds: as for :func:`simulate`.
         batch_setups: run setups of one structure as one batch (``None``: on a GPU or TPU).
-        workers: setups solved at once, not batched (``None``: on a CPU one per core, up to
-            8, unless a chunk's roads are large; on an accelerator one).
+        workers: setups solved at once, not batched, or a batch's calls and checks run at
+            once (``None``: on a CPU one per core, up to 8, unless a chunk's roads are
+            large; on an accelerator one).
         **kwargs: the keyword arguments of :func:`simulate`.
 
     Returns:
