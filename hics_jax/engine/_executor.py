@@ -222,6 +222,7 @@ def batched_calls(n_steps, seeds: int, lanes: int, threads: int = 1) -> list[lis
     """
     widths = call_widths(lanes)
     order = sorted(range(len(n_steps)), key=lambda j: (-n_steps[j], j))
+    rank = {j: r for r, j in enumerate(order)}
 
     def cost(call):  # its longest member first
         return n_steps[call[0]] * (CALL_OVERHEAD_LANES + _width(len(call), widths) * seeds)
@@ -253,25 +254,32 @@ def batched_calls(n_steps, seeds: int, lanes: int, threads: int = 1) -> list[lis
         split = [c for c in calls if c is not big] + [big[i:i + w] for i in range(0, len(big), w)]
         if longest_share(split) >= longest_share(calls):
             break
-        calls = sorted(split, key=lambda c: order.index(c[0]))
+        calls = sorted(split, key=lambda c: rank[c[0]])
     return calls
 
 
-def _step_count(job: Job) -> float:
-    """The steps a job's run takes (its duration over its step; the configuration's own
-    fixed step where the job has none)."""
+def step_count(job: Job) -> float:
+    """The steps a job's run takes, for cutting a batched group (its duration over its step;
+    the configuration's own fixed step where the job has none; 1 where neither says, as for
+    a rule inside the program: every such job alike, so a group of them is cut by lanes).
+
+    Example:
+        >>> import hics_jax
+        >>> cfg = BatchConfig.for_trace(hics_jax.ConstantSpeed(duration=1.0).trace())
+        >>> step_count(Job(None, None, cfg, 0.01)), step_count(Job(None, None, cfg, None))
+        (100.0, 1.0)
+    """
     step = job.step if job.step is not None else job.config.solver.dt
-    return math.inf if step is None else float(job.config.duration) / float(step)
+    return 1.0 if step is None else float(job.config.duration) / float(step)
 
 
 def solve_jobs(jobs, roads, n_dev: int, lanes: int, threads: int = 1) -> list:
     """Every job on one chunk's roads: jobs of one :func:`_setups_key` in batched calls of
     up to ``lanes`` setups each (:func:`batched_calls`; a call's lanes padded to one of
     :func:`call_widths` with repeats, so that a few more or fewer setups share its compiled
-    program), a job
-    alone in its own run's program. With ``threads`` > 1 (one device), the calls run side by
-    side, one a thread: a CPU loop keeps one core busy. Each job's numbers are its own run's
-    (to rounding where batched), however its calls are cut or scheduled."""
+    program), a job alone in its own run's program. With ``threads`` > 1 (one device), the
+    calls run side by side, one a thread: a CPU loop keeps one core busy. Each job's numbers
+    are its own run's (to rounding where batched), however its calls are cut or scheduled."""
     groups: dict = {}
     for j, job in enumerate(jobs):
         key = _setups_key(job)
@@ -283,7 +291,7 @@ def solve_jobs(jobs, roads, n_dev: int, lanes: int, threads: int = 1) -> list:
             calls += [[j] for j in members]
             continue
         seeds = jax.tree_util.tree_leaves(roads[members[0]])[0].shape[-1]
-        cut = batched_calls([_step_count(jobs[j]) for j in members], seeds, lanes,
+        cut = batched_calls([step_count(jobs[j]) for j in members], seeds, lanes,
                             threads if n_dev == 1 else 1)
         calls += [[members[m] for m in call] for call in cut]
     outs = [None] * len(jobs)
@@ -317,7 +325,7 @@ def solve_jobs(jobs, roads, n_dev: int, lanes: int, threads: int = 1) -> list:
         from concurrent.futures import ThreadPoolExecutor
 
         # the longest calls first, so that the threads finish together
-        calls.sort(key=lambda c: -_step_count(jobs[c[0]]) * len(c))
+        calls.sort(key=lambda c: -step_count(jobs[c[0]]) * len(c))
         with ThreadPoolExecutor(min(threads, len(calls)), thread_name_prefix="hics-call") as pool:
             list(pool.map(run, calls))
     else:
