@@ -172,10 +172,12 @@ LAPTIME_SCHEMA: dict[str, Field] = {
     "aero_pitch_loss": _POS("dimensionless", "nonnegative"),
     "aero_pitch_angle": _POS("angle", "positive"),
     "aero_balance_pitch": _POS("dimensionless"),
+    "axle_mu": _POS("dimensionless", "positive"),
 }
-LAPTIME_DEFAULTS: dict[str, float] = {
+LAPTIME_DEFAULTS: dict[str, float | None] = {
     "pdy2": 0.0, "aero_heave": 0.0, "aero_pitch": 0.0, "aero_pitch_loss": 0.0,
     "aero_pitch_angle": 0.022689280275926284, "aero_balance_pitch": 0.0,  # 1.3 deg
+    "axle_mu": None,  # None: the axle-limited lap takes [lapsim] mu
 }
 DAMPER_SCHEMA: dict[str, Field] = {
     "knee_velocity": _POS("velocity", "positive"),
@@ -327,7 +329,7 @@ def vehicle_from_dict(raw: dict[str, Any], where: str) -> Vehicle:
     if "laptime" in raw:
         lt = parse_table(raw["laptime"], LAPTIME_SCHEMA, f"{where} [laptime]",
                          optional=LAPTIME_DEFAULTS)
-        laptime = LapTimeParams(**{k: _leaf(v) for k, v in lt.items()})
+        laptime = LapTimeParams(**{k: None if v is None else _leaf(v) for k, v in lt.items()})
     name = raw.get("name", "vehicle")
     if not isinstance(name, str):
         raise ConfigError(f"{where} name: expected a string, got {name!r}")

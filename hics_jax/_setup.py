@@ -99,6 +99,9 @@ class LapTimeParams(eqx.Module):
             0.5 at 1.3 deg.
         aero_pitch_angle: the pitch change of ``aero_pitch_loss``, rad.
         aero_balance_pitch: change of the downforce front share per radian of pitch.
+        axle_mu: ``μ0`` of the axle-limited lap (:func:`hics_jax.laptime.axle_lap_time`),
+            calibrated so that its base lap is the paper's; ``None``: ``lapsim.mu``, the
+            point-mass lap's calibration. The point-mass lap does not read it.
 
     Example:
         >>> import hics_jax
@@ -113,9 +116,11 @@ class LapTimeParams(eqx.Module):
     aero_pitch_loss: Scalar
     aero_pitch_angle: Scalar
     aero_balance_pitch: Scalar
+    axle_mu: Scalar | None = None
 
     def __check_init__(self):
-        _check(self, positive=("aero_pitch_angle",), nonnegative=("aero_pitch_loss",))
+        positive = ("aero_pitch_angle",) + (() if self.axle_mu is None else ("axle_mu",))
+        _check(self, positive=positive, nonnegative=("aero_pitch_loss",))
 
 
 class Vehicle(eqx.Module):

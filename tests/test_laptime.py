@@ -158,15 +158,15 @@ def test_the_gradient_agrees_with_finite_differences(passive, track, coupled):
 
 
 def test_bad_pdy2_and_aero_map_exit_2(track, capsys):
-    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2", "--pdy2", "-3",
-               "--json"])
+    rc = main(["laptime", "bs19-passive", "--model", "point-mass", "--track", track, "--seeds",
+               "2", "--pdy2", "-3", "--json"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "pdy2" in err and len(err.splitlines()) == 1, err
-    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2",
+    rc = main(["laptime", "bs19-passive", "--model", "point-mass", "--track", track, "--seeds", "2",
                "--aero-heave", "1000", "--json"])  # C_L < 0 below 1 mm of squat
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "aero_heave" in err and len(err.splitlines()) == 1, err
-    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2",
+    rc = main(["laptime", "bs19-passive", "--model", "point-mass", "--track", track, "--seeds", "2",
                "--aero-pitch-loss", "1", "--json"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "aero_pitch_loss" in err and len(err.splitlines()) == 1, err
@@ -175,20 +175,21 @@ def test_bad_pdy2_and_aero_map_exit_2(track, capsys):
 def test_no_fixed_point_exits_1(passive, track, capsys):
     with pytest.raises(LapTimeNotConverged):
         lap_time(passive, track, 2, config=LapTimeConfig(max_iterations=1))
-    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2",
+    rc = main(["laptime", "bs19-passive", "--model", "point-mass", "--track", track, "--seeds", "2",
                "--max-iterations", "1", "--json"])
     err = capsys.readouterr().err.strip()
     assert rc == 1 and "fixed point" in err and len(err.splitlines()) == 1, err
 
 
 def test_cli_laptime_and_compare_lap_time(track, capsys):
-    rc = main(["laptime", "bs19-passive", "--track", track, "--seeds", "2", "--json"])
+    rc = main(["laptime", "bs19-passive", "--model", "point-mass", "--track", track, "--seeds",
+               "2", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert rc == 0
     assert {"setup", "track", "seeds", "base_lap_time_s", "lap_time_s"} <= set(out)
     assert out["lap_time_s"]["mean"] > out["base_lap_time_s"]
     rc = main(["compare", "bs19-passive", "bs19-passive", "--metric", "lap_time",
-               "--track", track, "--seeds", "2", "--json"])
+               "--model", "point-mass", "--track", track, "--seeds", "2", "--json"])
     out = json.loads(capsys.readouterr().out)
     m = out["metrics"]["lap_time"]
     assert rc == 0 and m["diff_mean"] == 0.0 and m["diff_ci95"] == [0.0, 0.0]

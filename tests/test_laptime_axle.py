@@ -64,6 +64,29 @@ def test_bad_power_and_mu_are_refused_naming_the_key():
         check_car(dataclasses.replace(car, mu=jnp.asarray(-1.0)))
 
 
+def test_the_vehicles_carry_the_axle_laps_calibrated_mu(tmp_path):
+    """Both vehicle files carry ``[laptime] axle_mu`` = ``BS19_MU`` (bs19-passive's base
+    lap is then the paper's 19.62 s: the test below), which the axle lap takes over the
+    point-mass lap's ``[lapsim] mu``; ``AxleLapConfig(mu=...)`` overrides it, and the loader
+    refuses a bad one naming the key."""
+    from hics_jax.laptime import AxleLapConfig
+    from hics_jax.laptime._implicit import _params
+
+    for name in ("bs19-passive", "fs-realistic-his"):
+        s = hics_jax.load_setup(name)
+        assert float(s.vehicle.laptime.axle_mu) == BS19_MU
+        assert float(AxleCar.from_setup(s).mu) == BS19_MU != float(s.vehicle.lapsim.mu)
+    plain = dataclasses.replace(s.vehicle.laptime, axle_mu=None)
+    assert float(AxleCar.from_setup(s, plain).mu) == float(s.vehicle.lapsim.mu)
+    assert float(AxleCar.from_setup(s, _params(s, AxleLapConfig(mu=1.3))).mu) == 1.3
+    vehicle = Path(hics_jax.__file__).parent / "configs" / "vehicles" / "bs19.toml"
+    for bad in ("-1", '"1.3 m"'):
+        path = tmp_path / "v.toml"
+        path.write_text(vehicle.read_text().replace("axle_mu = 1.2727", f"axle_mu = {bad}"))
+        with pytest.raises(InputError, match="axle_mu"):
+            hics_jax.load_vehicle(str(path))
+
+
 @pytest.mark.slow
 def test_base_lap_is_calibrated_power_is_live_and_grip_is_checked():
     hics_jax.enable_x64()
@@ -127,20 +150,22 @@ SHORT = (Path(__file__).parent / "data" / "short-axle.toml").read_text()
 
 
 @pytest.mark.slow
-def test_cli_axle_lap_converges_at_1e6_and_reports_its_residual(tmp_path, capsys):
+def test_cli_axle_lap_is_the_default_converges_at_1e6_and_reports_its_residual(tmp_path,
+                                                                                capsys):
     import json
 
     from hics_jax.cli._app import main
 
     path = tmp_path / "short.toml"
     path.write_text(SHORT)
-    rc = main(["laptime", "bs19-passive", "--model", "axle", "--mu", str(BS19_MU),
-               "--track", str(path), "--seeds", "2", "--json"])
+    # the default lap: the axle lap per track segment, at the vehicle's calibrated axle_mu
+    rc = main(["laptime", "bs19-passive", "--track", str(path), "--seeds", "2", "--json"])
     out = json.loads(capsys.readouterr().out)
-    assert rc == 0
+    assert rc == 0 and out["model"] == "axle" and out["params"]["mu"] == BS19_MU
     assert out["residual_s"] < 1e-6 and 1 <= out["iterations"] <= 20
     assert out["lap_time_s"]["mean"] > out["base_lap_time_s"]  # the ride costs time
-    rc = main(["laptime", "bs19-passive", "--mu", "1.3", "--track", str(path), "--json"])
+    rc = main(["laptime", "bs19-passive", "--model", "point-mass", "--mu", "1.3", "--track",
+               str(path), "--json"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "--mu" in err and len(err.splitlines()) == 1, err
 
@@ -313,6 +338,17 @@ def test_cli_compare_lap_time_passes_the_axle_lap_config(monkeypatch, capsys):
     assert isinstance(cfg, AxleLapConfig) and cfg.mu == 1.2727 and cfg.segment_mean
     assert cfg.tol == 1e-6 and cfg.max_iterations == 20
     assert out["metrics"]["lap_time"]["diff_mean"] == pytest.approx(0.175)
+    # the default: the axle lap per track segment at each vehicle's own axle_mu
+    rc = main(["compare", "bs19-passive", "bs19-his", "--metric", "lap_time", "--seeds", "2",
+               "--json"])
+    out = json.loads(capsys.readouterr().out)
+    cfg = seen["config"]
+    assert rc == 0 and out["model"] == "axle"
+    assert isinstance(cfg, AxleLapConfig) and cfg.mu is None and cfg.segment_mean
+    rc = main(["compare", "bs19-passive", "bs19-his", "--metric", "lap_time",
+               "--no-segment-mean", "--seeds", "2", "--json"])
+    capsys.readouterr()
+    assert rc == 0 and not seen["config"].segment_mean
 
 
 @pytest.mark.slow
@@ -367,9 +403,14 @@ def test_axle_only_options_are_refused_elsewhere(capsys):
     from hics_jax.cli._app import main
 
     for argv, key in ((["compare", "bs19-passive", "bs19-his", "--model", "axle"], "--model"),
+                      (["compare", "bs19-passive", "bs19-his", "--segment-mean"],
+                       "--segment-mean"),
                       (["compare", "bs19-passive", "bs19-his", "--metric", "lap_time",
+                        "--model", "point-mass", "--no-segment-mean"], "--segment-mean"),
+                      (["laptime", "bs19-passive", "--model", "point-mass",
                         "--segment-mean"], "--segment-mean"),
-                      (["laptime", "bs19-passive", "--segment-mean"], "--segment-mean")):
+                      (["compare", "bs19-passive", "bs19-his", "--metric", "lap_time",
+                        "--model", "point-mass", "--mu", "1.3"], "--mu")):
         rc = main(argv)
         err = capsys.readouterr().err.strip()
         assert rc == 2 and key in err and len(err.splitlines()) == 1, (argv, err)
@@ -381,7 +422,7 @@ def test_optimize_lap_model_options_need_the_lap_time_objective(capsys):
     for argv, key in ((["optimize", "bs19-passive", "--free", "k_f", "--lap-model", "axle"],
                        "--lap-model"),
                       (["optimize", "bs19-passive", "--free", "k_f", "--objective", "laptime",
-                        "--mu", "1.3"], "--mu")):
+                        "--lap-model", "point-mass", "--mu", "1.3"], "--mu")):
         rc = main(argv)
         err = capsys.readouterr().err.strip()
         assert rc == 2 and key in err and len(err.splitlines()) == 1, (argv, err)

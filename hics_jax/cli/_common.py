@@ -143,6 +143,38 @@ def add_run_options(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     p.add_argument("--progress", action="store_true", help="force the progress bar on")
 
 
+LAP_MODELS = ("axle", "point-mass")
+
+
+def add_lap_model_options(p: argparse.ArgumentParser, flag: str = "--model",
+                          segment_mean: bool = True) -> None:
+    """The lap model and the axle lap's own options, as ``hics laptime`` and ``hics
+    compare --metric lap_time`` (and ``hics optimize --objective laptime``) take them."""
+    p.add_argument(flag, choices=LAP_MODELS, default=None,
+                   help="the lap: axle (default), the axle-limited, power-limited lap with "
+                        "LLTD, Anderson acceleration and the total derivative; point-mass, "
+                        "the OptimumLap-like lap with the held-trace gradient "
+                        "(docs/laptime.md)")
+    p.add_argument("--mu", type=positive_float("--mu"), default=None,
+                   help="with the axle lap: mu0 (default the vehicle's [laptime] axle_mu, "
+                        "1.2727 for the built-ins: their base lap is the paper's 19.62 s)")
+    if segment_mean:
+        p.add_argument("--segment-mean", action=argparse.BooleanOptionalAction, default=None,
+                       help="with the axle lap: feed the lap each track segment's mean grip "
+                            "change (default: the coupling whose fixed point every built-in "
+                            "reaches); --no-segment-mean: per 0.25 m mesh interval")
+
+
+def axle_only_options(args, flag: str = "--model") -> None:
+    """Refuse the axle lap's options on the point-mass lap."""
+    given = [f for f, v in (("--mu", args.mu), ("--segment-mean", getattr(args, "segment_mean",
+                                                                        None)))
+             if v is not None]
+    if given:
+        raise InputError(f"{', '.join(given)}: only with the axle lap ({flag} axle, the "
+                         f"default)")
+
+
 def scenario_from_args(args):
     from ..inputs import ConstantSpeed, Lap
 

@@ -7,7 +7,9 @@ import argparse
 import numpy as np
 
 from ._common import (
+    add_lap_model_options,
     add_run_options,
+    axle_only_options,
     positive_float,
     positive_int,
     road_from_args,
@@ -35,13 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="with --metric lap_time: override the vehicle's tyre load sensitivity")
     p.add_argument("--aero-pitch-loss", type=float, default=None,
                    help="with --metric lap_time: override the aero map's pitch loss")
-    p.add_argument("--model", choices=("point-mass", "axle"), default="point-mass",
-                   help="with --metric lap_time: the lap model, as hics laptime's --model")
-    p.add_argument("--mu", type=positive_float("--mu"), default=None,
-                   help="with --model axle: mu0 of the axle-limited lap (bs19: 1.2727)")
-    p.add_argument("--segment-mean", action="store_true",
-                   help="with --model axle: feed the lap each track segment's mean grip "
-                        "change (the coupling whose fixed point every built-in reaches)")
+    add_lap_model_options(p)  # with --metric lap_time
     add_run_options(p)
 
 
@@ -58,7 +54,7 @@ def run(args: argparse.Namespace) -> dict:
         return _lap_time(args, a, b, seeds)
     if args.pdy2 is not None or args.aero_pitch_loss is not None:
         raise InputError("--pdy2, --aero-pitch-loss: only with --metric lap_time")
-    if args.model != "point-mass" or args.mu is not None or args.segment_mean:
+    if args.model is not None or args.mu is not None or args.segment_mean is not None:
         raise InputError("--model, --mu, --segment-mean: only with --metric lap_time")
     try:
         c = compare_setups(
@@ -98,15 +94,15 @@ def _lap_time(args: argparse.Namespace, a, b, seeds) -> dict:
         if not args.aero_pitch_loss >= 0:
             raise InputError(f"--aero-pitch-loss: must be >= 0, got {args.aero_pitch_loss}")
         params = dataclasses.replace(params, aero_pitch_loss=np.asarray(args.aero_pitch_loss))
-    if args.model == "axle":
+    model = args.model or "axle"
+    if model == "axle":
         from ..laptime import AxleLapConfig
 
         cfg = AxleLapConfig(road=road_from_args(args), solver=solver_from_args(args),
                             master_seed=args.master_seed, params=params, mu=args.mu,
-                            max_iterations=20, segment_mean=args.segment_mean)
-    elif args.mu is not None or args.segment_mean:
-        raise InputError("--mu, --segment-mean: only with --model axle")
+                            max_iterations=20, segment_mean=args.segment_mean is not False)
     else:
+        axle_only_options(args)
         cfg = LapTimeConfig(road=road_from_args(args), solver=solver_from_args(args),
                             master_seed=args.master_seed, params=params)
     comp, ra, rb = compare_lap_times(a, b, seeds, track=args.track,
@@ -120,7 +116,7 @@ def _lap_time(args: argparse.Namespace, a, b, seeds) -> dict:
                                       "b": np.asarray(rb.lap_time_s, float).tolist()}},
             "base_lap_time_s": {"a": ra.base_lap_time_s, "b": rb.base_lap_time_s},
             "breakdown_s": {"a": ra.breakdown_s, "b": rb.breakdown_s},
-            "params": ra.params, "model": args.model,
+            "params": ra.params, "model": model,
             "iterations": {"a": ra.iterations, "b": rb.iterations}}
 
 

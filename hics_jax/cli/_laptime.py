@@ -7,7 +7,9 @@ import argparse
 import numpy as np
 
 from ._common import (
+    add_lap_model_options,
     add_run_options,
+    axle_only_options,
     dtype_from_args,
     nonnegative_float,
     positive_float,
@@ -34,21 +36,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    default=None, help="override the share of C_L lost at aero_pitch_angle")
     p.add_argument("--aero-heave", type=float, default=None,
                    help="override the relative change of C_L per metre of ride-height rise")
-    p.add_argument("--tol", type=positive_float("--tol"), default=5e-3,
-                   help="fixed-point tolerance on the lap time, s (5e-3)")
-    p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=15,
-                   help="most fixed-point iterations of ride and lap")
-    p.add_argument("--relaxation", type=positive_float("--relaxation"), default=0.6,
-                   help="share of each iteration's change taken, in (0, 1] (0.6)")
-    p.add_argument("--model", choices=("point-mass", "axle"), default="point-mass",
-                   help="point-mass: the default coupled lap; axle: the axle-limited, "
-                        "power-limited lap with Anderson acceleration and the implicit "
-                        "derivative (docs/laptime.md)")
-    p.add_argument("--mu", type=positive_float("--mu"), default=None,
-                   help="with --model axle: mu0 of the axle-limited lap (bs19: 1.2727)")
-    p.add_argument("--segment-mean", action="store_true",
-                   help="with --model axle: feed the lap each track segment's mean grip "
-                        "change (the coupling whose fixed point every built-in reaches)")
+    p.add_argument("--tol", type=positive_float("--tol"), default=None,
+                   help="fixed-point tolerance on the lap time, s (axle 1e-6, point-mass "
+                        "5e-3)")
+    p.add_argument("--max-iterations", type=positive_int("--max-iterations"), default=None,
+                   help="most ride Monte Carlos of the fixed point (axle 20, point-mass 15)")
+    p.add_argument("--relaxation", type=positive_float("--relaxation"), default=None,
+                   help="share of each iteration's change taken, in (0, 1] (axle: "
+                        "Anderson's mixing, 1; point-mass 0.6)")
+    add_lap_model_options(p)
     p.add_argument("--plot", default=None, metavar="FILE.png",
                    help="draw where the time goes, corner by corner")
     add_run_options(p, scenario=False)
@@ -69,27 +65,29 @@ def run(args: argparse.Namespace) -> dict:
         params = dataclasses.replace(params, aero_pitch_loss=np.asarray(args.aero_pitch_loss))
     if args.aero_heave is not None:
         params = dataclasses.replace(params, aero_heave=np.asarray(float(args.aero_heave)))
-    if not 0 < args.relaxation <= 1:
+    if args.relaxation is not None and not 0 < args.relaxation <= 1:
         raise InputError(f"--relaxation: must lie in (0, 1], got {args.relaxation}")
-    cfg = LapTimeConfig(road=road_from_args(args), solver=solver_from_args(args),
-                        master_seed=args.master_seed, tol=args.tol,
-                        max_iterations=args.max_iterations, relaxation=args.relaxation,
-                        params=params)
     seeds = np.arange(args.seed_offset, args.seed_offset + args.seeds)
-    if args.model == "axle":
+    model = args.model or "axle"
+    given = {k: v for k, v in (("tol", args.tol), ("max_iterations", args.max_iterations),
+                               ("relaxation", args.relaxation)) if v is not None}
+    if model == "axle":
         from ..laptime import AxleLapConfig, axle_lap_time
 
-        tol = 1e-6 if args.tol == 5e-3 else args.tol  # the axle coupling's own default
-        acfg = AxleLapConfig(road=cfg.road, solver=cfg.solver, master_seed=cfg.master_seed,
-                             tol=tol, max_iterations=max(args.max_iterations, 20),
-                             params=params, mu=args.mu, segment_mean=args.segment_mean)
+        acfg = AxleLapConfig(road=road_from_args(args), solver=solver_from_args(args),
+                             master_seed=args.master_seed, params=params, mu=args.mu,
+                             segment_mean=args.segment_mean is not False,
+                             **{"max_iterations": 20} | given)
         res = axle_lap_time(setup, args.track, seeds, config=acfg,
                             dtype=dtype_from_args(args))
     else:
-        if args.mu is not None or args.segment_mean:
-            raise InputError("--mu, --segment-mean: only with --model axle")
+        axle_only_options(args)
+        cfg = LapTimeConfig(road=road_from_args(args), solver=solver_from_args(args),
+                            master_seed=args.master_seed, params=params,
+                            **{"tol": 5e-3, "max_iterations": 15, "relaxation": 0.6} | given)
         res = lap_time(setup, args.track, seeds, config=cfg, dtype=dtype_from_args(args))
     payload = res.as_json()
+    payload["model"] = model
     payload["iso_class"] = args.iso_class.upper()
     payload["seed_offset"] = int(args.seed_offset)
     if args.plot:

@@ -33,7 +33,9 @@ from .._registry import names
 from ._common import (
     DURATION_MAX,
     SPEED_MAX,
+    add_lap_model_options,
     as_flags,
+    axle_only_options,
     float_in,
     positive_float,
     positive_int,
@@ -85,11 +87,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--objective", choices=("grip-pitch", "laptime"), default=None,
                    help="grip-pitch (default), or laptime: the mean ride-coupled lap time "
                         "on --track (hics laptime's), under the same limits")
-    p.add_argument("--lap-model", choices=("point-mass", "axle"), default="point-mass",
-                   help="with --objective laptime: the lap (point-mass, held-trace gradient; "
-                        "or axle: the axle-limited lap per track segment, total derivative)")
-    p.add_argument("--mu", type=positive_float("--mu"), default=None,
-                   help="with --lap-model axle: mu0 of the axle-limited lap (bs19: 1.2727)")
+    add_lap_model_options(p, "--lap-model", segment_mean=False)  # with --objective laptime
     p.add_argument("--method", choices=("adam", "random"), default=None,
                    help="adam (default) or the gradient-free random-search baseline")
     p.add_argument("--samples", type=positive_int("--samples"), default=None,
@@ -157,17 +155,16 @@ def run(args: argparse.Namespace) -> dict:
     if objective == "laptime":
         from ..laptime import AxleLapConfig, LapTimeConfig
 
-        if args.lap_model == "axle":
+        if (args.lap_model or "axle") == "axle":
             # an adjoint to 1e-3 is ample for a descent direction, and a third of the cost
             laptime = AxleLapConfig(track=cfg["track"], master_seed=problem.master_seed,
                                     mu=args.mu, segment_mean=True, max_iterations=20,
                                     adjoint_tol=1e-3)
-        elif args.mu is not None:
-            raise InputError("--mu: only with --lap-model axle")
         else:
+            axle_only_options(args, "--lap-model")
             laptime = LapTimeConfig(track=cfg["track"], master_seed=problem.master_seed)
         scenarios = ()
-    elif args.lap_model != "point-mass" or args.mu is not None:
+    elif args.lap_model is not None or args.mu is not None:
         raise InputError("--lap-model, --mu: only with --objective laptime")
     common = dict(problem=problem, weights=weights, limits=limits,
                   bounds=cfg["bounds"], config=train, progress=progress,
@@ -225,7 +222,7 @@ def _payload(args, setup, cfg: dict, res, problem, train, weights, scenarios,
         "model": setup.model,
         "method": cfg["method"],
         "objective_kind": objective,
-        **({"lap_model": args.lap_model} if objective == "laptime" else {}),
+        **({"lap_model": args.lap_model or "axle"} if objective == "laptime" else {}),
         "scenario": "lap time" if objective == "laptime" else cfg["scenario"],
         "scenario_detail": ([{"track": cfg["track"]}] if objective == "laptime"
                             else [s.describe() for s in scenarios]),

@@ -175,7 +175,7 @@ class LapCar(eqx.Module):
     @classmethod
     def from_setup(cls, setup: Setup, params=None, *, transfer: bool = True) -> LapCar:
         """The car of ``setup``, with the lap-time sensitivities ``params`` (default the
-        vehicle's ``[laptime]`` table; its ``mu`` if set, else ``[lapsim] mu``).
+        vehicle's ``[laptime]`` table; its ``axle_mu`` if set, else ``[lapsim] mu``).
 
         Traceable: built from a setup being differentiated, the car carries its tracers.
         ``transfer=False`` drops the load transfer (the breakdown's rigid reference).
@@ -186,7 +186,7 @@ class LapCar(eqx.Module):
         lap = veh.lapsim
         p = params if params is not None else veh.laptime
         pdy2 = 0.0 if p is None else p.pdy2
-        mu = lap.mu if p is None or getattr(p, "mu", None) is None else p.mu
+        mu = lap.mu if p is None or p.axle_mu is None else p.axle_mu
         f0 = static_wheel_loads(veh)
         lat, lon = steady_transfer(setup)
         m = veh.total_mass
@@ -627,7 +627,8 @@ def lltd_curve(setup: Setup, param: str | Callable[[Setup, float], Setup], scale
             scale (the HIS roll unit's front/rear area split).
         scales: factors applied to ``param`` (passed to ``vary``).
         track: the track.
-        mu: ``μ0`` to use (default the vehicle's ``[lapsim] mu``).
+        mu: ``μ0`` to use (default the vehicle's ``[laptime] axle_mu``, else
+            ``[lapsim] mu``).
         keep_total: another field (e.g. ``"arb_r"``) moved so that ``param + keep_total``
             stays at its baseline sum: a front/rear split at a constant total.
 

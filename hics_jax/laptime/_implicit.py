@@ -105,8 +105,9 @@ class AxleLapConfig:
         ds, transition_length, jerk_time: the lap's mesh step, clothoid length and pedal
             time, as for :func:`~hics_jax.inputs.simulate_lap`.
         params: the sensitivities; None takes the vehicle's ``[laptime]`` table.
-        mu: ``μ0`` of the axle-limited lap (None: the vehicle's ``[lapsim] mu``, which is the
-            point-mass lap's calibration; BS19's axle-limited one is ``BS19_MU``).
+        mu: ``μ0`` of the axle-limited lap (None: the vehicle's ``[laptime] axle_mu``, its
+            calibration, ``BS19_MU`` for the built-ins; without one, ``[lapsim] mu``, the
+            point-mass lap's).
     """
 
     track: str = "fs-paper"
@@ -159,7 +160,10 @@ class AxleLapConfig:
 
 
 def _params(setup: Setup, cfg: AxleLapConfig) -> LapTimeParams:
-    return lap_params(setup, cfg.params)
+    p = lap_params(setup, cfg.params)
+    if cfg.mu is None:
+        return p
+    return dataclasses.replace(p, axle_mu=np.asarray(float(cfg.mu), np.asarray(p.pdy2).dtype))
 
 
 @dataclass(frozen=True)
