@@ -254,6 +254,12 @@ def test_total_derivative_matches_central_differences_in_k_f_on_the_short_track(
         errors.append(abs(g / cd - 1.0))
         assert g == pytest.approx(cd, rel=0.05), (step, g, cd)
     assert errors[1] < min(errors[0], 0.01), errors
+    # an adjoint solve that does not converge says so (the programs above serve it)
+    from hics_jax.laptime import LapTimeNotConverged
+
+    cfg = dataclasses.replace(cfg, adjoint_max_steps=1)
+    with pytest.raises(LapTimeNotConverged, match="adjoint solve"):
+        jax.grad(mean_lap)(jnp.asarray(v0))
 
 
 def test_wheel_grip_is_pacejkas_and_sums_to_the_axle_grip():

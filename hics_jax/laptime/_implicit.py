@@ -1,7 +1,7 @@
-"""The axle-limited coupling (in progress, docs/laptime.md): the ride Monte Carlo on the
-lap → per-axle grip and downforce → a new axle-limited lap, differentiated through the fixed
-point by the implicit function theorem. Not yet the default of :func:`hics_jax.lap_time`:
-on ``fs-paper`` its fixed point does not converge (docs/laptime.md, "The axle-limited lap").
+"""The axle-limited coupling (docs/laptime.md): the ride Monte Carlo on the lap → per-axle
+grip and downforce → a new axle-limited lap, differentiated through the fixed point by the
+implicit function theorem. The command line's default lap; in Python,
+:func:`axle_lap_time` (:func:`hics_jax.lap_time` is the point-mass lap).
 
 One evaluation of the fixed-point map ``x ↦ F(x, θ)`` (docs/laptime.md, "Method"):
 
@@ -17,9 +17,10 @@ One evaluation of the fixed-point map ``x ↦ F(x, θ)`` (docs/laptime.md, "Meth
 
 Everything in ``F`` is a JAX function of ``x`` and the setup ``θ``, so the fixed point
 ``x* = F(x*, θ)`` is found by Anderson acceleration and differentiated by the implicit
-function theorem: ``dx*/dθ = (I - ∂F/∂x)⁻¹ ∂F/∂θ``, the adjoint ``(I - ∂F/∂x)ᵀ λ = ḡ`` solved
-by GMRES (lineax) with one reverse pass of the ride per iteration. The per-seed lap times
-then come from each seed's own inputs on the converged trace.
+function theorem. The per-seed lap times ``T(x*, θ)`` come from each seed's own inputs on the
+converged trace, from the same ride as ``F``; their cotangent ``c`` gives
+``(∂T/∂θ)ᵀ c + (∂F/∂θ)ᵀ λ`` with ``(I - ∂F/∂x)ᵀ λ = (∂T/∂x)ᵀ c``, solved by GMRES with one
+reverse pass of the ride per iteration.
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ from typing import Any
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import numpy as np
 from jaxtyping import Array, Float
 
@@ -370,68 +370,91 @@ def _fmap(x, setup: Setup, params: LapTimeParams, prob: _Problem):
 _fmap_jit = eqx.filter_jit(_fmap)
 
 
-def _fmap_only(x, diff, static, params, prob):
-    return _fmap(x, eqx.combine(diff, static), params, prob)[0]
+def _fmap_and_laps(x, diff, static, params: LapTimeParams | None, mu: float | None,
+                   prob: _Problem):
+    """``G(x, θ) = (F(x, θ), T(x, θ))`` from one ride: the fixed-point map and each seed's lap
+    on its own inputs from the ride on the trace of ``lap(x)``. ``θ`` is the setup's array
+    leaves ``diff``; the sensitivities are ``params`` if given, else the setup's own."""
+    setup = eqx.combine(diff, static)
+    p = lap_params(setup, params)
+    if mu is not None:
+        p = dataclasses.replace(p, axle_mu=jnp.asarray(mu, jnp.result_type(p.pdy2)))
+    car = LapCar.from_setup(setup, p)
+    r, _, _ = _ride(prob, setup, p, x, car)
+    aero, dg = _lap_inputs(r)
+    fx = _pack(jnp.mean(aero, axis=0), jnp.mean(dg, axis=0), jax.lax.stop_gradient(car.weight))
+    return fx, _per_seed_laps(car, prob.mesh, aero, dg)
 
 
-def _adjoint(x_star, diff, static, params, prob: _Problem, g, rtol: float, max_steps: int,
-             throw: bool):
-    """``(∂F/∂θ)ᵀ λ`` with ``(I − ∂F/∂x)ᵀ λ = g`` at the fixed point (lineax GMRES, one
-    reverse pass of the ride per iteration), and GMRES's result code."""
-    _, vjp = jax.vjp(lambda xx, dd: _fmap_only(xx, dd, static, params, prob), x_star, diff)
-
-    def matvec(lam):  # (I - ∂F/∂x)ᵀ λ
-        return lam - vjp(lam)[0]
-
-    op = lx.FunctionLinearOperator(matvec, jax.eval_shape(lambda: g))
-    solver = lx.GMRES(rtol=rtol, atol=rtol * 1e-3, max_steps=max_steps, restart=max_steps)
-    sol = lx.linear_solve(op, g, solver=solver, throw=throw)
-    return vjp(sol.value)[1], sol.result
+# Compiled once per structure and shape; the numbers (setup, fixed point, cotangents) are
+# arguments, so every gradient of a scan or an optimisation reuses both programs.
+@eqx.filter_jit
+def _linearized(x, diff, static, params, mu, prob: _Problem):
+    """Each seed's lap at ``(x, θ)``, and ``G``'s pullback: the ride's residuals, so that
+    every adjoint product after it is one reverse pass (:func:`_pullback`)."""
+    (_, laps), pullback = jax.vjp(
+        lambda xx, dd: _fmap_and_laps(xx, dd, static, params, mu, prob), x, diff)
+    return laps, pullback
 
 
-# Compiled once per structure and shape: the numbers (setup, fixed point, cotangent) are
-# arguments, so every gradient of a scan or an optimisation reuses one program.
-_adjoint_jit = eqx.filter_jit(_adjoint)
+@eqx.filter_jit
+def _pullback(pullback, ct_fx, ct_laps):
+    """``(∂G/∂x)ᵀ c, (∂G/∂θ)ᵀ c`` for ``c = (ct_fx, ct_laps)``: one reverse pass."""
+    return pullback((ct_fx, ct_laps))
 
 
-def _implicit(diff, static, params, prob: _Problem, x_star, cfg: AxleLapConfig):
-    """``x*`` as a function of the setup's array leaves ``diff``: its value the converged
-    fixed point, its derivative the implicit function theorem's (an adjoint GMRES solve)."""
+def _adjoint(pullback, x_star, ct_laps, cfg: AxleLapConfig):
+    """The setup's cotangent of the per-seed laps at the fixed point ``x* = F(x*, θ)``:
+    ``(∂T/∂θ)ᵀ c + (∂F/∂θ)ᵀ λ`` with ``(I − ∂F/∂x)ᵀ λ = (∂T/∂x)ᵀ c``.
+
+    GMRES runs here, on the host (scipy), each iteration one call of the compiled reverse
+    pass. A GMRES compiled around the ride (lineax's) holds that reverse pass twice, in its
+    loop and for the final ``(∂F/∂θ)ᵀ λ``, which doubled the adjoint's build.
+    """
+    from scipy.sparse.linalg import LinearOperator, gmres
+
+    if isinstance(ct_laps, jax.core.Tracer):
+        raise InputError("lap time: the total derivative through the fixed point is taken "
+                         "eagerly: jax.grad of axle_lap_time, not under jit or vmap")
+    zero_fx, zero_laps = jnp.zeros_like(x_star), jnp.zeros_like(ct_laps)
+    shape, dtype = x_star.shape, np.dtype(x_star.dtype)
+    rhs = np.asarray(_pullback(pullback, zero_fx, ct_laps)[0], dtype).ravel()
+    products = [0]
+
+    def matvec(v):  # (I − ∂F/∂x)ᵀ λ
+        products[0] += 1
+        lam = jnp.asarray(np.reshape(v, shape), dtype)
+        return np.asarray(v, dtype).ravel() - np.asarray(
+            _pullback(pullback, lam, zero_laps)[0], dtype).ravel()
+
+    steps = int(cfg.adjoint_max_steps)
+    op = LinearOperator((rhs.size, rhs.size), matvec=matvec, dtype=dtype)
+    lam, info = gmres(op, rhs, rtol=float(cfg.adjoint_tol), atol=0.0, restart=steps,
+                      maxiter=1)
+    if info != 0 or not np.all(np.isfinite(lam)):
+        raise LapTimeNotConverged(
+            f"lap time: the adjoint solve of the fixed point did not converge within "
+            f"{steps} GMRES iterations (tolerance {cfg.adjoint_tol:g})")
+    return _pullback(pullback, jnp.asarray(lam.reshape(shape), dtype), ct_laps)[1]
+
+
+def _total(diff, static, params, mu, prob: _Problem, x_star, cfg: AxleLapConfig):
+    """Each seed's lap at the fixed point as a function of the setup's array leaves
+    ``diff``: its value the converged one, its derivative the implicit function theorem's
+    (:func:`_adjoint`)."""
 
     @jax.custom_vjp
-    def fixed_point(d):
-        return x_star
+    def laps(d):
+        return _linearized(x_star, d, static, params, mu, prob)[0]
 
     def fwd(d):
-        return x_star, d
+        return _linearized(x_star, d, static, params, mu, prob)
 
-    def bwd(d, g):
-        tol, steps = float(cfg.adjoint_tol), int(cfg.adjoint_max_steps)
-        grad_d, result = _adjoint_jit(x_star, d, static, params, prob, g, tol, steps, False)
-        try:
-            ok = bool(result == lx.RESULTS.successful)
-        except jax.errors.ConcretizationTypeError:  # traced: let lineax raise at run time
-            grad_d, _ = _adjoint_jit(x_star, d, static, params, prob, g, tol, steps, True)
-            ok = True
-        if not ok:
-            raise LapTimeNotConverged(
-                f"lap time: the adjoint solve of the fixed point did not converge within "
-                f"{cfg.adjoint_max_steps} GMRES iterations (tolerance {cfg.adjoint_tol:g})")
-        return (grad_d,)
+    def bwd(pullback, ct):
+        return (_adjoint(pullback, x_star, ct, cfg),)
 
-    fixed_point.defvjp(fwd, bwd)
-    return fixed_point(diff)
-
-
-def _laps_on(prob: _Problem, setup: Setup, params: LapTimeParams, x, car: LapCar):
-    """Each seed's lap on the inputs that the ride on the trace of ``lap(x)`` gives."""
-    r, _, _ = _ride(prob, setup, params, x, car)
-    return _per_seed_laps(car, prob.mesh, *_lap_inputs(r))
-
-
-# Compiled once: under jax.grad the ride's linearisation and transpose are then one cached
-# program per structure instead of a fresh trace of the solve on every gradient.
-_laps_on_jit = eqx.filter_jit(_laps_on)
+    laps.defvjp(fwd, bwd)
+    return laps(diff)
 
 
 def _anderson(step, x0, cfg: AxleLapConfig, t_window: float):
@@ -752,8 +775,8 @@ def axle_lap_time(
             per_seed = _per_seed_laps(car_t, mesh, *_lap_inputs(r_t))
         else:
             diff, static = eqx.partition(setup_d, eqx.is_inexact_array)
-            x_use = _implicit(diff, static, params_t, prob, x_star, cfg)
-            per_seed = _laps_on_jit(prob, setup_d, params_t, x_use, car_t)
+            per_seed = _total(diff, static, None if cfg.params is None else params,
+                              None if cfg.mu is None else float(cfg.mu), prob, x_star, cfg)
     else:
         per_seed = _per_seed_laps(car, mesh, *_lap_inputs(r))
     trace = (hold.trace if hold is not None else
