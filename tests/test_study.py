@@ -169,11 +169,12 @@ def test_like_for_like_takes_a_car_the_main_study_ran_from_it(monkeypatch):
 
     ran = []
 
-    def fake_simulate(setup, scenario, seeds, **_):
-        ran.append(setup.name)
-        return SimpleNamespace(ok=np.ones(seeds, bool), metrics=metrics(seeds))
+    def fake_simulate_setups(setups, scenario, seeds, **_):
+        ran.extend(s.name for s in setups)
+        return [SimpleNamespace(ok=np.ones(seeds, bool), metrics=metrics(seeds))
+                for _ in setups]
 
-    monkeypatch.setattr(_reproduce, "simulate", fake_simulate)
+    monkeypatch.setattr(_reproduce, "simulate_setups", fake_simulate_setups)
     done = _reproduce._Runs()
     for scen in _reproduce._scenarios():
         for model in ("passive", "his"):
@@ -190,5 +191,6 @@ def test_like_for_like_takes_a_car_the_main_study_ran_from_it(monkeypatch):
     _reproduce._like_for_like(4, True, done, setups)
     assert setups["passive"].name == "bs19-passive" and "bs19-passive" not in ran
     assert "bs19-his-matched" in ran and "bs19-passive-targets" in ran
+    assert len(ran) == len(set(ran)) * 2  # each other car once a scenario, in one call
     for scen in _reproduce._scenarios():
         assert seen["matched"][(scen, "passive")] is done.paired[(scen, "passive")]

@@ -16,7 +16,7 @@ from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_text
 from .._stats import mean_interval, summarize
-from ..engine import METRICS, OUTPUTS, UNITS, RoadSpec, simulate, simulate_setups
+from ..engine import METRICS, OUTPUTS, UNITS, RoadSpec, simulate_setups
 from ..inputs import (
     ConstantSpeed,
     Lap,
@@ -225,36 +225,49 @@ N_SAVE = 2401  # history samples: 120 per second on the 20 s lap, 8 per wheel-ho
 DECOMPOSITION_SEEDS = 50  # seeds whose lap histories are kept (memory: 0.4 MB per seed)
 
 
+def study_n_save(n_seeds: int) -> int:
+    """The saved samples of the study's runs of ``n_seeds``: every run of a small study
+    (the lap decomposition keeps every seed's history) saves them, so that the main runs,
+    the flat-road laps and the like-for-like cars of one structure and method share one
+    compiled program (the samples saved are part of its shape); a large study saves none,
+    and its histories come from a run of its first seeds."""
+    return N_SAVE if n_seeds <= DECOMPOSITION_SEEDS else 0
+
+
 def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
     runs = _Runs()
+    n_save = study_n_save(n_seeds)
     for scen_name, scen in _scenarios().items():
         names = ", ".join(s.name for s in setups.values())
         _log(f"{names} on {scen_name}: {n_seeds} seeds", quiet)
         # Both models drive the same seeds: one road generation per chunk serves them.
         # Every seed's lap history (up to DECOMPOSITION_SEEDS) for the decomposition; seed 0
         # is the figures'.
-        n_hist = min(n_seeds, DECOMPOSITION_SEEDS) if scen_name == "lap" else 1
-        if n_hist == n_seeds:  # one run serves both: its seed check is not paid twice
-            hists = simulate_setups(list(setups.values()), scen, n_seeds, n_save=N_SAVE,
+        if n_save:  # one run serves both: its seed check is not paid twice
+            hists = simulate_setups(list(setups.values()), scen, n_seeds, n_save=n_save,
                                     progress=not quiet and n_seeds > 64)
             both = [dataclasses.replace(h, histories=None, history_times=None)
                     for h in hists]
         else:
             both = simulate_setups(list(setups.values()), scen, n_seeds,
                                    progress=not quiet and n_seeds > 64)
+            n_hist = DECOMPOSITION_SEEDS if scen_name == "lap" else 1
             hists = simulate_setups(list(setups.values()), scen, np.arange(n_hist),
                                     n_save=N_SAVE)
-        for model, res, h in zip(setups, both, hists, strict=True):
+        if scen_name == "lap":  # and the same lap on a flat road, on the main run's program
+            flat = simulate_setups(list(setups.values()), scen,
+                                   n_seeds if n_save else np.array([0]), n_save=N_SAVE,
+                                   road=RoadSpec(iso_class=None))
+        for i, (model, res, h) in enumerate(zip(setups, both, hists, strict=True)):
             runs.results[(scen_name, model)] = res
             runs.per_seed[(scen_name, model)] = {k: np.asarray(v)[res.ok]
                                                  for k, v in res.metrics.items()}
             runs.paired[(scen_name, model)] = {
                 k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
                 for k, v in res.metrics.items()}
-            if scen_name == "lap":  # and the same lap on a flat road
+            if scen_name == "lap":
                 runs.lap_all[model] = h
-                runs.lap_flat[model] = simulate(setups[model], scen, np.array([0]),
-                                                n_save=N_SAVE, road=RoadSpec(iso_class=None))
+                runs.lap_flat[model] = flat[i]
             runs.histories.setdefault(scen_name, {})[model] = np.asarray(h.histories[0])
             runs.times[scen_name] = h.history_times
     return runs
@@ -267,21 +280,22 @@ def _like_for_like(n_seeds: int, quiet: bool, done: _Runs | None = None,
     the paper's) is taken from it, not run again."""
     ran = {} if done is None else {(scen, setups[m].name): paired
                                    for (scen, m), paired in done.paired.items()}
-    out = {}
-    for pair, names in LIKE_FOR_LIKE.items():
-        data = {}
-        for scen_name, scen in _scenarios().items():
-            for model, name in names.items():
-                if (scen_name, name) in ran:
-                    data[(scen_name, model)] = ran[(scen_name, name)]
-                    continue
-                _log(f"{name} on {scen_name}: {n_seeds} seeds (like-for-like, {pair})", quiet)
-                res = simulate(load_setup(name), scen, n_seeds, progress=False)
-                data[(scen_name, model)] = {
-                    k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
-                    for k, v in res.metrics.items()}
-        out[pair] = evaluate_claims(data)
-    return out
+    for scen_name, scen in _scenarios().items():
+        names = list(dict.fromkeys(n for pair in LIKE_FOR_LIKE.values() for n in pair.values()
+                                   if (scen_name, n) not in ran))
+        if not names:
+            continue
+        _log(f"{', '.join(names)} on {scen_name}: {n_seeds} seeds (like-for-like)", quiet)
+        # side by side, one setup a core: each one's numbers are its own run's, bitwise
+        results = simulate_setups([load_setup(n) for n in names], scen, n_seeds,
+                                  n_save=study_n_save(n_seeds), progress=False)
+        for name, res in zip(names, results, strict=True):
+            ran[(scen_name, name)] = {
+                k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
+                for k, v in res.metrics.items()}
+    return {pair: evaluate_claims({(scen_name, model): ran[(scen_name, name)]
+                                   for scen_name in _scenarios() for model, name in names.items()})
+            for pair, names in LIKE_FOR_LIKE.items()}
 
 
 def _read_flips(path: str | Path | None) -> dict[str, list[str]] | None:
