@@ -11,7 +11,7 @@ duration).
 """
 
 from .._xla import compiler_options
-from ._accuracy import whole_step
+from ._accuracy import PILOT_SEEDS, whole_step
 from ._core import (
     STATUS_DIVERGED,
     STATUS_NONFINITE,
@@ -59,6 +59,7 @@ __all__ = [
     "CONTACT_METRICS",
     "METRICS",
     "OUTPUTS",
+    "PILOT_SEEDS",
     "RK4",
     "STATUS_DIVERGED",
     "STATUS_MEANING",

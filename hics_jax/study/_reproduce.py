@@ -16,7 +16,7 @@ from .._config import load_setup
 from .._errors import InputError
 from .._io import atomic_write, atomic_write_text
 from .._stats import mean_interval, summarize
-from ..engine import METRICS, OUTPUTS, UNITS, RoadSpec, simulate_setups
+from ..engine import METRICS, OUTPUTS, PILOT_SEEDS, UNITS, RoadSpec, simulate_setups
 from ..inputs import (
     ConstantSpeed,
     Lap,
@@ -234,6 +234,14 @@ def study_n_save(n_seeds: int) -> int:
     return N_SAVE if n_seeds <= DECOMPOSITION_SEEDS else 0
 
 
+def study_layout(n_seeds: int) -> dict:
+    """How a small study's runs lay out their seeds: in chunks of the step pilot's batch on
+    one device, so that each run solves on its pilot's compiled program instead of building
+    one of its own width (a build costs seconds; the narrower chunks, a fraction of a second
+    here). The setups run side by side, one a core. A large study: the engine's default."""
+    return dict(chunk_size=PILOT_SEEDS, devices=1) if study_n_save(n_seeds) else {}
+
+
 def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
     runs = _Runs()
     n_save = study_n_save(n_seeds)
@@ -245,7 +253,8 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
         # is the figures'.
         if n_save:  # one run serves both: its seed check is not paid twice
             hists = simulate_setups(list(setups.values()), scen, n_seeds, n_save=n_save,
-                                    progress=not quiet and n_seeds > 64)
+                                    progress=not quiet and n_seeds > 64,
+                                    **study_layout(n_seeds))
             both = [dataclasses.replace(h, histories=None, history_times=None)
                     for h in hists]
         else:
@@ -256,8 +265,9 @@ def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
                                     n_save=N_SAVE)
         if scen_name == "lap":  # and the same lap on a flat road, on the main run's program
             flat = simulate_setups(list(setups.values()), scen,
-                                   n_seeds if n_save else np.array([0]), n_save=N_SAVE,
-                                   road=RoadSpec(iso_class=None))
+                                   np.arange(PILOT_SEEDS) if n_save else np.array([0]),
+                                   n_save=N_SAVE, road=RoadSpec(iso_class=None),
+                                   **study_layout(n_seeds))
         for i, (model, res, h) in enumerate(zip(setups, both, hists, strict=True)):
             runs.results[(scen_name, model)] = res
             runs.per_seed[(scen_name, model)] = {k: np.asarray(v)[res.ok]
@@ -288,7 +298,8 @@ def _like_for_like(n_seeds: int, quiet: bool, done: _Runs | None = None,
         _log(f"{', '.join(names)} on {scen_name}: {n_seeds} seeds (like-for-like)", quiet)
         # side by side, one setup a core: each one's numbers are its own run's, bitwise
         results = simulate_setups([load_setup(n) for n in names], scen, n_seeds,
-                                  n_save=study_n_save(n_seeds), progress=False)
+                                  n_save=study_n_save(n_seeds), progress=False,
+                                  **study_layout(n_seeds))
         for name, res in zip(names, results, strict=True):
             ran[(scen_name, name)] = {
                 k: np.where(np.asarray(res.ok), np.asarray(v, float), np.nan)
