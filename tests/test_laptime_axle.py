@@ -238,7 +238,7 @@ def test_total_derivative_matches_central_differences_in_k_f_on_the_short_track(
 
     hics_jax.enable_x64()
     path, s = _short_track_and_calibrated(tmp_path, "bs19-passive")
-    cfg = AxleLapConfig(tol=1e-6, max_iterations=25).with_held_grids(s, str(path))
+    cfg = AxleLapConfig(track=str(path), tol=1e-6, max_iterations=25).with_held_grids(s)
     v0 = float(s.suspension.k_f)
 
     def mean_lap(v):
@@ -254,6 +254,15 @@ def test_total_derivative_matches_central_differences_in_k_f_on_the_short_track(
         errors.append(abs(g / cd - 1.0))
         assert g == pytest.approx(cd, rel=0.05), (step, g, cd)
     assert errors[1] < min(errors[0], 0.01), errors
+    # the optimiser's gradient on this lap (its programs above serve it) is this one, in
+    # θ = log(k_f / k_f0), of the lap over the baseline's
+    from hics_jax.optimize import Limits
+    from hics_jax.optimize._laptime import LapTimeEvaluator
+
+    ev = LapTimeEvaluator(s, ["k_f"], cfg, Limits(), np.arange(2), np.arange(2, 4))
+    _, j, pen, _, n_failed, g_theta = ev.value_and_grad({"k_f": jnp.asarray(0.0)})
+    assert j == pytest.approx(1.0, rel=1e-12) and pen == 0.0 and n_failed == 0
+    assert float(g_theta["k_f"]) == pytest.approx(g * v0 / ev.norm_train, rel=1e-9)
     # an adjoint solve that does not converge says so (the programs above serve it)
     from hics_jax.laptime import LapTimeNotConverged
 
