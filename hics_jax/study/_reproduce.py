@@ -10,6 +10,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import jax
 import numpy as np
 
 from .._config import load_setup
@@ -235,11 +236,23 @@ def study_n_save(n_seeds: int) -> int:
 
 
 def study_layout(n_seeds: int) -> dict:
-    """How a small study's runs lay out their seeds: in chunks of the step pilot's batch on
-    one device, so that each run solves on its pilot's compiled program instead of building
-    one of its own width (a build costs seconds; the narrower chunks, a fraction of a second
-    here). The setups run side by side, one a core. A large study: the engine's default."""
-    return dict(chunk_size=PILOT_SEEDS, devices=1) if study_n_save(n_seeds) else {}
+    """How a small study's runs lay out their seeds on a CPU: in chunks of the step pilot's
+    batch on one device, so that each run solves on its pilot's compiled program instead of
+    building one of its own width (a build costs seconds; the narrower chunks, a fraction of
+    a second here). The setups run side by side, one a core. A large study, or one on an
+    accelerator (where a step's cost is its launches, so five chunks cost five times one):
+    the engine's default.
+
+    Example:
+        >>> import jax
+        >>> cpu = jax.default_backend() == "cpu"
+        >>> study_layout(20) == ({"chunk_size": 4, "devices": 1} if cpu else {})
+        True
+        >>> study_layout(200)
+        {}
+    """
+    small = study_n_save(n_seeds) and jax.default_backend() == "cpu"
+    return dict(chunk_size=PILOT_SEEDS, devices=1) if small else {}
 
 
 def _run_study(setups: dict, n_seeds: int, quiet: bool) -> _Runs:
