@@ -106,7 +106,10 @@ def mutated(draw, base: dict):
     return d, touched
 
 
-SETTINGS = settings(max_examples=30, deadline=None,
+# Derandomised: CI runs the same examples every time. A fresh random example once failed a
+# clean-clone run on a test-side assumption (a range warning before the error line), since
+# allowed; set derandomize=False here to explore new examples.
+SETTINGS = settings(max_examples=30, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.function_scoped_fixture,
                                            HealthCheck.too_slow])
 
@@ -134,9 +137,12 @@ def check(tmp_path, capsys, load, argv_for, text: str, touched: set[str] | None,
             assert names_a_key(msg, touched), (msg, touched)
         capsys.readouterr()
         assert main(argv_for(p)) == 2
+        # one error line, last; before it only warnings about other values (a rate outside
+        # its typical range in the same file, say)
         err_lines = capsys.readouterr().err.strip().splitlines()
-        assert err_lines == [f"hics: error: {msg}"] or (
-            len(err_lines) == 1 and err_lines[0].startswith("hics: error:")), err_lines
+        *warnings, last = err_lines
+        assert all(w.startswith("hics: warning:") for w in warnings), err_lines
+        assert last == f"hics: error: {msg}" or last.startswith("hics: error:"), err_lines
     else:
         physical(loaded)
 
