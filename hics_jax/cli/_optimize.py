@@ -155,7 +155,8 @@ def run(args: argparse.Namespace) -> dict:
     if objective == "laptime":
         from ..laptime import AxleLapConfig, LapTimeConfig
 
-        if (args.lap_model or "axle") == "axle":
+        args.lap_model = args.lap_model or "axle"  # the default lap, as hics laptime's
+        if args.lap_model == "axle":
             # an adjoint to 1e-3 is ample for a descent direction, and a third of the cost
             laptime = AxleLapConfig(track=cfg["track"], master_seed=problem.master_seed,
                                     mu=args.mu, segment_mean=True, max_iterations=20,
@@ -222,7 +223,7 @@ def _payload(args, setup, cfg: dict, res, problem, train, weights, scenarios,
         "model": setup.model,
         "method": cfg["method"],
         "objective_kind": objective,
-        **({"lap_model": args.lap_model or "axle"} if objective == "laptime" else {}),
+        **({"lap_model": args.lap_model} if objective == "laptime" else {}),
         "scenario": "lap time" if objective == "laptime" else cfg["scenario"],
         "scenario_detail": ([{"track": cfg["track"]}] if objective == "laptime"
                             else [s.describe() for s in scenarios]),

@@ -767,10 +767,10 @@ def axle_lap_time(
     if traced:
         # the traced setup's lap on the fixed point: through the implicit function theorem,
         # or with the trace held
-        params_t = _params(setup_d, cfg) if cfg.params is None else params
-        car_t = LapCar.from_setup(setup_d, params_t)
         # jitted, so that under jax.grad each is one cached program, not a fresh trace
         if hold is not None:
+            params_t = _params(setup_d, cfg) if cfg.params is None else params
+            car_t = LapCar.from_setup(setup_d, params_t)
             r_t = _ride_held_jit(prob, setup_d, params_t, car_t, hold.trace)
             per_seed = _per_seed_laps(car_t, mesh, *_lap_inputs(r_t))
         else:
