@@ -79,16 +79,18 @@ def _one_step_cache():
 
 
 # ``HICS_TEST_COMPILE_NAMES=<prefix>``: each worker appends the name of every program XLA
-# builds (a persistent-cache hit included) to ``<prefix>.<worker>.txt``, one a line, so that
-# the suite's distinct compiled solves can be counted (``grep -c solve_chunk``).
+# builds (a persistent-cache hit included) to ``<prefix>.<worker>.txt``, one a line with its
+# seconds and the test that asked for it (the test is empty in a subprocess), so that the
+# suite's distinct compiled solves can be counted (``grep -c solve_chunk``) and attributed.
 _COMPILE_NAMES = os.environ.get("HICS_TEST_COMPILE_NAMES")
 if _COMPILE_NAMES:
 
     def _on_compile(event: str, seconds: float, fun_name: str = "", **_kwargs) -> None:
         if event == "/jax/core/compile/backend_compile_duration":
             worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+            test = os.environ.get("PYTEST_CURRENT_TEST", "").rsplit(" ", 1)[0]
             with open(f"{_COMPILE_NAMES}.{worker}.txt", "a") as fh:
-                fh.write(f"{fun_name}\t{seconds:.3f}\n")
+                fh.write(f"{fun_name}\t{seconds:.3f}\t{test}\n")
 
     jax.monitoring.register_event_duration_secs_listener(_on_compile)
 
@@ -114,6 +116,9 @@ if _COMPILE_LOG:
 
     _pilot_step = _accuracy.pilot_step
 
+    import functools
+
+    @functools.wraps(_pilot_step)  # its doctest is still collected
     def _timed_pilot_step(*args, **kwargs):
         start = time.perf_counter()
         try:
@@ -186,7 +191,37 @@ SLOW_DOCTESTS = frozenset({
 SHARED_GROUPS = {"tests/test_core.py": "tests/test_engine.py"}
 
 
+# The heaviest groups, longest first, as measured in a whole run (their workers' seconds,
+# HICS_TEST_COMPILE_LOG): they are handed out first and the many short groups fill in after
+# them, so that both workers finish together (longest-processing-time-first scheduling).
+# xdist's own order, by the number of tests in a group, had left one worker 50 s of tail.
+HEAVY_GROUPS_FIRST = (
+    "tests/test_engine.py", "benchmarks/test_smoke.py", "laptime-axle-gradient",
+    "tests/test_laptime.py", "tests/test_laptime_axle.py", "tests/test_study.py",
+    "tests/test_sweep.py", "tests/test_optimize.py", "notebook 03_setup_optimisation",
+    "tests/test_solver.py", "notebook 02_seed_sweeps", "tests/test_sensitivity.py",
+    "tests/test_models.py", "tests/test_linear_rk4.py", "tests/test_targets.py",
+    "notebook 05_laptime", "tests/test_fuzz.py",
+)
+
+
+def pytest_configure(config):
+    # the order below, not xdist's by group size
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
+
+
+def _group_of(item) -> str:
+    return item.get_closest_marker("xdist_group").args[0]
+
+
 def pytest_collection_modifyitems(config, items):
+    _mark_slow_and_group(items)
+    rank = {g: k for k, g in enumerate(HEAVY_GROUPS_FIRST)}
+    items.sort(key=lambda item: rank.get(_group_of(item), len(rank)))  # stable
+
+
+def _mark_slow_and_group(items):
     for item in items:
         if item.nodeid.rsplit("::", 1)[-1] in SLOW_DOCTESTS:
             item.add_marker(pytest.mark.slow)
