@@ -139,10 +139,7 @@ class AxleLapConfig:
         optimisation, so that the lap time is a smooth function of the setup."""
         cfg = self.with_fixed_step(setup)
         s = concrete_tree(setup.astype(run_dtype(None)))
-        if cfg.mu is not None:
-            lap_p = dataclasses.replace(s.vehicle.lapsim, mu=np.asarray(float(cfg.mu)))
-            s = dataclasses.replace(s, vehicle=dataclasses.replace(s.vehicle, lapsim=lap_p))
-        car = LapCar.from_setup(s, concrete_tree(_params(s, cfg)))
+        car = LapCar.from_setup(s, concrete_tree(_params(s, cfg)))  # cfg.mu: the params
         mesh = build_mesh(car, track or cfg.track, ds=cfg.ds,
                           transition_length=cfg.transition_length, jerk_time=cfg.jerk_time)
         base = _one_lap(car, mesh, jnp.ones(mesh.n_intervals), jnp.zeros((2, mesh.n_intervals)))
@@ -691,11 +688,7 @@ def axle_lap_time(
     idx = seed_indices(seeds)
     dtype = run_dtype(dtype)
     traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(setup))
-    setup_d = setup.astype(dtype).nameless()
-    if cfg.mu is not None:
-        lap_p = dataclasses.replace(setup_d.vehicle.lapsim, mu=jnp.asarray(float(cfg.mu), dtype))
-        setup_d = dataclasses.replace(setup_d, vehicle=dataclasses.replace(setup_d.vehicle,
-                                                                         lapsim=lap_p))
+    setup_d = setup.astype(dtype).nameless()  # cfg.mu reaches the car as the params' axle_mu
     fixed = concrete_tree(setup_d) if traced else setup_d
     cfg = cfg.with_fixed_step(fixed)
     params = concrete_tree(_params(fixed, cfg))
