@@ -230,3 +230,21 @@ def test_every_slow_doctest_named_in_conftest_exists():
         module, attr = name.rsplit(".", 1)
         obj = getattr(importlib.import_module(module), attr)
         assert ">>>" in (obj.__doc__ or ""), name
+
+
+def test_the_heavy_groups_handed_out_first_exist():
+    """Each group that the root conftest hands out first names a test module, a notebook or
+    an ``xdist_group`` mark that exists: a renamed module would drop silently to the back of
+    the queue and leave one worker a long tail."""
+    from conftest import HEAVY_GROUPS_FIRST
+
+    marks = set(re.findall(r'xdist_group\("([^"]+)"\)',
+                           "".join(p.read_text() for p in (ROOT / "tests").glob("test_*.py"))))
+    for group in HEAVY_GROUPS_FIRST:
+        if group.startswith("notebook "):
+            assert (ROOT / "notebooks" / f"{group.split(' ', 1)[1]}.ipynb").is_file(), group
+        elif group.endswith(".py"):
+            assert (ROOT / group).is_file(), group
+        else:
+            assert group in marks, group
+    assert len(set(HEAVY_GROUPS_FIRST)) == len(HEAVY_GROUPS_FIRST)
