@@ -35,7 +35,7 @@ def checked_seeds(plan: RunPlan, out: BatchSolution, layout: RunLayout, solve_se
     run's ``step`` record: ``seeds_checked``, ``seeds_refined`` (solved again at a finer
     step, which they keep) and ``seeds_unconverged`` (no step of :func:`seed_ladder` held).
 
-    ``solve_seeds(job, seeds, single)`` solves some of the run's seeds (default
+    ``solve_seeds(job, seeds)`` solves some of the run's seeds (default
     :func:`_solve_seeds` on ``layout``; :func:`check_runs` passes one that batches the
     requests of several setups).
     """
@@ -57,11 +57,11 @@ def checked_seeds(plan: RunPlan, out: BatchSolution, layout: RunLayout, solve_se
     bar = _pilot_bar(layout.progress, plan.name, f"checking {len(rows)} seeds")
 
     if solve_seeds is None:
-        def solve_seeds(job, seeds, single):
-            return _solve_seeds(job, seeds, layout, single)
+        def solve_seeds(job, seeds):
+            return _solve_seeds(job, seeds, layout)
 
     def solve(sub, step):
-        sol = solve_seeds(plan.job._replace(step=step), idx[rows[sub]], len(idx) <= layout.chunk)
+        sol = solve_seeds(plan.job._replace(step=step), idx[rows[sub]])
         solved[step] = (sub, sol)
         if bar is not None:
             bar.set_postfix_str(f"{len(sub)} at {step * 1e3:.4g} ms", refresh=False)
@@ -102,11 +102,11 @@ PAD_SEED_STEPS = 10_000_000
 
 
 def _pads_whole_chunk(n_seeds: int, chunk: int, steps: int) -> bool:
-    """Whether a run of one chunk solves ``n_seeds`` seeds to check as that whole chunk, the
-    rest padded (the run's compiled program), rather than in a shape of their own: while the
-    padded seeds' ``steps`` cost less than a compile would (:data:`PAD_SEED_STEPS`). A small
-    run pads (the 20-seed study would otherwise compile a shape for each of its cars and
-    scenarios); one chunk of 4,096 seeds does not (the passive car's few hundred checked
+    """Whether ``n_seeds`` seeds to check are solved in whole chunks of the run, the last
+    one padded (the run's compiled program), rather than their rest in a shape of its own:
+    while the padded seeds' ``steps`` cost less than a compile would (:data:`PAD_SEED_STEPS`).
+    A small run pads (the 20-seed study would otherwise compile a shape for each of its cars
+    and scenarios); one chunk of 4,096 seeds does not (the passive car's few hundred checked
     seeds would be solved as 4,096 at 1.5 times the run's steps).
 
     Example:
@@ -117,20 +117,19 @@ def _pads_whole_chunk(n_seeds: int, chunk: int, steps: int) -> bool:
     return padded * steps <= PAD_SEED_STEPS
 
 
-def _solve_seeds(job: Job, seeds: np.ndarray, layout: RunLayout,
-                 single: bool = False) -> BatchSolution:
+def _solve_seeds(job: Job, seeds: np.ndarray, layout: RunLayout) -> BatchSolution:
     """``job`` on some of the run's seeds: a few in groups of the pilot's batch on one device
     (the pilot's compiled programs, no new compile), many in the run's chunks (a batch of a
-    few seeds runs far slower per seed than a chunk of hundreds); ``single``: the run was
-    one chunk."""
+    few seeds runs far slower per seed than a chunk of hundreds)."""
     cfg, step, chunk, n_dev = job.config, job.step, layout.chunk, layout.devices
     master_seed = layout.master_seed
     if len(seeds) > max(PILOT_SEEDS, chunk // 16):
-        # The run's chunks, and the rest in one of a multiple of an eighth of a chunk: at
-        # most eight more shapes to compile, and at most an eighth of a chunk padded; a run
-        # of one chunk may pad the rest to its own chunk instead (_pads_whole_chunk).
-        pad_whole = single and _pads_whole_chunk(len(seeds), chunk,
-                                                 math.ceil(cfg.duration / step))
+        # The run's chunks, and the rest padded to one more of them where the padding costs
+        # less than a compile (_pads_whole_chunk: the run's own program, compiled already),
+        # else in a multiple of an eighth of a chunk: at most eight more shapes to compile,
+        # and at most an eighth of a chunk padded. (The 20-seed study's chunks of 4 left
+        # rests of 1-3 seeds, a program each: 4 of its 14.)
+        pad_whole = _pads_whole_chunk(len(seeds), chunk, math.ceil(cfg.duration / step))
         whole = len(seeds) // chunk * chunk
         step_c = chunk if pad_whole else max(n_dev, chunk // 8 // n_dev * n_dev)
         parts = []
@@ -193,12 +192,12 @@ def check_runs(plans, outs, layout: RunLayout) -> list:
 
 
 def _solve_together(requests, layout: RunLayout) -> list:
-    """One round of lockstep checks: ``requests`` of ``(job, seeds, single)``. Jobs that can
+    """One round of lockstep checks: ``requests`` of ``(job, seeds)``. Jobs that can
     share a batched program (:func:`~hics_jax.engine._executor.solve_jobs`' key) at the same
     step are solved together on the union of their seeds, in chunks of the pilot's batch or
     the run's chunk; a job alone, or a union larger than a chunk, as by itself."""
     groups: dict = {}
-    for r, (job, _, _) in enumerate(requests):
+    for r, (job, _) in enumerate(requests):
         # at one step only: a batch runs to its finest member's step count, and the rungs of
         # setups whose steps differ would all pay the finest one's (a study's 100 setups, a
         # third of a million steps a round over every lane)
@@ -211,7 +210,7 @@ def _solve_together(requests, layout: RunLayout) -> list:
         chunk = small if len(union) <= small else layout.chunk
         if len(members) == 1 or len(union) > chunk or layout.devices != 1:
             for r in members:
-                outs[r] = _solve_seeds(*requests[r][:2], layout, single=requests[r][2])
+                outs[r] = _solve_seeds(*requests[r], layout)
             continue
         sols = run_chunks([requests[r][0] for r in members], union, layout.master_seed, 1,
                           chunk, False, True, "", into=False)
