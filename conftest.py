@@ -7,6 +7,7 @@ set to return NaN (which the engine flags per seed) instead of raising through a
 since JAX cannot cache a program holding a callback.
 """
 
+import functools
 import os
 import tempfile
 from pathlib import Path
@@ -115,8 +116,6 @@ if _COMPILE_LOG:
     import hics_jax.engine._accuracy as _accuracy
 
     _pilot_step = _accuracy.pilot_step
-
-    import functools
 
     @functools.wraps(_pilot_step)  # its doctest is still collected
     def _timed_pilot_step(*args, **kwargs):

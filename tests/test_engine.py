@@ -84,6 +84,39 @@ def test_default_solver_matches_tight_reference(model, default_runs, default_set
     assert step["seeds_checked"] == 0 and step["seeds_unconverged"] == 0
 
 
+def test_checked_seeds_past_the_whole_chunks_are_padded_to_the_runs_chunk(monkeypatch):
+    # The per-seed check's rest past a run's whole chunks is solved as one more chunk (the
+    # run's compiled program) while padding costs less than a compile, in a run of many
+    # chunks too; where padding would cost more, in a multiple of an eighth of a chunk. (The
+    # 20-seed study's chunks of 4 had compiled a program for each rest of 1-3 seeds.)
+    from hics_jax.engine import BatchConfig
+    from hics_jax.engine import _seed_check as C
+    from hics_jax.engine._core import BatchSolution
+    from hics_jax.engine._executor import Job
+    from hics_jax.engine._plan import RunLayout
+
+    widths = []
+
+    def fake_run_chunks(jobs, seeds, master_seed, n_dev, chunk, *args, **kwargs):
+        widths.append((len(seeds), chunk))
+        n = len(seeds)
+        return [BatchSolution({"x": jnp.asarray(seeds, float)}, jnp.zeros(n, jnp.int32),
+                              jnp.zeros(n, jnp.int32), None)]
+
+    monkeypatch.setattr(C, "run_chunks", fake_run_chunks)
+    cfg = BatchConfig.for_trace(h.ConstantSpeed(duration=20.0).trace())
+    job = Job(None, None, cfg, 4.5e-4)  # 44k steps
+    small = RunLayout(np.arange(20), 0, 1, 4, None, False, False)
+    seeds = np.array([0, 2, 3, 5, 7, 11, 13])
+    out = C._solve_seeds(job, seeds, small)
+    assert widths == [(4, 4), (3, 4)]  # the rest of 3 on the run's chunk of 4
+    np.testing.assert_array_equal(out.metrics["x"], seeds)
+    widths.clear()
+    big = RunLayout(np.arange(8192), 0, 1, 4096, None, False, False)
+    C._solve_seeds(job._replace(step=20.0 / 9000), np.arange(344), big)
+    assert widths == [(344, 512)]  # 3,752 padded seeds x 9,000 steps: a compile is cheaper
+
+
 @pytest.mark.slow
 def test_seeds_the_pilot_does_not_speak_for_are_checked_one_by_one(his):
     # Seeds 5 and 6 of the HIS's 2 s run spend longer with a wheel lifted than any of the
